@@ -1,0 +1,63 @@
+//! `storey`: the one binary of the storey stack (see the README for the commands).
+//!
+//! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
+
+mod cloud_cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// storey: a Rust stack for wheeled delivery robots in multi-floor buildings.
+#[derive(Parser)]
+#[command(name = "storey", version, about, propagate_version = true)]
+struct Cli {
+    /// Worker threads for parallel stages (default: all cores).
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
+    /// Log more (repeat for debug output); logs go to stderr.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Point-cloud files: inspect, convert, downsample.
+    #[command(subcommand)]
+    Cloud(cloud_cmd::CloudCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let level = match cli.verbose {
+        0 => "warn",
+        1 => "info",
+        _ => "debug",
+    };
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level)),
+        )
+        .init();
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            eprintln!("error: --threads must be at least 1");
+            return ExitCode::from(2);
+        }
+        // Only fails if a pool was built already, which nothing has done yet.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    }
+    let result = match cli.command {
+        Command::Cloud(c) => cloud_cmd::run(c),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
