@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use serde_json::json;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 use storey_cloud::{Encoding, Format, PointCloud, ScalarType};
 
@@ -105,7 +105,7 @@ fn type_name(t: ScalarType) -> &'static str {
     }
 }
 
-fn info(file: &PathBuf, as_json: bool) -> Result<()> {
+fn info(file: &Path, as_json: bool) -> Result<()> {
     let (cloud, format) = storey_cloud::read_detect(file)?;
     let (width, height) = cloud.shape().unwrap_or((cloud.len(), 1));
     let invalid = cloud.count_invalid();
@@ -157,7 +157,7 @@ fn info(file: &PathBuf, as_json: bool) -> Result<()> {
     Ok(())
 }
 
-fn downsample(input: &PathBuf, output: &PathBuf, voxel: f32, encoding: Encoding, as_json: bool) -> Result<()> {
+fn downsample(input: &Path, output: &Path, voxel: f32, encoding: Encoding, as_json: bool) -> Result<()> {
     let cloud = storey_cloud::read(input)?;
     let t0 = Instant::now();
     let valid = storey_cloud::remove_invalid(&cloud, 0.0, f32::INFINITY);
