@@ -11,7 +11,7 @@ use crate::cloud::Point;
 use rayon::prelude::*;
 
 /// Most points in a leaf.
-pub const LEAF_SIZE: usize = 12;
+pub const LEAF_SIZE: usize = 16;
 /// Subtrees at least this large are built on two threads.
 const PAR_BUILD_MIN: usize = 8_192;
 /// Marks a leaf in `Node::axis`.
@@ -128,30 +128,79 @@ fn split(points: &[Point], perm: &mut [u32]) -> (usize, usize) {
     (axis, mid)
 }
 
+/// What a search collects: it offers every point closer than `worst()`.
+trait Collector {
+    fn worst(&self) -> f32;
+    fn offer(&mut self, index: u32, sq_dist: f32);
+}
+
 /// The k best so far, closest first, in the caller's buffer.
 struct KBest<'a> {
     k: usize,
+    worst: f32,
     out: &'a mut Vec<Neighbor>,
 }
 
-impl KBest<'_> {
+impl Collector for KBest<'_> {
     #[inline]
     fn worst(&self) -> f32 {
-        if self.out.len() < self.k { f32::INFINITY } else { self.out[self.k - 1].sq_dist }
+        self.worst
     }
 
     #[inline]
-    fn insert(&mut self, index: u32, sq_dist: f32) {
-        if self.out.len() < self.k {
-            self.out.push(Neighbor { index, sq_dist });
+    fn offer(&mut self, index: u32, sq_dist: f32) {
+        let out = &mut *self.out;
+        let mut i = if out.len() < self.k {
+            out.push(Neighbor { index, sq_dist });
+            out.len() - 1
         } else {
-            self.out[self.k - 1] = Neighbor { index, sq_dist };
-        }
-        let mut i = self.out.len() - 1;
-        while i > 0 && self.out[i - 1].sq_dist > sq_dist {
-            self.out.swap(i - 1, i);
+            self.k - 1
+        };
+        while i > 0 && out[i - 1].sq_dist > sq_dist {
+            out[i] = out[i - 1];
             i -= 1;
         }
+        out[i] = Neighbor { index, sq_dist };
+        if out.len() == self.k {
+            self.worst = out[self.k - 1].sq_dist;
+        }
+    }
+}
+
+/// The single nearest point.
+struct Best {
+    worst: f32,
+    index: u32,
+}
+
+impl Collector for Best {
+    #[inline]
+    fn worst(&self) -> f32 {
+        self.worst
+    }
+
+    #[inline]
+    fn offer(&mut self, index: u32, sq_dist: f32) {
+        (self.worst, self.index) = (sq_dist, index);
+    }
+}
+
+/// Every point within a radius (`worst` is the next float above r², so `d < worst`
+/// means `d <= r²`).
+struct Within<'a> {
+    worst: f32,
+    out: &'a mut Vec<Neighbor>,
+}
+
+impl Collector for Within<'_> {
+    #[inline]
+    fn worst(&self) -> f32 {
+        self.worst
+    }
+
+    #[inline]
+    fn offer(&mut self, index: u32, sq_dist: f32) {
+        self.out.push(Neighbor { index, sq_dist });
     }
 }
 
@@ -162,7 +211,7 @@ impl KdTree {
         let finite = |p: &Point| p.iter().all(|c| c.is_finite());
         let mut perm: Vec<u32> = (0..points.len() as u32).filter(|&i| finite(&points[i as usize])).collect();
         let nodes = if perm.is_empty() { Vec::new() } else { build_par(points, &mut perm, 0) };
-        let reordered = if points.len() >= PAR_BUILD_MIN {
+        let reordered = if perm.len() >= PAR_BUILD_MIN {
             perm.par_iter().map(|&i| points[i as usize]).collect()
         } else {
             perm.iter().map(|&i| points[i as usize]).collect()
@@ -183,83 +232,36 @@ impl KdTree {
     /// All points within `radius` metres of `query`, closest first, into `out`.
     pub fn radius(&self, query: &Point, radius: f32, out: &mut Vec<Neighbor>) {
         out.clear();
-        if !self.nodes.is_empty() {
-            self.radius_rec(0, query, radius * radius, [0.0; 3], 0.0, out);
+        let r2 = radius * radius;
+        if !self.nodes.is_empty() && r2 >= 0.0 {
+            let worst = if r2.is_finite() { f32::from_bits(r2.to_bits() + 1) } else { r2 };
+            self.search(0, query, &mut Within { worst, out }, [0.0; 3], 0.0);
         }
         out.sort_unstable_by(|a, b| a.sq_dist.total_cmp(&b.sq_dist).then(a.index.cmp(&b.index)));
     }
 
-    fn leaf_points(&self, nd: &Node) -> impl Iterator<Item = (u32, &Point)> {
-        (nd.a..nd.b).map(|i| (self.indices[i as usize], &self.points[i as usize]))
-    }
-
-    /// Near and far children of an inner node for `query`, and the signed distance to the split.
-    #[inline]
-    fn children(&self, at: usize, nd: &Node, query: &Point) -> (usize, usize, f32) {
-        let diff = query[nd.axis as usize] - nd.split;
-        if diff < 0.0 { (at + 1, nd.a as usize, diff) } else { (nd.a as usize, at + 1, diff) }
-    }
-
-    fn knn_rec(&self, at: usize, q: &Point, best: &mut KBest, mut off: [f32; 3], rd: f32) {
+    /// Depth-first search with nanoflann's incremental cell distance `rd` (squared
+    /// distance from the query to the cell, from the per-axis offsets `off`).
+    fn search<C: Collector>(&self, at: usize, q: &Point, c: &mut C, mut off: [f32; 3], rd: f32) {
         let nd = self.nodes[at];
         if nd.axis == LEAF {
-            for (idx, p) in self.leaf_points(&nd) {
+            let (lo, hi) = (nd.a as usize, nd.b as usize);
+            for (i, p) in self.points[lo..hi].iter().enumerate() {
                 let d = sq_dist(q, p);
-                if d < best.worst() {
-                    best.insert(idx, d);
+                if d < c.worst() {
+                    c.offer(self.indices[lo + i], d);
                 }
             }
             return;
         }
-        let (near, far, diff) = self.children(at, &nd, q);
-        self.knn_rec(near, q, best, off, rd);
         let ax = nd.axis as usize;
+        let diff = q[ax] - nd.split;
+        let (near, far) = if diff < 0.0 { (at + 1, nd.a as usize) } else { (nd.a as usize, at + 1) };
+        self.search(near, q, c, off, rd);
         let rd_far = rd - off[ax] * off[ax] + diff * diff;
-        if rd_far < best.worst() {
+        if rd_far < c.worst() {
             off[ax] = diff;
-            self.knn_rec(far, q, best, off, rd_far);
-        }
-    }
-
-    fn nearest_rec(&self, at: usize, q: &Point, best: &mut (f32, u32), mut off: [f32; 3], rd: f32) {
-        let nd = self.nodes[at];
-        if nd.axis == LEAF {
-            for (idx, p) in self.leaf_points(&nd) {
-                let d = sq_dist(q, p);
-                if d < best.0 {
-                    *best = (d, idx);
-                }
-            }
-            return;
-        }
-        let (near, far, diff) = self.children(at, &nd, q);
-        self.nearest_rec(near, q, best, off, rd);
-        let ax = nd.axis as usize;
-        let rd_far = rd - off[ax] * off[ax] + diff * diff;
-        if rd_far < best.0 {
-            off[ax] = diff;
-            self.nearest_rec(far, q, best, off, rd_far);
-        }
-    }
-
-    fn radius_rec(&self, at: usize, q: &Point, r2: f32, mut off: [f32; 3], rd: f32, out: &mut Vec<Neighbor>) {
-        let nd = self.nodes[at];
-        if nd.axis == LEAF {
-            for (index, p) in self.leaf_points(&nd) {
-                let sq_dist = sq_dist(q, p);
-                if sq_dist <= r2 {
-                    out.push(Neighbor { index, sq_dist });
-                }
-            }
-            return;
-        }
-        let (near, far, diff) = self.children(at, &nd, q);
-        self.radius_rec(near, q, r2, off, rd, out);
-        let ax = nd.axis as usize;
-        let rd_far = rd - off[ax] * off[ax] + diff * diff;
-        if rd_far <= r2 {
-            off[ax] = diff;
-            self.radius_rec(far, q, r2, off, rd_far, out);
+            self.search(far, q, c, off, rd_far);
         }
     }
 }
@@ -269,9 +271,9 @@ impl NearestNeighbors for KdTree {
         if self.nodes.is_empty() {
             return None;
         }
-        let mut best = (max_sq_dist, u32::MAX);
-        self.nearest_rec(0, query, &mut best, [0.0; 3], 0.0);
-        (best.1 != u32::MAX).then_some(Neighbor { index: best.1, sq_dist: best.0 })
+        let mut best = Best { worst: max_sq_dist, index: u32::MAX };
+        self.search(0, query, &mut best, [0.0; 3], 0.0);
+        (best.index != u32::MAX).then_some(Neighbor { index: best.index, sq_dist: best.worst })
     }
 
     fn knn(&self, query: &Point, k: usize, out: &mut Vec<Neighbor>) {
@@ -279,8 +281,7 @@ impl NearestNeighbors for KdTree {
         if k == 0 || self.nodes.is_empty() {
             return;
         }
-        let mut best = KBest { k, out };
-        self.knn_rec(0, query, &mut best, [0.0; 3], 0.0);
+        self.search(0, query, &mut KBest { k, worst: f32::INFINITY, out }, [0.0; 3], 0.0);
     }
 }
 

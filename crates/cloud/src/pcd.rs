@@ -86,6 +86,7 @@ fn parse_header(bytes: &[u8], src: &str) -> Result<Header> {
     let mut types: Option<Vec<String>> = None;
     let mut counts: Option<Vec<usize>> = None;
     let (mut width, mut height, mut points) = (None, None, None);
+    let mut points_line = 0;
     let mut viewpoint = Viewpoint::default();
     let mut pos = 0;
     let mut line_no = 0;
@@ -116,7 +117,7 @@ fn parse_header(bytes: &[u8], src: &str) -> Result<Header> {
                 match key.as_str() {
                     "WIDTH" => width = v,
                     "HEIGHT" => height = v,
-                    _ => points = v,
+                    _ => (points, points_line) = (v, n),
                 }
             }
             "VIEWPOINT" => {
@@ -150,7 +151,7 @@ fn parse_header(bytes: &[u8], src: &str) -> Result<Header> {
                     src,
                     n,
                     (names, sizes, types, counts),
-                    (width, height, points),
+                    (width, height, points, points_line),
                     viewpoint,
                     encoding,
                     pos,
@@ -168,7 +169,7 @@ fn finish_header(
     src: &str,
     line: usize,
     (names, sizes, types, counts): Columns,
-    (width, height, points): (Option<usize>, Option<usize>, Option<usize>),
+    (width, height, points, points_line): (Option<usize>, Option<usize>, Option<usize>, usize),
     viewpoint: Viewpoint,
     encoding: PcdEncoding,
     data_offset: usize,
@@ -198,7 +199,7 @@ fn finish_header(
     if points != wh {
         return Err(Error::header(
             src,
-            line,
+            points_line,
             format!("POINTS {points} does not match WIDTH {width} x HEIGHT {height}"),
         ));
     }
