@@ -51,7 +51,8 @@ struct Node {
 #[derive(Clone, Debug)]
 pub struct KdTree {
     nodes: Vec<Node>,
-    points: Vec<Point>,
+    /// Coordinates in leaf order, one array per axis, so a leaf's distances vectorize.
+    xyz: [Vec<f32>; 3],
     indices: Vec<u32>,
 }
 
@@ -211,22 +212,25 @@ impl KdTree {
         let finite = |p: &Point| p.iter().all(|c| c.is_finite());
         let mut perm: Vec<u32> = (0..points.len() as u32).filter(|&i| finite(&points[i as usize])).collect();
         let nodes = if perm.is_empty() { Vec::new() } else { build_par(points, &mut perm, 0) };
-        let reordered = if perm.len() >= PAR_BUILD_MIN {
-            perm.par_iter().map(|&i| points[i as usize]).collect()
-        } else {
-            perm.iter().map(|&i| points[i as usize]).collect()
+        let axis = |a: usize| -> Vec<f32> {
+            if perm.len() >= PAR_BUILD_MIN {
+                perm.par_iter().map(|&i| points[i as usize][a]).collect()
+            } else {
+                perm.iter().map(|&i| points[i as usize][a]).collect()
+            }
         };
-        KdTree { nodes, points: reordered, indices: perm }
+        let xyz = [axis(0), axis(1), axis(2)];
+        KdTree { nodes, xyz, indices: perm }
     }
 
     /// Number of (finite) points in the tree.
     pub fn len(&self) -> usize {
-        self.points.len()
+        self.indices.len()
     }
 
     /// True when built over no points.
     pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
+        self.indices.is_empty()
     }
 
     /// All points within `radius` metres of `query`, closest first, into `out`.
@@ -246,10 +250,16 @@ impl KdTree {
         let nd = self.nodes[at];
         if nd.axis == LEAF {
             let (lo, hi) = (nd.a as usize, nd.b as usize);
-            for (i, p) in self.points[lo..hi].iter().enumerate() {
-                let d = sq_dist(q, p);
-                if d < c.worst() {
-                    c.offer(self.indices[lo + i], d);
+            let (xs, ys, zs) = (&self.xyz[0][lo..hi], &self.xyz[1][lo..hi], &self.xyz[2][lo..hi]);
+            let mut d = [0f32; LEAF_SIZE];
+            let d = &mut d[..xs.len()];
+            for j in 0..d.len() {
+                let (dx, dy, dz) = (xs[j] - q[0], ys[j] - q[1], zs[j] - q[2]);
+                d[j] = dx * dx + dy * dy + dz * dz;
+            }
+            for (j, &dj) in d.iter().enumerate() {
+                if dj < c.worst() {
+                    c.offer(self.indices[lo + j], dj);
                 }
             }
             return;
