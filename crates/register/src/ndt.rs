@@ -1,0 +1,331 @@
+//! NDT (Biber & Straßer 2003; Magnusson's point-to-distribution form as in PCL and
+//! ndt_omp): the target is a voxel grid of normal distributions, and the score of a
+//! source point `x = T p` in a cell `(μ, Σ)` is `-d1·exp(-d2/2 · (x-μ)ᵀΣ⁻¹(x-μ))`, the
+//! Gaussian-plus-uniform mixture approximation (Magnusson 2009, eq. 6.8). Stacking floor
+//! maps (paper eq. 1) and LiDAR odometry (Fig. 5) use it.
+//!
+//! We minimise `f = Σ d1·exp(…)` (= -score) with the analytic Hessian, including the
+//! second derivative of the rotated point, by damped Newton steps.
+
+use crate::error::{Error, Result};
+use crate::gicp::to_v;
+use crate::optimize::{Linearized, Method, Objective, OptimizerOptions, optimize};
+use crate::result::{Registration, finish};
+use crate::se3::point_terms;
+use crate::voxelmap::{Neighborhoods, VoxelIndex, VoxelNeighbors, assign};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use storey_cloud::{KdTree, Point, symmetric_eigen};
+
+/// How the NDT target grids are built (PCL's defaults, plus coarse layers).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NdtMapOptions {
+    /// Voxel edge of the finest grid (m).
+    pub resolution_m: f64,
+    /// Coarser grids aligned first, each twice the edge of the next (multi-layered NDT,
+    /// Ulas & Temeltas, the seed paper's [36]): 2 gives 4r, 2r, r. With one 1 m grid,
+    /// NDT from a 0.5 m-off guess stops in a local minimum on the real scan pair.
+    pub coarse_layers: usize,
+    /// Fewer points give no distribution (PCL: 6).
+    pub min_points_per_voxel: usize,
+    /// Eigenvalues below this share of the largest are raised to it (PCL: 0.01).
+    pub min_eigen_ratio: f64,
+    /// Cells a point is scored in. 27 is close to PCL's radius search of one cell;
+    /// ndt_omp's fastest modes use 7 or 1.
+    pub neighbors: VoxelNeighbors,
+}
+
+impl Default for NdtMapOptions {
+    fn default() -> Self {
+        NdtMapOptions {
+            resolution_m: 1.0,
+            coarse_layers: 3,
+            min_points_per_voxel: 6,
+            min_eigen_ratio: 0.01,
+            neighbors: VoxelNeighbors::TwentySeven,
+        }
+    }
+}
+
+/// One grid of normal distributions.
+#[derive(Clone, Debug)]
+struct NdtLayer {
+    resolution: f64,
+    near: Neighborhoods,
+    means: Vec<Vector3<f64>>,
+    inv_covariances: Vec<Matrix3<f64>>,
+}
+
+/// The NDT target: grids of per-voxel mean and inverse covariance, coarsest first, and a
+/// tree for the fitness.
+#[derive(Clone, Debug)]
+pub struct NdtMap {
+    layers: Vec<NdtLayer>,
+    tree: KdTree,
+}
+
+impl NdtMap {
+    /// Builds the distributions of `points` (non-finite points are skipped).
+    pub fn new(points: &[Point], o: &NdtMapOptions) -> Result<Self> {
+        if !(o.resolution_m.is_finite() && o.resolution_m > 0.0) {
+            return Err(Error::InvalidSetting {
+                name: "resolution",
+                value: o.resolution_m.to_string(),
+                expected: "a positive voxel size in metres",
+            });
+        }
+        let pts: Vec<Vector3<f64>> = points.iter().filter(|p| p.iter().all(|c| c.is_finite())).map(to_v).collect();
+        if pts.is_empty() {
+            return Err(Error::Empty("target"));
+        }
+        let mut layers = Vec::new();
+        for k in (0..=o.coarse_layers.min(8)).rev() {
+            let res = o.resolution_m * (1u32 << k) as f64;
+            if let Some(layer) = NdtLayer::new(&pts, res, o) {
+                layers.push(layer);
+            } else if k == 0 {
+                return Err(Error::NoDistributions { min_points: o.min_points_per_voxel, resolution_m: res });
+            }
+        }
+        let finite: Vec<Point> = pts.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32]).collect();
+        Ok(NdtMap { layers, tree: KdTree::build(&finite) })
+    }
+
+    /// Number of distributions in the finest grid.
+    pub fn len(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.means.len())
+    }
+
+    /// True when there are none (never, for a map built by [`NdtMap::new`]).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Cell edge of the finest grid (m).
+    pub fn resolution_m(&self) -> f64 {
+        self.layers.last().map_or(0.0, |l| l.resolution)
+    }
+}
+
+impl NdtLayer {
+    /// `None` when no voxel holds enough points.
+    fn new(pts: &[Vector3<f64>], resolution: f64, o: &NdtMapOptions) -> Option<Self> {
+        let mut index = VoxelIndex::new(resolution);
+        let (ids, n) = assign(&mut index, pts.iter());
+        let mut sum = vec![Vector3::zeros(); n];
+        let mut cross = vec![Matrix3::zeros(); n];
+        let mut count = vec![0usize; n];
+        let mut first = vec![Vector3::zeros(); n];
+        for (id, p) in ids.iter().zip(pts) {
+            if let Some(id) = *id {
+                let k = id as usize;
+                first[k] = *p;
+                sum[k] += p;
+                cross[k] += p * p.transpose();
+                count[k] += 1;
+            }
+        }
+        let mut renumber = vec![None; n];
+        let (mut means, mut inv_covariances, mut coords) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..n {
+            if count[k] < o.min_points_per_voxel.max(3) {
+                continue;
+            }
+            let c = count[k] as f64;
+            let mean = sum[k] / c;
+            let cov = (cross[k] - mean * sum[k].transpose()) / (c - 1.0);
+            let (mut vals, vecs) = symmetric_eigen(&cov);
+            if vals[2].is_nan() || vals[2] <= 0.0 {
+                continue;
+            }
+            let floor = o.min_eigen_ratio * vals[2];
+            for v in &mut vals[..2] {
+                *v = v.max(floor);
+            }
+            let inv = vecs
+                * Matrix3::from_diagonal(&Vector3::new(1.0 / vals[0], 1.0 / vals[1], 1.0 / vals[2]))
+                * vecs.transpose();
+            renumber[k] = Some(means.len() as u32);
+            coords.push(index.coord(&first[k]));
+            means.push(mean);
+            inv_covariances.push(inv);
+        }
+        if means.is_empty() {
+            return None;
+        }
+        let near = Neighborhoods::new(resolution, &coords, o.neighbors.offsets());
+        Some(NdtLayer { resolution, near, means, inv_covariances })
+    }
+}
+
+/// NDT settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NdtOptions {
+    /// Share of outliers in the mixture (PCL: 0.55).
+    pub outlier_ratio: f64,
+    /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule.
+    pub optimizer: OptimizerOptions,
+}
+
+impl Default for NdtOptions {
+    fn default() -> Self {
+        NdtOptions {
+            outlier_ratio: 0.55,
+            optimizer: OptimizerOptions {
+                max_iterations: 35,
+                method: Method::LevenbergMarquardt { initial_lambda: 1e-4 },
+                ..OptimizerOptions::default()
+            },
+        }
+    }
+}
+
+/// The mixture constants `(d1, d2)` (Magnusson 2009, eq. 6.8; PCL's `gauss_d1/d2`).
+pub fn gauss_constants(resolution_m: f64, outlier_ratio: f64) -> (f64, f64) {
+    let c1 = 10.0 * (1.0 - outlier_ratio);
+    let c2 = outlier_ratio / resolution_m.powi(3);
+    let d3 = -c2.ln();
+    let d1 = -(c1 + c2).ln() - d3;
+    let d2 = -2.0 * ((-(c1 * (-0.5f64).exp() + c2).ln() - d3) / d1).ln();
+    (d1, d2)
+}
+
+/// `d2/2 · q` above which a cell's term is dropped.
+const NEGLIGIBLE_EXPONENT: f64 = 16.0;
+
+struct NdtObjective<'a> {
+    map: &'a NdtLayer,
+    source: &'a [Point],
+    d1: f64,
+    d2: f64,
+}
+
+impl Objective for NdtObjective<'_> {
+    fn len(&self) -> usize {
+        self.source.len()
+    }
+
+    fn accumulate(&self, i: usize, t: &Isometry3<f64>, derivatives: bool, acc: &mut Linearized) {
+        let p = to_v(&self.source[i]);
+        let x = (t * Point3::from(p)).coords;
+        let mut used = false;
+        for &v in self.map.near.near(&x) {
+            let (mean, inv) = (&self.map.means[v as usize], &self.map.inv_covariances[v as usize]);
+            let xd = x - mean;
+            let cx = inv * xd;
+            let expo = 0.5 * self.d2 * xd.dot(&cx);
+            // Beyond ~5.5 sigma a cell adds less than 1e-7 of a point's score: skip it.
+            if expo.is_nan() || expo >= NEGLIGIBLE_EXPONENT {
+                continue;
+            }
+            let e = (-expo).exp();
+            used = true;
+            acc.error += self.d1 * e;
+            if !derivatives {
+                continue;
+            }
+            // JᵀCJ and the gradient of ½q, Jᵀ C x̃ = [x × Cx̃, Cx̃] (x̃ = x - μ).
+            let (jcj, g) = point_terms(&x, inv, &cx);
+            // x̃ᵀ C ∂²x/∂ωᵢ∂ωⱼ = ½(yⱼxᵢ + yᵢxⱼ) − δᵢⱼ y·x with y = Cx̃.
+            let (y, p) = (cx, x);
+            let yp = y.dot(&p);
+            let k = -self.d1 * self.d2 * e; // > 0: d1 < 0 < d2
+            acc.b += g * k;
+            let mut h = jcj - g * g.transpose() * self.d2;
+            for a in 0..3 {
+                for b in 0..3 {
+                    h[(a, b)] += 0.5 * (y[b] * p[a] + y[a] * p[b]) - if a == b { yp } else { 0.0 };
+                }
+            }
+            acc.h += h * k;
+        }
+        acc.inliers += used as usize;
+    }
+}
+
+/// Registers `source` onto `target` by NDT from `guess`. `transformation_probability`
+/// is PCL's (score over source points); `fitness` PCL's `getFitnessScore()`.
+pub fn align_ndt(
+    target: &NdtMap,
+    source: &[Point],
+    guess: &Isometry3<f64>,
+    options: &NdtOptions,
+) -> Result<Registration> {
+    crate::result::check_guess(guess)?;
+    if source.is_empty() {
+        return Err(Error::Empty("source"));
+    }
+    let mut pose = *guess;
+    let mut iterations = 0;
+    let mut last = None;
+    let finest = target.resolution_m();
+    for layer in &target.layers {
+        let (d1, d2) = gauss_constants(layer.resolution, options.outlier_ratio);
+        let obj = NdtObjective { map: layer, source, d1, d2 };
+        // A coarse layer only has to bring the finer one into its basin: looser stops.
+        let scale = layer.resolution / finest;
+        let o = OptimizerOptions {
+            rotation_eps_rad: options.optimizer.rotation_eps_rad * scale,
+            translation_eps_m: options.optimizer.translation_eps_m * scale,
+            ..options.optimizer
+        };
+        let out = optimize(&obj, &pose, &o);
+        iterations += out.iterations;
+        pose = out.transform;
+        last = Some(out);
+    }
+    let Some(mut out) = last else { return Err(Error::Empty("target")) };
+    out.iterations = iterations;
+    let probability = -out.last.error / source.len() as f64;
+    finish(out, &target.tree, source, target.resolution_m(), Some(probability))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::se3::retract;
+    use nalgebra::Vector6;
+
+    /// PCL's constants for resolution 1.0 and outlier ratio 0.55.
+    #[test]
+    fn constants_match_pcl() {
+        let (d1, d2) = gauss_constants(1.0, 0.55);
+        // By hand: c1 = 4.5, c2 = 0.55, d3 = -ln c2.
+        assert!((d1 - -2.2172).abs() < 1e-3 && (d2 - 0.4332).abs() < 1e-3, "{d1} {d2}");
+    }
+
+    /// Gradient and Hessian of one point's term against finite differences of the cost.
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let pts: Vec<Point> = (0..400)
+            .map(|i| {
+                let f = i as f32;
+                [(f * 0.37).sin() * 0.4 + 0.5, (f * 0.71).cos() * 0.45 + 0.5, (f * 0.13).sin() * 0.1 + 0.5]
+            })
+            .collect();
+        let map = NdtMap::new(&pts, &NdtMapOptions { coarse_layers: 0, ..Default::default() }).unwrap();
+        let (d1, d2) = gauss_constants(1.0, 0.55);
+        let src = [[0.62f32, 0.41, 0.55]];
+        let obj = NdtObjective { map: &map.layers[0], source: &src, d1, d2 };
+        let t = Isometry3::new(Vector3::new(0.02, -0.03, 0.01), Vector3::new(0.05, -0.02, 0.1));
+        let cost = |d: &Vector6<f64>| {
+            let mut a = Linearized::zero();
+            obj.accumulate(0, &retract(&t, d), false, &mut a);
+            a.error
+        };
+        let mut lin = Linearized::zero();
+        obj.accumulate(0, &t, true, &mut lin);
+        let h = 1e-5;
+        for i in 0..6 {
+            let mut di = Vector6::zeros();
+            di[i] = h;
+            let g = (cost(&di) - cost(&-di)) / (2.0 * h);
+            assert!((g - lin.b[i]).abs() < 1e-6, "gradient {i}: {g} vs {}", lin.b[i]);
+            for j in 0..6 {
+                let mut dj = Vector6::zeros();
+                dj[j] = h;
+                let hij = (cost(&(di + dj)) - cost(&(di - dj)) - cost(&(dj - di)) + cost(&(-di - dj))) / (4.0 * h * h);
+                assert!((hij - lin.h[(i, j)]).abs() < 1e-4, "H[{i},{j}]: {hij} vs {}", lin.h[(i, j)]);
+            }
+        }
+    }
+}

@@ -1,0 +1,240 @@
+//! The optimizer all methods share: Gauss-Newton or Levenberg-Marquardt on SE(3) over a
+//! sum of per-point terms, reduced in parallel (or serially: the reference).
+
+use crate::se3::retract;
+use nalgebra::{Isometry3, Matrix6, SymmetricEigen, Vector6};
+use rayon::prelude::*;
+
+/// How each iteration steps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// Full Gauss-Newton (or Newton, for NDT) steps: fastest when started close.
+    GaussNewton,
+    /// Damped steps `(H + λ·max(diag H)·I) δ = -b`, accepted only when the cost drops
+    /// (λ ÷ 10), else retried with λ × 10: a bounded, monotone line search.
+    LevenbergMarquardt {
+        /// Initial relative damping.
+        initial_lambda: f64,
+    },
+}
+
+/// Iteration settings (defaults from small_gicp's `RegistrationSetting`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OptimizerOptions {
+    /// Most outer iterations.
+    pub max_iterations: usize,
+    /// Converged when a step rotates less than this (rad; small_gicp: 0.1°).
+    pub rotation_eps_rad: f64,
+    /// ... and translates less than this (m; small_gicp: 1 mm).
+    pub translation_eps_m: f64,
+    /// Step rule.
+    pub method: Method,
+    /// Longest translation one step may take (m); longer steps are scaled down.
+    pub max_step_m: f64,
+    /// Below this ratio of smallest to largest eigenvalue (in the translation or the
+    /// rotation block of H) the problem is reported degenerate. On the real scan pair the
+    /// ratios are 0.15-0.5; a single plane under GICP's plane regularization gives 1e-3.
+    pub degenerate_ratio: f64,
+    /// Sum the per-point terms on rayon's pool (else serially, the reference order).
+    pub parallel: bool,
+}
+
+impl Default for OptimizerOptions {
+    fn default() -> Self {
+        OptimizerOptions {
+            max_iterations: 20,
+            rotation_eps_rad: 0.1f64.to_radians(),
+            translation_eps_m: 1e-3,
+            method: Method::GaussNewton,
+            max_step_m: 1.0,
+            degenerate_ratio: 1e-2,
+            parallel: true,
+        }
+    }
+}
+
+/// The sum of per-point terms at one pose: cost ≈ `error + bᵀδ + ½ δᵀHδ`.
+#[derive(Clone, Copy, Debug)]
+pub struct Linearized {
+    /// 6x6 (Gauss-)Newton Hessian, `[ω, v]` order.
+    pub h: Matrix6<f64>,
+    /// Gradient.
+    pub b: Vector6<f64>,
+    /// Cost.
+    pub error: f64,
+    /// Points that contributed.
+    pub inliers: usize,
+}
+
+impl Linearized {
+    /// Nothing summed yet.
+    pub fn zero() -> Self {
+        Linearized { h: Matrix6::zeros(), b: Vector6::zeros(), error: 0.0, inliers: 0 }
+    }
+
+    fn add(mut self, o: Linearized) -> Self {
+        self.h += o.h;
+        self.b += o.b;
+        self.error += o.error;
+        self.inliers += o.inliers;
+        self
+    }
+}
+
+/// What a method supplies: its per-point terms at a pose.
+pub trait Objective: Sync {
+    /// Number of source points.
+    fn len(&self) -> usize;
+    /// Adds point `i`'s terms at pose `t` to `acc`; `with_derivatives == false` asks for
+    /// the cost only.
+    fn accumulate(&self, i: usize, t: &Isometry3<f64>, with_derivatives: bool, acc: &mut Linearized);
+}
+
+const CHUNK: usize = 256;
+/// Eigenvalues of H below this share of the largest count as zero in a degenerate solve.
+const SINGULAR_RATIO: f64 = 1e-10;
+
+/// Sums every point's terms at `t`.
+pub fn linearize(obj: &impl Objective, t: &Isometry3<f64>, derivatives: bool, parallel: bool) -> Linearized {
+    let n = obj.len();
+    let chunk = |c: usize| {
+        let mut acc = Linearized::zero();
+        for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+            obj.accumulate(i, t, derivatives, &mut acc);
+        }
+        acc
+    };
+    let chunks = n.div_ceil(CHUNK);
+    if parallel {
+        (0..chunks).into_par_iter().map(chunk).reduce(Linearized::zero, Linearized::add)
+    } else {
+        (0..chunks).map(chunk).fold(Linearized::zero(), Linearized::add)
+    }
+}
+
+/// Where the optimization ended.
+#[derive(Clone, Copy, Debug)]
+pub struct Outcome {
+    /// Final pose.
+    pub transform: Isometry3<f64>,
+    /// The last step was below both thresholds.
+    pub converged: bool,
+    /// Outer iterations run.
+    pub iterations: usize,
+    /// The terms at the last linearization.
+    pub last: Linearized,
+    /// H had a nearly unconstrained direction.
+    pub degenerate: bool,
+}
+
+/// Is either 3x3 block of H (rotation, translation) nearly singular?
+fn is_degenerate(h: &Matrix6<f64>, ratio: f64) -> bool {
+    [0, 3].iter().any(|&k| {
+        let e = SymmetricEigen::new(h.fixed_view::<3, 3>(k, k).into_owned()).eigenvalues;
+        let (lo, hi) = (e.min(), e.max());
+        !(hi > 0.0 && lo > ratio * hi && lo.is_finite())
+    })
+}
+
+/// Solves `(H + damping·I) δ = -b`; `None` when not positive definite. A degenerate H
+/// is solved in its well-constrained eigen-directions only.
+fn solve(h: &Matrix6<f64>, b: &Vector6<f64>, damping: f64, degenerate: Option<f64>) -> Option<Vector6<f64>> {
+    let a = h + Matrix6::identity() * damping;
+    if let Some(ratio) = degenerate {
+        let eig = SymmetricEigen::new(a);
+        let top = eig.eigenvalues.max();
+        if top.is_nan() || top <= 0.0 {
+            return None;
+        }
+        let mut x = Vector6::zeros();
+        for (k, &l) in eig.eigenvalues.iter().enumerate() {
+            if l > ratio * top {
+                let u = eig.eigenvectors.column(k);
+                x -= u * (u.dot(b) / l);
+            }
+        }
+        return Some(x);
+    }
+    a.cholesky().map(|c| c.solve(&-b))
+}
+
+fn clamp_step(mut d: Vector6<f64>, max_step: f64) -> Vector6<f64> {
+    let v = d.fixed_rows::<3>(3).norm();
+    if v > max_step {
+        d *= max_step / v;
+    }
+    d
+}
+
+/// Minimizes `obj` from `init`.
+pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOptions) -> Outcome {
+    let mut t = *init;
+    let mut lin = linearize(obj, &t, true, o.parallel);
+    let mut lambda = match o.method {
+        Method::GaussNewton => 0.0,
+        Method::LevenbergMarquardt { initial_lambda } => initial_lambda,
+    };
+    let mut outcome = Outcome { transform: t, converged: false, iterations: 0, last: lin, degenerate: false };
+    for it in 0..o.max_iterations {
+        outcome.iterations = it + 1;
+        if lin.inliers == 0 {
+            break;
+        }
+        let degenerate = is_degenerate(&lin.h, o.degenerate_ratio);
+        outcome.degenerate = degenerate;
+        // Numerically singular directions (not merely weak ones) are not moved along.
+        let deg = degenerate.then_some(SINGULAR_RATIO);
+        let scale = lin.h.diagonal().max().max(1e-12);
+        let step = match o.method {
+            Method::GaussNewton => {
+                let Some(d) =
+                    solve(&lin.h, &lin.b, 1e-9 * scale, deg).or_else(|| solve(&lin.h, &lin.b, 1e-3 * scale, deg))
+                else {
+                    break;
+                };
+                let d = clamp_step(d, o.max_step_m);
+                t = retract(&t, &d);
+                Some(d)
+            }
+            Method::LevenbergMarquardt { .. } => {
+                let mut accepted = None;
+                for _ in 0..12 {
+                    if let Some(d) = solve(&lin.h, &lin.b, lambda * scale, deg) {
+                        let d = clamp_step(d, o.max_step_m);
+                        let cand = retract(&t, &d);
+                        let e = linearize(obj, &cand, false, o.parallel).error;
+                        if e <= lin.error {
+                            t = cand;
+                            lambda = (lambda / 10.0).max(1e-12);
+                            accepted = Some(d);
+                            break;
+                        }
+                    }
+                    lambda *= 10.0;
+                }
+                accepted
+            }
+        };
+        let Some(d) = step else {
+            // No step lowers the cost: at a minimum within numerical precision.
+            outcome.converged = true;
+            break;
+        };
+        if d.fixed_rows::<3>(0).norm() < o.rotation_eps_rad && d.fixed_rows::<3>(3).norm() < o.translation_eps_m {
+            // The terms of the last linearization stand for the final pose: the step was tiny.
+            outcome.converged = true;
+            break;
+        }
+        let previous = (outcome.transform, lin);
+        lin = linearize(obj, &t, true, o.parallel);
+        if lin.inliers == 0 {
+            // The step left every correspondence behind: keep the last pose that had some.
+            (t, lin) = previous;
+            break;
+        }
+        outcome.transform = t;
+    }
+    outcome.transform = t;
+    outcome.last = lin;
+    outcome
+}

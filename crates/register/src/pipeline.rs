@@ -1,0 +1,157 @@
+//! One call from two raw clouds to a registration: filter, downsample, prepare, align,
+//! with each stage timed (the CLI prints them; localization calls the parts directly so
+//! a target is prepared once).
+
+use crate::error::{Error, Result};
+use crate::gicp::{GaussianCloud, GicpOptions, align_gicp};
+use crate::ndt::{NdtMap, NdtMapOptions, NdtOptions, align_ndt};
+use crate::result::Registration;
+use crate::vgicp::{GaussianVoxelMap, VgicpOptions, align_vgicp};
+use nalgebra::Isometry3;
+use std::time::{Duration, Instant};
+use storey_cloud::{CovarianceOptions, Point, voxel_downsample};
+
+/// The registration method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum MethodKind {
+    /// Point-to-point-distribution GICP with a KD-tree target.
+    Gicp,
+    /// Voxelized GICP.
+    #[default]
+    Vgicp,
+    /// Normal distributions transform.
+    Ndt,
+}
+
+/// The stages [`register`] reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Dropping non-finite points and returns closer than `min_range_m`.
+    Filter,
+    /// Voxel-grid downsampling of both clouds.
+    Downsample,
+    /// KD-trees and covariances (GICP/VGICP), Gaussian voxels or NDT cells.
+    Prepare,
+    /// The optimization.
+    Align,
+}
+
+impl Stage {
+    /// The stage's name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Filter => "filter",
+            Stage::Downsample => "downsample",
+            Stage::Prepare => "prepare",
+            Stage::Align => "align",
+        }
+    }
+}
+
+/// Everything [`register`] needs (defaults: small_gicp's pipeline, VGICP at 1 m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings {
+    /// Method.
+    pub method: MethodKind,
+    /// Returns closer than this are dropped, and exact zeros always (m).
+    pub min_range_m: f32,
+    /// Voxel-grid leaf for the source, and the target unless `target_downsample_m` is set
+    /// (m); 0 keeps every point.
+    pub downsample_m: f32,
+    /// Voxel-grid leaf for the target when it differs (NDT: a finer target gives its
+    /// cells enough points).
+    pub target_downsample_m: Option<f32>,
+    /// VGICP voxel / NDT cell size (m).
+    pub resolution_m: f64,
+    /// Covariance estimation (GICP, VGICP). Default k = 10, as small_gicp's one-call
+    /// `align` (its `preprocess_points`); on the real pair it gives small_gicp's
+    /// estimate to 0.1 mm, where k = 20 drifts 0.35° in roll.
+    pub covariance: CovarianceOptions,
+    /// GICP settings.
+    pub gicp: GicpOptions,
+    /// VGICP settings.
+    pub vgicp: VgicpOptions,
+    /// NDT cell settings (its resolution is `resolution_m`).
+    pub ndt_map: NdtMapOptions,
+    /// NDT settings.
+    pub ndt: NdtOptions,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            method: MethodKind::default(),
+            min_range_m: 0.0,
+            downsample_m: 0.25,
+            target_downsample_m: None,
+            resolution_m: 1.0,
+            covariance: CovarianceOptions { k: 10, ..CovarianceOptions::default() },
+            gicp: GicpOptions::default(),
+            vgicp: VgicpOptions::default(),
+            ndt_map: NdtMapOptions::default(),
+            ndt: NdtOptions::default(),
+        }
+    }
+}
+
+fn filter(points: &[Point], min_range: f32) -> Vec<Point> {
+    let min2 = min_range * min_range;
+    points
+        .iter()
+        .filter(|p| storey_cloud::is_valid(p) && p[0] * p[0] + p[1] * p[1] + p[2] * p[2] >= min2)
+        .copied()
+        .collect()
+}
+
+/// Registers `source` onto `target` (raw points in their own frames) from `guess`,
+/// calling `timer` after each stage.
+pub fn register(
+    target: &[Point],
+    source: &[Point],
+    guess: &Isometry3<f64>,
+    s: &Settings,
+    timer: &mut dyn FnMut(Stage, Duration),
+) -> Result<Registration> {
+    let mut clock = Instant::now();
+    let mut lap = |stage: Stage, timer: &mut dyn FnMut(Stage, Duration)| {
+        let now = Instant::now();
+        timer(stage, now - clock);
+        clock = now;
+    };
+    let (t, src) = (filter(target, s.min_range_m), filter(source, s.min_range_m));
+    lap(Stage::Filter, timer);
+    let down = |pts: Vec<Point>, leaf: f32, what| -> Result<Vec<Point>> {
+        if leaf == 0.0 {
+            return Ok(pts);
+        }
+        voxel_downsample(&pts, leaf).map_err(|source| Error::Cloud { what, source })
+    };
+    let target_leaf = s.target_downsample_m.unwrap_or(s.downsample_m);
+    let (t, src) = (down(t, target_leaf, "target")?, down(src, s.downsample_m, "source")?);
+    lap(Stage::Downsample, timer);
+    match s.method {
+        MethodKind::Gicp | MethodKind::Vgicp => {
+            let target = GaussianCloud::new(t, &s.covariance, "target")?;
+            let source = GaussianCloud::new(src, &s.covariance, "source")?;
+            if s.method == MethodKind::Gicp {
+                lap(Stage::Prepare, timer);
+                let r = align_gicp(&target, &source, guess, &s.gicp);
+                lap(Stage::Align, timer);
+                r
+            } else {
+                let map = GaussianVoxelMap::new(target, s.resolution_m)?;
+                lap(Stage::Prepare, timer);
+                let r = align_vgicp(&map, &source, guess, &s.vgicp);
+                lap(Stage::Align, timer);
+                r
+            }
+        }
+        MethodKind::Ndt => {
+            let map = NdtMap::new(&t, &NdtMapOptions { resolution_m: s.resolution_m, ..s.ndt_map })?;
+            lap(Stage::Prepare, timer);
+            let r = align_ndt(&map, &src, guess, &s.ndt);
+            lap(Stage::Align, timer);
+            r
+        }
+    }
+}

@@ -1,0 +1,126 @@
+//! VGICP (Koide et al., ICRA 2021), the "FAST-GICP" of paper section IV.A.3: the target
+//! is a voxel map of aggregated distributions (mean of the points, mean of their
+//! covariances), so a correspondence is a hash lookup instead of a tree search.
+
+use crate::error::{Error, Result};
+use crate::gicp::{GaussianCloud, mahalanobis_terms, to_v};
+use crate::kernel::RobustKernel;
+use crate::optimize::{Linearized, Objective, OptimizerOptions, optimize};
+use crate::result::{Registration, finish};
+use crate::voxelmap::{VoxelIndex, VoxelNeighbors, assign};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use storey_cloud::KdTree;
+
+/// The VGICP target: Gaussian voxels over a [`GaussianCloud`] (whose tree it keeps for the
+/// fitness score).
+#[derive(Clone, Debug)]
+pub struct GaussianVoxelMap {
+    index: VoxelIndex,
+    means: Vec<Vector3<f64>>,
+    covariances: Vec<Matrix3<f64>>,
+    tree: KdTree,
+}
+
+impl GaussianVoxelMap {
+    /// Aggregates `cloud` into voxels of `resolution_m` metres.
+    pub fn new(cloud: GaussianCloud, resolution_m: f64) -> Result<Self> {
+        if !(resolution_m.is_finite() && resolution_m > 0.0) {
+            return Err(Error::InvalidSetting {
+                name: "resolution",
+                value: resolution_m.to_string(),
+                expected: "a positive voxel size in metres",
+            });
+        }
+        let mut index = VoxelIndex::new(resolution_m);
+        let pts: Vec<Vector3<f64>> = cloud.points.iter().map(to_v).collect();
+        let (ids, n) = assign(&mut index, pts.iter());
+        let mut means = vec![Vector3::zeros(); n];
+        let mut covariances = vec![Matrix3::zeros(); n];
+        let mut counts = vec![0usize; n];
+        for ((id, p), c) in ids.iter().zip(&pts).zip(&cloud.covariances) {
+            if let Some(id) = *id {
+                let k = id as usize;
+                means[k] += p;
+                covariances[k] += c.cast::<f64>();
+                counts[k] += 1;
+            }
+        }
+        for k in 0..n {
+            means[k] /= counts[k] as f64;
+            covariances[k] /= counts[k] as f64;
+        }
+        Ok(GaussianVoxelMap { index, means, covariances, tree: cloud.tree })
+    }
+
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        self.means.len()
+    }
+
+    /// True when no voxel holds a point.
+    pub fn is_empty(&self) -> bool {
+        self.means.is_empty()
+    }
+}
+
+/// VGICP settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VgicpOptions {
+    /// Voxels a source point is matched with (small_gicp: one; fast_gicp: seven).
+    pub neighbors: VoxelNeighbors,
+    /// Down-weighting of large residuals.
+    pub kernel: RobustKernel,
+    /// Iteration settings.
+    pub optimizer: OptimizerOptions,
+}
+
+impl Default for VgicpOptions {
+    fn default() -> Self {
+        VgicpOptions {
+            neighbors: VoxelNeighbors::One,
+            kernel: RobustKernel::None,
+            optimizer: OptimizerOptions::default(),
+        }
+    }
+}
+
+struct VgicpObjective<'a> {
+    map: &'a GaussianVoxelMap,
+    source: &'a GaussianCloud,
+    neighbors: VoxelNeighbors,
+    kernel: RobustKernel,
+}
+
+impl Objective for VgicpObjective<'_> {
+    fn len(&self) -> usize {
+        self.source.len()
+    }
+
+    fn accumulate(&self, i: usize, t: &Isometry3<f64>, derivatives: bool, acc: &mut Linearized) {
+        let p = to_v(&self.source.points[i]);
+        let x = t * Point3::from(p);
+        let c = self.map.index.coord(&x.coords);
+        let rot = t.rotation.to_rotation_matrix().into_inner();
+        let rcr = rot * self.source.covariances[i].cast::<f64>() * rot.transpose();
+        for o in self.neighbors.offsets() {
+            let Some(v) = self.map.index.get([c[0] + o[0], c[1] + o[1], c[2] + o[2]]) else { continue };
+            let v = v as usize;
+            let Some(m) = (self.map.covariances[v] + rcr).try_inverse() else { continue };
+            let r = self.map.means[v] - x.coords;
+            mahalanobis_terms(&x.coords, &m, &r, &self.kernel, derivatives, acc);
+        }
+    }
+}
+
+/// Registers `source` onto the voxel map by VGICP from `guess`.
+pub fn align_vgicp(
+    target: &GaussianVoxelMap,
+    source: &GaussianCloud,
+    guess: &Isometry3<f64>,
+    options: &VgicpOptions,
+) -> Result<Registration> {
+    crate::result::check_guess(guess)?;
+    let obj = VgicpObjective { map: target, source, neighbors: options.neighbors, kernel: options.kernel };
+    let out = optimize(&obj, guess, &options.optimizer);
+    finish(out, &target.tree, &source.points, target.index.resolution, None)
+}

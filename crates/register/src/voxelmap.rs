@@ -1,0 +1,159 @@
+//! Hashed voxel grids, shared by VGICP's Gaussian voxels and NDT's normal distributions.
+
+use nalgebra::Vector3;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// Which voxels a transformed source point is compared with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum VoxelNeighbors {
+    /// The voxel that holds the point (fast_gicp / ndt_omp `DIRECT1`).
+    One,
+    /// That voxel and its six face neighbours (`DIRECT7`), each a correspondence.
+    #[default]
+    Seven,
+    /// The 3x3x3 block around it (`DIRECT27`; close to PCL's radius search of one cell):
+    /// the widest basin of convergence, at about four times the cost of seven.
+    TwentySeven,
+}
+
+impl VoxelNeighbors {
+    pub(crate) fn offsets(self) -> &'static [[i64; 3]] {
+        const SEVEN: [[i64; 3]; 7] = [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]];
+        const ALL: [[i64; 3]; 27] = {
+            let mut a = [[0i64; 3]; 27];
+            let mut k = 0;
+            while k < 27 {
+                a[k] = [(k % 3) as i64 - 1, ((k / 3) % 3) as i64 - 1, (k / 9) as i64 - 1];
+                k += 1;
+            }
+            a
+        };
+        match self {
+            VoxelNeighbors::One => &SEVEN[..1],
+            VoxelNeighbors::Seven => &SEVEN,
+            VoxelNeighbors::TwentySeven => &ALL,
+        }
+    }
+}
+
+/// A multiply-shift hash for packed voxel keys (the default SipHash is 3x slower here).
+#[derive(Default)]
+pub(crate) struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    fn write_u64(&mut self, k: u64) {
+        self.0 = (k ^ (k >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+
+/// Half-range of a voxel coordinate (21 bits per axis).
+const LIMIT: i64 = 1 << 20;
+
+/// A map from voxel coordinates to dense indices.
+#[derive(Clone, Debug)]
+pub(crate) struct VoxelIndex {
+    pub resolution: f64,
+    inv: f64,
+    map: HashMap<u64, u32, BuildHasherDefault<KeyHasher>>,
+}
+
+impl VoxelIndex {
+    pub fn new(resolution: f64) -> Self {
+        VoxelIndex { resolution, inv: 1.0 / resolution, map: HashMap::default() }
+    }
+
+    pub fn coord(&self, p: &Vector3<f64>) -> [i64; 3] {
+        [(p.x * self.inv).floor() as i64, (p.y * self.inv).floor() as i64, (p.z * self.inv).floor() as i64]
+    }
+
+    fn pack(c: [i64; 3]) -> Option<u64> {
+        if c.iter().any(|&v| !(-LIMIT..LIMIT).contains(&v)) {
+            return None;
+        }
+        Some(c.iter().fold(0u64, |k, &v| (k << 21) | (v + LIMIT) as u64))
+    }
+
+    /// The index of voxel `c`, inserting `next` when it is new; `None` out of range.
+    pub fn entry(&mut self, c: [i64; 3], next: u32) -> Option<u32> {
+        Some(*self.map.entry(Self::pack(c)?).or_insert(next))
+    }
+
+    pub fn get(&self, c: [i64; 3]) -> Option<u32> {
+        self.map.get(&Self::pack(c)?).copied()
+    }
+}
+
+/// `(Σp, Σppᵀ)`-style accumulation per voxel: indices of each point's voxel, in point
+/// order, and the number of voxels (points out of range get `None`).
+pub(crate) fn assign<'a>(
+    index: &mut VoxelIndex,
+    points: impl Iterator<Item = &'a Vector3<f64>>,
+) -> (Vec<Option<u32>>, usize) {
+    let mut count = 0u32;
+    let ids = points
+        .map(|p| {
+            let id = index.entry(index.coord(p), count)?;
+            if id == count {
+                count += 1;
+            }
+            Some(id)
+        })
+        .collect();
+    (ids, count as usize)
+}
+
+/// For every voxel near an occupied one, the occupied voxels within `offsets` of it: one
+/// hash lookup per query instead of one per offset (most neighbours are empty).
+#[derive(Clone, Debug)]
+pub(crate) struct Neighborhoods {
+    slots: VoxelIndex,
+    ranges: Vec<(u32, u32)>,
+    cells: Vec<u32>,
+}
+
+impl Neighborhoods {
+    /// `coords[i]` is the voxel of cell `i`.
+    pub fn new(resolution: f64, coords: &[[i64; 3]], offsets: &[[i64; 3]]) -> Self {
+        let mut slots = VoxelIndex::new(resolution);
+        let mut lists: Vec<Vec<u32>> = Vec::new();
+        for (cell, c) in coords.iter().enumerate() {
+            for o in offsets {
+                // The query voxel q sees cell when cell = q + o, i.e. q = cell - o.
+                let q = [c[0] - o[0], c[1] - o[1], c[2] - o[2]];
+                if let Some(slot) = slots.entry(q, lists.len() as u32) {
+                    if slot as usize == lists.len() {
+                        lists.push(Vec::new());
+                    }
+                    lists[slot as usize].push(cell as u32);
+                }
+            }
+        }
+        let mut ranges = Vec::with_capacity(lists.len());
+        let mut cells = Vec::new();
+        for l in lists {
+            ranges.push((cells.len() as u32, (cells.len() + l.len()) as u32));
+            cells.extend(l);
+        }
+        Neighborhoods { slots, ranges, cells }
+    }
+
+    /// The cells near the voxel holding `p`.
+    pub fn near(&self, p: &Vector3<f64>) -> &[u32] {
+        match self.slots.get(self.slots.coord(p)) {
+            Some(s) => {
+                let (a, b) = self.ranges[s as usize];
+                &self.cells[a as usize..b as usize]
+            }
+            None => &[],
+        }
+    }
+}

@@ -1,0 +1,152 @@
+//! Accuracy on the real scan pair of `shared/data/lidar` against its reference transform
+//! (README: ~3 cm / 0.5° is the meaningful bound), and on exactly known synthetic motions.
+
+use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
+use storey_cloud::{Point, read, remove_invalid, voxel_downsample};
+use storey_register::*;
+
+const MAX_T: f64 = 0.05;
+const MAX_R_DEG: f64 = 0.5;
+
+fn load() -> Option<(Vec<Point>, Vec<Point>, Isometry3<f64>)> {
+    let dir = storey_testdata::dir("lidar")?;
+    let pts = |f: &str| remove_invalid(&read(&dir.join(f)).unwrap(), 0.0, f32::INFINITY).into_points();
+    let text = std::fs::read_to_string(dir.join("small_gicp_T_target_source.txt")).unwrap();
+    let v: Vec<f64> = text.split_whitespace().map(|s| s.parse().unwrap()).collect();
+    let m = Matrix4::from_row_slice(&v);
+    let rot = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+    let gt = Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    );
+    Some((pts("fast_gicp_251370668.pcd"), pts("fast_gicp_251371071.pcd"), gt))
+}
+
+/// Seeded perturbations: up to 0.5 m and 10° about a random axis.
+fn perturbations(n: usize) -> Vec<Isometry3<f64>> {
+    let mut s = 0x5eed_u64;
+    let mut r = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    (0..n)
+        .map(|_| {
+            let t = Vector3::new(r(), r(), r()).normalize() * 0.5 * r().abs();
+            let axis = Vector3::new(r(), r(), r()).normalize();
+            Isometry3::new(t, axis * 10f64.to_radians() * r().abs())
+        })
+        .collect()
+}
+
+/// Prepares both clouds and aligns from a guess.
+type AlignFn = dyn Fn(&[Point], &[Point], &Isometry3<f64>) -> Registration;
+
+/// Every method: prepared once, aligned from identity and 20 perturbed guesses, forwards
+/// and inverse.
+fn check_method(method: MethodKind, target_leaf: f32, source_leaf: f32) {
+    let Some((target, source, gt)) = load() else { return };
+    let cov = Settings::default().covariance;
+    let (t, s) = (voxel_downsample(&target, target_leaf).unwrap(), voxel_downsample(&source, source_leaf).unwrap());
+    let align: Box<AlignFn> = match method {
+        MethodKind::Gicp => Box::new(|t: &[Point], s: &[Point], g: &Isometry3<f64>| {
+            let (t, s) = (
+                GaussianCloud::new(t.to_vec(), &cov, "t").unwrap(),
+                GaussianCloud::new(s.to_vec(), &cov, "s").unwrap(),
+            );
+            align_gicp(&t, &s, g, &GicpOptions::default()).unwrap()
+        }),
+        MethodKind::Vgicp => Box::new(|t: &[Point], s: &[Point], g: &Isometry3<f64>| {
+            let t = GaussianVoxelMap::new(GaussianCloud::new(t.to_vec(), &cov, "t").unwrap(), 1.0).unwrap();
+            let s = GaussianCloud::new(s.to_vec(), &cov, "s").unwrap();
+            align_vgicp(&t, &s, g, &VgicpOptions::default()).unwrap()
+        }),
+        MethodKind::Ndt => Box::new(|t: &[Point], s: &[Point], g: &Isometry3<f64>| {
+            let map = NdtMap::new(t, &NdtMapOptions::default()).unwrap();
+            align_ndt(&map, s, g, &NdtOptions::default()).unwrap()
+        }),
+    };
+    let mut guesses = vec![Isometry3::identity()];
+    guesses.extend(perturbations(20).iter().map(|p| gt * p));
+    let mut worst = (0f64, 0f64);
+    for (k, g) in guesses.iter().enumerate() {
+        for inverse in [false, false, true] {
+            let (r, want) = if inverse { (align(&s, &t, &g.inverse()), gt.inverse()) } else { (align(&t, &s, g), gt) };
+            let (et, er) = se3::pose_error(&want, &r.transform);
+            worst = (worst.0.max(et), worst.1.max(er.to_degrees()));
+            assert!(
+                et < MAX_T && er.to_degrees() < MAX_R_DEG,
+                "{method:?} guess {k} inverse {inverse}: {et:.4} m {:.3} deg, {} iterations, converged {}",
+                er.to_degrees(),
+                r.iterations,
+                r.converged
+            );
+            assert!(r.converged && !r.degenerate, "{method:?} guess {k}: {r:?}");
+            if inverse {
+                break;
+            }
+        }
+    }
+    eprintln!("{method:?}: worst of 21 guesses x (forwards, inverse): {:.4} m, {:.3} deg", worst.0, worst.1);
+}
+
+#[test]
+fn gicp_recovers_the_reference() {
+    check_method(MethodKind::Gicp, 0.25, 0.25);
+}
+
+#[test]
+fn vgicp_recovers_the_reference() {
+    check_method(MethodKind::Vgicp, 0.25, 0.25);
+}
+
+#[test]
+fn ndt_recovers_the_reference() {
+    check_method(MethodKind::Ndt, 0.25, 0.5);
+}
+
+/// A real scan moved by an exactly known motion, with 5 mm noise: recovered within 1 cm / 0.1°.
+#[test]
+fn known_motion_is_recovered_exactly() {
+    let Some((target, _, _)) = load() else { return };
+    let motion = Isometry3::new(Vector3::new(0.31, -0.12, 0.04), Vector3::new(0.01, -0.02, 0.09));
+    let mut s = 7u64;
+    let mut noise = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.01
+    };
+    // p_target = motion · p_source  ⇒  p_source = motion⁻¹ · p_target.
+    let inv = motion.inverse();
+    let source: Vec<Point> = target
+        .iter()
+        .map(|p| {
+            let q = inv * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            [(q.x + noise()) as f32, (q.y + noise()) as f32, (q.z + noise()) as f32]
+        })
+        .collect();
+    for (method, leaf, target_leaf) in
+        [(MethodKind::Gicp, 0.25, None), (MethodKind::Vgicp, 0.25, None), (MethodKind::Ndt, 0.5, Some(0.25))]
+    {
+        let settings = Settings { method, downsample_m: leaf, target_downsample_m: target_leaf, ..Default::default() };
+        let r = register(&target, &source, &Isometry3::identity(), &settings, &mut |_, _| {}).unwrap();
+        let (et, er) = se3::pose_error(&motion, &r.transform);
+        eprintln!("{method:?} synthetic: {et:.5} m, {:.4} deg", er.to_degrees());
+        assert!(et < 0.01 && er.to_degrees() < 0.1, "{method:?}: {et} m {} deg", er.to_degrees());
+    }
+}
+
+/// Parallel and serial reductions agree (the serial order is the reference).
+#[test]
+fn parallel_matches_serial() {
+    let Some((target, source, _)) = load() else { return };
+    for method in [MethodKind::Gicp, MethodKind::Vgicp, MethodKind::Ndt] {
+        let mut s = Settings { method, ..Default::default() };
+        let a = register(&target, &source, &Isometry3::identity(), &s, &mut |_, _| {}).unwrap();
+        s.gicp.optimizer.parallel = false;
+        s.vgicp.optimizer.parallel = false;
+        s.ndt.optimizer.parallel = false;
+        let b = register(&target, &source, &Isometry3::identity(), &s, &mut |_, _| {}).unwrap();
+        let (et, er) = se3::pose_error(&a.transform, &b.transform);
+        assert!(et < 1e-6 && er < 1e-7, "{method:?}: {et} {er}");
+        assert_eq!(a.iterations, b.iterations);
+    }
+}
