@@ -39,7 +39,7 @@ fn perturbations(n: usize) -> Vec<Isometry3<f64>> {
 }
 
 /// Prepares both clouds and aligns from a guess.
-type AlignFn = dyn Fn(&[Point], &[Point], &Isometry3<f64>) -> Registration;
+type AlignFn<'a> = dyn Fn(&[Point], &[Point], &Isometry3<f64>) -> Registration + 'a;
 
 /// Every method: prepared once, aligned from identity and 20 perturbed guesses, forwards
 /// and inverse.
@@ -47,7 +47,7 @@ fn check_method(method: MethodKind, target_leaf: f32, source_leaf: f32) {
     let Some((target, source, gt)) = load() else { return };
     let cov = Settings::default().covariance;
     let (t, s) = (voxel_downsample(&target, target_leaf).unwrap(), voxel_downsample(&source, source_leaf).unwrap());
-    let align: Box<AlignFn> = match method {
+    let align: Box<AlignFn<'_>> = match method {
         MethodKind::Gicp => Box::new(|t: &[Point], s: &[Point], g: &Isometry3<f64>| {
             let (t, s) = (
                 GaussianCloud::new(t.to_vec(), &cov, "t").unwrap(),
