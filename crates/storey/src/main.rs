@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
 
 mod cloud_cmd;
+mod register_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -26,6 +27,8 @@ enum Command {
     /// Point-cloud files: inspect, convert, downsample.
     #[command(subcommand)]
     Cloud(cloud_cmd::CloudCommand),
+    /// Registers SOURCE onto TARGET (GICP, VGICP or NDT) and times each stage.
+    Register(register_cmd::RegisterArgs),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +55,7 @@ fn main() -> ExitCode {
     }
     let result = match cli.command {
         Command::Cloud(c) => cloud_cmd::run(c),
+        Command::Register(a) => register_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
