@@ -13,7 +13,7 @@ use rayon::prelude::*;
 /// Most points in a leaf.
 pub const LEAF_SIZE: usize = 16;
 /// Subtrees at least this large are built on two threads.
-const PAR_BUILD_MIN: usize = 8_192;
+const PAR_BUILD_MIN: usize = 2_048;
 /// Marks a leaf in `Node::axis`.
 const LEAF: u32 = 3;
 
