@@ -23,9 +23,14 @@ pub const REQUIRE_ENV: &str = "STOREY_REQUIRE_DATA";
 
 /// The root of the shared data, if it exists.
 pub fn root() -> Option<PathBuf> {
+    // Every crate sits at `crates/NAME`, so `../../../shared/data` from a crate's manifest
+    // folder is `shared/data` beside the checkout. The manifest folder is read at run time
+    // (cargo sets it for tests and benches) so a moved checkout still finds its data.
+    let manifest =
+        std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
     let candidate = match std::env::var_os(DATA_ENV) {
         Some(p) => PathBuf::from(p),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
+        None => manifest.join("../../../shared/data"),
     };
     candidate.is_dir().then_some(candidate)
 }
