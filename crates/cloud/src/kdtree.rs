@@ -233,6 +233,12 @@ impl KdTree {
         self.indices.is_empty()
     }
 
+    /// The indices of the (finite) points in leaf order: neighbouring entries are
+    /// neighbours in space.
+    pub fn leaf_order(&self) -> &[u32] {
+        &self.indices
+    }
+
     /// All points within `radius` metres of `query`, closest first, into `out`.
     pub fn radius(&self, query: &Point, radius: f32, out: &mut Vec<Neighbor>) {
         out.clear();
