@@ -17,6 +17,14 @@ const RADIX_BITS: u32 = 11;
 /// Below this many points the work is done on one thread.
 const PAR_MIN: usize = 16_384;
 
+/// `floor(v)` as an integer, inlined (`f64::floor` is a libm call here: a tenth of the
+/// downsampling time). Saturates like `as` for values beyond `i64`.
+#[inline]
+pub fn floor_i64(v: f64) -> i64 {
+    let i = v as i64;
+    if (i as f64) > v { i - 1 } else { i }
+}
+
 fn bits_for(range: u64) -> u32 {
     64 - range.leading_zeros()
 }
@@ -34,7 +42,7 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
         });
     }
     let inv = 1.0 / leaf as f64;
-    let coord = |p: &Point| p.map(|c| (c as f64 * inv).floor() as i64);
+    let coord = |p: &Point| p.map(|c| floor_i64(c as f64 * inv));
     let finite = |p: &&Point| p.iter().all(|c| c.is_finite());
     // Extent of the voxel coordinates (checked against the key range).
     type Extent = ([i64; 3], [i64; 3]);
@@ -43,9 +51,9 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
     };
     let empty = ([i64::MAX; 3], [i64::MIN; 3]);
     let (lo, hi) = if points.len() >= PAR_MIN {
-        points.par_iter().filter(finite).map(|p| (coord(p), coord(p))).reduce(|| empty, merge)
+        points.par_iter().filter(finite).map(|p| coord(p)).map(|c| (c, c)).reduce(|| empty, merge)
     } else {
-        points.iter().filter(finite).map(|p| (coord(p), coord(p))).fold(empty, merge)
+        points.iter().filter(finite).map(coord).map(|c| (c, c)).fold(empty, merge)
     };
     if lo[0] > hi[0] {
         return Ok(Vec::new());
@@ -81,7 +89,7 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
         } else {
             points.iter().enumerate().filter_map(make).collect()
         };
-        radix_sort(&mut keys, key_bits + idx_bits);
+        sort_keys(&mut keys, key_bits + idx_bits);
         let mask = (1u64 << idx_bits) - 1;
         reduce_runs(points, &keys, |k| k >> idx_bits, |k| (k & mask) as usize)
     } else {
@@ -91,6 +99,32 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
         reduce_runs(points, &keys, |k| k.0, |k| k.1 as usize)
     };
     Ok(centroids)
+}
+
+/// Sorts distinct keys: radix-sorts both halves on two threads and merges them (the
+/// keys are unique, so the result equals a single sort).
+fn sort_keys(keys: &mut Vec<u64>, bits: u32) {
+    if keys.len() < PAR_MIN || rayon::current_num_threads() < 2 {
+        radix_sort(keys, bits);
+        return;
+    }
+    let mid = keys.len() / 2;
+    let mut right = keys.split_off(mid);
+    rayon::join(|| radix_sort(keys, bits), || radix_sort(&mut right, bits));
+    let mut merged = Vec::with_capacity(keys.len() + right.len());
+    let (mut i, mut j) = (0, 0);
+    while i < keys.len() && j < right.len() {
+        if keys[i] < right[j] {
+            merged.push(keys[i]);
+            i += 1;
+        } else {
+            merged.push(right[j]);
+            j += 1;
+        }
+    }
+    merged.extend_from_slice(&keys[i..]);
+    merged.extend_from_slice(&right[j..]);
+    *keys = merged;
 }
 
 /// LSD radix sort of the low `bits` bits (the rest are zero).

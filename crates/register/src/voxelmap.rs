@@ -1,6 +1,7 @@
 //! Hashed voxel grids, shared by VGICP's Gaussian voxels and NDT's normal distributions.
 
 use nalgebra::Vector3;
+use storey_cloud::floor_i64;
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
@@ -72,7 +73,7 @@ impl VoxelIndex {
     }
 
     pub fn coord(&self, p: &Vector3<f64>) -> [i64; 3] {
-        [(p.x * self.inv).floor() as i64, (p.y * self.inv).floor() as i64, (p.z * self.inv).floor() as i64]
+        [floor_i64(p.x * self.inv), floor_i64(p.y * self.inv), floor_i64(p.z * self.inv)]
     }
 
     fn pack(c: [i64; 3]) -> Option<u64> {
