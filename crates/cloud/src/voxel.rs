@@ -51,7 +51,7 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
     };
     let empty = ([i64::MAX; 3], [i64::MIN; 3]);
     let (lo, hi) = if points.len() >= PAR_MIN {
-        points.par_iter().filter(finite).map(|p| coord(p)).map(|c| (c, c)).reduce(|| empty, merge)
+        points.par_iter().filter(finite).map(&coord).map(|c| (c, c)).reduce(|| empty, merge)
     } else {
         points.iter().filter(finite).map(coord).map(|c| (c, c)).fold(empty, merge)
     };

@@ -4,9 +4,9 @@
 
 use crate::error::{Error, Result};
 use crate::kernel::RobustKernel;
-use crate::optimize::{Linearized, Objective, OptimizerOptions, optimize};
+use crate::optimize::{Linearized, Objective, OptimizerOptions, Pose, optimize};
 use crate::result::{Registration, finish};
-use crate::se3::point_terms;
+use crate::se3::{add_hessian, gradient};
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use storey_cloud::{CovarianceOptions, KdTree, NearestNeighbors, Point, estimate_covariances};
 
@@ -86,9 +86,8 @@ pub(crate) fn mahalanobis_terms(
     acc.error += rho;
     acc.inliers += 1;
     if derivatives {
-        let (h, aty) = point_terms(x, &(m * w), &(m * r * w));
-        acc.h += h;
-        acc.b -= aty;
+        add_hessian(&mut acc.h, x, m, w);
+        acc.b -= gradient(x, &(m * r)) * w;
     }
 }
 
@@ -104,18 +103,16 @@ impl Objective for GicpObjective<'_> {
         self.source.len()
     }
 
-    fn accumulate(&self, i: usize, t: &Isometry3<f64>, derivatives: bool, acc: &mut Linearized) {
-        let p = to_v(&self.source.points[i]);
-        let x = t * Point3::from(p);
-        let Some(nn) = self.target.tree.nearest(&to_p(&x), self.max_sq) else { return };
+    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Linearized) {
+        let x = t.apply(&to_v(&self.source.points[i]));
+        let Some(nn) = self.target.tree.nearest(&[x.x as f32, x.y as f32, x.z as f32], self.max_sq) else { return };
         let j = nn.index as usize;
-        let rot = t.rotation.to_rotation_matrix().into_inner();
         let cs = self.source.covariances[i].cast::<f64>();
         let ct = self.target.covariances[j].cast::<f64>();
-        let fused = ct + rot * cs * rot.transpose(); // eq. (3): C_t + R C_s Rᵀ
+        let fused = ct + t.rot * cs * t.rot.transpose(); // eq. (3): C_t + R C_s Rᵀ
         let Some(m) = fused.try_inverse() else { return };
-        let r = to_v(&self.target.points[j]) - x.coords; // eq. (2)
-        mahalanobis_terms(&x.coords, &m, &r, &self.kernel, derivatives, acc);
+        let r = to_v(&self.target.points[j]) - x; // eq. (2)
+        mahalanobis_terms(&x, &m, &r, &self.kernel, derivatives, acc);
     }
 }
 

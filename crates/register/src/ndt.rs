@@ -9,11 +9,11 @@
 
 use crate::error::{Error, Result};
 use crate::gicp::to_v;
-use crate::optimize::{Linearized, Method, Objective, OptimizerOptions, optimize};
+use crate::optimize::{Linearized, Method, Objective, OptimizerOptions, Pose, optimize};
 use crate::result::{Registration, finish};
-use crate::se3::point_terms;
+use crate::se3::{add_hessian, gradient};
 use crate::voxelmap::{Neighborhoods, VoxelIndex, VoxelNeighbors, assign};
-use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Vector3};
 use storey_cloud::{KdTree, Point, symmetric_eigen};
 
 /// How the NDT target grids are built (PCL's defaults, plus coarse layers).
@@ -204,9 +204,8 @@ impl Objective for NdtObjective<'_> {
         self.source.len()
     }
 
-    fn accumulate(&self, i: usize, t: &Isometry3<f64>, derivatives: bool, acc: &mut Linearized) {
-        let p = to_v(&self.source[i]);
-        let x = (t * Point3::from(p)).coords;
+    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Linearized) {
+        let x = t.apply(&to_v(&self.source[i]));
         let mut used = false;
         for &v in self.map.near.near(&x) {
             let (mean, inv) = (&self.map.means[v as usize], &self.map.inv_covariances[v as usize]);
@@ -224,19 +223,24 @@ impl Objective for NdtObjective<'_> {
                 continue;
             }
             // JᵀCJ and the gradient of ½q, Jᵀ C x̃ = [x × Cx̃, Cx̃] (x̃ = x - μ).
-            let (jcj, g) = point_terms(&x, inv, &cx);
-            // x̃ᵀ C ∂²x/∂ωᵢ∂ωⱼ = ½(yⱼxᵢ + yᵢxⱼ) − δᵢⱼ y·x with y = Cx̃.
-            let (y, p) = (cx, x);
-            let yp = y.dot(&p);
             let k = -self.d1 * self.d2 * e; // > 0: d1 < 0 < d2
+            let g = gradient(&x, &cx);
             acc.b += g * k;
-            let mut h = jcj - g * g.transpose() * self.d2;
-            for a in 0..3 {
-                for b in 0..3 {
-                    h[(a, b)] += 0.5 * (y[b] * p[a] + y[a] * p[b]) - if a == b { yp } else { 0.0 };
+            add_hessian(&mut acc.h, &x, inv, k);
+            let hs: &mut [f64; 36] = acc.h.as_mut_slice().try_into().expect("6x6");
+            let gk = g * (self.d2 * k);
+            for j in 0..6 {
+                for i in 0..6 {
+                    hs[j * 6 + i] -= gk[i] * g[j];
                 }
             }
-            acc.h += h * k;
+            // x̃ᵀ C ∂²x/∂ωᵢ∂ωⱼ = ½(yⱼxᵢ + yᵢxⱼ) − δᵢⱼ y·x with y = Cx̃.
+            let yx = cx.dot(&x);
+            for j in 0..3 {
+                for i in 0..3 {
+                    hs[j * 6 + i] += k * (0.5 * (cx[j] * x[i] + cx[i] * x[j]) - if i == j { yx } else { 0.0 });
+                }
+            }
         }
         acc.inliers += used as usize;
     }
@@ -309,11 +313,11 @@ mod tests {
         let t = Isometry3::new(Vector3::new(0.02, -0.03, 0.01), Vector3::new(0.05, -0.02, 0.1));
         let cost = |d: &Vector6<f64>| {
             let mut a = Linearized::zero();
-            obj.accumulate(0, &retract(&t, d), false, &mut a);
+            obj.accumulate(0, &Pose::new(&retract(&t, d)), false, &mut a);
             a.error
         };
         let mut lin = Linearized::zero();
-        obj.accumulate(0, &t, true, &mut lin);
+        obj.accumulate(0, &Pose::new(&t), true, &mut lin);
         let h = 1e-5;
         for i in 0..6 {
             let mut di = Vector6::zeros();

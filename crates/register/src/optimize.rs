@@ -2,7 +2,7 @@
 //! sum of per-point terms, reduced in parallel (or serially: the reference).
 
 use crate::se3::retract;
-use nalgebra::{Isometry3, Matrix6, SymmetricEigen, Vector6};
+use nalgebra::{Isometry3, Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
 
 /// How each iteration steps.
@@ -81,13 +81,35 @@ impl Linearized {
     }
 }
 
+/// A pose as a rotation matrix and a translation, converted once per linearization.
+#[derive(Clone, Copy, Debug)]
+pub struct Pose {
+    /// Rotation.
+    pub rot: Matrix3<f64>,
+    /// Translation.
+    pub t: Vector3<f64>,
+}
+
+impl Pose {
+    /// From an isometry.
+    pub fn new(t: &Isometry3<f64>) -> Self {
+        Pose { rot: t.rotation.to_rotation_matrix().into_inner(), t: t.translation.vector }
+    }
+
+    /// `R p + t`.
+    #[inline]
+    pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.rot * p + self.t
+    }
+}
+
 /// What a method supplies: its per-point terms at a pose.
 pub trait Objective: Sync {
     /// Number of source points.
     fn len(&self) -> usize;
     /// Adds point `i`'s terms at pose `t` to `acc`; `with_derivatives == false` asks for
     /// the cost only.
-    fn accumulate(&self, i: usize, t: &Isometry3<f64>, with_derivatives: bool, acc: &mut Linearized);
+    fn accumulate(&self, i: usize, t: &Pose, with_derivatives: bool, acc: &mut Linearized);
 }
 
 const CHUNK: usize = 256;
@@ -97,6 +119,7 @@ const SINGULAR_RATIO: f64 = 1e-10;
 /// Sums every point's terms at `t`.
 pub fn linearize(obj: &impl Objective, t: &Isometry3<f64>, derivatives: bool, parallel: bool) -> Linearized {
     let n = obj.len();
+    let t = &Pose::new(t);
     let chunk = |c: usize| {
         let mut acc = Linearized::zero();
         for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
@@ -194,7 +217,7 @@ pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOption
                 };
                 let d = clamp_step(d, o.max_step_m);
                 t = retract(&t, &d);
-                Some(d)
+                Some((d, None))
             }
             Method::LevenbergMarquardt { .. } => {
                 let mut accepted = None;
@@ -202,11 +225,13 @@ pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOption
                     if let Some(d) = solve(&lin.h, &lin.b, lambda * scale, deg) {
                         let d = clamp_step(d, o.max_step_m);
                         let cand = retract(&t, &d);
-                        let e = linearize(obj, &cand, false, o.parallel).error;
-                        if e <= lin.error {
+                        // Linearize at the candidate: if it is accepted, that is the next
+                        // iteration's linearization, so an accepted step costs one pass.
+                        let next = linearize(obj, &cand, true, o.parallel);
+                        if next.inliers > 0 && next.error <= lin.error {
                             t = cand;
                             lambda = (lambda / 10.0).max(1e-12);
-                            accepted = Some(d);
+                            accepted = Some((d, Some(next)));
                             break;
                         }
                     }
@@ -215,18 +240,21 @@ pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOption
                 accepted
             }
         };
-        let Some(d) = step else {
+        let Some((d, next)) = step else {
             // No step lowers the cost: at a minimum within numerical precision.
             outcome.converged = true;
             break;
         };
         if d.fixed_rows::<3>(0).norm() < o.rotation_eps_rad && d.fixed_rows::<3>(3).norm() < o.translation_eps_m {
-            // The terms of the last linearization stand for the final pose: the step was tiny.
+            // A tiny step: the last linearization stands for the final pose.
+            if let Some(next) = next {
+                lin = next;
+            }
             outcome.converged = true;
             break;
         }
         let previous = (outcome.transform, lin);
-        lin = linearize(obj, &t, true, o.parallel);
+        lin = next.unwrap_or_else(|| linearize(obj, &t, true, o.parallel));
         if lin.inliers == 0 {
             // The step left every correspondence behind: keep the last pose that had some.
             (t, lin) = previous;

@@ -5,10 +5,10 @@
 use crate::error::{Error, Result};
 use crate::gicp::{GaussianCloud, mahalanobis_terms, to_v};
 use crate::kernel::RobustKernel;
-use crate::optimize::{Linearized, Objective, OptimizerOptions, optimize};
+use crate::optimize::{Linearized, Objective, OptimizerOptions, Pose, optimize};
 use crate::result::{Registration, finish};
 use crate::voxelmap::{VoxelIndex, VoxelNeighbors, assign};
-use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Vector3};
 use storey_cloud::KdTree;
 
 /// The VGICP target: Gaussian voxels over a [`GaussianCloud`] (whose tree it keeps for the
@@ -96,18 +96,16 @@ impl Objective for VgicpObjective<'_> {
         self.source.len()
     }
 
-    fn accumulate(&self, i: usize, t: &Isometry3<f64>, derivatives: bool, acc: &mut Linearized) {
-        let p = to_v(&self.source.points[i]);
-        let x = t * Point3::from(p);
-        let c = self.map.index.coord(&x.coords);
-        let rot = t.rotation.to_rotation_matrix().into_inner();
-        let rcr = rot * self.source.covariances[i].cast::<f64>() * rot.transpose();
+    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Linearized) {
+        let x = t.apply(&to_v(&self.source.points[i]));
+        let c = self.map.index.coord(&x);
+        let rcr = t.rot * self.source.covariances[i].cast::<f64>() * t.rot.transpose();
         for o in self.neighbors.offsets() {
             let Some(v) = self.map.index.get([c[0] + o[0], c[1] + o[1], c[2] + o[2]]) else { continue };
             let v = v as usize;
             let Some(m) = (self.map.covariances[v] + rcr).try_inverse() else { continue };
-            let r = self.map.means[v] - x.coords;
-            mahalanobis_terms(&x.coords, &m, &r, &self.kernel, derivatives, acc);
+            let r = self.map.means[v] - x;
+            mahalanobis_terms(&x, &m, &r, &self.kernel, derivatives, acc);
         }
     }
 }

@@ -1,9 +1,9 @@
 //! Hashed voxel grids, shared by VGICP's Gaussian voxels and NDT's normal distributions.
 
 use nalgebra::Vector3;
-use storey_cloud::floor_i64;
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
+use storey_cloud::floor_i64;
 
 /// Which voxels a transformed source point is compared with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
