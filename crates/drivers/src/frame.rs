@@ -177,20 +177,26 @@ impl XyzLut {
     pub fn cloud(&self, info: &SensorInfo, f: &Frame) -> PointCloud {
         let (w, h) = (self.width, info.pixels_per_column);
         let t0 = f.timestamp_ns().unwrap_or(0);
-        let (mut pts, mut inten, mut t, mut ring) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let n = f.range_mm.iter().filter(|&&r| r != 0).count();
+        let (mut pts, mut inten, mut t, mut ring) =
+            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        // Seconds since the first valid column, per measurement column.
+        let col_t: Vec<f32> = f.timestamps_ns.iter().map(|&ts| (ts.saturating_sub(t0)) as f64 as f32 * 1e-9).collect();
         for r in 0..h {
-            let shift = info.pixel_shift_by_row[r];
-            for vd in 0..w {
-                let c = (vd as i64 - shift).rem_euclid(w as i64) as usize;
-                let range = f.range_mm[r * w + c];
+            let shift = info.pixel_shift_by_row[r].rem_euclid(w as i64) as usize;
+            // Destaggered column vd shows measurement column (vd - shift) mod w.
+            let cols = (w - shift..w).chain(0..w - shift);
+            for c in cols {
+                let k = r * w + c;
+                let range = f.range_mm[k];
                 if range == 0 || !f.valid[c] {
                     continue;
                 }
                 let rm = range as f64 / 1000.0;
-                let (d, o) = (self.dir[r * w + c], self.offset[r * w + c]);
+                let (d, o) = (self.dir[k], self.offset[k]);
                 pts.push([(rm * d[0] + o[0]) as f32, (rm * d[1] + o[1]) as f32, (rm * d[2] + o[2]) as f32]);
-                inten.push(f.reflectivity[r * w + c] as f32);
-                t.push((f.timestamps_ns[c].saturating_sub(t0)) as f64 as f32 * 1e-9);
+                inten.push(f.reflectivity[k] as f32);
+                t.push(col_t[c]);
                 ring.push(r as u16);
             }
         }

@@ -28,6 +28,21 @@ pub enum CloudCommand {
         #[command(flatten)]
         encoding: EncodingArgs,
     },
+    /// Decodes an Ouster capture (pcap/pcapng) and writes each complete frame as a binary
+    /// PCD (`x y z intensity t ring`, sensor frame) named by its frame id.
+    FromPcap {
+        /// The capture.
+        pcap: PathBuf,
+        /// The sensor metadata JSON.
+        #[arg(long)]
+        metadata: PathBuf,
+        /// Output folder (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Voxel-grid downsampling (centroid per voxel); drops invalid points first.
     Downsample {
         /// Input file.
@@ -87,6 +102,7 @@ pub fn run(cmd: CloudCommand) -> Result<()> {
         CloudCommand::Downsample { input, output, voxel, encoding, json } => {
             downsample(&input, &output, voxel, encoding.encoding(), json)
         }
+        CloudCommand::FromPcap { pcap, metadata, out, json } => from_pcap(&pcap, &metadata, &out, json),
     }
 }
 
@@ -183,6 +199,37 @@ fn downsample(input: &Path, output: &Path, voxel: f32, encoding: Encoding, as_js
             cloud.len(),
             cloud.len() - valid.len(),
             out.len()
+        );
+    }
+    Ok(())
+}
+
+fn from_pcap(pcap: &Path, metadata: &Path, out: &Path, as_json: bool) -> Result<()> {
+    let info = storey_drivers::SensorInfo::from_file(metadata)?;
+    let replay = storey_drivers::read_pcap(pcap, &info)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut frames = Vec::new();
+    for (frame, cloud) in replay.frames.iter().zip(&replay.clouds).filter(|(f, _)| f.complete) {
+        let file = out.join(format!("frame_{:06}.pcd", frame.frame_id));
+        storey_cloud::write(&file, cloud, Encoding::Binary)?;
+        frames.push(json!({"file": file.display().to_string(), "frame_id": frame.frame_id, "points": cloud.len()}));
+    }
+    let s = &replay.stats;
+    if as_json {
+        let j = json!({
+            "frames": frames,
+            "packets": s.packets,
+            "partial_frames": s.partial_frames,
+            "dropped_packets": s.errors,
+        });
+        println!("{j}");
+    } else {
+        for f in &frames {
+            println!("{} frame {} {} points", f["file"].as_str().unwrap_or_default(), f["frame_id"], f["points"]);
+        }
+        println!(
+            "{} packets, {} complete frames written, {} partial frames skipped, dropped packets: {:?}",
+            s.packets, s.complete_frames, s.partial_frames, s.errors
         );
     }
     Ok(())
