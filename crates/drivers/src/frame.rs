@@ -114,6 +114,13 @@ impl FrameAssembler {
                 frame.reflectivity[r * w + m] = refl;
             }
         }
+        // A frame with every column of the window is finished now, not when the next
+        // frame's first packet arrives (lower latency live, no wait at the end of a stream).
+        let (a, b) = info.column_window;
+        if done.is_none() && self.columns_seen == b - a + 1 {
+            done = self.current.take().map(|f| self.finish(f));
+            self.columns_seen = 0;
+        }
         match bad {
             Some(e) if done.is_none() => Err(e),
             _ => Ok(done),

@@ -17,12 +17,14 @@ mod frame;
 mod metadata;
 mod pcap;
 mod profile;
+mod udp;
 
 pub use error::{Error, PacketError, Result};
 pub use frame::{Frame, FrameAssembler, XyzLut};
 pub use metadata::SensorInfo;
 pub use pcap::{Datagram, datagrams};
 pub use profile::{ColumnHeader, Profile};
+pub use udp::{IMU_PACKET_SIZE, UdpSource, replay_pcap_to};
 
 use std::collections::BTreeMap;
 
@@ -40,6 +42,12 @@ pub struct Stats {
 }
 
 impl Stats {
+    /// Counts a finished frame and the packet that finished it.
+    pub fn tally(&mut self, f: &Frame) {
+        self.packets += 1;
+        if f.complete { self.complete_frames += 1 } else { self.partial_frames += 1 }
+    }
+
     /// Counts one dropped packet.
     pub fn count(&mut self, e: &PacketError) {
         let key = match e {
@@ -73,8 +81,7 @@ pub fn read_pcap(path: &std::path::Path, info: &SensorInfo) -> Result<Replay> {
     let mut asm = FrameAssembler::new(info.clone());
     let lut = XyzLut::new(info);
     let mut frames = Vec::new();
-    let imu_size = 48;
-    for g in grams.iter().filter(|g| g.payload.len() != imu_size) {
+    for g in grams.iter().filter(|g| g.payload.len() != IMU_PACKET_SIZE) {
         match asm.push(g.payload) {
             Ok(done) => {
                 stats.packets += 1;

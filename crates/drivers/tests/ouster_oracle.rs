@@ -86,3 +86,26 @@ fn bad_packets_are_counted_and_the_stream_goes_on() {
     let m = SensorInfo::parse(r#"{"data_format": {"columns_per_frame": 1024}}"#, "m.json").unwrap_err().to_string();
     assert!(m.contains("m.json") && m.contains("columns_per_packet"), "{m}");
 }
+
+/// Live input on loopback: the recording's packets sent to a local port assemble into the
+/// same three frames as the capture gives.
+#[test]
+fn udp_loopback_gives_the_capture_frames() {
+    let Some((dir, info)) = setup() else { return };
+    let path = dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap");
+    let from_file = read_pcap(&path, &info).unwrap();
+    let mut source = UdpSource::bind("127.0.0.1:0".parse().unwrap(), std::time::Duration::from_millis(50)).unwrap();
+    let to = source.local_addr().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let sender = std::thread::spawn(move || replay_pcap_to(&bytes, "pcap", to, None).unwrap());
+    let mut frames = Vec::new();
+    let stats = source.run(&info, 3, std::time::Duration::from_secs(5), |f| frames.push(f)).unwrap();
+    assert_eq!(sender.join().unwrap(), 192);
+    assert_eq!(stats.complete_frames, 3, "{stats:?}");
+    assert!(stats.errors.is_empty());
+    let lut = XyzLut::new(&info);
+    for (f, want) in frames.iter().zip(&from_file.clouds) {
+        assert!(f.complete);
+        assert!(lut.cloud(&info, f).points() == want.points(), "frame {}", f.frame_id);
+    }
+}
