@@ -4,6 +4,7 @@
 
 mod cloud_cmd;
 mod register_cmd;
+mod replay_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -29,6 +30,8 @@ enum Command {
     Cloud(cloud_cmd::CloudCommand),
     /// Registers SOURCE onto TARGET (GICP, VGICP or NDT) and times each stage.
     Register(register_cmd::RegisterArgs),
+    /// Replays an Ouster capture: decoding, NDT LiDAR odometry, per-frame timing and pose.
+    Replay(replay_cmd::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -56,6 +59,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Cloud(c) => cloud_cmd::run(c),
         Command::Register(a) => register_cmd::run(a),
+        Command::Replay(a) => replay_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
