@@ -8,7 +8,7 @@ use nalgebra::Isometry3;
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
-use storey_register::{NdtMap, NdtMapOptions, NdtOptions, align_ndt};
+use storey_register::{NdtMap, NdtMapOptions, NdtOptions, VoxelNeighbors, align_ndt};
 
 /// `storey replay` arguments.
 #[derive(Args)]
@@ -57,8 +57,8 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         }
         let target = storey_cloud::voxel_downsample(valid.points(), a.target_voxel)?;
         // Consecutive scans with a constant-velocity prediction start inside the fine
-        // grid's basin: no coarse layers.
-        previous = Some(NdtMap::new(&target, &NdtMapOptions { coarse_layers: 0, ..NdtMapOptions::default() })?);
+        // grid's basin: no coarse layers, and the seven nearest cells suffice.
+        previous = Some(NdtMap::new(&target, &NdtMapOptions { coarse_layers: 0, neighbors: VoxelNeighbors::Seven, ..NdtMapOptions::default() })?);
         let odom_ms = t.elapsed().as_secs_f64() * 1e3;
         let tr = pose.translation.vector;
         let (roll, pitch, yaw) = pose.rotation.euler_angles();
