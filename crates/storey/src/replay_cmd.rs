@@ -58,7 +58,10 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         let target = storey_cloud::voxel_downsample(valid.points(), a.target_voxel)?;
         // Consecutive scans with a constant-velocity prediction start inside the fine
         // grid's basin: no coarse layers, and the seven nearest cells suffice.
-        previous = Some(NdtMap::new(&target, &NdtMapOptions { coarse_layers: 0, neighbors: VoxelNeighbors::Seven, ..NdtMapOptions::default() })?);
+        previous = Some(NdtMap::new(
+            &target,
+            &NdtMapOptions { coarse_layers: 0, neighbors: VoxelNeighbors::Seven, ..NdtMapOptions::default() },
+        )?);
         let odom_ms = t.elapsed().as_secs_f64() * 1e3;
         let tr = pose.translation.vector;
         let (roll, pitch, yaw) = pose.rotation.euler_angles();

@@ -1,0 +1,30 @@
+//! The integrated navigation map (paper section IV.A): the building's floors and the
+//! topological [`Graph`] of base nodes (end-points, intersections with branch counts,
+//! elevator nodes, destinations, the dock), imported from real maps ([`import_rmf`]),
+//! checked ([`validate`]) and interpolated into the dense graph routes follow
+//! ([`interpolate`]). Floor stacking (eq. 1), OSM/JOSM editing and the on-disk bundle
+//! build on this.
+//!
+//! ```
+//! use storey_map::{Edge, Floor, FloorId, Graph, Node, NodeKind, interpolate};
+//! let node = |id, x: f64, kind| Node { id, floor: FloorId(0), position: [x, 0.0], kind, name: None };
+//! let g = Graph {
+//!     floors: vec![Floor { name: "1".into(), elevation_m: 0.0 }],
+//!     nodes: vec![node(1, 0.0, NodeKind::EndPoint), node(2, 2.0, NodeKind::EndPoint)],
+//!     edges: vec![Edge { from: 0, to: 1, bidirectional: true, speed_limit: None }],
+//!     banks: Default::default(),
+//! };
+//! assert_eq!(interpolate(&g, 0.5).nodes.len(), 5);
+//! ```
+
+mod error;
+mod graph;
+mod interpolate;
+mod rmf;
+mod validate;
+
+pub use error::{Error, Result};
+pub use graph::{Edge, Floor, FloorId, Graph, Node, NodeKind};
+pub use interpolate::{DEFAULT_SPACING_M, DenseGraph, DenseNode, interpolate};
+pub use rmf::{import_rmf, import_rmf_file};
+pub use validate::{Report, validate};
