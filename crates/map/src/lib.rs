@@ -20,11 +20,13 @@
 mod error;
 mod graph;
 mod interpolate;
+mod osm;
 mod rmf;
 mod validate;
 
 pub use error::{Error, Result};
 pub use graph::{Edge, Floor, FloorId, Graph, Node, NodeKind};
 pub use interpolate::{DEFAULT_SPACING_M, DenseGraph, DenseNode, interpolate};
+pub use osm::{Member, OsmDoc, OsmNode, OsmRelation, OsmWay, Pairs, read_osm, tag, write_osm};
 pub use rmf::{import_rmf, import_rmf_file};
 pub use validate::{Report, validate};
