@@ -21,6 +21,7 @@ mod error;
 mod graph;
 mod interpolate;
 mod osm;
+mod osm_graph;
 mod rmf;
 mod validate;
 
@@ -28,5 +29,6 @@ pub use error::{Error, Result};
 pub use graph::{Edge, Floor, FloorId, Graph, Node, NodeKind};
 pub use interpolate::{DEFAULT_SPACING_M, DenseGraph, DenseNode, interpolate};
 pub use osm::{Member, OsmDoc, OsmNode, OsmRelation, OsmWay, Pairs, read_osm, tag, write_osm};
+pub use osm_graph::{DEFAULT_LEVEL_HEIGHT_M, Projection, graph_from_osm, osm_from_graph};
 pub use rmf::{import_rmf, import_rmf_file};
 pub use validate::{Report, validate};

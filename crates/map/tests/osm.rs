@@ -56,3 +56,72 @@ fn broken_xml_names_the_file_and_line() {
     let e = read_osm("<osm><way id='q'></way></osm>", "id.osm").unwrap_err().to_string();
     assert!(e.contains("id `q`"), "{e}");
 }
+
+#[test]
+fn ropod_imports_as_levels_0_and_2_joined_by_the_elevator() {
+    let Some(path) = storey_testdata::file("buildings/osm", "ropod_brsu.osm") else { return };
+    let doc = read_osm(&std::fs::read_to_string(&path).unwrap(), "ropod").unwrap();
+    let (g, _) = graph_from_osm(&doc, "ropod", None).unwrap();
+    let names: Vec<&str> = g.floors.iter().map(|f| f.name.as_str()).collect();
+    assert_eq!(names, ["0", "2"]);
+    let elevators: Vec<&Node> = g.nodes.iter().filter(|n| matches!(n.kind, NodeKind::Elevator { .. })).collect();
+    assert_eq!(elevators.len(), 2, "the elevator's topology node on each level");
+    assert!(elevators.iter().all(|n| n.id == 1307 && n.kind == NodeKind::Elevator { bank: "BRSU_A_E1".into() }));
+    assert_eq!(g.banks.get("BRSU_A_E1"), Some(&vec![FloorId(0), FloorId(1)]), "claims 0;1;2, mapped floors 0 and 2");
+    // The elevator's component spans level 0 and level 2: the floors are joined through it.
+    let comps = g.components();
+    let lift = comps.iter().find(|c| c.iter().any(|&i| matches!(g.nodes[i].kind, NodeKind::Elevator { .. }))).unwrap();
+    let on = |f: u16| lift.iter().filter(|&&i| g.nodes[i].floor == FloorId(f)).count();
+    assert!(on(0) > 20 && on(1) > 10, "level 0: {}, level 2: {}", on(0), on(1));
+    let r = validate(&g);
+    assert!(!r.errors.iter().any(|e| e.contains("crosses floors")), "{:?}", r.errors);
+}
+
+#[test]
+fn rmf_graph_through_osm_and_back() {
+    let Some(path) = storey_testdata::file("buildings/rmf", "hotel.building.yaml") else { return };
+    let g = import_rmf_file(&path).unwrap();
+    let proj = Projection { lat0: 50.78, lon0: 7.18 };
+    let text = write_osm(&osm_from_graph(&g, &proj));
+    let (back, _) = graph_from_osm(&read_osm(&text, "hotel.osm").unwrap(), "hotel.osm", Some(proj)).unwrap();
+    assert_eq!(
+        back.floors.iter().map(|f| &f.name).collect::<Vec<_>>(),
+        g.floors.iter().map(|f| &f.name).collect::<Vec<_>>()
+    );
+    assert_eq!(back.nodes.len(), g.nodes.len());
+    assert_eq!(back.edges.len(), g.edges.len());
+    assert_eq!(back.banks, g.banks);
+    // Every node comes back at its position (mm) with its kind; match by id.
+    for n in &g.nodes {
+        let m = back.nodes.iter().find(|m| m.id == n.id && m.floor == n.floor).expect("same id");
+        assert_eq!(m.kind, n.kind, "node {}", n.id);
+        let d = ((m.position[0] - n.position[0]).powi(2) + (m.position[1] - n.position[1]).powi(2)).sqrt();
+        assert!(d < 1e-3, "node {} moved {d} m", n.id);
+    }
+    // Bad levels are errors naming the way.
+    let bad = r#"<osm><node id='1' lat='50' lon='7'/><node id='2' lat='50.0001' lon='7'/><way id='9'><nd ref='1'/><nd ref='2'/><tag k='highway' v='corridor'/><tag k='level' v='first'/></way></osm>"#;
+    let e = graph_from_osm(&read_osm(bad, "b.osm").unwrap(), "b.osm", None).unwrap_err().to_string();
+    assert!(e.contains("b.osm") && e.contains("way 9") && e.contains("level `first`"), "{e}");
+    let missing = r#"<osm><node id='1' lat='50' lon='7'/><way id='9'><nd ref='1'/><nd ref='3'/><tag k='highway' v='corridor'/><tag k='level' v='0'/></way></osm>"#;
+    let e = graph_from_osm(&read_osm(missing, "m.osm").unwrap(), "m.osm", None).unwrap_err().to_string();
+    assert!(e.contains("way 9") && e.contains("node 3"), "{e}");
+}
+
+/// The documented example reads as the doc says (docs/osm-tagging.md).
+#[test]
+fn the_documented_example_reads_as_documented() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/example-floor.osm");
+    let doc = read_osm(&std::fs::read_to_string(path).unwrap(), "example").unwrap();
+    let (g, _) = graph_from_osm(&doc, "example", None).unwrap();
+    assert_eq!(g.floors.len(), 1);
+    let kind = |id: i64| &g.nodes.iter().find(|n| n.id == id).unwrap().kind;
+    assert_eq!(kind(-1), &NodeKind::EndPoint);
+    assert_eq!(kind(-2), &NodeKind::Intersection { branches: 4 });
+    assert_eq!(kind(-3), &NodeKind::Destination { room: "201".into() });
+    assert_eq!(kind(-5), &NodeKind::Elevator { bank: "A".into() });
+    let r = validate(&g);
+    assert!(r.errors.is_empty(), "{:?}", r.errors);
+    // 0.00014 deg of longitude at 50 deg N is 10.0 m.
+    let x = |id: i64| g.nodes.iter().find(|n| n.id == id).unwrap().position[0];
+    assert!(((x(-3) - x(-1)) - 20.02).abs() < 0.05, "{}", x(-3) - x(-1));
+}
