@@ -17,6 +17,7 @@
 //! assert_eq!(interpolate(&g, 0.5).nodes.len(), 5);
 //! ```
 
+mod bundle;
 mod error;
 mod graph;
 mod interpolate;
@@ -25,6 +26,7 @@ mod osm_graph;
 mod rmf;
 mod validate;
 
+pub use bundle::{Bundle, FloorEntry, MANIFEST, Manifest, ProjectionEntry};
 pub use error::{Error, Result};
 pub use graph::{Edge, Floor, FloorId, Graph, Node, NodeKind};
 pub use interpolate::{DEFAULT_SPACING_M, DenseGraph, DenseNode, interpolate};

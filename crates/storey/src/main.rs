@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
 
 mod cloud_cmd;
+mod map_cmd;
 mod register_cmd;
 mod replay_cmd;
 
@@ -28,6 +29,9 @@ enum Command {
     /// Point-cloud files: inspect, convert, downsample.
     #[command(subcommand)]
     Cloud(cloud_cmd::CloudCommand),
+    /// The integrated navigation map: import real maps, check a bundle.
+    #[command(subcommand)]
+    Map(map_cmd::MapCommand),
     /// Registers SOURCE onto TARGET (GICP, VGICP or NDT) and times each stage.
     Register(register_cmd::RegisterArgs),
     /// Replays an Ouster capture: decoding, NDT LiDAR odometry, per-frame timing and pose.
@@ -58,6 +62,7 @@ fn main() -> ExitCode {
     }
     let result = match cli.command {
         Command::Cloud(c) => cloud_cmd::run(c),
+        Command::Map(c) => map_cmd::run(c),
         Command::Register(a) => register_cmd::run(a),
         Command::Replay(a) => replay_cmd::run(a),
     };

@@ -1,0 +1,154 @@
+//! The integrated navigation map on disk: a folder with `storey-map.toml` (floors in
+//! order with names, elevations, optional point-cloud files and `T_B←M_k`, the graph
+//! file and the projection origin), the clouds and the OSM graph. Everything storey
+//! writes here it reads back unchanged.
+
+use crate::error::{Error, Result};
+use crate::graph::Graph;
+use crate::osm::{read_osm, write_osm};
+use crate::osm_graph::{Projection, graph_from_osm, osm_from_graph};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The manifest's file name.
+pub const MANIFEST: &str = "storey-map.toml";
+
+/// One floor of the manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FloorEntry {
+    /// The building's name for the floor (matches the graph's `level:ref` / level).
+    pub name: String,
+    /// Floor elevation above the building datum (m).
+    pub elevation_m: f64,
+    /// Point-cloud map of the floor in its own frame `M_k` (relative to the folder).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cloud: Option<String>,
+    /// `T_B←M_k`, row-major 4x4: the floor's frame in the building frame (stacking, eq. 1).
+    #[serde(rename = "T_B_M")]
+    pub t_b_m: [[f64; 4]; 4],
+}
+
+/// The projection entry of the manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProjectionEntry {
+    /// Always `equirectangular` (see [`Projection`]).
+    pub method: String,
+    /// Origin latitude (degrees).
+    pub lat0: f64,
+    /// Origin longitude (degrees).
+    pub lon0: f64,
+}
+
+/// `storey-map.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Manifest format version (1).
+    pub format: u32,
+    /// The OSM graph file (relative to the folder).
+    pub graph: String,
+    /// Projection of the graph's lat/lon into the floors' frames.
+    pub projection: ProjectionEntry,
+    /// Floors, lowest first.
+    pub floors: Vec<FloorEntry>,
+}
+
+/// A loaded bundle.
+#[derive(Clone, Debug)]
+pub struct Bundle {
+    /// The folder.
+    pub dir: PathBuf,
+    /// The manifest.
+    pub manifest: Manifest,
+    /// The graph, floor elevations from the manifest.
+    pub graph: Graph,
+}
+
+const IDENTITY: [[f64; 4]; 4] =
+    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |source| Error::Io { path: path.to_owned(), source }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    storey_cloud::write_atomic(path, bytes)
+        .map_err(|e| Error::Io { path: path.to_owned(), source: std::io::Error::other(e.to_string()) })
+}
+
+impl Bundle {
+    /// Writes `graph` as a new bundle in `dir` (created), with identity floor transforms
+    /// and no clouds; `osm_text` keeps an imported OSM file byte for byte instead of
+    /// regenerating it.
+    pub fn create(dir: &Path, graph: &Graph, projection: Projection, osm_text: Option<&str>) -> Result<Bundle> {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let graph_file = "graph.osm";
+        let text = match osm_text {
+            Some(t) => t.to_owned(),
+            None => write_osm(&osm_from_graph(graph, &projection)),
+        };
+        write_file(&dir.join(graph_file), text.as_bytes())?;
+        let manifest = Manifest {
+            format: 1,
+            graph: graph_file.into(),
+            projection: ProjectionEntry {
+                method: "equirectangular".into(),
+                lat0: projection.lat0,
+                lon0: projection.lon0,
+            },
+            floors: graph
+                .floors
+                .iter()
+                .map(|f| FloorEntry { name: f.name.clone(), elevation_m: f.elevation_m, cloud: None, t_b_m: IDENTITY })
+                .collect(),
+        };
+        let toml = toml::to_string_pretty(&manifest)
+            .map_err(|e| Error::Parse { file: MANIFEST.into(), message: e.to_string() })?;
+        write_file(&dir.join(MANIFEST), toml.as_bytes())?;
+        Bundle::load(dir)
+    }
+
+    /// Loads a bundle folder, checking that every file it names exists.
+    pub fn load(dir: &Path) -> Result<Bundle> {
+        let path = dir.join(MANIFEST);
+        let src = path.display().to_string();
+        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        let manifest: Manifest =
+            toml::from_str(&text).map_err(|e| Error::Parse { file: src.clone(), message: e.to_string() })?;
+        if manifest.projection.method != "equirectangular" {
+            return Err(Error::Element {
+                file: src,
+                element: "projection.method".into(),
+                message: format!("`{}` is not supported (equirectangular)", manifest.projection.method),
+            });
+        }
+        for f in &manifest.floors {
+            if let Some(c) = &f.cloud
+                && !dir.join(c).is_file()
+            {
+                return Err(Error::Element {
+                    file: src.clone(),
+                    element: format!("floor {}", f.name),
+                    message: format!("cloud file {c} does not exist"),
+                });
+            }
+        }
+        let gpath = dir.join(&manifest.graph);
+        let gsrc = gpath.display().to_string();
+        let gtext = std::fs::read_to_string(&gpath).map_err(io(&gpath))?;
+        let proj = Projection { lat0: manifest.projection.lat0, lon0: manifest.projection.lon0 };
+        let (mut graph, _) = graph_from_osm(&read_osm(&gtext, &gsrc)?, &gsrc, Some(proj))?;
+        for fl in &mut graph.floors {
+            match manifest.floors.iter().find(|f| f.name == fl.name) {
+                Some(f) => fl.elevation_m = f.elevation_m,
+                None => {
+                    return Err(Error::Element {
+                        file: src,
+                        element: format!("floors (graph level {})", fl.name),
+                        message: "the graph has a level the manifest does not list".into(),
+                    });
+                }
+            }
+        }
+        Ok(Bundle { dir: dir.to_owned(), manifest, graph })
+    }
+}

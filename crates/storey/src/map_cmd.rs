@@ -1,0 +1,116 @@
+//! `storey map …`: import real maps into a bundle and check it (an adapter over storey-map).
+
+use anyhow::{Result, bail};
+use clap::Subcommand;
+use serde_json::json;
+use std::path::PathBuf;
+use storey_map::{Bundle, NodeKind, Projection, graph_from_osm, import_rmf_file, read_osm, validate};
+
+/// The `map` subcommands.
+#[derive(Subcommand)]
+pub enum MapCommand {
+    /// Imports an Open-RMF `*.building.yaml` into a new bundle folder.
+    ImportRmf {
+        /// The building map.
+        file: PathBuf,
+        /// The bundle folder to write.
+        out: PathBuf,
+    },
+    /// Imports an OpenStreetMap (JOSM) file into a new bundle folder, keeping the file as is.
+    ImportOsm {
+        /// The OSM XML file.
+        file: PathBuf,
+        /// The bundle folder to write.
+        out: PathBuf,
+    },
+    /// Checks a bundle: floors, elevator banks, and the graph's errors and warnings (exit 1 on errors).
+    Check {
+        /// The bundle folder.
+        dir: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Runs one `map` subcommand.
+pub fn run(cmd: MapCommand) -> Result<()> {
+    match cmd {
+        MapCommand::ImportRmf { file, out } => {
+            let g = import_rmf_file(&file)?;
+            let b = Bundle::create(&out, &g, Projection { lat0: 0.0, lon0: 0.0 }, None)?;
+            println!(
+                "{}: {} floors, {} nodes, {} edges",
+                out.display(),
+                b.graph.floors.len(),
+                b.graph.nodes.len(),
+                b.graph.edges.len()
+            );
+            Ok(())
+        }
+        MapCommand::ImportOsm { file, out } => {
+            let text = std::fs::read_to_string(&file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let src = file.display().to_string();
+            let (g, proj) = graph_from_osm(&read_osm(&text, &src)?, &src, None)?;
+            let b = Bundle::create(&out, &g, proj, Some(&text))?;
+            println!(
+                "{}: {} floors, {} nodes, {} edges",
+                out.display(),
+                b.graph.floors.len(),
+                b.graph.nodes.len(),
+                b.graph.edges.len()
+            );
+            Ok(())
+        }
+        MapCommand::Check { dir, json } => check(&dir, json),
+    }
+}
+
+fn check(dir: &std::path::Path, as_json: bool) -> Result<()> {
+    let b = Bundle::load(dir)?;
+    let g = &b.graph;
+    let report = validate(g);
+    let floors: Vec<_> = g
+        .floors
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let on = |i: usize| g.nodes[i].floor.0 as usize == k;
+            let nodes = (0..g.nodes.len()).filter(|&i| on(i)).count();
+            let edges = g.edges.iter().filter(|e| on(e.from)).count();
+            let destinations = (0..g.nodes.len()).filter(|&i| on(i) && matches!(g.nodes[i].kind, NodeKind::Destination { .. })).count();
+            json!({"name": f.name, "elevation": f.elevation_m, "nodes": nodes, "edges": edges, "destinations": destinations})
+        })
+        .collect();
+    let banks: Vec<_> = g
+        .banks
+        .iter()
+        .map(|(id, fl)| json!({"id": id, "floors": fl.iter().map(|f| g.floors[f.0 as usize].name.clone()).collect::<Vec<_>>()}))
+        .collect();
+    if as_json {
+        println!(
+            "{}",
+            json!({"floors": floors, "elevator_banks": banks, "errors": report.errors, "warnings": report.warnings})
+        );
+    } else {
+        for f in &floors {
+            println!(
+                "floor {:<6} elevation {:>6.2} m  {:>4} nodes {:>4} edges {:>3} destinations",
+                f["name"].as_str().unwrap_or(""),
+                f["elevation"].as_f64().unwrap_or(0.0),
+                f["nodes"],
+                f["edges"],
+                f["destinations"]
+            );
+        }
+        for bk in &banks {
+            println!("elevator bank {} serves {}", bk["id"].as_str().unwrap_or(""), bk["floors"]);
+        }
+        report.warnings.iter().for_each(|w| println!("warning: {w}"));
+        report.errors.iter().for_each(|e| println!("error: {e}"));
+    }
+    if !report.errors.is_empty() {
+        bail!("{} error(s) in {}", report.errors.len(), dir.display());
+    }
+    Ok(())
+}
