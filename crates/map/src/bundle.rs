@@ -4,6 +4,7 @@
 //! writes here it reads back unchanged.
 
 use crate::error::{Error, Result};
+use crate::floor_stack::{FloorInput, FloorStack, StackOptions, merge, stack_floors};
 use crate::graph::Graph;
 use crate::osm::{read_osm, write_osm};
 use crate::osm_graph::{Projection, graph_from_osm, osm_from_graph};
@@ -26,6 +27,10 @@ pub struct FloorEntry {
     /// `T_B←M_k`, row-major 4x4: the floor's frame in the building frame (stacking, eq. 1).
     #[serde(rename = "T_B_M")]
     pub t_b_m: [[f64; 4]; 4],
+    /// Areas this floor shares with adjacent floors, `[xmin, ymin, zmin, xmax, ymax, zmax]`
+    /// in `M_k` (what `storey map build` registers on).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shared: Vec<[f64; 6]>,
 }
 
 /// The projection entry of the manifest.
@@ -63,6 +68,12 @@ pub struct Bundle {
     pub graph: Graph,
 }
 
+fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<()> {
+    let toml =
+        toml::to_string_pretty(manifest).map_err(|e| Error::Parse { file: MANIFEST.into(), message: e.to_string() })?;
+    write_file(&dir.join(MANIFEST), toml.as_bytes())
+}
+
 const IDENTITY: [[f64; 4]; 4] =
     [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
 
@@ -98,13 +109,57 @@ impl Bundle {
             floors: graph
                 .floors
                 .iter()
-                .map(|f| FloorEntry { name: f.name.clone(), elevation_m: f.elevation_m, cloud: None, t_b_m: IDENTITY })
+                .map(|f| FloorEntry {
+                    name: f.name.clone(),
+                    elevation_m: f.elevation_m,
+                    cloud: None,
+                    t_b_m: IDENTITY,
+                    shared: Vec::new(),
+                })
                 .collect(),
         };
-        let toml = toml::to_string_pretty(&manifest)
-            .map_err(|e| Error::Parse { file: MANIFEST.into(), message: e.to_string() })?;
-        write_file(&dir.join(MANIFEST), toml.as_bytes())?;
+        write_manifest(dir, &manifest)?;
         Bundle::load(dir)
+    }
+
+    /// Stacks the floors that have clouds (eq. 1), stores each `T_B←M_k` in the manifest
+    /// and writes the merged building cloud `building.pcd` (voxel `merge_voxel_m`).
+    pub fn build(&mut self, options: &StackOptions, merge_voxel_m: f32) -> Result<Vec<FloorStack>> {
+        let mut inputs = Vec::new();
+        for f in self.manifest.floors.iter().filter(|f| f.cloud.is_some()) {
+            let path = self.dir.join(f.cloud.as_deref().unwrap_or_default());
+            let cloud = storey_cloud::read(&path).map_err(|e| Error::Element {
+                file: path.display().to_string(),
+                element: format!("floor {}", f.name),
+                message: e.to_string(),
+            })?;
+            inputs.push(FloorInput {
+                name: f.name.clone(),
+                cloud: storey_cloud::remove_invalid(&cloud, 0.0, f32::INFINITY).into_points(),
+                z_bias_m: f.elevation_m,
+                shared: f.shared.clone(),
+                guess: None,
+            });
+        }
+        let stacks = stack_floors(&inputs, options)?;
+        for s in &stacks {
+            if let Some(f) = self.manifest.floors.iter_mut().find(|f| f.name == s.name) {
+                let m = s.t_b_m.to_homogeneous();
+                f.t_b_m = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+            }
+        }
+        if !inputs.is_empty() {
+            let merged = merge(&inputs, &stacks, merge_voxel_m)?;
+            let path = self.dir.join("building.pcd");
+            storey_cloud::write(&path, &storey_cloud::PointCloud::from_points(merged), storey_cloud::Encoding::Binary)
+                .map_err(|e| Error::Element {
+                    file: path.display().to_string(),
+                    element: "merged cloud".into(),
+                    message: e.to_string(),
+                })?;
+        }
+        write_manifest(&self.dir, &self.manifest)?;
+        Ok(stacks)
     }
 
     /// Loads a bundle folder, checking that every file it names exists.

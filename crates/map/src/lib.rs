@@ -19,6 +19,7 @@
 
 mod bundle;
 mod error;
+mod floor_stack;
 mod graph;
 mod interpolate;
 mod osm;
@@ -28,6 +29,7 @@ mod validate;
 
 pub use bundle::{Bundle, FloorEntry, MANIFEST, Manifest, ProjectionEntry};
 pub use error::{Error, Result};
+pub use floor_stack::{FloorInput, FloorStack, Region, StackOptions, merge, stack_floors};
 pub use graph::{Edge, Floor, FloorId, Graph, Node, NodeKind};
 pub use interpolate::{DEFAULT_SPACING_M, DenseGraph, DenseNode, interpolate};
 pub use osm::{Member, OsmDoc, OsmNode, OsmRelation, OsmWay, Pairs, read_osm, tag, write_osm};

@@ -4,7 +4,7 @@ use anyhow::{Result, bail};
 use clap::Subcommand;
 use serde_json::json;
 use std::path::PathBuf;
-use storey_map::{Bundle, NodeKind, Projection, graph_from_osm, import_rmf_file, read_osm, validate};
+use storey_map::{Bundle, NodeKind, Projection, StackOptions, graph_from_osm, import_rmf_file, read_osm, validate};
 
 /// The `map` subcommands.
 #[derive(Subcommand)]
@@ -22,6 +22,17 @@ pub enum MapCommand {
         file: PathBuf,
         /// The bundle folder to write.
         out: PathBuf,
+    },
+    /// Stacks the bundle's floor clouds (eq. 1): stores each T_B←M_k, writes building.pcd.
+    Build {
+        /// The bundle folder.
+        dir: PathBuf,
+        /// Voxel leaf of the merged building cloud (m).
+        #[arg(long, default_value_t = 0.1)]
+        voxel: f32,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
     },
     /// Checks a bundle: floors, elevator banks, and the graph's errors and warnings (exit 1 on errors).
     Check {
@@ -63,6 +74,37 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             Ok(())
         }
         MapCommand::Check { dir, json } => check(&dir, json),
+        MapCommand::Build { dir, voxel, json } => {
+            let mut b = Bundle::load(&dir)?;
+            let stacks = b.build(&StackOptions::default(), voxel)?;
+            let rows: Vec<_> = stacks
+                .iter()
+                .map(|s| {
+                    let m = s.t_b_m.to_homogeneous();
+                    let rows: Vec<[f64; 4]> = (0..4).map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]]).collect();
+                    json!({"name": s.name, "T_B_M": rows, "score": s.score, "overlap_points": s.overlap_points, "warning": s.warning})
+                })
+                .collect();
+            if json {
+                println!("{}", json!({"floors": rows}));
+            } else {
+                for s in &stacks {
+                    let t = s.t_b_m.translation.vector;
+                    println!(
+                        "floor {:<6} t = ({:.3}, {:.3}, {:.3}) m  yaw {:.3} deg  score {:.4}  {} shared points{}",
+                        s.name,
+                        t.x,
+                        t.y,
+                        t.z,
+                        s.t_b_m.rotation.euler_angles().2.to_degrees(),
+                        s.score,
+                        s.overlap_points,
+                        s.warning.as_deref().map(|w| format!("  WARNING: {w}")).unwrap_or_default()
+                    );
+                }
+            }
+            Ok(())
+        }
     }
 }
 

@@ -61,3 +61,62 @@ fn osm_import_keeps_the_file_and_errors_exit_1() {
     assert!(String::from_utf8_lossy(&r.stdout).contains("node 1: intersection with 3 branches has 1 edges"));
     assert_eq!(storey(&["map", "check", dir.path().join("nothing").to_str().unwrap()]).status.code(), Some(1));
 }
+
+/// `storey map build` on a bundle whose floors carry clouds made from a real scan moved by
+/// known motions: the stored T_B_M are the motions (5 cm / 0.5°), building.pcd is written.
+#[test]
+fn map_build_stacks_the_floor_clouds() {
+    let (Some(rmf), Some(scan)) = (
+        storey_testdata::file("buildings/rmf", "hotel.building.yaml"),
+        storey_testdata::file("lidar", "fast_gicp_251370668.pcd"),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("b");
+    assert!(storey(&["map", "import-rmf", rmf.to_str().unwrap(), out.to_str().unwrap()]).status.success());
+    let base = storey_cloud::remove_invalid(&storey_cloud::read(&scan).unwrap(), 0.0, f32::INFINITY).into_points();
+    // (x, y, yaw deg) of each floor's frame in the building frame; heights from the map (0, 8, 16).
+    let truth = [(0.0, 0.0, 0.0, 0.0), (0.3, -0.25, 5.0, 8.0), (-0.2, 0.3, -4.0, 16.0)];
+    let mut manifest = std::fs::read_to_string(out.join("storey-map.toml")).unwrap();
+    for (k, (x, y, yaw, z)) in truth.iter().enumerate() {
+        let t = nalgebra::Isometry3::new(
+            nalgebra::Vector3::new(*x, *y, *z),
+            nalgebra::Vector3::new(0.0, 0.0, f64::to_radians(*yaw)),
+        );
+        let inv = t.inverse();
+        let pts: Vec<[f32; 3]> = base
+            .iter()
+            .map(|p| {
+                let q = inv * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64 + z);
+                [q.x as f32, q.y as f32, q.z as f32]
+            })
+            .collect();
+        let name = format!("L{}", k + 1);
+        storey_cloud::write(
+            &out.join(format!("{name}.pcd")),
+            &storey_cloud::PointCloud::from_points(pts),
+            storey_cloud::Encoding::Binary,
+        )
+        .unwrap();
+        manifest = manifest.replacen(
+            &format!("name = \"{name}\""),
+            &format!("name = \"{name}\"\ncloud = \"{name}.pcd\"\nshared = [[-15.0, -15.0, -3.0, 15.0, 15.0, 3.0]]"),
+            1,
+        );
+    }
+    std::fs::write(out.join("storey-map.toml"), manifest).unwrap();
+    let r = storey(&["map", "build", out.to_str().unwrap(), "--json"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    for (f, (x, y, yaw, z)) in j["floors"].as_array().unwrap().iter().zip(truth) {
+        let m = &f["T_B_M"];
+        let g = |r: usize, c: usize| m[r][c].as_f64().unwrap();
+        let got_yaw = g(1, 0).atan2(g(0, 0)).to_degrees();
+        let et = ((g(0, 3) - x).powi(2) + (g(1, 3) - y).powi(2) + (g(2, 3) - z).powi(2)).sqrt();
+        assert!(et < 0.05 && (got_yaw - yaw).abs() < 0.5, "floor {}: {et} m, yaw {got_yaw} vs {yaw}", f["name"]);
+        assert!(f["warning"].is_null(), "{}", f["warning"]);
+    }
+    assert!(out.join("building.pcd").is_file());
+    assert!(storey(&["map", "check", out.to_str().unwrap()]).status.success(), "the bundle still loads");
+}

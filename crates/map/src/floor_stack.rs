@@ -1,0 +1,177 @@
+//! Multi-floor stacking (paper section IV.A.1, eq. 1): floor k is registered onto the
+//! accumulated map `U_{1:k-1}` by NDT using only the points of the areas the floors share
+//! (a stairwell, an atrium), then lifted by its declared height `z_bias` and merged.
+//!
+//! Both sides of a registration are brought to floor level first (the accumulated shared
+//! points are lowered by the previous floor's height), so NDT solves the in-plane pose of
+//! the shared structure; `T_B←M_k` is that pose raised by `z_bias` (`t_new = t_k + z_bias`).
+
+use crate::error::{Error, Result};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use storey_cloud::{Point, voxel_downsample};
+use storey_register::{NdtMap, NdtMapOptions, NdtOptions, align_ndt};
+
+/// An axis-aligned box in a floor's own frame `M_k`: `[xmin, ymin, zmin, xmax, ymax, zmax]` (m).
+pub type Region = [f64; 6];
+
+/// One floor to stack.
+#[derive(Clone, Debug)]
+pub struct FloorInput {
+    /// Floor name.
+    pub name: String,
+    /// The floor's map, in its own frame `M_k`.
+    pub cloud: Vec<Point>,
+    /// Declared height of the floor above the building frame's origin (m): `z_bias`.
+    pub z_bias_m: f64,
+    /// The areas of this floor that adjacent floors also see (a stairwell, an atrium),
+    /// in `M_k`; every floor declares its own.
+    pub shared: Vec<Region>,
+    /// A rough `T_B←M_k` in the plane (z ignored) to start NDT from; identity by default.
+    pub guess: Option<Isometry3<f64>>,
+}
+
+/// Stacking settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StackOptions {
+    /// A registration is accepted when its fitness (PCL's score, m²) is below this
+    /// (the paper's convergence score: 0.2).
+    pub score_threshold: f64,
+    /// Voxel leaf of the shared-area points (m).
+    pub voxel_m: f32,
+    /// NDT grid of the accumulated shared area.
+    pub ndt_map: NdtMapOptions,
+    /// NDT settings.
+    pub ndt: NdtOptions,
+}
+
+impl Default for StackOptions {
+    fn default() -> Self {
+        StackOptions {
+            score_threshold: 0.2,
+            voxel_m: 0.25,
+            ndt_map: NdtMapOptions::default(),
+            ndt: NdtOptions::default(),
+        }
+    }
+}
+
+/// The outcome for one floor.
+#[derive(Clone, Debug)]
+pub struct FloorStack {
+    /// Floor name.
+    pub name: String,
+    /// `T_B←M_k`.
+    pub t_b_m: Isometry3<f64>,
+    /// Registration fitness (m²; 0 for the first floor, which defines the frame).
+    pub score: f64,
+    /// Points of this floor's shared areas used.
+    pub overlap_points: usize,
+    /// Set when the score misses the threshold or registration failed: the transform is
+    /// then the guess, not a measurement.
+    pub warning: Option<String>,
+}
+
+fn inside(r: &Region, p: &Point3<f64>) -> bool {
+    p.x >= r[0] && p.y >= r[1] && p.z >= r[2] && p.x <= r[3] && p.y <= r[4] && p.z <= r[5]
+}
+
+fn pick(cloud: &[Point], regions: &[Region], t: &Isometry3<f64>, dz: f64) -> Vec<Point> {
+    cloud
+        .iter()
+        .filter_map(|p| {
+            let local = Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            regions.iter().any(|r| inside(r, &local)).then(|| {
+                let b = t * local;
+                [b.x as f32, b.y as f32, (b.z - dz) as f32]
+            })
+        })
+        .collect()
+}
+
+/// Stacks `floors` (lowest first; the first defines the building frame, raised by its
+/// `z_bias`) and returns each floor's transform and diagnostics.
+pub fn stack_floors(floors: &[FloorInput], o: &StackOptions) -> Result<Vec<FloorStack>> {
+    let mut out: Vec<FloorStack> = Vec::with_capacity(floors.len());
+    for (k, f) in floors.iter().enumerate() {
+        let lift = |t: Isometry3<f64>| {
+            let v = t.translation.vector;
+            Isometry3::from_parts(Translation3::from(Vector3::new(v.x, v.y, f.z_bias_m)), t.rotation)
+        };
+        let guess = f.guess.unwrap_or_else(Isometry3::identity);
+        if k == 0 {
+            out.push(FloorStack {
+                name: f.name.clone(),
+                t_b_m: lift(guess),
+                score: 0.0,
+                overlap_points: 0,
+                warning: None,
+            });
+            continue;
+        }
+        let below = &floors[k - 1];
+        let t_below = out[k - 1].t_b_m;
+        // U's shared area, from the floor below's regions, at floor level.
+        let target = pick(&below.cloud, &below.shared, &t_below, below.z_bias_m);
+        let source = pick(&f.cloud, &f.shared, &Isometry3::identity(), 0.0);
+        let overlap_points = source.len();
+        let down = |p: &[Point]| {
+            voxel_downsample(p, o.voxel_m).map_err(|e| Error::Element {
+                file: f.name.clone(),
+                element: "shared area".into(),
+                message: e.to_string(),
+            })
+        };
+        let registered = if source.is_empty() || target.is_empty() {
+            Err(format!("no points in the shared area (floor {}: {}, below: {})", f.name, source.len(), target.len()))
+        } else {
+            let (t, s) = (down(&target)?, down(&source)?);
+            NdtMap::new(&t, &o.ndt_map)
+                .and_then(|map| align_ndt(&map, &s, &guess, &o.ndt))
+                .map_err(|e| format!("registration failed: {e}"))
+        };
+        let entry = match registered {
+            Ok(r) if r.fitness < o.score_threshold && r.converged => FloorStack {
+                name: f.name.clone(),
+                t_b_m: lift(r.transform),
+                score: r.fitness,
+                overlap_points,
+                warning: None,
+            },
+            Ok(r) => FloorStack {
+                name: f.name.clone(),
+                t_b_m: lift(r.transform),
+                score: r.fitness,
+                overlap_points,
+                warning: Some(format!(
+                    "floor {}: score {:.3} m² misses the threshold {} (converged {}): check the shared areas",
+                    f.name, r.fitness, o.score_threshold, r.converged
+                )),
+            },
+            Err(message) => FloorStack {
+                name: f.name.clone(),
+                t_b_m: lift(guess),
+                score: f64::INFINITY,
+                overlap_points,
+                warning: Some(format!("floor {}: {message}; kept the guess", f.name)),
+            },
+        };
+        out.push(entry);
+    }
+    Ok(out)
+}
+
+/// All floors in the building frame, voxel-downsampled (the merged map `U_{1:n}`).
+pub fn merge(floors: &[FloorInput], stacks: &[FloorStack], voxel_m: f32) -> Result<Vec<Point>> {
+    let mut all = Vec::new();
+    for (f, s) in floors.iter().zip(stacks) {
+        all.extend(f.cloud.iter().map(|p| {
+            let b = s.t_b_m * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            [b.x as f32, b.y as f32, b.z as f32]
+        }));
+    }
+    voxel_downsample(&all, voxel_m).map_err(|e| Error::Element {
+        file: "building".into(),
+        element: "merge".into(),
+        message: e.to_string(),
+    })
+}
