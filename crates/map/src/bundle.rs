@@ -8,6 +8,7 @@ use crate::floor_stack::{FloorInput, FloorStack, StackOptions, merge, stack_floo
 use crate::graph::Graph;
 use crate::osm::{read_osm, write_osm};
 use crate::osm_graph::{Projection, graph_from_osm, osm_from_graph};
+use crate::render::{png_bytes, render_floor, render_side};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -120,6 +121,62 @@ impl Bundle {
         };
         write_manifest(dir, &manifest)?;
         Bundle::load(dir)
+    }
+
+    /// The cloud of floor `name` in its own frame (invalid points dropped), if it has one.
+    pub fn floor_cloud(&self, name: &str) -> Result<Option<Vec<storey_cloud::Point>>> {
+        let Some(file) = self.manifest.floors.iter().find(|f| f.name == name).and_then(|f| f.cloud.as_ref()) else {
+            return Ok(None);
+        };
+        let path = self.dir.join(file);
+        let cloud = storey_cloud::read(&path).map_err(|e| Error::Element {
+            file: path.display().to_string(),
+            element: format!("floor {name}"),
+            message: e.to_string(),
+        })?;
+        Ok(Some(storey_cloud::remove_invalid(&cloud, 0.0, f32::INFINITY).into_points()))
+    }
+
+    /// Writes `floor_<name>.png` for every floor and, when floors have clouds, `side.png`
+    /// (the stacked building seen from the side) into `out`; returns the files written.
+    pub fn render(&self, out: &Path) -> Result<Vec<PathBuf>> {
+        std::fs::create_dir_all(out).map_err(io(out))?;
+        let mut files = Vec::new();
+        let mut side = Vec::new();
+        for (k, fl) in self.graph.floors.iter().enumerate() {
+            let cloud = self.floor_cloud(&fl.name)?.unwrap_or_default();
+            let thin = if cloud.is_empty() {
+                cloud
+            } else {
+                storey_cloud::voxel_downsample(&cloud, 0.05).map_err(|e| Error::Element {
+                    file: fl.name.clone(),
+                    element: "cloud".into(),
+                    message: e.to_string(),
+                })?
+            };
+            let path = out.join(format!("floor_{}.png", fl.name));
+            write_file(&path, &png_bytes(&render_floor(&self.graph, k, &thin))?)?;
+            files.push(path);
+            if let Some(entry) = self.manifest.floors.iter().find(|f| f.name == fl.name)
+                && !thin.is_empty()
+            {
+                let m = nalgebra::Matrix4::from_fn(|r, c| entry.t_b_m[r][c]);
+                side.push(
+                    thin.iter()
+                        .map(|p| {
+                            let q = m * nalgebra::Vector4::new(p[0] as f64, p[1] as f64, p[2] as f64, 1.0);
+                            [q.x as f32, q.y as f32, q.z as f32]
+                        })
+                        .collect(),
+                );
+            }
+        }
+        if !side.is_empty() {
+            let path = out.join("side.png");
+            write_file(&path, &png_bytes(&render_side(&side))?)?;
+            files.push(path);
+        }
+        Ok(files)
     }
 
     /// Stacks the floors that have clouds (eq. 1), stores each `T_B←M_k` in the manifest

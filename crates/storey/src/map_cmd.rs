@@ -34,6 +34,15 @@ pub enum MapCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Draws each floor (top view of its cloud with the graph, node kinds in colours) and the
+    /// stacked building from the side, as PNG files.
+    Render {
+        /// The bundle folder.
+        dir: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Checks a bundle: floors, elevator banks, and the graph's errors and warnings (exit 1 on errors).
     Check {
         /// The bundle folder.
@@ -74,6 +83,12 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             Ok(())
         }
         MapCommand::Check { dir, json } => check(&dir, json),
+        MapCommand::Render { dir, out } => {
+            for f in Bundle::load(&dir)?.render(&out)? {
+                println!("{}", f.display());
+            }
+            Ok(())
+        }
         MapCommand::Build { dir, voxel, json } => {
             let mut b = Bundle::load(&dir)?;
             let stacks = b.build(&StackOptions::default(), voxel)?;

@@ -119,4 +119,17 @@ fn map_build_stacks_the_floor_clouds() {
     }
     assert!(out.join("building.pcd").is_file());
     assert!(storey(&["map", "check", out.to_str().unwrap()]).status.success(), "the bundle still loads");
+    let png = dir.path().join("png");
+    let r = storey(&["map", "render", out.to_str().unwrap(), "--out", png.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for f in ["floor_L1.png", "floor_L2.png", "floor_L3.png", "side.png"] {
+        let bytes = std::fs::read(png.join(f)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{f} is a PNG");
+        // Width and height from the IHDR chunk: a real picture, not a 1x1 stub.
+        let (w, h) = (
+            u32::from_be_bytes(bytes[16..20].try_into().unwrap()),
+            u32::from_be_bytes(bytes[20..24].try_into().unwrap()),
+        );
+        assert!(w > 100 && h > 50, "{f}: {w} x {h}");
+    }
 }
