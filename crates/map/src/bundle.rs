@@ -8,7 +8,7 @@ use crate::floor_stack::{FloorInput, FloorStack, StackOptions, merge, stack_floo
 use crate::graph::Graph;
 use crate::osm::{read_osm, write_osm};
 use crate::osm_graph::{Projection, graph_from_osm, osm_from_graph};
-use crate::render::{png_bytes, render_floor, render_side};
+use crate::render::{png_bytes, render_floor, render_floor_svg, render_side};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -137,7 +137,8 @@ impl Bundle {
         Ok(Some(storey_cloud::remove_invalid(&cloud, 0.0, f32::INFINITY).into_points()))
     }
 
-    /// Writes `floor_<name>.png` for every floor and, when floors have clouds, `side.png`
+    /// Writes `floor_<name>.png` and `floor_<name>.svg` (the same view with node names) for
+    /// every floor and, when floors have clouds, `side.png`
     /// (the stacked building seen from the side) into `out`; returns the files written.
     pub fn render(&self, out: &Path) -> Result<Vec<PathBuf>> {
         std::fs::create_dir_all(out).map_err(io(out))?;
@@ -156,6 +157,9 @@ impl Bundle {
             };
             let path = out.join(format!("floor_{}.png", fl.name));
             write_file(&path, &png_bytes(&render_floor(&self.graph, k, &thin))?)?;
+            files.push(path);
+            let path = out.join(format!("floor_{}.svg", fl.name));
+            write_file(&path, render_floor_svg(&self.graph, k, &thin).as_bytes())?;
             files.push(path);
             if let Some(entry) = self.manifest.floors.iter().find(|f| f.name == fl.name)
                 && !thin.is_empty()

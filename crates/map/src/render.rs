@@ -128,3 +128,46 @@ pub fn png_bytes(img: &RgbImage) -> crate::Result<Vec<u8>> {
         .map_err(|e| crate::Error::Element { file: "png".into(), element: "image".into(), message: e.to_string() })?;
     Ok(out)
 }
+
+/// The same top view as SVG, with each named node labelled (names, room numbers, banks).
+pub fn render_floor_svg(g: &Graph, floor: usize, cloud: &[Point]) -> String {
+    let nodes: Vec<usize> = (0..g.nodes.len()).filter(|&i| g.nodes[i].floor.0 as usize == floor).collect();
+    let pts = cloud.iter().map(|p| [p[0] as f64, p[1] as f64]).chain(nodes.iter().map(|&i| g.nodes[i].position));
+    let c = Canvas::new(pts);
+    let (w, h) = (c.img.width(), c.img.height());
+    let esc = |s: &str| s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n"
+    );
+    svg.push_str("<g fill=\"#b9b9b9\">\n");
+    for p in cloud {
+        let (x, y) = c.px([p[0] as f64, p[1] as f64]);
+        svg.push_str(&format!("<rect x=\"{x}\" y=\"{y}\" width=\"1\" height=\"1\"/>\n"));
+    }
+    svg.push_str("</g>\n<g stroke=\"#2846a0\" stroke-width=\"1.5\">\n");
+    for e in g.edges.iter().filter(|e| g.nodes[e.from].floor.0 as usize == floor) {
+        let ((x1, y1), (x2, y2)) = (c.px(g.nodes[e.from].position), c.px(g.nodes[e.to].position));
+        svg.push_str(&format!("<line x1=\"{x1}\" y1=\"{y1}\" x2=\"{x2}\" y2=\"{y2}\"/>\n"));
+    }
+    svg.push_str("</g>\n<g font-family=\"sans-serif\" font-size=\"11\">\n");
+    for &i in &nodes {
+        let n = &g.nodes[i];
+        let (x, y) = c.px(n.position);
+        let [r, gg, b] = kind_colour(&n.kind);
+        svg.push_str(&format!(
+            "<circle cx=\"{x}\" cy=\"{y}\" r=\"4\" fill=\"rgb({r},{gg},{b})\"><title>node {}</title></circle>\n",
+            n.id
+        ));
+        let label = match (&n.name, &n.kind) {
+            (Some(name), _) => Some(name.clone()),
+            (None, NodeKind::Destination { room }) => Some(room.clone()),
+            (None, NodeKind::Elevator { bank }) => Some(bank.clone()),
+            _ => None,
+        };
+        if let Some(l) = label {
+            svg.push_str(&format!("<text x=\"{}\" y=\"{}\">{}</text>\n", x + 6, y - 6, esc(&l)));
+        }
+    }
+    svg.push_str("</g>\n</svg>\n");
+    svg
+}

@@ -132,4 +132,6 @@ fn map_build_stacks_the_floor_clouds() {
         );
         assert!(w > 100 && h > 50, "{f}: {w} x {h}");
     }
+    let svg = std::fs::read_to_string(png.join("floor_L1.svg")).unwrap();
+    assert!(svg.contains(">lobby</text>") && svg.contains(">Lift1</text>"), "named nodes and banks are labelled");
 }
