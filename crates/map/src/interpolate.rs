@@ -26,6 +26,8 @@ pub struct DenseGraph {
     pub nodes: Vec<DenseNode>,
     /// Consecutive nodes along edges.
     pub links: Vec<(usize, usize, f64, bool)>,
+    /// The base edge (index into [`Graph::edges`]) each link lies on.
+    pub link_edge: Vec<usize>,
 }
 
 /// Default spacing of interpolated nodes (m).
@@ -42,6 +44,7 @@ pub fn interpolate(g: &Graph, spacing_m: f64) -> DenseGraph {
             .map(|(i, n)| DenseNode { floor: n.floor, position: n.position, base: Some(i), on_edge: None })
             .collect(),
         links: Vec::new(),
+        link_edge: Vec::new(),
     };
     for (ei, e) in g.edges.iter().enumerate() {
         let (a, b) = (g.nodes[e.from].position, g.nodes[e.to].position);
@@ -59,9 +62,11 @@ pub fn interpolate(g: &Graph, spacing_m: f64) -> DenseGraph {
             });
             let cur = d.nodes.len() - 1;
             d.links.push((prev, cur, step, e.bidirectional));
+            d.link_edge.push(ei);
             prev = cur;
         }
         d.links.push((prev, e.to, step, e.bidirectional));
+        d.link_edge.push(ei);
     }
     d
 }
