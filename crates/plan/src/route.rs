@@ -270,7 +270,8 @@ impl Planner {
     fn legs(&self, path: &[usize], total: f64) -> Route {
         let mut legs = Vec::new();
         let mut length_m = 0.0;
-        let mut cur: Option<(FloorId, Vec<[f64; 2]>, Vec<usize>, f64, f64)> = None;
+        // The floor leg being extended (always a `Leg::Floor`).
+        let mut cur: Option<Leg> = None;
         for w in path.windows(2) {
             let (a, b) = (w[0], w[1]);
             let arc = self.arcs[a]
@@ -280,9 +281,7 @@ impl Planner {
                 .copied();
             let Some(arc) = arc else { continue };
             if let Some(bi) = arc.bank {
-                if let Some((floor, p, base, len, t)) = cur.take() {
-                    legs.push(Leg::Floor { floor, path: p, base_nodes: base, length_m: len, time_s: t });
-                }
+                legs.extend(cur.take());
                 legs.push(Leg::Elevator {
                     bank: self.banks[bi].clone(),
                     from: self.graph.nodes[a].floor,
@@ -293,19 +292,23 @@ impl Planner {
                 });
                 continue;
             }
-            let floor = self.dense.nodes[a].floor;
-            let leg = cur.get_or_insert_with(|| {
-                (floor, vec![self.dense.nodes[a].position], self.dense.nodes[a].base.into_iter().collect(), 0.0, 0.0)
+            let (na, nb) = (&self.dense.nodes[a], &self.dense.nodes[b]);
+            let leg = cur.get_or_insert_with(|| Leg::Floor {
+                floor: na.floor,
+                path: vec![na.position],
+                base_nodes: na.base.into_iter().collect(),
+                length_m: 0.0,
+                time_s: 0.0,
             });
-            leg.1.push(self.dense.nodes[b].position);
-            leg.2.extend(self.dense.nodes[b].base);
-            leg.3 += arc.length;
-            leg.4 += arc.time;
+            if let Leg::Floor { path, base_nodes, length_m: l, time_s: t, .. } = leg {
+                path.push(nb.position);
+                base_nodes.extend(nb.base);
+                *l += arc.length;
+                *t += arc.time;
+            }
             length_m += arc.length;
         }
-        if let Some((floor, p, base, len, t)) = cur.take() {
-            legs.push(Leg::Floor { floor, path: p, base_nodes: base, length_m: len, time_s: t });
-        }
+        legs.extend(cur.take());
         Route { legs, length_m, time_s: total }
     }
 
