@@ -6,6 +6,7 @@ mod cloud_cmd;
 mod map_cmd;
 mod register_cmd;
 mod replay_cmd;
+mod route_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -34,6 +35,8 @@ enum Command {
     Map(map_cmd::MapCommand),
     /// Registers SOURCE onto TARGET (GICP, VGICP or NDT) and times each stage.
     Register(register_cmd::RegisterArgs),
+    /// Plans a route across floors, or (`route order`) the order of deliveries.
+    Route(route_cmd::RouteArgs),
     /// Replays an Ouster capture: decoding, NDT LiDAR odometry, per-frame timing and pose.
     Replay(replay_cmd::ReplayArgs),
 }
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
         Command::Map(c) => map_cmd::run(c),
         Command::Register(a) => register_cmd::run(a),
         Command::Replay(a) => replay_cmd::run(a),
+        Command::Route(a) => route_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,43 @@
+//! `storey route` and `storey route order` on the imported Open-RMF hotel.
+
+use std::process::{Command, Output};
+
+fn storey(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_storey")).args(args).output().expect("run storey")
+}
+
+#[test]
+fn route_and_order_on_the_hotel() {
+    let Some(file) = storey_testdata::file("buildings/rmf", "hotel.building.yaml") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("hotel");
+    assert!(storey(&["map", "import-rmf", file.to_str().unwrap(), map.to_str().unwrap()]).status.success());
+    let m = map.to_str().unwrap();
+    let r = storey(&["route", "--map", m, "--from", "lobby", "--to", "L3_room15", "--json"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let kinds: Vec<&str> = j["legs"].as_array().unwrap().iter().map(|l| l["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["floor", "elevator", "floor"]);
+    assert_eq!((j["legs"][1]["from"].as_str(), j["legs"][1]["to"].as_str()), (Some("L1"), Some("L3")));
+    let sum: f64 = j["legs"].as_array().unwrap().iter().map(|l| l["length_m"].as_f64().unwrap()).sum();
+    assert!((sum - j["length_m"].as_f64().unwrap()).abs() < 1e-6);
+    let o = storey(&[
+        "route",
+        "order",
+        "--map",
+        m,
+        "--start",
+        "deliverybot_charger",
+        "--rooms",
+        "L3_room15,L2_room1,kitchen,L3_room1",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["order"].as_array().unwrap().len(), 4);
+    assert!(j["time_s"].as_f64().unwrap() <= j["descending_floor_time_s"].as_f64().unwrap() + 1e-9);
+    let bad = storey(&["route", "--map", m, "--from", "lobby", "--to", "nowhere"]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("nowhere"));
+    assert_eq!(storey(&["route", "--map", m, "--from", "lobby"]).status.code(), Some(1));
+}
