@@ -7,6 +7,14 @@ pub enum PlanError {
     /// No node, room or name matches.
     #[error("no node, room number or name `{0}` in the map")]
     UnknownNode(String),
+    /// A start pose too far from every node of its floor's graph.
+    #[error("the start is {distance_m:.2} m from the graph, more than {max_m} m")]
+    OffGraph {
+        /// Distance to the nearest dense node (m).
+        distance_m: f64,
+        /// The allowed snap distance (m).
+        max_m: f64,
+    },
     /// The goal cannot be reached (closed edges, banks out of service, disconnected floors).
     #[error("no route from node {from} to node {to}")]
     NoRoute {

@@ -249,15 +249,47 @@ impl Planner {
         d[..self.graph.nodes.len()].to_vec()
     }
 
+    /// The dense node nearest to `position` on `floor` (the robot's pose snapped onto the
+    /// graph); an error when it is farther than `max_snap_m`.
+    pub fn snap(&self, floor: FloorId, position: [f64; 2], max_snap_m: f64) -> Result<usize> {
+        let best = self
+            .dense
+            .nodes
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| n.floor == floor)
+            .map(|(i, n)| (i, ((n.position[0] - position[0]).powi(2) + (n.position[1] - position[1]).powi(2)).sqrt()))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        match best {
+            Some((i, d)) if d <= max_snap_m => Ok(i),
+            Some((_, d)) => Err(PlanError::OffGraph { distance_m: d, max_m: max_snap_m }),
+            None => Err(PlanError::OffGraph { distance_m: f64::INFINITY, max_m: max_snap_m }),
+        }
+    }
+
+    /// The optimal route from a pose on a floor (snapped within `max_snap_m`) to a base node.
+    pub fn route_from_pose(&self, floor: FloorId, position: [f64; 2], max_snap_m: f64, to: usize) -> Result<Route> {
+        let from = self.snap(floor, position, max_snap_m)?;
+        self.route_dense(from, to)
+    }
+
     /// The optimal route between two base nodes (graph node indices).
     pub fn route(&self, from: usize, to: usize) -> Result<Route> {
+        if from >= self.graph.nodes.len() {
+            return Err(PlanError::UnknownNode(from.to_string()));
+        }
+        self.route_dense(from, to)
+    }
+
+    fn route_dense(&self, from: usize, to: usize) -> Result<Route> {
         let n = self.graph.nodes.len();
-        if from >= n || to >= n {
+        if from >= self.dense.nodes.len() || to >= n {
             return Err(PlanError::UnknownNode(from.max(to).to_string()));
         }
         let (dist, prev) = self.dijkstra(from, Some(to));
         if !dist[to].is_finite() {
-            return Err(PlanError::NoRoute { from: self.graph.nodes[from].id, to: self.graph.nodes[to].id });
+            let id = |i: usize| self.graph.nodes.get(i).map_or(-1, |n| n.id);
+            return Err(PlanError::NoRoute { from: id(from), to: id(to) });
         }
         let mut path = vec![to];
         while *path.last().expect("non-empty") != from {

@@ -88,8 +88,18 @@ fn beats_dfs_first_path() {
         edges: vec![e(0, 1), e(1, 2), e(2, 3), e(0, 3)],
         banks: Default::default(),
     };
-    let r = Planner::new(g, &PlannerOptions::default()).route(0, 3).unwrap();
+    let mut planner = Planner::new(g, &PlannerOptions::default());
+    let r = planner.route(0, 3).unwrap();
     assert!((r.length_m - 10.0).abs() < 1e-9, "{}", r.length_m);
+    // The direct corridor blocked at run time: the route is recomputed around it.
+    planner.set_edge_closed(3, true);
+    let r = planner.route(0, 3).unwrap();
+    assert!((r.length_m - 30.0).abs() < 1e-9, "{}", r.length_m);
+    planner.set_edge_closed(3, false);
+    // From a pose: snapped onto the dense graph (0.5 m spacing), or refused when too far.
+    let r = planner.route_from_pose(FloorId(0), [5.1, 0.2], 1.0, 3).unwrap();
+    assert!((r.length_m - 5.0).abs() < 1e-9, "{}", r.length_m);
+    assert!(matches!(planner.route_from_pose(FloorId(0), [5.0, 5.0], 1.0, 3), Err(PlanError::OffGraph { .. })));
 }
 
 fn brute_force(n: usize, edges: &[(usize, usize, f64)], from: usize, to: usize) -> f64 {
