@@ -9,15 +9,7 @@
 # (never a dependency of storey). OMP_WAIT_POLICY=PASSIVE: with OpenMP's spinning default,
 # small_gicp at 2 threads is 3-8x slower and noisy on a 2-core machine (its peer script says).
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
-shared=${STOREY_SHARED:-$root/../shared}
-data=${STOREY_DATA:-$shared/data}
-venv=${STOREY_BENCH_VENV:-${TMPDIR:-/tmp}/storey-bench-venv}
-runs=${RUNS:-15}
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import small_gicp, numpy" 2>/dev/null; then
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install -q small_gicp numpy
-fi
+source "$(dirname "$0")/common.sh"
 cd "$root"
 cargo build --release -q -p storey-cloud --example cloud_stages
 ours=$(mktemp) theirs=$(mktemp)

@@ -10,15 +10,7 @@
 # small_gicp goes into a venv under ${TMPDIR:-/tmp}; the PCL peer is built by
 # ../shared/bench/pcl_peer/build.sh (apt-installs PCL's runtime libraries on first use).
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
-shared=${STOREY_SHARED:-$root/../shared}
-data=${STOREY_DATA:-$shared/data}
-venv=${STOREY_BENCH_VENV:-${TMPDIR:-/tmp}/storey-bench-venv}
-runs=${RUNS:-15}
-if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import small_gicp, numpy" 2>/dev/null; then
-  python3 -m venv "$venv"
-  "$venv/bin/pip" install -q small_gicp numpy
-fi
+source "$(dirname "$0")/common.sh"
 pcl="${TMPDIR:-/tmp}/pcl_peer/pcl_peer"
 [ -x "$pcl" ] || bash "$shared/bench/pcl_peer/build.sh" >&2
 cd "$root"

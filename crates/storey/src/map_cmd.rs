@@ -53,33 +53,25 @@ pub enum MapCommand {
     },
 }
 
+/// One line about a written bundle.
+fn summary(out: &std::path::Path, b: &Bundle) {
+    let g = &b.graph;
+    println!("{}: {} floors, {} nodes, {} edges", out.display(), g.floors.len(), g.nodes.len(), g.edges.len());
+}
+
 /// Runs one `map` subcommand.
 pub fn run(cmd: MapCommand) -> Result<()> {
     match cmd {
         MapCommand::ImportRmf { file, out } => {
             let g = import_rmf_file(&file)?;
-            let b = Bundle::create(&out, &g, Projection { lat0: 0.0, lon0: 0.0 }, None)?;
-            println!(
-                "{}: {} floors, {} nodes, {} edges",
-                out.display(),
-                b.graph.floors.len(),
-                b.graph.nodes.len(),
-                b.graph.edges.len()
-            );
+            summary(&out, &Bundle::create(&out, &g, Projection { lat0: 0.0, lon0: 0.0 }, None)?);
             Ok(())
         }
         MapCommand::ImportOsm { file, out } => {
             let text = std::fs::read_to_string(&file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             let src = file.display().to_string();
             let (g, proj) = graph_from_osm(&read_osm(&text, &src)?, &src, None)?;
-            let b = Bundle::create(&out, &g, proj, Some(&text))?;
-            println!(
-                "{}: {} floors, {} nodes, {} edges",
-                out.display(),
-                b.graph.floors.len(),
-                b.graph.nodes.len(),
-                b.graph.edges.len()
-            );
+            summary(&out, &Bundle::create(&out, &g, proj, Some(&text))?);
             Ok(())
         }
         MapCommand::Check { dir, json } => check(&dir, json),
