@@ -97,7 +97,9 @@ fn udp_loopback_gives_the_capture_frames() {
     let mut source = UdpSource::bind("127.0.0.1:0".parse().unwrap(), std::time::Duration::from_millis(50)).unwrap();
     let to = source.local_addr().unwrap();
     let bytes = std::fs::read(&path).unwrap();
-    let sender = std::thread::spawn(move || replay_pcap_to(&bytes, "pcap", to, None).unwrap());
+    // At the recorded pace, as the sensor sends: the socket buffer (~25 packets) covers
+    // ~40 ms of receiver stalls; flat out, a loaded machine drops packets.
+    let sender = std::thread::spawn(move || replay_pcap_to(&bytes, "pcap", to, Some(1.0)).unwrap());
     let mut frames = Vec::new();
     let stats = source.run(&info, 3, std::time::Duration::from_secs(5), |f| frames.push(f)).unwrap();
     assert_eq!(sender.join().unwrap(), 192);
