@@ -9,24 +9,13 @@
 use std::time::Instant;
 use storey_cloud::{CovarianceOptions, KdTree, estimate_covariances, read, voxel_downsample};
 
-fn stats(mut v: Vec<f64>) -> serde_like::Stats {
+/// `{"median": .., "min": ..}` of timings in milliseconds.
+fn stats(mut v: Vec<f64>) -> String {
     v.sort_by(f64::total_cmp);
-    serde_like::Stats { median: v[v.len() / 2], min: v[0] }
+    format!("{{\"median\": {:.4}, \"min\": {:.4}}}", v[v.len() / 2], v[0])
 }
 
-mod serde_like {
-    pub struct Stats {
-        pub median: f64,
-        pub min: f64,
-    }
-    impl std::fmt::Display for Stats {
-        fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-            write!(f, "{{\"median\": {:.4}, \"min\": {:.4}}}", self.median, self.min)
-        }
-    }
-}
-
-fn time<T>(runs: usize, mut f: impl FnMut() -> T) -> (serde_like::Stats, T) {
+fn time<T>(runs: usize, mut f: impl FnMut() -> T) -> (String, T) {
     let mut times = Vec::with_capacity(runs);
     let mut out = f();
     for _ in 0..runs {

@@ -89,7 +89,7 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
         } else {
             points.iter().enumerate().filter_map(make).collect()
         };
-        sort_keys(&mut keys, key_bits + idx_bits);
+        radix_sort(&mut keys, key_bits + idx_bits);
         let mask = (1u64 << idx_bits) - 1;
         reduce_runs(points, &keys, |k| k >> idx_bits, |k| (k & mask) as usize)
     } else {
@@ -99,32 +99,6 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
         reduce_runs(points, &keys, |k| k.0, |k| k.1 as usize)
     };
     Ok(centroids)
-}
-
-/// Sorts distinct keys: radix-sorts both halves on two threads and merges them (the
-/// keys are unique, so the result equals a single sort).
-fn sort_keys(keys: &mut Vec<u64>, bits: u32) {
-    if keys.len() < PAR_MIN || rayon::current_num_threads() < 2 {
-        radix_sort(keys, bits);
-        return;
-    }
-    let mid = keys.len() / 2;
-    let mut right = keys.split_off(mid);
-    rayon::join(|| radix_sort(keys, bits), || radix_sort(&mut right, bits));
-    let mut merged = Vec::with_capacity(keys.len() + right.len());
-    let (mut i, mut j) = (0, 0);
-    while i < keys.len() && j < right.len() {
-        if keys[i] < right[j] {
-            merged.push(keys[i]);
-            i += 1;
-        } else {
-            merged.push(right[j]);
-            j += 1;
-        }
-    }
-    merged.extend_from_slice(&keys[i..]);
-    merged.extend_from_slice(&right[j..]);
-    *keys = merged;
 }
 
 /// LSD radix sort of the low `bits` bits (the rest are zero).
