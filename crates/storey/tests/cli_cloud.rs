@@ -2,11 +2,10 @@
 //! exit codes 0 / 1 (bad input) / 2 (bad usage), and no partial outputs.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn storey(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_storey")).args(args).output().expect("run storey")
-}
+mod common;
+use common::storey;
 
 fn json(out: &Output) -> serde_json::Value {
     assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));

@@ -1,22 +1,16 @@
 //! `storey cloud from-pcap` on the real OS1-128 recording: the frames it writes hold the
 //! points of the vendor SDK's PCDs.
 
-use std::process::Command;
+mod common;
+use common::storey;
 
 #[test]
 fn from_pcap_writes_the_sdk_frames() {
     let Some(dir) = storey_testdata::dir("lidar-ouster") else { return };
     let out = tempfile::tempdir().unwrap();
-    let r = Command::new(env!("CARGO_BIN_EXE_storey"))
-        .args(["cloud", "from-pcap"])
-        .arg(dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"))
-        .arg("--metadata")
-        .arg(dir.join("OS-1-128_v2.3.0_1024x10.json"))
-        .arg("--out")
-        .arg(out.path())
-        .arg("--json")
-        .output()
-        .unwrap();
+    let (pcap, meta) = (dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"), dir.join("OS-1-128_v2.3.0_1024x10.json"));
+    let (pcap, meta, o) = (pcap.to_str().unwrap(), meta.to_str().unwrap(), out.path().to_str().unwrap());
+    let r = storey(&["cloud", "from-pcap", pcap, "--metadata", meta, "--out", o, "--json"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     let frames = j["frames"].as_array().unwrap();
@@ -33,15 +27,8 @@ fn from_pcap_writes_the_sdk_frames() {
         let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
         assert!(worst < 1e-7, "frame {id}: t differs by {worst} s");
     }
-    let bad = Command::new(env!("CARGO_BIN_EXE_storey"))
-        .args(["cloud", "from-pcap"])
-        .arg(dir.join("README.md"))
-        .arg("--metadata")
-        .arg(dir.join("OS-1-128_v2.3.0_1024x10.json"))
-        .arg("--out")
-        .arg(out.path())
-        .output()
-        .unwrap();
+    let readme = dir.join("README.md");
+    let bad = storey(&["cloud", "from-pcap", readme.to_str().unwrap(), "--metadata", meta, "--out", o]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("not a pcap"));
 }

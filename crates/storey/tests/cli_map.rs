@@ -1,10 +1,7 @@
 //! `storey map import-rmf / import-osm / check` on the real maps, and bad bundles.
 
-use std::process::{Command, Output};
-
-fn storey(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_storey")).args(args).output().expect("run storey")
-}
+mod common;
+use common::storey;
 
 #[test]
 fn hotel_bundle_checks_clean() {

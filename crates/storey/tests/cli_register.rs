@@ -1,11 +1,8 @@
 //! `storey register` on the real scan pair: the transform against the reference, the JSON
 //! shape, and bad input.
 
-use std::process::Command;
-
-fn storey(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_storey")).args(args).output().expect("run storey")
-}
+mod common;
+use common::storey;
 
 #[test]
 fn register_json_matches_the_reference_transform() {

@@ -2,18 +2,15 @@
 //! GICP estimates in shared/data/lidar-ouster/README.md (0.229 m and 0.269 m; the README
 //! says a single step may disagree by 2-3 cm).
 
-use std::process::Command;
+mod common;
+use common::storey;
 
 #[test]
 fn odometry_steps_agree_with_the_reference() {
     let Some(dir) = storey_testdata::dir("lidar-ouster") else { return };
-    let out = Command::new(env!("CARGO_BIN_EXE_storey"))
-        .args(["replay", "--json", "--lidar-pcap"])
-        .arg(dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"))
-        .arg("--metadata")
-        .arg(dir.join("OS-1-128_v2.3.0_1024x10.json"))
-        .output()
-        .unwrap();
+    let (pcap, meta) = (dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"), dir.join("OS-1-128_v2.3.0_1024x10.json"));
+    let out =
+        storey(&["replay", "--json", "--lidar-pcap", pcap.to_str().unwrap(), "--metadata", meta.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let frames = j["frames"].as_array().unwrap();

@@ -1,10 +1,7 @@
 //! `storey route` and `storey route order` on the imported Open-RMF hotel.
 
-use std::process::{Command, Output};
-
-fn storey(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_storey")).args(args).output().expect("run storey")
-}
+mod common;
+use common::storey;
 
 #[test]
 fn route_and_order_on_the_hotel() {
