@@ -200,6 +200,7 @@ impl Bundle {
                 z_bias_m: f.elevation_m,
                 shared: f.shared.clone(),
                 guess: None,
+                anchors: self.anchors(&f.name),
             });
         }
         let stacks = stack_floors(&inputs, options)?;
@@ -221,6 +222,22 @@ impl Bundle {
         }
         write_manifest(&self.dir, &self.manifest)?;
         Ok(stacks)
+    }
+
+    /// Nodes of floor `name` named `SOMETHING@FLOOR` (elevator nodes `A1@3`, their hall
+    /// nodes `A1-hall@3`), keyed `SOMETHING`: such a node stands at the same place on every
+    /// floor, which seeds stacking (`docs/osm-tagging.md`).
+    fn anchors(&self, name: &str) -> Vec<(String, [f64; 2])> {
+        let Some(k) = self.graph.floor(name) else { return Vec::new() };
+        self.graph
+            .nodes
+            .iter()
+            .filter(|n| n.floor == k)
+            .filter_map(|n| {
+                let (key, floor) = n.name.as_deref()?.rsplit_once('@')?;
+                (floor == name && !key.is_empty()).then(|| (key.to_owned(), n.position))
+            })
+            .collect()
     }
 
     /// Loads a bundle folder, checking that every file it names exists.

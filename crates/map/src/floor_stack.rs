@@ -26,8 +26,39 @@ pub struct FloorInput {
     /// The areas of this floor that adjacent floors also see (a stairwell, an atrium),
     /// in `M_k`; every floor declares its own.
     pub shared: Vec<Region>,
-    /// A rough `T_B←M_k` in the plane (z ignored) to start NDT from; identity by default.
+    /// A rough `T_B←M_k` in the plane (z ignored) to start NDT from. Without one, the
+    /// guess comes from `anchors` the floor shares with the floor below, else identity.
     pub guess: Option<Isometry3<f64>>,
+    /// Named points of this floor in `M_k` that stand at the same place in the building on
+    /// every floor (elevator cars: `storey map build` uses the elevator nodes' `CAR@FLOOR`
+    /// names). Two or more shared with the floor below give the in-plane guess.
+    pub anchors: Vec<(String, [f64; 2])>,
+}
+
+/// The in-plane rigid transform taking `from` points onto `to` points (2D Kabsch; one
+/// pair gives a translation only); `None` without a pair.
+fn anchor_transform(from: &[(String, [f64; 2])], to: &[(String, [f64; 2])]) -> Option<Isometry3<f64>> {
+    let pairs: Vec<([f64; 2], [f64; 2])> =
+        from.iter().filter_map(|(n, p)| to.iter().find(|(m, _)| m == n).map(|(_, q)| (*p, *q))).collect();
+    if pairs.is_empty() {
+        return None;
+    }
+    let k = pairs.len() as f64;
+    let sum = pairs.iter().fold([0.0; 4], |a, (p, q)| [a[0] + p[0], a[1] + p[1], a[2] + q[0], a[3] + q[1]]);
+    let (cp, cq) = ([sum[0] / k, sum[1] / k], [sum[2] / k, sum[3] / k]);
+    let (mut sxx, mut sxy) = (0.0, 0.0);
+    for (p, q) in &pairs {
+        let (a, b) = ([p[0] - cp[0], p[1] - cp[1]], [q[0] - cq[0], q[1] - cq[1]]);
+        sxx += a[0] * b[0] + a[1] * b[1];
+        sxy += a[0] * b[1] - a[1] * b[0];
+    }
+    let yaw = if pairs.len() >= 2 { sxy.atan2(sxx) } else { 0.0 };
+    let (s, c) = yaw.sin_cos();
+    let t = [cq[0] - (c * cp[0] - s * cp[1]), cq[1] - (s * cp[0] + c * cp[1])];
+    Some(Isometry3::from_parts(
+        Translation3::new(t[0], t[1], 0.0),
+        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+    ))
 }
 
 /// Stacking settings.
@@ -97,7 +128,17 @@ pub fn stack_floors(floors: &[FloorInput], o: &StackOptions) -> Result<Vec<Floor
             let v = t.translation.vector;
             Isometry3::from_parts(Translation3::from(Vector3::new(v.x, v.y, f.z_bias_m)), t.rotation)
         };
-        let guess = f.guess.unwrap_or_else(Isometry3::identity);
+        let from_anchors = || {
+            let below = k.checked_sub(1)?;
+            let rel = anchor_transform(&f.anchors, &floors[below].anchors)?;
+            let t = out[below].t_b_m;
+            let flat = Isometry3::from_parts(
+                Translation3::new(t.translation.vector.x, t.translation.vector.y, 0.0),
+                t.rotation,
+            );
+            Some(flat * rel)
+        };
+        let guess = f.guess.or_else(from_anchors).unwrap_or_else(Isometry3::identity);
         if k == 0 {
             out.push(FloorStack {
                 name: f.name.clone(),

@@ -43,6 +43,7 @@ fn stacked_floors_recover_their_transforms() {
             z_bias_m: t.translation.vector.z,
             shared: vec![region],
             guess: None,
+            anchors: Vec::new(),
         })
         .collect();
     let out = stack_floors(&floors, &StackOptions::default()).unwrap();

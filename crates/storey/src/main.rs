@@ -7,6 +7,7 @@ mod map_cmd;
 mod register_cmd;
 mod replay_cmd;
 mod route_cmd;
+mod sim_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -37,6 +38,9 @@ enum Command {
     Register(register_cmd::RegisterArgs),
     /// Plans a route across floors, or (`route order`) the order of deliveries.
     Route(route_cmd::RouteArgs),
+    /// The building simulator: survey maps, building specs.
+    #[command(subcommand)]
+    Sim(sim_cmd::SimCommand),
     /// Replays an Ouster capture: decoding, NDT LiDAR odometry, per-frame timing and pose.
     Replay(replay_cmd::ReplayArgs),
 }
@@ -69,6 +73,7 @@ fn main() -> ExitCode {
         Command::Register(a) => register_cmd::run(a),
         Command::Replay(a) => replay_cmd::run(a),
         Command::Route(a) => route_cmd::run(a),
+        Command::Sim(c) => sim_cmd::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,52 @@
+//! Simulator speed (`cargo bench -p storey-sim`): one OS1-128 revolution at 1024 columns
+//! (131,072 rays) on a furnished office floor of building B, on 1 and 2 threads (median
+//! over poses along the corridor; target <= 20 ms on one core), and an hour of building
+//! life (people walking and riding, cars moving) without the robot (target >= 200x real time).
+#![allow(missing_docs)]
+
+use std::time::Instant;
+use storey_sim::{BuildingSpec, LidarModel, Sim};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let spec = BuildingSpec::builtin("B").expect("built-in B");
+    let mut sim = Sim::new(spec.clone());
+    let model = LidarModel::os1_128(1024);
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+        let mut times = Vec::new();
+        let mut points = 0;
+        for i in 0..30 {
+            let x = 3.0 + (i as f64) * 1.5;
+            sim.place_robot("3", [x, 9.0, 0.3 * i as f64]).expect("floor 3");
+            sim.step(0.1);
+            let t = Instant::now();
+            let scan = pool.install(|| sim.lidar_scan(&model)).expect("scan");
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            points += scan.points.len();
+        }
+        println!(
+            "lidar OS1-128x1024, {threads} thread(s): median {:.2} ms per scan ({} returns/scan)",
+            median(times),
+            points / 30
+        );
+    }
+    let mut life = Sim::new(spec);
+    let t = Instant::now();
+    let hour = 3600.0;
+    for _ in 0..(hour as usize) {
+        life.step(1.0);
+    }
+    let wall = t.elapsed().as_secs_f64();
+    println!(
+        "an hour of building life ({} people, {} cars): {:.2} s wall, {:.0}x real time",
+        life.people.len(),
+        life.elevators.cars.len(),
+        wall,
+        hour / wall
+    );
+}

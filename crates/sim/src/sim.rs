@@ -1,0 +1,598 @@
+//! The running building: elevator cars, people and (optionally) the robot, stepped in
+//! fixed increments; sensors are cast against the state of the moment.
+
+use crate::elevator::Elevators;
+use crate::error::{Error, Result};
+use crate::graph::{DOOR_STANDOFF_M, building_graph};
+use crate::raycast::{Cylinder, Scene};
+use crate::rng::Rng;
+use crate::sensors::{
+    ImuModel, ImuSample, LaserModel, LaserScan, LidarModel, LidarScan, OdometryModel, OdometrySample, cast_laser,
+    cast_lidar,
+};
+use crate::spec::BuildingSpec;
+use crate::world::{CELL_M, Segment, World, point_segment_distance};
+use std::collections::VecDeque;
+use storey_map::{FloorId, Graph, NodeKind};
+use storey_plan::{Leg, Planner, PlannerOptions};
+
+/// Internal time step (s).
+pub const STEP_S: f64 = 0.01;
+
+/// What a person is doing.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Activity {
+    /// Walking the waypoints.
+    Walking,
+    /// Standing in a room until the time.
+    Pausing {
+        /// Simulation time to leave.
+        until: f64,
+    },
+    /// At the hall, waiting for a car of the bank.
+    Waiting {
+        /// Bank index.
+        bank: usize,
+        /// Floor to go to.
+        to: usize,
+    },
+    /// In a car.
+    Riding {
+        /// Car index.
+        car: usize,
+        /// Floor to leave at.
+        to: usize,
+    },
+}
+
+/// A simulated person (a standing cylinder).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Person {
+    /// Floor index.
+    pub floor: usize,
+    /// Position (building frame).
+    pub position: [f64; 2],
+    /// Velocity (m/s).
+    pub velocity: [f64; 2],
+    /// Activity.
+    pub activity: Activity,
+    waypoints: VecDeque<[f64; 2]>,
+    goal: Option<usize>,
+    next_ride: Option<(usize, usize)>,
+}
+
+/// Limits of the differential-drive base.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BaseLimits {
+    /// Top speed (m/s).
+    pub v_max: f64,
+    /// Top turn rate (rad/s).
+    pub w_max: f64,
+    /// Linear acceleration (m/s²).
+    pub a_max: f64,
+    /// Angular acceleration (rad/s²).
+    pub alpha_max: f64,
+    /// Footprint radius (m).
+    pub radius: f64,
+}
+
+impl Default for BaseLimits {
+    fn default() -> Self {
+        BaseLimits { v_max: 1.2, w_max: 1.5, a_max: 0.8, alpha_max: 2.0, radius: 0.3 }
+    }
+}
+
+/// The simulated robot.
+#[derive(Clone, Debug)]
+pub struct Robot {
+    /// True pose `[x, y, yaw]` (building frame).
+    pub pose: [f64; 3],
+    /// True floor.
+    pub floor: usize,
+    /// Linear velocity (m/s).
+    pub v: f64,
+    /// Angular velocity (rad/s).
+    pub w: f64,
+    /// Commanded `(v, w)`.
+    pub command: (f64, f64),
+    /// Limits.
+    pub limits: BaseLimits,
+    /// Collisions so far (each contact counted once).
+    pub collisions: usize,
+    /// The car it is riding between floors.
+    pub riding: Option<usize>,
+    in_contact: bool,
+    odometry_model: OdometryModel,
+    imu_model: ImuModel,
+    odom_pose: [f64; 3],
+    odometry: Vec<OdometrySample>,
+    imu: Vec<ImuSample>,
+    history: VecDeque<(f64, [f64; 3])>,
+    next_odom: f64,
+    next_imu: f64,
+}
+
+/// The whole simulation.
+#[derive(Clone, Debug)]
+pub struct Sim {
+    /// The building.
+    pub world: World,
+    /// Its graph in the building frame (truth).
+    pub graph: Graph,
+    /// Routes for people.
+    pub planner: Planner,
+    /// Elevator cars.
+    pub elevators: Elevators,
+    /// People.
+    pub people: Vec<Person>,
+    /// The robot, once placed.
+    pub robot: Option<Robot>,
+    /// Simulation time (s).
+    pub time: f64,
+    rng: Rng,
+    scans: u64,
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+impl Sim {
+    /// A simulation of `spec` with its people placed at random destinations.
+    pub fn new(spec: BuildingSpec) -> Sim {
+        let world = World::new(spec);
+        let graph = building_graph(&world);
+        let planner = Planner::new(graph.clone(), &PlannerOptions::default());
+        let elevators = Elevators::new(&world);
+        let mut rng = Rng::new(world.spec.seed);
+        let mut people = Vec::new();
+        for k in 0..world.floors.len() {
+            let dests: Vec<usize> = destinations(&graph, k);
+            if dests.is_empty() {
+                continue;
+            }
+            for _ in 0..world.spec.people.per_floor {
+                let n = &graph.nodes[dests[rng.index(dests.len())]];
+                people.push(Person {
+                    floor: k,
+                    position: n.position,
+                    velocity: [0.0, 0.0],
+                    activity: Activity::Pausing { until: rng.range(0.0, world.spec.people.pause_s) },
+                    waypoints: VecDeque::new(),
+                    goal: None,
+                    next_ride: None,
+                });
+            }
+        }
+        Sim { world, graph, planner, elevators, people, robot: None, time: 0.0, rng, scans: 0 }
+    }
+
+    /// Puts the robot at `pose` on floor `floor` (by name).
+    pub fn place_robot(&mut self, floor: &str, pose: [f64; 3]) -> Result<()> {
+        let k =
+            self.world.spec.floor_index(floor).ok_or_else(|| Error::Request(format!("no floor named `{floor}`")))?;
+        self.robot = Some(Robot {
+            pose,
+            floor: k,
+            v: 0.0,
+            w: 0.0,
+            command: (0.0, 0.0),
+            limits: BaseLimits::default(),
+            collisions: 0,
+            riding: None,
+            in_contact: false,
+            odometry_model: OdometryModel::default(),
+            imu_model: ImuModel::default(),
+            odom_pose: [0.0; 3],
+            odometry: Vec::new(),
+            imu: Vec::new(),
+            history: VecDeque::from([(self.time, pose)]),
+            next_odom: self.time,
+            next_imu: self.time,
+        });
+        Ok(())
+    }
+
+    /// Moves the robot instantly (kidnapping, or a ride done by teleport).
+    pub fn teleport_robot(&mut self, floor: usize, pose: [f64; 3]) {
+        let t = self.time;
+        if let Some(r) = &mut self.robot {
+            r.floor = floor;
+            r.pose = pose;
+            r.riding = None;
+            r.history.clear();
+            r.history.push_back((t, pose));
+        }
+    }
+
+    /// Sets the robot's velocity command `(v, w)`.
+    pub fn command(&mut self, v: f64, w: f64) {
+        if let Some(r) = &mut self.robot {
+            r.command = (v, w);
+        }
+    }
+
+    /// Odometry messages since the last call.
+    pub fn take_odometry(&mut self) -> Vec<OdometrySample> {
+        self.robot.as_mut().map(|r| std::mem::take(&mut r.odometry)).unwrap_or_default()
+    }
+
+    /// IMU messages since the last call.
+    pub fn take_imu(&mut self) -> Vec<ImuSample> {
+        self.robot.as_mut().map(|r| std::mem::take(&mut r.imu)).unwrap_or_default()
+    }
+
+    /// Adds a person standing at `position` on floor `k` (stays until moved).
+    pub fn add_person(&mut self, k: usize, position: [f64; 2]) -> usize {
+        self.people.push(Person {
+            floor: k,
+            position,
+            velocity: [0.0, 0.0],
+            activity: Activity::Pausing { until: f64::INFINITY },
+            waypoints: VecDeque::new(),
+            goal: None,
+            next_ride: None,
+        });
+        self.people.len() - 1
+    }
+
+    /// The landing-door leaves of floor `k` now (none where a car stands with open doors).
+    pub fn doors(&self, k: usize) -> Vec<Segment> {
+        let f = &self.world.floors[k];
+        let mut dynamic = Vec::new();
+        for (ci, c) in self.world.cars.iter().enumerate() {
+            if !c.floors.contains(&k) {
+                continue;
+            }
+            let open = self.elevators.door_on(ci, k);
+            let [p, q] = c.door_ends;
+            let half = 0.5 * (1.0 - open);
+            if half > 1e-3 {
+                let l = [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half];
+                let r = [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half];
+                let seg = |a, b| Segment { a, b, z0: f.z0, z1: f.z1, mirror_from: f64::INFINITY };
+                dynamic.push(seg(p, l));
+                dynamic.push(seg(r, q));
+            }
+        }
+        dynamic
+    }
+
+    /// The scene of floor `k` now: its geometry, landing doors and the people on it.
+    pub fn scene(&self, k: usize) -> Scene<'_> {
+        let f = &self.world.floors[k];
+        let dynamic = self.doors(k);
+        let sp = &self.world.spec.people;
+        let people = self
+            .people
+            .iter()
+            .filter(|p| p.floor == k)
+            .map(|p| Cylinder { c: p.position, r: sp.radius_m, z0: f.z0, z1: f.z0 + sp.height_m })
+            .collect();
+        Scene { floor: f, dynamic, people }
+    }
+
+    /// A 3D LiDAR revolution that ended now (the robot's motion during it included).
+    pub fn lidar_scan(&mut self, model: &LidarModel) -> Result<LidarScan> {
+        let r = self.robot.as_ref().ok_or_else(|| Error::Request("no robot placed".into()))?;
+        let sweep = model.sweep_s();
+        let t0 = self.time - sweep;
+        let hist: Vec<(f64, [f64; 3])> = r.history.iter().copied().collect();
+        let pose_at = move |dt: f64| interpolate(&hist, t0 + dt);
+        self.scans += 1;
+        let key = crate::rng::mix(self.world.spec.seed ^ (self.scans << 32));
+        let z = self.world.floors[r.floor].z0;
+        let scene = self.scene(r.floor);
+        let mut scan = cast_lidar(model, &scene, &pose_at, z, key);
+        scan.stamp = t0;
+        Ok(scan)
+    }
+
+    /// A planar scan from the robot's `model` scanner now.
+    pub fn laser_scan(&mut self, model: &LaserModel) -> Result<LaserScan> {
+        let r = self.robot.as_ref().ok_or_else(|| Error::Request("no robot placed".into()))?;
+        self.scans += 1;
+        let key = crate::rng::mix(self.world.spec.seed ^ (self.scans << 32) ^ 0x1A5E);
+        let (pose, z) = (r.pose, self.world.floors[r.floor].z0);
+        Ok(cast_laser(model, &self.scene(r.floor), pose, z, key))
+    }
+
+    /// Advances the simulation by `dt` seconds (in steps of [`STEP_S`] with a robot,
+    /// five times that without).
+    pub fn step(&mut self, dt: f64) {
+        let step = if self.robot.is_some() { STEP_S } else { 5.0 * STEP_S };
+        let n = (dt / step).round().max(1.0) as usize;
+        let h = dt / n as f64;
+        for _ in 0..n {
+            self.time += h;
+            self.elevators.step(h);
+            self.step_people(h);
+            self.step_robot(h);
+        }
+    }
+
+    fn blocked(&self, k: usize, p: [f64; 2], radius: f64, skip_person: Option<usize>, with_people: bool) -> bool {
+        let f = &self.world.floors[k];
+        let g = &f.grid;
+        let reach = ((radius / CELL_M).ceil() as usize) + 1;
+        let [ci, cj] = g.cell(p);
+        for j in cj.saturating_sub(reach)..=(cj + reach).min(g.dims[1] - 1) {
+            for i in ci.saturating_sub(reach)..=(ci + reach).min(g.dims[0] - 1) {
+                for &id in g.items(i, j) {
+                    if id >= crate::world::BOX_BASE {
+                        let b = &f.boxes[(id - crate::world::BOX_BASE) as usize];
+                        let dx = (b.min[0] - p[0]).max(p[0] - b.max[0]).max(0.0);
+                        let dy = (b.min[1] - p[1]).max(p[1] - b.max[1]).max(0.0);
+                        if dx * dx + dy * dy < radius * radius && b.max[2] - f.z0 > 0.05 {
+                            return true;
+                        }
+                    } else {
+                        let s = &f.segments[id as usize];
+                        if point_segment_distance(p, s.a, s.b) < radius {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        if self.doors(k).iter().any(|s| point_segment_distance(p, s.a, s.b) < radius) {
+            return true;
+        }
+        if with_people {
+            let pr = self.world.spec.people.radius_m;
+            for (i, q) in self.people.iter().enumerate() {
+                if Some(i) != skip_person && q.floor == k {
+                    let d = ((q.position[0] - p[0]).powi(2) + (q.position[1] - p[1]).powi(2)).sqrt();
+                    if d < radius + pr {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    fn step_robot(&mut self, h: f64) {
+        let Some(mut r) = self.robot.take() else { return };
+        let l = r.limits;
+        let (cv, cw) = (r.command.0.clamp(-l.v_max, l.v_max), r.command.1.clamp(-l.w_max, l.w_max));
+        r.v += (cv - r.v).clamp(-l.a_max * h, l.a_max * h);
+        r.w += (cw - r.w).clamp(-l.alpha_max * h, l.alpha_max * h);
+        // Riding: the car carries the robot; it arrives when the car is level at a floor.
+        if let Some(car) = r.riding {
+            if let Some(k) = self.elevators.floor_of(car) {
+                r.floor = k;
+                r.riding = None;
+            }
+        } else if let Some(ci) = self.car_under(r.floor, r.pose)
+            && self.elevators.floor_of(ci) != Some(r.floor)
+        {
+            r.riding = Some(ci);
+        }
+        let yaw = r.pose[2] + r.w * h * 0.5;
+        let next = [r.pose[0] + r.v * h * yaw.cos(), r.pose[1] + r.v * h * yaw.sin(), wrap(r.pose[2] + r.w * h)];
+        let contact = r.v.abs() > 1e-6 && self.blocked(r.floor, [next[0], next[1]], l.radius, None, true);
+        if contact {
+            if !r.in_contact {
+                r.collisions += 1;
+            }
+            r.in_contact = true;
+            r.v = 0.0;
+            r.pose[2] = next[2];
+        } else {
+            r.pose = next;
+            // One contact lasts until the base is clear of it by a margin (creeping
+            // against a wall is not a new collision).
+            r.in_contact = r.in_contact && self.blocked(r.floor, [next[0], next[1]], l.radius + 0.05, None, true);
+        }
+        // Odometry and IMU at their rates.
+        let m = &r.odometry_model;
+        let key = (self.time * 1e4) as u64;
+        let vm = r.v * (1.0 + m.v_scale_error) + m.v_sigma * crate::rng::hash_normal(key ^ 0x0D0);
+        let wm = r.w * (1.0 + m.w_scale_error) + m.w_sigma * crate::rng::hash_normal(key ^ 0x1D1);
+        let oy = r.odom_pose[2] + wm * h * 0.5;
+        r.odom_pose =
+            [r.odom_pose[0] + vm * h * oy.cos(), r.odom_pose[1] + vm * h * oy.sin(), wrap(r.odom_pose[2] + wm * h)];
+        if self.time + 1e-9 >= r.next_odom {
+            r.odometry.push(OdometrySample { stamp: self.time, pose: r.odom_pose, v: vm, w: wm });
+            r.next_odom += 1.0 / m.rate_hz;
+        }
+        if self.time + 1e-9 >= r.next_imu {
+            let g = r.w + r.imu_model.gyro_bias + r.imu_model.gyro_sigma * crate::rng::hash_normal(key ^ 0x1A1);
+            r.imu.push(ImuSample { stamp: self.time, gyro_z: g });
+            r.next_imu += 1.0 / r.imu_model.rate_hz;
+        }
+        r.history.push_back((self.time, r.pose));
+        while r.history.len() > 2 && r.history[1].0 < self.time - 0.5 {
+            r.history.pop_front();
+        }
+        self.robot = Some(r);
+    }
+
+    /// The car whose interior holds `pose` on floor `k`.
+    pub fn car_under(&self, k: usize, pose: [f64; 3]) -> Option<usize> {
+        self.world.cars.iter().position(|c| {
+            c.floors.contains(&k)
+                && pose[0] > c.rect[0]
+                && pose[0] < c.rect[2]
+                && pose[1] > c.rect[1]
+                && pose[1] < c.rect[3]
+        })
+    }
+
+    fn plan_trip(&mut self, i: usize) {
+        let p = &self.people[i];
+        let k = p.floor;
+        let other = self.world.spec.people.elevator_trip_chance > 0.0
+            && !self.world.banks.is_empty()
+            && self.rng.uniform() < self.world.spec.people.elevator_trip_chance;
+        let target_floor = if other { self.rng.index(self.world.floors.len()) } else { k };
+        let dests = destinations(&self.graph, target_floor);
+        if dests.is_empty() {
+            self.people[i].activity = Activity::Pausing { until: self.time + 10.0 };
+            return;
+        }
+        let goal = dests[self.rng.index(dests.len())];
+        self.route_person(i, goal);
+    }
+
+    fn route_person(&mut self, i: usize, goal: usize) {
+        let p = &self.people[i];
+        let Ok(route) = self.planner.route_from_pose(FloorId(p.floor as u16), p.position, 5.0, goal) else {
+            self.people[i].activity = Activity::Pausing { until: self.time + 5.0 };
+            return;
+        };
+        let mut waypoints = VecDeque::new();
+        let mut ride = None;
+        if let Some(Leg::Floor { path, .. }) = route.legs.first() {
+            waypoints.extend(path.iter().copied());
+        }
+        if let Some(Leg::Elevator { bank, to, .. }) = route.legs.iter().find(|l| matches!(l, Leg::Elevator { .. })) {
+            let bi = self.world.banks.iter().position(|b| &b.name == bank).unwrap_or(0);
+            ride = Some((bi, to.0 as usize));
+            // Stop at the hall, not inside the shaft.
+            while waypoints.back().is_some_and(|w| self.world.cars.iter().any(|c| inside(&c.rect, *w))) {
+                waypoints.pop_back();
+            }
+        }
+        let p = &mut self.people[i];
+        p.waypoints = waypoints;
+        p.goal = Some(goal);
+        p.next_ride = ride;
+        p.activity = Activity::Walking;
+    }
+
+    fn step_people(&mut self, h: f64) {
+        let sp = self.world.spec.people.clone();
+        for i in 0..self.people.len() {
+            match self.people[i].activity.clone() {
+                Activity::Pausing { until } => {
+                    if self.time >= until {
+                        self.plan_trip(i);
+                    }
+                }
+                Activity::Waiting { bank, to } => {
+                    let k = self.people[i].floor;
+                    let car = self.world.banks[bank].cars.iter().copied().find(|&c| self.elevators.door_on(c, k) > 0.8);
+                    match car {
+                        Some(c) => {
+                            let rect = self.world.cars[c].rect;
+                            let jitter = [self.rng.range(-0.4, 0.4), self.rng.range(-0.4, 0.4)];
+                            let p = &mut self.people[i];
+                            p.position = [0.5 * (rect[0] + rect[2]) + jitter[0], 0.5 * (rect[1] + rect[3]) + jitter[1]];
+                            p.activity = Activity::Riding { car: c, to };
+                            self.elevators.car_call(c, to);
+                        }
+                        None => {
+                            if self.elevators.cars.iter().all(|c| c.stops.is_empty()) || self.rng.uniform() < h / 10.0 {
+                                self.elevators.hall_call(bank, k);
+                            }
+                        }
+                    }
+                }
+                Activity::Riding { car, to } => {
+                    self.people[i].floor = self.elevators.nearest_floor(car);
+                    if self.elevators.door_on(car, to) > 0.8 {
+                        let c = &self.world.cars[car];
+                        let hall = [c.door[0] + c.out[0] * DOOR_STANDOFF_M, c.door[1] + c.out[1] * DOOR_STANDOFF_M];
+                        let p = &mut self.people[i];
+                        p.floor = to;
+                        p.position = hall;
+                        p.next_ride = None;
+                        match p.goal {
+                            Some(g) => self.route_person(i, g),
+                            None => self.people[i].activity = Activity::Pausing { until: self.time },
+                        }
+                    } else {
+                        self.elevators.car_call(car, to);
+                    }
+                }
+                Activity::Walking => self.walk(i, h, &sp),
+            }
+        }
+    }
+
+    fn walk(&mut self, i: usize, h: f64, sp: &crate::spec::PeopleSpec) {
+        let p = &self.people[i];
+        let Some(&w) = p.waypoints.front() else {
+            let p = &mut self.people[i];
+            p.velocity = [0.0, 0.0];
+            p.activity = match p.next_ride {
+                Some((bank, to)) => Activity::Waiting { bank, to },
+                None => Activity::Pausing { until: self.time + sp.pause_s * (0.5 + self.rng.uniform()) },
+            };
+            if let Activity::Waiting { bank, .. } = p.activity {
+                let k = p.floor;
+                self.elevators.hall_call(bank, k);
+            }
+            return;
+        };
+        let d = [w[0] - p.position[0], w[1] - p.position[1]];
+        let dist = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        if dist < 0.25 {
+            self.people[i].waypoints.pop_front();
+            return;
+        }
+        // Social force (Helbing & Molnar 1995): drive to the waypoint, repulsion from others.
+        let mut f = [d[0] / dist * sp.speed_mps, d[1] / dist * sp.speed_mps];
+        let mut push = |q: [f64; 2], r_sum: f64| {
+            let e = [p.position[0] - q[0], p.position[1] - q[1]];
+            let n = (e[0] * e[0] + e[1] * e[1]).sqrt().max(1e-6);
+            if n < 2.0 {
+                let s = 0.8 * ((r_sum - n) / 0.3).exp();
+                f[0] += s * e[0] / n;
+                f[1] += s * e[1] / n;
+            }
+        };
+        for (j, q) in self.people.iter().enumerate() {
+            if j != i && q.floor == p.floor {
+                push(q.position, 2.0 * sp.radius_m);
+            }
+        }
+        if let Some(r) = self.robot.as_ref().filter(|r| r.floor == p.floor) {
+            push([r.pose[0], r.pose[1]], sp.radius_m + r.limits.radius);
+        }
+        let speed = (f[0] * f[0] + f[1] * f[1]).sqrt();
+        let cap = 1.3 * sp.speed_mps;
+        if speed > cap {
+            f = [f[0] / speed * cap, f[1] / speed * cap];
+        }
+        let next = [p.position[0] + f[0] * h, p.position[1] + f[1] * h];
+        let k = p.floor;
+        let blocked = self.blocked(k, next, sp.radius_m * 0.6, Some(i), false);
+        let p = &mut self.people[i];
+        if !blocked {
+            p.position = next;
+            p.velocity = f;
+        } else {
+            p.velocity = [0.0, 0.0];
+        }
+    }
+}
+
+fn inside(r: &[f64; 4], p: [f64; 2]) -> bool {
+    p[0] > r[0] && p[0] < r[2] && p[1] > r[1] && p[1] < r[3]
+}
+
+fn destinations(g: &Graph, k: usize) -> Vec<usize> {
+    g.nodes
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| n.floor.0 as usize == k && matches!(n.kind, NodeKind::Destination { .. }))
+        .map(|(i, _)| i)
+        .collect()
+}
+
+/// Linear interpolation of a pose history at time `t` (clamped at its ends).
+fn interpolate(hist: &[(f64, [f64; 3])], t: f64) -> [f64; 3] {
+    match hist.iter().position(|(ti, _)| *ti >= t) {
+        None => hist.last().map_or([0.0; 3], |h| h.1),
+        Some(0) => hist[0].1,
+        Some(i) => {
+            let (t0, a) = hist[i - 1];
+            let (t1, b) = hist[i];
+            let f = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+            [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * wrap(b[2] - a[2])]
+        }
+    }
+}

@@ -1,0 +1,514 @@
+//! The building spec (TOML; documented in `docs/building-spec.md`) and its validation.
+//!
+//! Coordinates are metres in the building frame `B` (x east, y north, z up from the
+//! lowest floor). Floors share *layouts* (look-alike floors are the same layout); rooms
+//! are numbered `floor × 100 + n` from the layout's `n`.
+
+use crate::error::{Error, Result};
+use serde::Deserialize;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// The built-in building B of the seed paper (8 floors, docking station on the 8th).
+pub const BUILDING_B: &str = include_str!("../buildings/b.toml");
+/// The built-in small building A (3 floors) for fast tests.
+pub const BUILDING_A: &str = include_str!("../buildings/a.toml");
+
+/// A side of an axis-aligned rectangle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    /// `y = ymax`.
+    North,
+    /// `y = ymin`.
+    South,
+    /// `x = xmax`.
+    East,
+    /// `x = xmin`.
+    West,
+}
+
+/// A whole building.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BuildingSpec {
+    /// Its name.
+    pub name: String,
+    /// Seed of everything random in the world (people, noise).
+    #[serde(default)]
+    pub seed: u64,
+    /// Floors, lowest first.
+    pub floors: Vec<FloorSpec>,
+    /// Floor layouts.
+    pub layouts: Vec<LayoutSpec>,
+    /// Walls only one floor has.
+    #[serde(default)]
+    pub walls: Vec<FloorWallSpec>,
+    /// Elevator banks.
+    #[serde(default)]
+    pub elevators: Vec<BankSpec>,
+    /// The docking station.
+    #[serde(default)]
+    pub dock: Option<DockSpec>,
+    /// People.
+    #[serde(default)]
+    pub people: PeopleSpec,
+}
+
+/// One floor.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FloorSpec {
+    /// Name ("1", "B1", "RF").
+    pub name: String,
+    /// Elevation of its floor (m).
+    pub elevation_m: f64,
+    /// Floor-to-ceiling height (m).
+    pub height_m: f64,
+    /// The layout it uses.
+    pub layout: String,
+    /// Room numbers are `number × 100 + n`; default: the floor name read as a number.
+    #[serde(default)]
+    pub number: Option<u32>,
+}
+
+/// A floor plan.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayoutSpec {
+    /// Name floors refer to.
+    pub name: String,
+    /// Outer walls (closed polylines).
+    #[serde(default)]
+    pub walls: Vec<WallSpec>,
+    /// Rooms.
+    #[serde(default)]
+    pub rooms: Vec<RoomSpec>,
+    /// Corridor centre lines (the robot's and people's ways; the graph is built on them).
+    pub corridors: Vec<Vec<[f64; 2]>>,
+    /// Boxes standing on the floor (pillars, desks, benches).
+    #[serde(default)]
+    pub furniture: Vec<BoxSpec>,
+    /// Stairwells: the structure adjacent floors share.
+    #[serde(default)]
+    pub stairs: Vec<StairSpec>,
+}
+
+/// A wall polyline.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WallSpec {
+    /// Its corners.
+    pub points: Vec<[f64; 2]>,
+    /// Height (m); default the floor's height.
+    #[serde(default)]
+    pub height_m: Option<f64>,
+}
+
+/// A wall on one floor only.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FloorWallSpec {
+    /// The floor.
+    pub floor: String,
+    /// Its corners.
+    pub points: Vec<[f64; 2]>,
+    /// Height (m); default the floor's height.
+    #[serde(default)]
+    pub height_m: Option<f64>,
+}
+
+/// A room: a rectangle of walls with a doorway.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoomSpec {
+    /// Number within the floor (the room is `floor × 100 + n`).
+    pub n: u32,
+    /// `[xmin, ymin, xmax, ymax]`.
+    pub rect: [f64; 4],
+    /// The wall with the doorway.
+    pub door: Side,
+    /// Doorway width (m).
+    #[serde(default = "default_door")]
+    pub door_width_m: f64,
+    /// Centre of the doorway from the side's lower corner (m); default the middle.
+    #[serde(default)]
+    pub door_at_m: Option<f64>,
+    /// Furnish it with a desk and a cabinet.
+    #[serde(default)]
+    pub furnished: bool,
+}
+
+fn default_door() -> f64 {
+    1.0
+}
+
+/// A box standing on the floor.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxSpec {
+    /// `[xmin, ymin, xmax, ymax]`.
+    pub rect: [f64; 4],
+    /// Height (m).
+    pub height_m: f64,
+}
+
+/// A stairwell: walls with a doorway and two flights of steps.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StairSpec {
+    /// `[xmin, ymin, xmax, ymax]`.
+    pub rect: [f64; 4],
+    /// The wall with the doorway.
+    pub door: Side,
+    /// Doorway width (m).
+    #[serde(default = "default_stair_door")]
+    pub door_width_m: f64,
+}
+
+fn default_stair_door() -> f64 {
+    1.6
+}
+
+/// An elevator bank.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BankSpec {
+    /// Name.
+    pub name: String,
+    /// Floors it serves.
+    pub floors: Vec<String>,
+    /// Rated speed (m/s).
+    pub speed_mps: f64,
+    /// Acceleration (m/s²).
+    pub accel_mps2: f64,
+    /// Door opening time (s).
+    pub door_open_s: f64,
+    /// Time the doors stay open (s).
+    pub door_dwell_s: f64,
+    /// Door closing time (s).
+    pub door_close_s: f64,
+    /// Cars have mirror walls (above a kick plate).
+    #[serde(default)]
+    pub mirror: bool,
+    /// Its cars.
+    pub cars: Vec<CarSpec>,
+}
+
+/// An elevator car (its shaft, in the building frame).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CarSpec {
+    /// Name (unique in the building).
+    pub name: String,
+    /// Car interior `[xmin, ymin, xmax, ymax]`.
+    pub rect: [f64; 4],
+    /// The door's side.
+    pub door: Side,
+    /// Door width (m).
+    pub door_width_m: f64,
+    /// Where the car starts.
+    pub start_floor: String,
+}
+
+/// An AprilTag marker on a wall.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarkerSpec {
+    /// Tag id (tag36h11).
+    pub id: u32,
+    /// Edge length of the black square (m).
+    pub size_m: f64,
+    /// Centre `[x, y, z above the floor]`.
+    pub position: [f64; 3],
+    /// Direction the tag faces (degrees from +x).
+    pub facing_deg: f64,
+}
+
+/// The docking station: a walled bay with a gate.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DockSpec {
+    /// Its floor.
+    pub floor: String,
+    /// The bay `[xmin, ymin, xmax, ymax]`.
+    pub rect: [f64; 4],
+    /// The wall with the gate.
+    pub gate: Side,
+    /// Gate width (m).
+    pub gate_width_m: f64,
+    /// Centre of the gate from the side's lower corner (m); default the middle.
+    #[serde(default)]
+    pub gate_at_m: Option<f64>,
+    /// Where the robot docks `[x, y, yaw degrees]`.
+    pub dock_pose: [f64; 3],
+    /// Marker outside the gate.
+    pub marker_outside: MarkerSpec,
+    /// Marker inside the bay.
+    pub marker_inside: MarkerSpec,
+    /// Light inside (lux; blackout curtains make it dark).
+    #[serde(default = "default_lux")]
+    pub lux_inside: f64,
+    /// Layout rooms (by `n`) the bay takes the place of on its floor.
+    #[serde(default)]
+    pub replaces_rooms: Vec<u32>,
+}
+
+fn default_lux() -> f64 {
+    5.0
+}
+
+/// People.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PeopleSpec {
+    /// People walking on each floor.
+    #[serde(default)]
+    pub per_floor: usize,
+    /// Walking speed (m/s).
+    #[serde(default = "default_walk")]
+    pub speed_mps: f64,
+    /// Body radius (m).
+    #[serde(default = "default_radius")]
+    pub radius_m: f64,
+    /// Height (m).
+    #[serde(default = "default_height")]
+    pub height_m: f64,
+    /// Chance that a person's next trip goes to another floor by elevator.
+    #[serde(default)]
+    pub elevator_trip_chance: f64,
+    /// Mean pause at a room before the next trip (s).
+    #[serde(default = "default_pause")]
+    pub pause_s: f64,
+}
+
+fn default_walk() -> f64 {
+    1.1
+}
+fn default_radius() -> f64 {
+    0.25
+}
+fn default_height() -> f64 {
+    1.7
+}
+fn default_pause() -> f64 {
+    20.0
+}
+
+impl Default for PeopleSpec {
+    fn default() -> Self {
+        PeopleSpec {
+            per_floor: 0,
+            speed_mps: default_walk(),
+            radius_m: default_radius(),
+            height_m: default_height(),
+            elevator_trip_chance: 0.0,
+            pause_s: default_pause(),
+        }
+    }
+}
+
+/// `[xmin, ymin, xmax, ymax]` is well formed.
+fn rect_ok(r: &[f64; 4]) -> bool {
+    r.iter().all(|v| v.is_finite()) && r[2] > r[0] && r[3] > r[1]
+}
+
+fn overlap(a: &[f64; 4], b: &[f64; 4]) -> bool {
+    a[0] < b[2] - 1e-9 && b[0] < a[2] - 1e-9 && a[1] < b[3] - 1e-9 && b[1] < a[3] - 1e-9
+}
+
+impl BuildingSpec {
+    /// One of the built-ins by name (`B` or `A`, any case).
+    pub fn builtin(name: &str) -> Option<BuildingSpec> {
+        let text = match name.to_ascii_uppercase().as_str() {
+            "B" => BUILDING_B,
+            "A" => BUILDING_A,
+            _ => return None,
+        };
+        BuildingSpec::parse(text, &format!("built-in {}", name.to_ascii_uppercase())).ok()
+    }
+
+    /// Reads a spec file.
+    pub fn load(path: &std::path::Path) -> Result<BuildingSpec> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_owned(), message: e.to_string() })?;
+        BuildingSpec::parse(&text, &path.display().to_string())
+    }
+
+    /// `B`, `A` or a file.
+    pub fn resolve(what: &str) -> Result<BuildingSpec> {
+        match BuildingSpec::builtin(what) {
+            Some(b) => Ok(b),
+            None => BuildingSpec::load(std::path::Path::new(what)),
+        }
+    }
+
+    /// Parses and validates `text`; `src` names it in errors.
+    pub fn parse(text: &str, src: &str) -> Result<BuildingSpec> {
+        let spec: BuildingSpec =
+            toml::from_str(text).map_err(|e| Error::Parse { file: src.into(), message: e.to_string() })?;
+        spec.validate(src)?;
+        Ok(spec)
+    }
+
+    /// The room number of layout room `n` on floor `k`.
+    pub fn room_number(&self, k: usize, n: u32) -> String {
+        let f = &self.floors[k];
+        let base = f.number.or_else(|| f.name.parse().ok()).unwrap_or(k as u32 + 1);
+        (base * 100 + n).to_string()
+    }
+
+    /// The layout of floor `k`.
+    pub fn layout(&self, k: usize) -> &LayoutSpec {
+        let name = &self.floors[k].layout;
+        self.layouts.iter().find(|l| &l.name == name).unwrap_or(&self.layouts[0])
+    }
+
+    /// The rooms floor `k` has (layout rooms less those the dock replaces there).
+    pub fn rooms_on(&self, k: usize) -> Vec<&RoomSpec> {
+        let replaced: &[u32] = match &self.dock {
+            Some(d) if d.floor == self.floors[k].name => &d.replaces_rooms,
+            _ => &[],
+        };
+        self.layout(k).rooms.iter().filter(|r| !replaced.contains(&r.n)).collect()
+    }
+
+    /// Index of floor `name`.
+    pub fn floor_index(&self, name: &str) -> Option<usize> {
+        self.floors.iter().position(|f| f.name == name)
+    }
+
+    fn validate(&self, src: &str) -> Result<()> {
+        let err = |item: String, message: String| Error::Spec { file: src.into(), item, message };
+        if self.floors.is_empty() {
+            return Err(err("floors".into(), "a building needs at least one floor".into()));
+        }
+        let mut names = BTreeSet::new();
+        for (i, f) in self.floors.iter().enumerate() {
+            let item = format!("floors[{i}] ({})", f.name);
+            if !names.insert(f.name.as_str()) {
+                return Err(err(item, "a floor of this name comes earlier".into()));
+            }
+            if !(f.height_m.is_finite() && f.height_m > 0.5 && f.elevation_m.is_finite()) {
+                return Err(err(
+                    item,
+                    format!("height {} m / elevation {} m is not usable", f.height_m, f.elevation_m),
+                ));
+            }
+            if i > 0 && f.elevation_m < self.floors[i - 1].elevation_m + self.floors[i - 1].height_m - 1e-9 {
+                return Err(err(item, "overlaps the floor below (floors go lowest first)".into()));
+            }
+            if !self.layouts.iter().any(|l| l.name == f.layout) {
+                return Err(err(item, format!("layout `{}` is not defined", f.layout)));
+            }
+        }
+        for (i, l) in self.layouts.iter().enumerate() {
+            let item = |what: String| format!("layouts[{i}] ({}) {what}", l.name);
+            if l.corridors.iter().all(|c| c.len() < 2) {
+                return Err(err(item(String::new()), "needs a corridor centre line of two points or more".into()));
+            }
+            for (j, w) in l.walls.iter().enumerate() {
+                if w.points.len() < 2 || w.points.iter().flatten().any(|v| !v.is_finite()) {
+                    return Err(err(item(format!("walls[{j}]")), "needs two finite points or more".into()));
+                }
+            }
+            let rects = l.rooms.iter().map(|r| (format!("room n={}", r.n), &r.rect));
+            let rects = rects.chain(l.furniture.iter().enumerate().map(|(j, b)| (format!("furniture[{j}]"), &b.rect)));
+            let rects = rects.chain(l.stairs.iter().enumerate().map(|(j, s)| (format!("stairs[{j}]"), &s.rect)));
+            for (what, r) in rects {
+                if !rect_ok(r) {
+                    return Err(err(item(what), format!("rect {r:?} is not [xmin, ymin, xmax, ymax]")));
+                }
+            }
+            let mut seen: BTreeMap<u32, &[f64; 4]> = BTreeMap::new();
+            for r in &l.rooms {
+                if let Some(prev) = seen.insert(r.n, &r.rect) {
+                    let how = if overlap(prev, &r.rect) { "overlaps" } else { "repeats the number of" };
+                    return Err(err(item(format!("room n={}", r.n)), format!("{how} another room n={}", r.n)));
+                }
+            }
+        }
+        for (i, w) in self.walls.iter().enumerate() {
+            if self.floor_index(&w.floor).is_none() {
+                return Err(err(format!("walls[{i}]"), format!("floor `{}` does not exist", w.floor)));
+            }
+            if w.points.len() < 2 {
+                return Err(err(format!("walls[{i}]"), "needs two points or more".into()));
+            }
+        }
+        let mut cars = BTreeSet::new();
+        for (i, b) in self.elevators.iter().enumerate() {
+            let item = format!("elevators[{i}] (bank {})", b.name);
+            for f in &b.floors {
+                if self.floor_index(f).is_none() {
+                    return Err(err(item, format!("serves floor `{f}`, which does not exist")));
+                }
+            }
+            if b.floors.len() < 2 {
+                return Err(err(item, "must serve two floors or more".into()));
+            }
+            let positive = [b.speed_mps, b.accel_mps2, b.door_open_s, b.door_close_s];
+            if positive.iter().any(|v| !(v.is_finite() && *v > 0.0)) || b.door_dwell_s.is_nan() || b.door_dwell_s < 0.0
+            {
+                return Err(err(item, "speed, acceleration and door times must be positive".into()));
+            }
+            if b.cars.is_empty() {
+                return Err(err(item, "has no cars".into()));
+            }
+            for c in &b.cars {
+                let citem = format!("{item} car {}", c.name);
+                if !cars.insert(c.name.as_str()) {
+                    return Err(err(citem, "another car has this name".into()));
+                }
+                if !rect_ok(&c.rect) || c.door_width_m.is_nan() || c.door_width_m <= 0.3 {
+                    return Err(err(citem, "needs a rect [xmin, ymin, xmax, ymax] and a door wider than 0.3 m".into()));
+                }
+                if !b.floors.contains(&c.start_floor) {
+                    return Err(err(
+                        citem,
+                        format!("starts on floor `{}`, which the bank does not serve", c.start_floor),
+                    ));
+                }
+            }
+        }
+        if let Some(d) = &self.dock {
+            if self.floor_index(&d.floor).is_none() {
+                return Err(err("dock".into(), format!("floor `{}` does not exist", d.floor)));
+            }
+            if !rect_ok(&d.rect) {
+                return Err(err("dock".into(), "rect is not [xmin, ymin, xmax, ymax]".into()));
+            }
+        }
+        // Room numbers are unique in the building.
+        let mut numbers: BTreeMap<String, String> = BTreeMap::new();
+        for k in 0..self.floors.len() {
+            for r in self.rooms_on(k) {
+                let num = self.room_number(k, r.n);
+                if let Some(other) = numbers.insert(num.clone(), self.floors[k].name.clone()) {
+                    return Err(err(
+                        format!("floors[{k}] ({}) room {num}", self.floors[k].name),
+                        format!("room number {num} is also on floor {other}"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_parse() {
+        let b = BuildingSpec::builtin("B").expect("built-in B");
+        assert_eq!(b.floors.len(), 8);
+        assert!(b.dock.as_ref().is_some_and(|d| d.floor == "8"));
+        for k in 1..8 {
+            assert!(b.rooms_on(k).len() >= 8, "floor {} has {} rooms", b.floors[k].name, b.rooms_on(k).len());
+        }
+        assert_eq!(b.room_number(1, 1), "201");
+        let a = BuildingSpec::builtin("a").expect("built-in A");
+        assert_eq!(a.floors.len(), 3);
+    }
+}

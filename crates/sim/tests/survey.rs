@@ -1,0 +1,53 @@
+//! `survey` writes floors in their own frames; stacking them (storey-map) recovers every
+//! floor's true transform (relative to the first floor, which defines the map's building
+//! frame) within 5 cm / 0.5°, and the graph checks clean.
+
+use nalgebra::{Isometry3, Matrix4, Rotation3};
+use storey_map::{Bundle, StackOptions, validate};
+use storey_sim::{BuildingSpec, SurveyOptions, survey};
+
+fn iso(m: &[[f64; 4]; 4]) -> Isometry3<f64> {
+    let h = Matrix4::from_fn(|r, c| m[r][c]);
+    let rot = Rotation3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned());
+    Isometry3::from_parts(nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]), rot.into())
+}
+
+fn check(building: &str) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let spec = BuildingSpec::builtin(building).expect("built-in");
+    let report = survey(spec, dir.path(), &SurveyOptions::default(), &mut |_| {}).expect("survey");
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("truth.json")).expect("truth")).expect("json");
+    let floors = truth["floors"].as_array().expect("floors");
+    assert_eq!(floors.len(), report.floors.len());
+    let mut bundle = Bundle::load(dir.path()).expect("bundle loads");
+    let report_check = validate(&bundle.graph);
+    assert!(report_check.errors.is_empty(), "map check: {:?}", report_check.errors);
+    let stacks = bundle.build(&StackOptions::default(), 0.2).expect("build");
+    let true_t: Vec<Isometry3<f64>> = floors
+        .iter()
+        .map(|f| {
+            let m: [[f64; 4]; 4] = serde_json::from_value(f["T_B_M"].clone()).expect("4x4");
+            iso(&m)
+        })
+        .collect();
+    // Map frame B' is floor 1's frame lifted; B' <- B from the first floor.
+    let gauge = stacks[0].t_b_m * true_t[0].inverse();
+    for (s, t) in stacks.iter().zip(&true_t) {
+        assert!(s.warning.is_none(), "{building} floor {}: {:?}", s.name, s.warning);
+        let d = (gauge * t).inverse() * s.t_b_m;
+        let (dt, dr) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+        eprintln!("{building} floor {}: {dt:.4} m {dr:.3}° score {:.4}", s.name, s.score);
+        assert!(dt < 0.05 && dr < 0.5, "{building} floor {}: off by {dt:.3} m / {dr:.3}°", s.name);
+    }
+}
+
+#[test]
+fn survey_of_building_a_stacks_back_to_the_truth() {
+    check("A");
+}
+
+#[test]
+fn survey_of_building_b_stacks_back_to_the_truth() {
+    check("B");
+}
