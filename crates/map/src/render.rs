@@ -80,6 +80,12 @@ impl Canvas {
 
 /// Top view of floor `floor` of `g` over its cloud (in the floor's frame `M_k`).
 pub fn render_floor(g: &Graph, floor: usize, cloud: &[Point]) -> RgbImage {
+    render_floor_tracks(g, floor, cloud, &[])
+}
+
+/// [`render_floor`] with polylines drawn over it (trajectories: truth, estimate), each
+/// with its colour, in the floor's frame.
+pub fn render_floor_tracks(g: &Graph, floor: usize, cloud: &[Point], tracks: &[(&[[f64; 2]], [u8; 3])]) -> RgbImage {
     let nodes: Vec<usize> = (0..g.nodes.len()).filter(|&i| g.nodes[i].floor.0 as usize == floor).collect();
     let pts = cloud.iter().map(|p| [p[0] as f64, p[1] as f64]).chain(nodes.iter().map(|&i| g.nodes[i].position));
     let mut c = Canvas::new(pts);
@@ -93,6 +99,11 @@ pub fn render_floor(g: &Graph, floor: usize, cloud: &[Point]) -> RgbImage {
     for &i in &nodes {
         let q = c.px(g.nodes[i].position);
         c.dot(q, 3, kind_colour(&g.nodes[i].kind));
+    }
+    for (track, colour) in tracks {
+        for w in track.windows(2) {
+            c.line(w[0], w[1], *colour);
+        }
     }
     c.img
 }

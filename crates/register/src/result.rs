@@ -25,6 +25,10 @@ pub struct Registration {
     pub fitness: f64,
     /// Share of source points within the correspondence distance of a target point.
     pub overlap: f64,
+    /// Root mean square distance (m) of those overlapping points to their nearest target
+    /// point: how tight the fit is where it fits (outliers such as people or far points
+    /// beyond the target do not swamp it, unlike `fitness`).
+    pub inlier_rmse_m: f64,
     /// NDT only: PCL's transformation probability (score / source points).
     pub transformation_probability: Option<f64>,
     /// The final (Gauss-)Newton Hessian in `[ω, v]` order: the information matrix of the
@@ -43,18 +47,31 @@ pub(crate) fn check_guess(guess: &Isometry3<f64>) -> Result<()> {
 
 /// Fitness and overlap of `source` under `t` against `target` (PCL's definition).
 pub fn fitness(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_correspondence_m: f64) -> (f64, f64) {
+    let (f, o, _) = fit_measures(target, source, t, max_correspondence_m);
+    (f, o)
+}
+
+/// Fitness, overlap and inlier RMSE (m) in one pass.
+fn fit_measures(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_correspondence_m: f64) -> (f64, f64, f64) {
     let max_sq = max_correspondence_m * max_correspondence_m;
-    let (mut sum, mut n, mut inside) = (0.0, 0usize, 0usize);
+    let (mut sum, mut n, mut inside, mut inside_sum) = (0.0, 0usize, 0usize, 0.0);
     for p in source {
         let x = t * Point3::from(to_v(p));
         if let Some(nn) = target.nearest(&to_p(&x), f32::INFINITY) {
             let d = nn.sq_dist as f64;
             sum += d;
             n += 1;
-            inside += (d <= max_sq) as usize;
+            if d <= max_sq {
+                inside += 1;
+                inside_sum += d;
+            }
         }
     }
-    if n == 0 { (f64::INFINITY, 0.0) } else { (sum / n as f64, inside as f64 / source.len().max(1) as f64) }
+    if n == 0 {
+        return (f64::INFINITY, 0.0, f64::INFINITY);
+    }
+    let rmse = if inside > 0 { (inside_sum / inside as f64).sqrt() } else { f64::INFINITY };
+    (sum / n as f64, inside as f64 / source.len().max(1) as f64, rmse)
 }
 
 pub(crate) fn finish(
@@ -67,7 +84,7 @@ pub(crate) fn finish(
     if out.last.inliers == 0 {
         return Err(Error::NoCorrespondences { max_distance_m: max_correspondence_m });
     }
-    let (fitness, overlap) = fitness(target, source, &out.transform, max_correspondence_m);
+    let (fitness, overlap, inlier_rmse_m) = fit_measures(target, source, &out.transform, max_correspondence_m);
     Ok(Registration {
         transform: out.transform,
         converged: out.converged,
@@ -76,6 +93,7 @@ pub(crate) fn finish(
         error: out.last.error,
         fitness,
         overlap,
+        inlier_rmse_m,
         transformation_probability,
         information: out.last.h,
         degenerate: out.degenerate,

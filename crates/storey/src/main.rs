@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
 
 mod cloud_cmd;
+mod localize_cmd;
 mod map_cmd;
 mod register_cmd;
 mod replay_cmd;
@@ -34,6 +35,8 @@ enum Command {
     /// The integrated navigation map: import real maps, check a bundle.
     #[command(subcommand)]
     Map(map_cmd::MapCommand),
+    /// Localizes a simulated drive on a surveyed map and measures the error against truth.
+    Localize(localize_cmd::LocalizeArgs),
     /// Registers SOURCE onto TARGET (GICP, VGICP or NDT) and times each stage.
     Register(register_cmd::RegisterArgs),
     /// Plans a route across floors, or (`route order`) the order of deliveries.
@@ -71,6 +74,7 @@ fn main() -> ExitCode {
         Command::Cloud(c) => cloud_cmd::run(c),
         Command::Map(c) => map_cmd::run(c),
         Command::Register(a) => register_cmd::run(a),
+        Command::Localize(a) => localize_cmd::run(a),
         Command::Replay(a) => replay_cmd::run(a),
         Command::Route(a) => route_cmd::run(a),
         Command::Sim(c) => sim_cmd::run(c),

@@ -1,0 +1,20 @@
+//! storey-localize: map-based localization across floors (seed paper IV.A.3, Fig. 5).
+//!
+//! A [`Localizer`] holds the integrated navigation map's floors and, for each voxelised
+//! scan, predicts the pose by NDT LiDAR odometry against the previous scan (seeded by wheel
+//! odometry when given), then registers the scan by VGICP (or GICP) against the **current
+//! floor only**, restricted to a sliding window of radius `r` around the robot. A
+//! registration that fails the acceptance test (convergence, overlap, fitness, Hessian,
+//! jump from the prediction) is replaced by the prediction and counted; after
+//! `lost_after` in a row the localizer declares itself lost and re-initialises by a
+//! search over position and yaw around the last good pose.
+
+mod deskew;
+mod error;
+mod localizer;
+
+pub use deskew::{Twist, deskew};
+pub use error::{Error, Result};
+pub use localizer::{
+    Confidence, Estimate, Event, FloorMap, Localizer, LocalizerOptions, MapMethod, ScanInput, StageTimes,
+};

@@ -1,0 +1,679 @@
+//! The localizer (see the crate docs).
+
+use crate::deskew::{Twist, deskew};
+use crate::error::{Error, Result};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use std::collections::HashSet;
+use std::time::Instant;
+use storey_cloud::{CovarianceOptions, Point, voxel_downsample};
+use storey_register::{
+    GaussianCloud, GaussianVoxelMap, GicpOptions, NdtMap, NdtMapOptions, NdtOptions, OptimizerOptions, Registration,
+    VgicpOptions, VoxelNeighbors, align_gicp, align_ndt, align_vgicp,
+};
+
+/// Scan-to-map method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapMethod {
+    /// Voxelised GICP (the paper's FAST-GICP).
+    Vgicp,
+    /// GICP with a KD-tree.
+    Gicp,
+}
+
+/// Localizer settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LocalizerOptions {
+    /// Scan voxel for scan-to-map registration (m).
+    pub scan_voxel_m: f32,
+    /// Scan voxel for NDT odometry (m).
+    pub odometry_voxel_m: f32,
+    /// Points nearer than this to the sensor are dropped (the robot's own body) (m).
+    pub min_range_m: f32,
+    /// Points farther than this are dropped (m).
+    pub max_range_m: f32,
+    /// Sliding-window radius `r` around the robot (m). The paper gives no value; 25 m
+    /// covers an office corridor's useful structure at a fraction of the floor.
+    pub window_radius_m: f64,
+    /// The window is rebuilt when the robot is this far from its centre (m).
+    pub window_rebuild_m: f64,
+    /// Voxel of the map points taken into the window (m).
+    pub window_voxel_m: f32,
+    /// Scan-to-map method.
+    pub method: MapMethod,
+    /// VGICP voxel (m) / GICP correspondence distance (m).
+    pub resolution_m: f64,
+    /// NDT odometry grid (m).
+    pub odometry_resolution_m: f64,
+    /// Accept: overlap (share of scan points within `resolution_m` of the map) at least.
+    pub min_overlap: f64,
+    /// Accept: RMS distance (m) of the overlapping scan points to the map at most.
+    pub max_rmse_m: f64,
+    /// Accept: the correction from the prediction at most (m).
+    pub max_jump_m: f64,
+    /// Accept: ... and at most (rad).
+    pub max_jump_rad: f64,
+    /// Confidence is high when accepted with at least this overlap.
+    pub high_overlap: f64,
+    /// Consecutive rejections that make the localizer lost.
+    pub lost_after: usize,
+    /// Re-initialisation search radius around the last good pose (m).
+    pub recover_radius_m: f64,
+}
+
+impl Default for LocalizerOptions {
+    fn default() -> Self {
+        LocalizerOptions {
+            scan_voxel_m: 0.25,
+            odometry_voxel_m: 0.5,
+            min_range_m: 0.5,
+            max_range_m: 60.0,
+            window_radius_m: 25.0,
+            window_rebuild_m: 3.0,
+            window_voxel_m: 0.15,
+            method: MapMethod::Vgicp,
+            resolution_m: 0.5,
+            odometry_resolution_m: 1.0,
+            min_overlap: 0.6,
+            max_rmse_m: 0.2,
+            max_jump_m: 0.5,
+            max_jump_rad: 8f64.to_radians(),
+            high_overlap: 0.8,
+            lost_after: 10,
+            recover_radius_m: 5.0,
+        }
+    }
+}
+
+/// One floor of the map.
+#[derive(Clone, Debug)]
+pub struct FloorMap {
+    /// Floor name.
+    pub name: String,
+    /// The floor's cloud in its own frame `M_k`.
+    pub points: Vec<Point>,
+    /// `T_B←M_k` from stacking.
+    pub t_b_m: Isometry3<f64>,
+}
+
+/// One scan to localize.
+#[derive(Clone, Copy, Debug)]
+pub struct ScanInput<'a> {
+    /// Time of the sweep's start (s).
+    pub stamp: f64,
+    /// Points in the sensor frame.
+    pub points: &'a [Point],
+    /// Per-point time from the sweep's start (s), for deskewing.
+    pub t: Option<&'a [f32]>,
+    /// Wheel-odometry motion since the previous scan, `T_prev←cur` of the sensor.
+    pub odometry: Option<Isometry3<f64>>,
+}
+
+/// How far to trust an estimate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Confidence {
+    /// Registered, with a high overlap.
+    High,
+    /// Registration rejected or weak (a mirror-walled car, a crowd): the pose is the
+    /// prediction or barely supported.
+    Low,
+}
+
+/// Something the task planner should hear about.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// The registration was rejected; the pose is the prediction.
+    Rejected(String),
+    /// `lost_after` rejections in a row.
+    Lost,
+    /// Re-initialisation found the robot again.
+    Recovered,
+    /// The scan could not be used at all.
+    BadScan(String),
+}
+
+/// Time spent per stage (ms).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Range filter, deskew and voxel grids.
+    pub preprocess: f64,
+    /// NDT odometry (and its next target).
+    pub odometry: f64,
+    /// Sliding-window rebuild (0 when cached).
+    pub window: f64,
+    /// Scan-to-map registration (with the source covariances).
+    pub registration: f64,
+    /// Re-initialisation search.
+    pub recovery: f64,
+}
+
+impl StageTimes {
+    /// All stages.
+    pub fn total(&self) -> f64 {
+        self.preprocess + self.odometry + self.window + self.registration + self.recovery
+    }
+}
+
+/// The result of one update.
+#[derive(Clone, Debug)]
+pub struct Estimate {
+    /// Stamp of the scan.
+    pub stamp: f64,
+    /// Floor index.
+    pub floor: usize,
+    /// Sensor pose in the floor's frame, `T_M_k←S`.
+    pub pose: Isometry3<f64>,
+    /// The scan-to-map registration was accepted.
+    pub accepted: bool,
+    /// Confidence.
+    pub confidence: Confidence,
+    /// Fitness of the scan-to-map registration (m²; infinite when none ran).
+    pub fitness: f64,
+    /// Its overlap.
+    pub overlap: f64,
+    /// Its inlier RMSE (m).
+    pub rmse_m: f64,
+    /// The localizer is lost.
+    pub lost: bool,
+    /// Events of this update.
+    pub events: Vec<Event>,
+    /// Stage times.
+    pub times: StageTimes,
+}
+
+struct Window {
+    center: Vector3<f64>,
+    vgicp: Option<GaussianVoxelMap>,
+    gicp: Option<GaussianCloud>,
+    occupied: HashSet<[i32; 3]>,
+}
+
+/// The localizer.
+pub struct Localizer {
+    o: LocalizerOptions,
+    floors: Vec<FloorMap>,
+    floor: usize,
+    pose: Isometry3<f64>,
+    last_good: Isometry3<f64>,
+    velocity: Isometry3<f64>,
+    last_stamp: Option<f64>,
+    previous: Option<NdtMap>,
+    window: Option<Window>,
+    failures: usize,
+    lost: bool,
+}
+
+fn to_v(p: &Point) -> Vector3<f64> {
+    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
+}
+
+fn cell(p: &Vector3<f64>, r: f64) -> [i32; 3] {
+    [(p.x / r).floor() as i32, (p.y / r).floor() as i32, (p.z / r).floor() as i32]
+}
+
+impl Localizer {
+    /// A localizer over `floors`, not yet placed (call [`Localizer::set_floor`] or
+    /// [`Localizer::initialize`]).
+    pub fn new(floors: Vec<FloorMap>, o: LocalizerOptions) -> Result<Localizer> {
+        if floors.is_empty() {
+            return Err(Error::Map("no floor has a point cloud".into()));
+        }
+        for f in &floors {
+            if f.points.len() < 100 {
+                return Err(Error::Map(format!("floor {} has {} points (need 100 or more)", f.name, f.points.len())));
+            }
+        }
+        let positive = [
+            ("scan_voxel_m", o.scan_voxel_m as f64),
+            ("odometry_voxel_m", o.odometry_voxel_m as f64),
+            ("window_radius_m", o.window_radius_m),
+            ("window_voxel_m", o.window_voxel_m as f64),
+            ("resolution_m", o.resolution_m),
+            ("odometry_resolution_m", o.odometry_resolution_m),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::Setting { name, value: v.to_string(), expected: "a positive length in metres" });
+            }
+        }
+        if o.lost_after == 0 {
+            return Err(Error::Setting { name: "lost_after", value: "0".into(), expected: "at least 1" });
+        }
+        Ok(Localizer {
+            o,
+            floors,
+            floor: 0,
+            pose: Isometry3::identity(),
+            last_good: Isometry3::identity(),
+            velocity: Isometry3::identity(),
+            last_stamp: None,
+            previous: None,
+            window: None,
+            failures: 0,
+            lost: false,
+        })
+    }
+
+    /// The floors of a map bundle that have clouds, with their stacked transforms.
+    pub fn from_bundle(bundle: &storey_map::Bundle, o: LocalizerOptions) -> Result<Localizer> {
+        let mut floors = Vec::new();
+        for f in &bundle.manifest.floors {
+            let Some(points) = bundle.floor_cloud(&f.name).map_err(|e| Error::Map(e.to_string()))? else {
+                continue;
+            };
+            let m = nalgebra::Matrix4::from_fn(|r, c| f.t_b_m[r][c]);
+            let rot = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+            let t_b_m = Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rot.into());
+            floors.push(FloorMap { name: f.name.clone(), points, t_b_m });
+        }
+        Localizer::new(floors, o)
+    }
+
+    /// The floors.
+    pub fn floors(&self) -> &[FloorMap] {
+        &self.floors
+    }
+
+    /// Index of the floor named `name`.
+    pub fn floor_index(&self, name: &str) -> Option<usize> {
+        self.floors.iter().position(|f| f.name == name)
+    }
+
+    /// The current floor.
+    pub fn floor(&self) -> usize {
+        self.floor
+    }
+
+    /// The current estimate `T_M_k←S`.
+    pub fn pose(&self) -> Isometry3<f64> {
+        self.pose
+    }
+
+    /// Lost (until re-initialisation succeeds).
+    pub fn is_lost(&self) -> bool {
+        self.lost
+    }
+
+    /// Puts the localizer on floor `k` at `pose` (`T_M_k←S`), as after an elevator ride:
+    /// the window is rebuilt there and the next scans converge from it.
+    pub fn set_floor(&mut self, k: usize, pose: Isometry3<f64>) -> Result<()> {
+        if k >= self.floors.len() {
+            return Err(Error::UnknownFloor(k.to_string()));
+        }
+        self.floor = k;
+        self.pose = pose;
+        self.last_good = pose;
+        self.window = None;
+        self.previous = None;
+        self.velocity = Isometry3::identity();
+        self.failures = 0;
+        self.lost = false;
+        Ok(())
+    }
+
+    /// `pose` on floor `from` carried into floor `to`'s frame through the building frame
+    /// (an elevator does not turn the robot): `T_M_to←B · T_B←M_from · pose`.
+    pub fn carry(&self, from: usize, to: usize, pose: &Isometry3<f64>) -> Result<Isometry3<f64>> {
+        let (Some(a), Some(b)) = (self.floors.get(from), self.floors.get(to)) else {
+            return Err(Error::UnknownFloor(format!("{from} or {to}")));
+        };
+        let mut p = b.t_b_m.inverse() * a.t_b_m * pose;
+        // Same height above the floor as before.
+        p.translation.vector.z = pose.translation.vector.z;
+        Ok(p)
+    }
+
+    fn preprocess(&self, scan: &ScanInput) -> (Vec<Point>, Vec<Point>, Vec<Point>) {
+        // Points beyond the window (less the rebuild distance) have no map to match.
+        let reach = (self.o.max_range_m as f64).min(self.o.window_radius_m - self.o.window_rebuild_m).max(1.0) as f32;
+        let (lo, hi) = (self.o.min_range_m * self.o.min_range_m, reach * reach);
+        let mut pts = Vec::with_capacity(scan.points.len());
+        let mut ts = Vec::with_capacity(scan.points.len());
+        for (i, p) in scan.points.iter().enumerate() {
+            let d = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+            if p.iter().all(|c| c.is_finite()) && d >= lo && d <= hi {
+                pts.push(*p);
+                if let Some(t) = scan.t {
+                    ts.push(t.get(i).copied().unwrap_or(0.0));
+                }
+            }
+        }
+        let pts = match scan.t {
+            Some(_) if !pts.is_empty() => {
+                let dt = scan.last_stamp_gap(self.last_stamp);
+                let motion = scan.odometry.unwrap_or(self.velocity);
+                let twist = Twist::from_motion(&motion, dt);
+                deskew(&pts, &ts, &twist, 0.0).0
+            }
+            _ => pts,
+        };
+        let odo = voxel_downsample(&pts, self.o.odometry_voxel_m).unwrap_or_default();
+        let loc = voxel_downsample(&pts, self.o.scan_voxel_m).unwrap_or_default();
+        (pts, odo, loc)
+    }
+
+    fn build_window(&mut self, center: Vector3<f64>) -> Result<()> {
+        let f = &self.floors[self.floor];
+        let r2 = self.o.window_radius_m * self.o.window_radius_m;
+        let pts: Vec<Point> = f
+            .points
+            .iter()
+            .filter(|p| (p[0] as f64 - center.x).powi(2) + (p[1] as f64 - center.y).powi(2) <= r2)
+            .copied()
+            .collect();
+        let pts = voxel_downsample(&pts, self.o.window_voxel_m).unwrap_or_default();
+        if pts.len() < 50 {
+            return Err(Error::Map(format!(
+                "floor {}: the window at ({:.1}, {:.1}) holds {} points",
+                f.name,
+                center.x,
+                center.y,
+                pts.len()
+            )));
+        }
+        let occupied = pts.iter().map(|p| cell(&to_v(p), self.o.resolution_m)).collect();
+        let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
+        let cloud = GaussianCloud::new(pts, &cov, "window").map_err(|e| Error::Map(e.to_string()))?;
+        let (vgicp, gicp) = match self.o.method {
+            MapMethod::Vgicp => {
+                (Some(GaussianVoxelMap::new(cloud, self.o.resolution_m).map_err(|e| Error::Map(e.to_string()))?), None)
+            }
+            MapMethod::Gicp => (None, Some(cloud)),
+        };
+        self.window = Some(Window { center, vgicp, gicp, occupied });
+        Ok(())
+    }
+
+    fn ensure_window(&mut self, at: &Isometry3<f64>) -> Result<f64> {
+        let c = at.translation.vector;
+        let stale = self
+            .window
+            .as_ref()
+            .is_none_or(|w| ((w.center.x - c.x).powi(2) + (w.center.y - c.y).powi(2)).sqrt() > self.o.window_rebuild_m);
+        if !stale {
+            return Ok(0.0);
+        }
+        let t = Instant::now();
+        self.build_window(c)?;
+        Ok(t.elapsed().as_secs_f64() * 1e3)
+    }
+
+    fn align(&self, source: &GaussianCloud, guess: &Isometry3<f64>, iterations: usize) -> Option<Registration> {
+        let w = self.window.as_ref()?;
+        let optimizer = OptimizerOptions { max_iterations: iterations, ..OptimizerOptions::default() };
+        match (&w.vgicp, &w.gicp) {
+            (Some(map), _) => {
+                align_vgicp(map, source, guess, &VgicpOptions { optimizer, ..VgicpOptions::default() }).ok()
+            }
+            (_, Some(cloud)) => align_gicp(
+                cloud,
+                source,
+                guess,
+                &GicpOptions { max_correspondence_m: self.o.resolution_m * 2.0, optimizer, ..GicpOptions::default() },
+            )
+            .ok(),
+            _ => None,
+        }
+    }
+
+    fn acceptable(&self, r: &Registration, prediction: &Isometry3<f64>) -> std::result::Result<(), String> {
+        let jump = prediction.inverse() * r.transform;
+        let (dt, dr) = (jump.translation.vector.norm(), jump.rotation.angle());
+        if !r.converged {
+            return Err(format!("did not converge in {} iterations", r.iterations));
+        }
+        if r.overlap < self.o.min_overlap {
+            return Err(format!("overlap {:.2} < {:.2}", r.overlap, self.o.min_overlap));
+        }
+        if r.inlier_rmse_m > self.o.max_rmse_m {
+            return Err(format!("inlier RMSE {:.3} m > {:.3}", r.inlier_rmse_m, self.o.max_rmse_m));
+        }
+        if dt > self.o.max_jump_m || dr > self.o.max_jump_rad {
+            return Err(format!("jumps {dt:.2} m / {:.1}° from the prediction", dr.to_degrees()));
+        }
+        Ok(())
+    }
+
+    /// Searches position (a grid of `resolution_m` steps within `radius` of `xy`) and yaw
+    /// (every 22.5°, or only `yaw` when given) for the pose whose scan best covers the
+    /// floor's occupied voxels, then refines the best candidates by registration. Returns
+    /// the accepted pose, if any.
+    fn search(
+        &mut self,
+        source: &GaussianCloud,
+        xy: [f64; 2],
+        z: f64,
+        yaw: Option<f64>,
+        radius: f64,
+    ) -> Option<Registration> {
+        self.ensure_window(&planar(xy[0], xy[1], z, 0.0)).ok()?;
+        let w = self.window.as_ref()?;
+        let step = 2.0 * self.o.resolution_m;
+        let sample: Vec<Vector3<f64>> =
+            source.points.iter().step_by((source.points.len() / 300).max(1)).map(to_v).collect();
+        let yaws: Vec<f64> = match yaw {
+            Some(y) => vec![y],
+            None => (0..16).map(|i| i as f64 * std::f64::consts::TAU / 16.0).collect(),
+        };
+        let n = (radius / step).ceil() as i32;
+        let mut cands: Vec<(f64, Isometry3<f64>)> = Vec::new();
+        for i in -n..=n {
+            for j in -n..=n {
+                let (dx, dy) = (i as f64 * step, j as f64 * step);
+                if dx * dx + dy * dy > radius * radius {
+                    continue;
+                }
+                for &yw in &yaws {
+                    let t = planar(xy[0] + dx, xy[1] + dy, z, yw);
+                    let hits = sample
+                        .iter()
+                        .filter(|p| w.occupied.contains(&cell(&(t * Point3::from(**p)).coords, self.o.resolution_m)))
+                        .count();
+                    cands.push((hits as f64 / sample.len().max(1) as f64, t));
+                }
+            }
+        }
+        cands.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut found: Vec<Registration> = Vec::new();
+        for (_, guess) in cands.iter().take(8) {
+            let Some(r) = self.align(source, guess, 30) else { continue };
+            if r.converged
+                && r.overlap >= self.o.high_overlap.max(self.o.min_overlap)
+                && r.inlier_rmse_m <= self.o.max_rmse_m
+            {
+                found.push(r);
+            }
+        }
+        found.sort_by(|a, b| b.overlap.total_cmp(&a.overlap));
+        let best = found.first().copied();
+        // Ambiguous (a corridor repeats itself): a different pose fits as well.
+        if let Some(b) = &best {
+            let rival = found.iter().skip(1).find(|r| {
+                let d = b.transform.inverse() * r.transform;
+                d.translation.vector.norm() > 1.0 || d.rotation.angle() > 20f64.to_radians()
+            });
+            if rival.is_some_and(|r| r.overlap > b.overlap - 0.02) {
+                return None;
+            }
+        }
+        best
+    }
+
+    /// Global (re-)initialisation on floor `k` from a coarse prior: a position and,
+    /// optionally, a yaw; searches within `radius` m. `Ok(true)` when found.
+    pub fn initialize(
+        &mut self,
+        k: usize,
+        scan: &ScanInput,
+        xy: [f64; 2],
+        z: f64,
+        yaw: Option<f64>,
+        radius: f64,
+    ) -> Result<bool> {
+        if k >= self.floors.len() {
+            return Err(Error::UnknownFloor(k.to_string()));
+        }
+        if self.floor != k {
+            self.window = None;
+        }
+        self.floor = k;
+        let (_, odo, loc) = self.preprocess(scan);
+        let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
+        let Ok(source) = GaussianCloud::new(loc, &cov, "scan") else { return Ok(false) };
+        match self.search(&source, xy, z, yaw, radius) {
+            Some(r) => {
+                self.pose = r.transform;
+                self.last_good = r.transform;
+                self.failures = 0;
+                self.lost = false;
+                self.velocity = Isometry3::identity();
+                self.last_stamp = Some(scan.stamp);
+                self.previous = self.odometry_target(&odo);
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+
+    fn odometry_target(&self, pts: &[Point]) -> Option<NdtMap> {
+        let o = NdtMapOptions {
+            resolution_m: self.o.odometry_resolution_m,
+            coarse_layers: 0,
+            neighbors: VoxelNeighbors::Seven,
+            ..NdtMapOptions::default()
+        };
+        NdtMap::new(pts, &o).ok()
+    }
+
+    /// Localizes one scan.
+    pub fn update(&mut self, scan: &ScanInput) -> Estimate {
+        let mut times = StageTimes::default();
+        let mut events = Vec::new();
+        let before = self.pose;
+        let t0 = Instant::now();
+        let (_, odo, loc) = self.preprocess(scan);
+        times.preprocess = t0.elapsed().as_secs_f64() * 1e3;
+        let guess = scan.odometry.unwrap_or(self.velocity);
+        if loc.len() < 20 || odo.is_empty() {
+            // Nothing usable: dead-reckon and say so.
+            self.pose *= guess;
+            self.failures += 1;
+            events.push(Event::BadScan(format!("{} points in range (of {})", loc.len(), scan.points.len())));
+            return self.finish(scan, None, false, events, times, Some(before));
+        }
+        // 1. NDT odometry against the previous scan: the prediction.
+        let t = Instant::now();
+        let step = match &self.previous {
+            Some(map) => match align_ndt(map, &odo, &guess, &NdtOptions::default()) {
+                Ok(r) if r.converged || r.iterations > 0 => r.transform,
+                _ => guess,
+            },
+            None => guess,
+        };
+        let prediction = self.pose * step;
+        self.previous = self.odometry_target(&odo);
+        times.odometry = t.elapsed().as_secs_f64() * 1e3;
+        // 2. Scan to the current floor's window.
+        match self.ensure_window(&prediction) {
+            Ok(ms) => times.window = ms,
+            Err(e) => {
+                self.pose = prediction;
+                self.failures += 1;
+                events.push(Event::Rejected(e.to_string()));
+                return self.finish(scan, None, false, events, times, Some(before));
+            }
+        }
+        let t = Instant::now();
+        let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
+        let source = GaussianCloud::new(loc, &cov, "scan").ok();
+        let reg = source.as_ref().and_then(|s| self.align(s, &prediction, 20));
+        times.registration = t.elapsed().as_secs_f64() * 1e3;
+        let verdict = match &reg {
+            Some(r) => self.acceptable(r, &prediction),
+            None => Err("registration failed".into()),
+        };
+        let accepted = verdict.is_ok();
+        match (&verdict, &reg) {
+            (Ok(()), Some(r)) => {
+                self.pose = r.transform;
+                self.last_good = r.transform;
+                self.failures = 0;
+            }
+            (Err(why), _) => {
+                self.pose = prediction;
+                self.failures += 1;
+                events.push(Event::Rejected(why.clone()));
+            }
+            (Ok(()), None) => {}
+        }
+        if self.failures >= self.o.lost_after && !self.lost {
+            self.lost = true;
+            events.push(Event::Lost);
+        }
+        // 3. Lost: search around the last good pose.
+        if self.lost
+            && let Some(src) = &source
+        {
+            let t = Instant::now();
+            let lg = self.last_good.translation.vector;
+            if let Some(r) = self.search(src, [lg.x, lg.y], lg.z, None, self.o.recover_radius_m) {
+                self.pose = r.transform;
+                self.last_good = r.transform;
+                self.failures = 0;
+                self.lost = false;
+                self.velocity = Isometry3::identity();
+                events.push(Event::Recovered);
+            }
+            times.recovery = t.elapsed().as_secs_f64() * 1e3;
+        }
+        let recovered = events.contains(&Event::Recovered);
+        self.finish(scan, reg, accepted, events, times, (!recovered).then_some(before))
+    }
+
+    fn finish(
+        &mut self,
+        scan: &ScanInput,
+        reg: Option<Registration>,
+        accepted: bool,
+        events: Vec<Event>,
+        times: StageTimes,
+        before: Option<Isometry3<f64>>,
+    ) -> Estimate {
+        if let Some(p) = before {
+            self.velocity = p.inverse() * self.pose;
+        }
+        self.last_stamp = Some(scan.stamp);
+        let (fitness, overlap, rmse_m) =
+            reg.as_ref().map_or((f64::INFINITY, 0.0, f64::INFINITY), |r| (r.fitness, r.overlap, r.inlier_rmse_m));
+        // A degenerate fit (a featureless corridor) keeps the prediction along the weak
+        // direction: accepted, but not with high confidence.
+        let degenerate = reg.as_ref().is_some_and(|r| r.degenerate);
+        let confidence =
+            if accepted && overlap >= self.o.high_overlap && !degenerate { Confidence::High } else { Confidence::Low };
+        Estimate {
+            stamp: scan.stamp,
+            floor: self.floor,
+            pose: self.pose,
+            accepted,
+            confidence,
+            fitness,
+            overlap,
+            rmse_m,
+            lost: self.lost,
+            events,
+            times,
+        }
+    }
+}
+
+impl ScanInput<'_> {
+    fn last_stamp_gap(&self, last: Option<f64>) -> f64 {
+        match last {
+            Some(l) if self.stamp > l => self.stamp - l,
+            _ => 0.1,
+        }
+    }
+}

@@ -1,0 +1,100 @@
+//! `storey localize`: the localizer on a simulated drive, errors against the truth.
+
+use anyhow::{Result, bail};
+use clap::Args;
+use serde_json::json;
+use std::path::PathBuf;
+use storey::drive::{Drive, DriveOptions, stats};
+use storey_sim::{BuildingSpec, Sim};
+
+/// `storey localize` arguments.
+#[derive(Args)]
+pub struct LocalizeArgs {
+    /// A surveyed and stacked map bundle (`storey sim survey` + `storey map build`), with its `truth.json`.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// The simulated building the map was surveyed in: `B`, `A` or a spec file.
+    #[arg(long, default_value = "B")]
+    pub sim: String,
+    /// Start node (room number, node name).
+    #[arg(long)]
+    pub from: String,
+    /// Goal nodes, comma-separated, visited in order (any floors).
+    #[arg(long, value_delimiter = ',')]
+    pub to: Vec<String>,
+    /// LiDAR `os1-64` or `os1-128`.
+    #[arg(long, default_value = "os1-64")]
+    pub lidar: String,
+    /// LiDAR columns.
+    #[arg(long, default_value_t = 1024)]
+    pub columns: usize,
+    /// People walking (the building's default count); `--no-people` for an empty building.
+    #[arg(long)]
+    pub no_people: bool,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `storey localize`.
+pub fn run(a: LocalizeArgs) -> Result<()> {
+    if a.to.is_empty() {
+        bail!("--to needs at least one goal");
+    }
+    let mut sim = Sim::new(BuildingSpec::resolve(&a.sim)?);
+    if a.no_people {
+        sim.people.clear();
+    }
+    let options = DriveOptions { lidar: crate::sim_cmd::lidar(&a.lidar, a.columns)?, ..DriveOptions::default() };
+    let mut d = Drive::new(sim, &a.map, options)?;
+    d.start_at(&a.from, 0.0)?;
+    for goal in &a.to {
+        d.go_to(goal)?;
+    }
+    if std::env::var_os("STOREY_TRACE").is_some() {
+        for s in &d.samples {
+            eprintln!(
+                "t {:7.1} f {} truth ({:7.2},{:7.2},{:6.1}) est ({:7.2},{:7.2},{:6.1}) err {:.3} acc {} lost {} {:?}",
+                s.time,
+                s.floor,
+                s.truth[0],
+                s.truth[1],
+                s.truth[2].to_degrees(),
+                s.estimate[0],
+                s.estimate[1],
+                s.estimate[2].to_degrees(),
+                s.err_m,
+                s.accepted,
+                s.lost,
+                s.events
+            );
+        }
+    }
+    let all = stats(d.samples.iter());
+    let ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
+    let mut sorted = ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let pct = |q: f64| sorted.get(((sorted.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+    if a.json {
+        println!(
+            "{}",
+            json!({"scans": all.scans, "mean_err_m": all.mean_m, "max_err_m": all.max_m, "rms_err_m": all.rms_m,
+                   "yaw_mean_err_deg": all.yaw_mean_deg, "failures": all.failures, "recoveries": all.recoveries,
+                   "lost_scans": all.lost_scans, "median_ms": pct(0.5), "p99_ms": pct(0.99)})
+        );
+    } else {
+        println!(
+            "{} scans: error mean {:.3} m, max {:.3} m, RMS {:.3} m, yaw mean {:.2}°; {} rejected, {} recoveries; localization median {:.1} ms, p99 {:.1} ms",
+            all.scans,
+            all.mean_m,
+            all.max_m,
+            all.rms_m,
+            all.yaw_mean_deg,
+            all.failures,
+            all.recoveries,
+            pct(0.5),
+            pct(0.99)
+        );
+    }
+    Ok(())
+}
