@@ -18,7 +18,7 @@ pub struct Twist {
 impl Twist {
     /// The twist of a relative motion `delta` (`T_prev←cur`) that took `dt` seconds.
     pub fn from_motion(delta: &Isometry3<f64>, dt: f64) -> Twist {
-        if !(dt > 0.0) {
+        if dt.is_nan() || dt <= 0.0 {
             return Twist::default();
         }
         Twist { v: delta.translation.vector / dt, w: delta.rotation.scaled_axis() / dt }
@@ -37,12 +37,26 @@ pub fn deskew(points: &[Point], t: &[f32], twist: &Twist, t_ref: f64) -> (Vec<Po
     if t.len() != points.len() {
         return (points.to_vec(), false);
     }
+    // One motion per 0.1 ms bin of firing time (an Ouster column lasts 0.1 ms at 1024x10;
+    // at 3 m/s the bin is 0.3 mm): the exponential map runs per bin, not per point.
+    const BIN_S: f64 = 1e-4;
+    let t0 = t.iter().copied().fold(f32::INFINITY, f32::min) as f64;
+    let t1 = t.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+    if !(t0.is_finite() && t1.is_finite()) || t1 - t0 > 10.0 {
+        return (points.to_vec(), false);
+    }
+    let bins = ((t1 - t0) / BIN_S) as usize + 1;
+    let mut cache: Vec<Option<(nalgebra::Matrix3<f64>, Vector3<f64>)>> = vec![None; bins];
     let out = points
         .iter()
         .zip(t)
         .map(|(p, &ti)| {
-            let m = twist.motion(ti as f64 - t_ref);
-            let q = m * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let b = (((ti as f64 - t0) / BIN_S) as usize).min(bins - 1);
+            let (r, tr) = *cache[b].get_or_insert_with(|| {
+                let m = twist.motion(t0 + (b as f64 + 0.5) * BIN_S - t_ref);
+                (m.rotation.to_rotation_matrix().into_inner(), m.translation.vector)
+            });
+            let q = r * Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + tr;
             [q.x as f32, q.y as f32, q.z as f32]
         })
         .collect();
@@ -71,7 +85,8 @@ mod tests {
         assert!(ok);
         for p in fixed {
             let d = ((p[0] - 5.0).powi(2) + (p[1] - 1.0).powi(2) + (p[2] - 0.3).powi(2)).sqrt();
-            assert!(d < 1e-5, "{p:?}");
+            // Binned at 0.1 ms: 2 m/s x 0.05 ms at most.
+            assert!(d < 2e-4, "{p:?}");
         }
         let (same, ok) = deskew(&[[1.0, 2.0, 3.0]], &[], &tw, 0.0);
         assert!(!ok && same == vec![[1.0, 2.0, 3.0]]);

@@ -16,5 +16,6 @@ mod localizer;
 pub use deskew::{Twist, deskew};
 pub use error::{Error, Result};
 pub use localizer::{
-    Confidence, Estimate, Event, FloorMap, Localizer, LocalizerOptions, MapMethod, ScanInput, StageTimes,
+    Confidence, Estimate, Event, FloorMap, Localizer, LocalizerOptions, MapMethod, ScanInput, StageTimes, ndt_odometry,
+    odometry_map_options,
 };

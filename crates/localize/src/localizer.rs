@@ -58,6 +58,10 @@ pub struct LocalizerOptions {
     pub lost_after: usize,
     /// Re-initialisation search radius around the last good pose (m).
     pub recover_radius_m: f64,
+    /// Fastest the base can move (m/s): faster odometry steps are not believed.
+    pub max_speed_mps: f64,
+    /// Fastest it can turn (rad/s).
+    pub max_turn_rps: f64,
 }
 
 impl Default for LocalizerOptions {
@@ -80,6 +84,8 @@ impl Default for LocalizerOptions {
             high_overlap: 0.8,
             lost_after: 10,
             recover_radius_m: 5.0,
+            max_speed_mps: 3.0,
+            max_turn_rps: 2.5,
         }
     }
 }
@@ -200,6 +206,7 @@ pub struct Localizer {
     window: Option<Window>,
     failures: usize,
     lost: bool,
+    odometry_step: Option<Isometry3<f64>>,
 }
 
 fn to_v(p: &Point) -> Vector3<f64> {
@@ -254,6 +261,7 @@ impl Localizer {
             window: None,
             failures: 0,
             lost: false,
+            odometry_step: None,
         })
     }
 
@@ -539,13 +547,7 @@ impl Localizer {
     }
 
     fn odometry_target(&self, pts: &[Point]) -> Option<NdtMap> {
-        let o = NdtMapOptions {
-            resolution_m: self.o.odometry_resolution_m,
-            coarse_layers: 0,
-            neighbors: VoxelNeighbors::Seven,
-            ..NdtMapOptions::default()
-        };
-        NdtMap::new(pts, &o).ok()
+        NdtMap::new(pts, &odometry_map_options(self.o.odometry_resolution_m)).ok()
     }
 
     /// Localizes one scan.
@@ -566,13 +568,18 @@ impl Localizer {
         }
         // 1. NDT odometry against the previous scan: the prediction.
         let t = Instant::now();
-        let step = match &self.previous {
+        let measured = match &self.previous {
             Some(map) => match align_ndt(map, &odo, &guess, &NdtOptions::default()) {
-                Ok(r) if r.converged || r.iterations > 0 => r.transform,
-                _ => guess,
+                Ok(r) if r.converged => Some(r.transform),
+                _ => None,
             },
-            None => guess,
+            None => None,
         };
+        let step = measured.unwrap_or(guess);
+        // The motion model (next guess, deskew) follows scan-to-scan odometry, not the
+        // difference of map poses: map-registration noise fed back through the deskew
+        // would otherwise grow into an oscillation.
+        self.odometry_step = measured;
         let prediction = self.pose * step;
         self.previous = self.odometry_target(&odo);
         times.odometry = t.elapsed().as_secs_f64() * 1e3;
@@ -643,7 +650,8 @@ impl Localizer {
         before: Option<Isometry3<f64>>,
     ) -> Estimate {
         if let Some(p) = before {
-            self.velocity = p.inverse() * self.pose;
+            let step = self.odometry_step.take();
+            self.velocity = self.motion_model(step, p.inverse() * self.pose, accepted, scan);
         }
         self.last_stamp = Some(scan.stamp);
         let (fitness, overlap, rmse_m) =
@@ -666,6 +674,66 @@ impl Localizer {
             events,
             times,
         }
+    }
+}
+
+/// The NDT grid the localizer's odometry registers onto: one layer (consecutive scans
+/// start inside its basin) and the seven nearest cells.
+pub fn odometry_map_options(resolution_m: f64) -> NdtMapOptions {
+    NdtMapOptions { resolution_m, coarse_layers: 1, neighbors: VoxelNeighbors::Seven, ..NdtMapOptions::default() }
+}
+
+/// One step of the localizer's NDT LiDAR odometry, stand-alone: `T_prev←cur` of `cur`
+/// registered onto `prev` (both already filtered; voxelised here at `voxel_m`) from
+/// `guess`.
+pub fn ndt_odometry(
+    prev: &[Point],
+    cur: &[Point],
+    guess: &Isometry3<f64>,
+    voxel_m: f32,
+    resolution_m: f64,
+) -> std::result::Result<Registration, storey_register::Error> {
+    let v = |p: &[Point]| {
+        voxel_downsample(p, voxel_m).map_err(|e| storey_register::Error::Cloud { what: "scan", source: e })
+    };
+    let (target, source) = (v(prev)?, v(cur)?);
+    let map = NdtMap::new(&target, &odometry_map_options(resolution_m))?;
+    align_ndt(&map, &source, guess, &NdtOptions::default())
+}
+
+impl Localizer {
+    /// The motion to assume for the next scan (its odometry guess and deskew): the NDT
+    /// step where the accepted map pose confirms it (smooth, and free of map-registration
+    /// noise), the map pose difference where they disagree, and never faster than the
+    /// base can move (a bad step fed back through the deskew would feed on itself).
+    fn motion_model(
+        &self,
+        step: Option<Isometry3<f64>>,
+        diff: Isometry3<f64>,
+        accepted: bool,
+        scan: &ScanInput,
+    ) -> Isometry3<f64> {
+        let dt = scan.last_stamp_gap(self.last_stamp).max(1e-3);
+        let plausible = |m: &Isometry3<f64>| {
+            m.translation.vector.norm() <= self.o.max_speed_mps * dt && m.rotation.angle() <= self.o.max_turn_rps * dt
+        };
+        let close = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+            let d = a.inverse() * b;
+            d.translation.vector.norm() < 0.1 && d.rotation.angle() < 3f64.to_radians()
+        };
+        let m = match step {
+            Some(s) if accepted => {
+                if close(&s, &diff) {
+                    s
+                } else {
+                    diff
+                }
+            }
+            Some(s) => s,
+            None if accepted => diff,
+            None => Isometry3::identity(),
+        };
+        if plausible(&m) { m } else { Isometry3::identity() }
     }
 }
 

@@ -67,13 +67,17 @@ impl Canvas {
     }
 
     fn line(&mut self, a: [f64; 2], b: [f64; 2], c: [u8; 3]) {
+        self.wide_line(a, b, c, 0);
+    }
+
+    fn wide_line(&mut self, a: [f64; 2], b: [f64; 2], c: [u8; 3], r: i64) {
         let (pa, pb) = (self.px(a), self.px(b));
         let n = (pb.0 - pa.0).abs().max((pb.1 - pa.1).abs()).max(1);
         for k in 0..=n {
             let t = k as f64 / n as f64;
             let p =
                 (pa.0 + ((pb.0 - pa.0) as f64 * t).round() as i64, pa.1 + ((pb.1 - pa.1) as f64 * t).round() as i64);
-            self.dot(p, 0, c);
+            self.dot(p, r, c);
         }
     }
 }
@@ -102,7 +106,7 @@ pub fn render_floor_tracks(g: &Graph, floor: usize, cloud: &[Point], tracks: &[(
     }
     for (track, colour) in tracks {
         for w in track.windows(2) {
-            c.line(w[0], w[1], *colour);
+            c.wide_line(w[0], w[1], *colour, 1);
         }
     }
     c.img

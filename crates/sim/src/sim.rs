@@ -371,7 +371,11 @@ impl Sim {
         }
         let yaw = r.pose[2] + r.w * h * 0.5;
         let next = [r.pose[0] + r.v * h * yaw.cos(), r.pose[1] + r.v * h * yaw.sin(), wrap(r.pose[2] + r.w * h)];
-        let contact = r.v.abs() > 1e-6 && self.blocked(r.floor, [next[0], next[1]], l.radius, None, true);
+        // Blocked when the move ends in contact; a base already overlapping something (a
+        // teleport, a person walking into it) may still move out of it.
+        let contact = r.v.abs() > 1e-6
+            && self.blocked(r.floor, [next[0], next[1]], l.radius, None, true)
+            && !self.blocked(r.floor, [r.pose[0], r.pose[1]], l.radius, None, true);
         if contact {
             if !r.in_contact {
                 r.collisions += 1;
@@ -409,6 +413,48 @@ impl Sim {
         self.robot = Some(r);
     }
 
+    /// The nearest wall, box or shut door of floor `k` within `reach` of `p`: its distance
+    /// and the unit direction from it to `p`.
+    pub fn nearest_obstacle(&self, k: usize, p: [f64; 2], reach: f64) -> Option<(f64, [f64; 2])> {
+        let f = &self.world.floors[k];
+        let g = &f.grid;
+        let cells = ((reach / CELL_M).ceil() as usize) + 1;
+        let [ci, cj] = g.cell(p);
+        let mut best: Option<(f64, [f64; 2])> = None;
+        let mut consider = |q: [f64; 2]| {
+            let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+            if d <= reach && best.is_none_or(|b| d < b.0) {
+                let dir = if d > 1e-9 { [(p[0] - q[0]) / d, (p[1] - q[1]) / d] } else { [0.0, 0.0] };
+                best = Some((d, dir));
+            }
+        };
+        let closest = |a: [f64; 2], b: [f64; 2]| {
+            let e = [b[0] - a[0], b[1] - a[1]];
+            let l2 = (e[0] * e[0] + e[1] * e[1]).max(1e-18);
+            let t = (((p[0] - a[0]) * e[0] + (p[1] - a[1]) * e[1]) / l2).clamp(0.0, 1.0);
+            [a[0] + t * e[0], a[1] + t * e[1]]
+        };
+        for j in cj.saturating_sub(cells)..=(cj + cells).min(g.dims[1] - 1) {
+            for i in ci.saturating_sub(cells)..=(ci + cells).min(g.dims[0] - 1) {
+                for &id in g.items(i, j) {
+                    if id >= crate::world::BOX_BASE {
+                        let b = &f.boxes[(id - crate::world::BOX_BASE) as usize];
+                        if b.max[2] - f.z0 > 0.05 {
+                            consider([p[0].clamp(b.min[0], b.max[0]), p[1].clamp(b.min[1], b.max[1])]);
+                        }
+                    } else {
+                        let s = &f.segments[id as usize];
+                        consider(closest(s.a, s.b));
+                    }
+                }
+            }
+        }
+        for s in self.doors(k) {
+            consider(closest(s.a, s.b));
+        }
+        best
+    }
+
     /// The car whose interior holds `pose` on floor `k`.
     pub fn car_under(&self, k: usize, pose: [f64; 3]) -> Option<usize> {
         self.world.cars.iter().position(|c| {
@@ -436,16 +482,32 @@ impl Sim {
         self.route_person(i, goal);
     }
 
+    /// The room of floor `k` holding `p`: (door front, a spot inside).
+    fn room_at(&self, k: usize, p: [f64; 2]) -> Option<([f64; 2], [f64; 2])> {
+        self.world.floors[k].rooms.iter().find(|r| inside(&r.rect, p)).map(room_spots)
+    }
+
     fn route_person(&mut self, i: usize, goal: usize) {
         let p = &self.people[i];
-        let Ok(route) = self.planner.route_from_pose(FloorId(p.floor as u16), p.position, 5.0, goal) else {
+        // Out of a room through its door first.
+        let exit = self.room_at(p.floor, p.position).map(|(front, _)| front);
+        let from = exit.unwrap_or(p.position);
+        let Ok(route) = self.planner.route_from_pose(FloorId(p.floor as u16), from, 5.0, goal) else {
             self.people[i].activity = Activity::Pausing { until: self.time + 5.0 };
             return;
         };
-        let mut waypoints = VecDeque::new();
+        let mut waypoints: VecDeque<[f64; 2]> = exit.into_iter().collect();
         let mut ride = None;
         if let Some(Leg::Floor { path, .. }) = route.legs.first() {
             waypoints.extend(path.iter().copied());
+        }
+        // Into the room at the end (people stay in rooms, not in the corridor).
+        let g = &self.graph.nodes[goal];
+        if route.legs.len() == 1
+            && let NodeKind::Destination { room } = &g.kind
+            && let Some(r) = self.world.floors[g.floor.0 as usize].rooms.iter().find(|r| &r.number == room)
+        {
+            waypoints.push_back(room_spots(r).1);
         }
         if let Some(Leg::Elevator { bank, to, .. }) = route.legs.iter().find(|l| matches!(l, Leg::Elevator { .. })) {
             let bi = self.world.banks.iter().position(|b| &b.name == bank).unwrap_or(0);
@@ -453,6 +515,12 @@ impl Sim {
             // Stop at the hall, not inside the shaft.
             while waypoints.back().is_some_and(|w| self.world.cars.iter().any(|c| inside(&c.rect, *w))) {
                 waypoints.pop_back();
+            }
+            // Wait beside the door, not in front of it (people leave the way free).
+            if let (Some(last), Some(c)) = (waypoints.back().copied(), self.world.banks[bi].cars.first()) {
+                let out = self.world.cars[*c].out;
+                let side = if self.rng.uniform() < 0.5 { 1.0 } else { -1.0 };
+                waypoints.push_back([last[0] - out[1] * 1.3 * side, last[1] + out[0] * 1.3 * side]);
             }
         }
         let p = &mut self.people[i];
@@ -533,8 +601,11 @@ impl Sim {
             self.people[i].waypoints.pop_front();
             return;
         }
-        // Social force (Helbing & Molnar 1995): drive to the waypoint, repulsion from others.
-        let mut f = [d[0] / dist * sp.speed_mps, d[1] / dist * sp.speed_mps];
+        // Social force (Helbing & Molnar 1995): drive to the waypoint, repulsion from
+        // others, and a sidestep to the right of anyone ahead (people pass on one side).
+        let dir = [d[0] / dist, d[1] / dist];
+        let right = [dir[1], -dir[0]];
+        let mut f = [dir[0] * sp.speed_mps, dir[1] * sp.speed_mps];
         let mut push = |q: [f64; 2], r_sum: f64| {
             let e = [p.position[0] - q[0], p.position[1] - q[1]];
             let n = (e[0] * e[0] + e[1] * e[1]).sqrt().max(1e-6);
@@ -542,6 +613,12 @@ impl Sim {
                 let s = 0.8 * ((r_sum - n) / 0.3).exp();
                 f[0] += s * e[0] / n;
                 f[1] += s * e[1] / n;
+            }
+            let ahead = -(e[0] * dir[0] + e[1] * dir[1]);
+            if ahead > 0.0 && n < 3.0 {
+                let s = 1.0 * (-(n - r_sum).max(0.0) / 1.0).exp();
+                f[0] += s * right[0];
+                f[1] += s * right[1];
             }
         };
         for (j, q) in self.people.iter().enumerate() {
@@ -552,22 +629,60 @@ impl Sim {
         if let Some(r) = self.robot.as_ref().filter(|r| r.floor == p.floor) {
             push([r.pose[0], r.pose[1]], sp.radius_m + r.limits.radius);
         }
+        // Walls push too (people keep off them).
+        let wall = self.nearest_obstacle(p.floor, p.position, 1.0);
+        if let Some((d, away)) = wall {
+            let s = 1.0 * ((sp.radius_m - d) / 0.2).exp();
+            f[0] += s * away[0];
+            f[1] += s * away[1];
+        }
         let speed = (f[0] * f[0] + f[1] * f[1]).sqrt();
         let cap = 1.3 * sp.speed_mps;
         if speed > cap {
             f = [f[0] / speed * cap, f[1] / speed * cap];
         }
-        let next = [p.position[0] + f[0] * h, p.position[1] + f[1] * h];
         let k = p.floor;
-        let blocked = self.blocked(k, next, sp.radius_m * 0.6, Some(i), false);
+        let here = p.position;
+        let clearance = |q: [f64; 2]| self.nearest_obstacle(k, q, 1.0).map_or(f64::INFINITY, |o| o.0);
+        let c_here = clearance(here);
+        // A step is allowed when it keeps clear of walls and the robot's body, or at least
+        // does not go deeper into them (so nobody stays pinned).
+        let free = |q: [f64; 2]| {
+            let robot_ok = self.robot.as_ref().is_none_or(|r| {
+                let dq = ((r.pose[0] - q[0]).powi(2) + (r.pose[1] - q[1]).powi(2)).sqrt();
+                let dh = ((r.pose[0] - here[0]).powi(2) + (r.pose[1] - here[1]).powi(2)).sqrt();
+                r.floor != k || dq >= r.limits.radius + sp.radius_m || dq > dh
+            });
+            let c = clearance(q);
+            robot_ok && (c >= sp.radius_m * 0.6 || c > c_here)
+        };
+        let next = [p.position[0] + f[0] * h, p.position[1] + f[1] * h];
+        let step = sp.speed_mps * h;
+        let side = [here[0] + right[0] * step, here[1] + right[1] * step];
+        let left = [here[0] - right[0] * step, here[1] - right[1] * step];
+        let moved = [
+            (next, f),
+            (side, [right[0] * sp.speed_mps, right[1] * sp.speed_mps]),
+            (left, [-right[0] * sp.speed_mps, -right[1] * sp.speed_mps]),
+        ]
+        .into_iter()
+        .find(|(q, _)| free(*q));
+        let (moved, v) = match moved {
+            Some((q, v)) => (Some(q), v),
+            None => (None, [0.0, 0.0]),
+        };
         let p = &mut self.people[i];
-        if !blocked {
-            p.position = next;
-            p.velocity = f;
-        } else {
-            p.velocity = [0.0, 0.0];
+        if let Some(q) = moved {
+            p.position = q;
         }
+        p.velocity = v;
     }
+}
+
+/// A room's door front (in the corridor) and a spot 1.5 m inside it.
+fn room_spots(r: &crate::world::Room) -> ([f64; 2], [f64; 2]) {
+    let d = DOOR_STANDOFF_M;
+    ([r.door[0] + r.out[0] * d, r.door[1] + r.out[1] * d], [r.door[0] - r.out[0] * 1.5, r.door[1] - r.out[1] * 1.5])
 }
 
 fn inside(r: &[f64; 4], p: [f64; 2]) -> bool {

@@ -419,6 +419,16 @@ impl BuildingSpec {
                     return Err(err(item(what), format!("rect {r:?} is not [xmin, ymin, xmax, ymax]")));
                 }
             }
+            // Nothing may stand in a doorway (or just in front of or behind it).
+            for r in &l.rooms {
+                let (_, [a, b], out) = crate::world::doorway(&r.rect, r.door, r.door_width_m, r.door_at_m);
+                let (x0, x1) = (a[0].min(b[0]) - out[0].abs() * 0.7, a[0].max(b[0]) + out[0].abs() * 0.7);
+                let (y0, y1) = (a[1].min(b[1]) - out[1].abs() * 0.7, a[1].max(b[1]) + out[1].abs() * 0.7);
+                let approach = [x0, y0, x1, y1];
+                if let Some(j) = l.furniture.iter().position(|f| overlap(&f.rect, &approach)) {
+                    return Err(err(item(format!("furniture[{j}]")), format!("blocks the doorway of room n={}", r.n)));
+                }
+            }
             let mut seen: BTreeMap<u32, &[f64; 4]> = BTreeMap::new();
             for r in &l.rooms {
                 if let Some(prev) = seen.insert(r.n, &r.rect) {

@@ -215,6 +215,10 @@ fn bad_specs_name_the_item() {
             "room n=1: overlaps another room n=1",
         ),
         (TEST.replace("layout = \"box\"\n[[floors]]", "layout = \"boxy\"\n[[floors]]"), "floors[0] (1): layout `boxy` is not defined"),
+        (
+            TEST.replace("walls = [{", "rooms = [{ n = 1, rect = [1.0, 10.0, 4.0, 14.0], door = \"south\" }]\nfurniture = [{ rect = [2.4, 9.6, 2.8, 10.0], height_m = 2.0 }]\nwalls = [{"),
+            "furniture[0]: blocks the doorway of room n=1",
+        ),
         (TEST.replace("height_m = 3.0\nlayout = \"box\"\n[[layouts]]", "height_m = 3.0\nlayout = \"box\"\nbogus = 1\n[[layouts]]"), "unknown field `bogus`"),
     ];
     for (text, want) in cases {

@@ -90,6 +90,10 @@ pub struct Drive {
     truth_t_b_m: Vec<Isometry3<f64>>,
     last_odom: Option<[f64; 3]>,
     front: LaserModel,
+    /// Print every scan on stderr (`STOREY_TRACE` set).
+    pub trace: bool,
+    /// Elevator rides so far.
+    pub rides: usize,
 }
 
 fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
@@ -156,6 +160,8 @@ impl Drive {
             truth_t_b_m,
             last_odom: None,
             front: LaserModel::front(),
+            trace: std::env::var_os("STOREY_TRACE").is_some(),
+            rides: 0,
         })
     }
 
@@ -225,21 +231,57 @@ impl Drive {
             accepted: est.accepted,
             high_confidence: est.confidence == Confidence::High,
             lost: est.lost,
-            events: est.events,
+            events: est.events.clone(),
             times: est.times,
             sim_ms,
         });
-        Ok(self.samples.last().expect("just pushed"))
+        let s = self.samples.last().expect("just pushed");
+        if self.trace {
+            eprintln!(
+                "t {:7.1} f {} v {v:4.2} w {w:5.2} truth ({:7.2},{:7.2},{:6.1}) est ({:7.2},{:7.2},{:6.1}) err {:.3} acc {} ov {:.2} lost {} {:.0} ms {:?}",
+                s.time,
+                s.floor,
+                s.truth[0],
+                s.truth[1],
+                s.truth[2].to_degrees(),
+                s.estimate[0],
+                s.estimate[1],
+                s.estimate[2].to_degrees(),
+                s.err_m,
+                s.accepted,
+                est.overlap,
+                s.lost,
+                s.times.total(),
+                s.events
+            );
+        }
+        Ok(s)
     }
 
     /// Something within the front laser's stopping box (people in the way).
     fn blocked_ahead(&mut self) -> Result<bool> {
         let scan = self.sim.laser_scan(&self.front)?;
         let mount = self.front.mount[0];
-        Ok(scan.points().iter().any(|p| {
-            let x = p[0] + mount;
-            x > 0.3 && x < 1.1 && p[1].abs() < 0.38
-        }))
+        let hit: Vec<[f64; 2]> = scan
+            .points()
+            .into_iter()
+            .filter(|p| {
+                let x = p[0] + mount;
+                x > 0.3 && x < 1.1 && p[1].abs() < 0.38
+            })
+            .collect();
+        if self.trace && !hit.is_empty() {
+            let r = self.sim.robot.as_ref().map(|r| (r.floor, r.pose));
+            let near: Vec<_> = self
+                .sim
+                .people
+                .iter()
+                .filter(|p| Some(p.floor) == r.map(|r| r.0))
+                .map(|p| (p.position, p.activity.clone()))
+                .collect();
+            eprintln!("blocked: robot {r:?} sees {:?}; people {near:?}", &hit[..hit.len().min(3)]);
+        }
+        Ok(!hit.is_empty())
     }
 
     /// Follows `path` (floor frame) by pure pursuit on the estimate until within 0.2 m of
@@ -250,6 +292,8 @@ impl Drive {
             path.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).sum();
         let budget = (length * self.options.patience_cycles_per_m) as usize + 600;
         let mut idx = 0usize;
+        let mut waited = 0usize;
+        let mut backing = 0usize;
         for _ in 0..budget {
             let e = xy_yaw(&self.loc.pose());
             let d = |p: [f64; 2]| ((p[0] - e[0]).powi(2) + (p[1] - e[1]).powi(2)).sqrt();
@@ -276,8 +320,19 @@ impl Drive {
             };
             if self.loc.is_lost() {
                 (v, w) = (0.0, 0.0);
+            } else if backing > 0 {
+                // Recovery (as Nav2's back-up behaviour): give way to whoever stands in front.
+                backing -= 1;
+                (v, w) = (-0.2, 0.0);
             } else if v > 0.0 && self.blocked_ahead()? {
                 (v, w) = (0.0, 0.0);
+                waited += 1;
+                if waited >= 30 {
+                    waited = 0;
+                    backing = 10;
+                }
+            } else {
+                waited = 0;
             }
             self.cycle(v, w)?;
         }
@@ -296,6 +351,7 @@ impl Drive {
         let r = self.sim.robot.as_ref().ok_or_else(|| anyhow!("no robot"))?;
         let (from, pose) = (r.floor, r.pose);
         self.sim.teleport_robot(to, pose);
+        self.rides += 1;
         let carried = self.loc.carry(from, to, &self.loc.pose())?;
         self.loc.set_floor(to, carried)?;
         self.last_odom = None;

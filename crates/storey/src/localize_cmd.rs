@@ -51,25 +51,6 @@ pub fn run(a: LocalizeArgs) -> Result<()> {
     for goal in &a.to {
         d.go_to(goal)?;
     }
-    if std::env::var_os("STOREY_TRACE").is_some() {
-        for s in &d.samples {
-            eprintln!(
-                "t {:7.1} f {} truth ({:7.2},{:7.2},{:6.1}) est ({:7.2},{:7.2},{:6.1}) err {:.3} acc {} lost {} {:?}",
-                s.time,
-                s.floor,
-                s.truth[0],
-                s.truth[1],
-                s.truth[2].to_degrees(),
-                s.estimate[0],
-                s.estimate[1],
-                s.estimate[2].to_degrees(),
-                s.err_m,
-                s.accepted,
-                s.lost,
-                s.events
-            );
-        }
-    }
     let all = stats(d.samples.iter());
     let ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
     let mut sorted = ms.clone();

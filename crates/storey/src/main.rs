@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
 
 mod cloud_cmd;
+mod demo_cmd;
 mod localize_cmd;
 mod map_cmd;
 mod register_cmd;
@@ -29,6 +30,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job: a simulated delivery day on the built-in 8-floor building.
+    Demo(demo_cmd::DemoArgs),
     /// Point-cloud files: inspect, convert, downsample.
     #[command(subcommand)]
     Cloud(cloud_cmd::CloudCommand),
@@ -72,6 +75,7 @@ fn main() -> ExitCode {
     }
     let result = match cli.command {
         Command::Cloud(c) => cloud_cmd::run(c),
+        Command::Demo(a) => demo_cmd::run(a),
         Command::Map(c) => map_cmd::run(c),
         Command::Register(a) => register_cmd::run(a),
         Command::Localize(a) => localize_cmd::run(a),

@@ -1,0 +1,100 @@
+//! The localizer's odometry and deskew on the three real Ouster OS1-128 frames of
+//! `data/lidar-ouster` (a platform moving ~2.5 m/s): NDT odometry between consecutive
+//! frames agrees with small_gicp's GICP (README: 0.229 m / 0.23° and 0.269 m / 0.12°) within
+//! 3 cm / 0.3° per step; deskewing with the per-point `t` runs and changes the step by
+//! little (the README's check: under 1 mm for GICP).
+
+use nalgebra::{Isometry3, Vector3};
+use storey_cloud::{FieldData, PointCloud};
+use storey_localize::{FloorMap, Localizer, LocalizerOptions, ScanInput, Twist, deskew, ndt_odometry};
+
+fn frames() -> Option<Vec<PointCloud>> {
+    let dir = storey_testdata::dir("lidar-ouster")?;
+    Some((1795..=1797).map(|i| storey_cloud::read(&dir.join(format!("os1-128_00{i}.pcd"))).expect("frame")).collect())
+}
+
+fn times(c: &PointCloud) -> Vec<f32> {
+    match c.field("t").map(|f| &f.data) {
+        Some(FieldData::F32(v)) => v.clone(),
+        _ => panic!("no t field"),
+    }
+}
+
+/// Points beyond 1 m (the README's check drops nearer ones).
+fn usable(c: &PointCloud) -> (Vec<[f32; 3]>, Vec<f32>) {
+    let t = times(c);
+    c.points()
+        .iter()
+        .zip(t)
+        .filter(|(p, _)| p[0] * p[0] + p[1] * p[1] + p[2] * p[2] > 1.0)
+        .map(|(p, t)| (*p, t))
+        .unzip()
+}
+
+const REFERENCE: [(f64, f64, f64, f64); 2] = [(0.2285, 0.0045, 0.0060, 0.23), (0.2688, 0.0080, -0.0032, 0.12)];
+
+#[test]
+fn ndt_odometry_agrees_with_small_gicp_on_real_frames() {
+    let Some(f) = frames() else { return };
+    for (k, reference) in REFERENCE.iter().enumerate() {
+        let (prev, _) = usable(&f[k]);
+        let (cur, _) = usable(&f[k + 1]);
+        let r = ndt_odometry(&prev, &cur, &Isometry3::identity(), 0.5, 1.0).expect("odometry");
+        let t = r.transform.translation.vector;
+        let dt = (t - Vector3::new(reference.0, reference.1, reference.2)).norm();
+        let dr = (r.transform.rotation.angle().to_degrees() - reference.3).abs();
+        eprintln!(
+            "step {k}: {t:?}, {:.3}° (small_gicp {reference:?}): off {dt:.4} m, {dr:.3}°",
+            r.transform.rotation.angle().to_degrees()
+        );
+        assert!(r.converged, "step {k} did not converge");
+        assert!(dt < 0.03 && dr < 0.3, "step {k}: {dt:.4} m / {dr:.3}° from small_gicp");
+    }
+}
+
+#[test]
+fn deskewing_real_frames_runs_and_keeps_the_step() {
+    let Some(f) = frames() else { return };
+    // Constant velocity of the platform (README: ~2.49 m/s along +x).
+    let twist = Twist { v: Vector3::new(2.49, 0.0, 0.0), w: Vector3::zeros() };
+    let (p0, t0) = usable(&f[0]);
+    let (p1, t1) = usable(&f[1]);
+    let (d0, ok0) = deskew(&p0, &t0, &twist, 0.05);
+    let (d1, ok1) = deskew(&p1, &t1, &twist, 0.05);
+    assert!(ok0 && ok1);
+    assert_eq!(d0.len(), p0.len());
+    // A point fired at t moved by v (t - 0.05): check one early and one late point.
+    for (i, (p, q)) in p0.iter().zip(&d0).enumerate().step_by(20_000) {
+        let expect = 2.49 * (t0[i] as f64 - 0.05);
+        assert!(((q[0] - p[0]) as f64 - expect).abs() < 1e-3, "point {i}: moved {} not {expect}", q[0] - p[0]);
+    }
+    let raw = ndt_odometry(&p0, &p1, &Isometry3::identity(), 0.5, 1.0).expect("raw");
+    let fixed = ndt_odometry(&d0, &d1, &Isometry3::identity(), 0.5, 1.0).expect("deskewed");
+    let change = (raw.transform.translation.vector - fixed.transform.translation.vector).norm();
+    assert!(change < 0.02, "deskewing moved the step by {change:.4} m");
+}
+
+#[test]
+fn the_localizer_tracks_the_real_frames_on_a_map_of_the_first() {
+    let Some(f) = frames() else { return };
+    // The map: frame 1795 deskewed to its sweep start (2.49 m/s, README), as a survey's
+    // SLAM would have it; the localizer deskews each new frame the same way itself.
+    let twist = Twist { v: Vector3::new(2.49, 0.0, 0.0), w: Vector3::zeros() };
+    let (first, _) = deskew(f[0].points(), &times(&f[0]), &twist, 0.0);
+    let map = storey_cloud::voxel_downsample(&first, 0.1).expect("map");
+    let floors = vec![FloorMap { name: "scene".into(), points: map, t_b_m: Isometry3::identity() }];
+    let o = LocalizerOptions { window_radius_m: 60.0, max_range_m: 60.0, ..LocalizerOptions::default() };
+    let mut loc = Localizer::new(floors, o).expect("localizer");
+    loc.set_floor(0, Isometry3::identity()).expect("floor");
+    let mut x = Vec::new();
+    for (k, c) in f.iter().enumerate() {
+        let t = times(c);
+        // The platform's own odometry (as wheel odometry would give it): 2.49 m/s.
+        let odometry = Some(Isometry3::translation(0.249, 0.0, 0.0));
+        let e = loc.update(&ScanInput { stamp: k as f64 * 0.1, points: c.points(), t: Some(&t), odometry });
+        assert!(e.accepted, "frame {k}: {:?}", e.events);
+        x.push(e.pose.translation.vector.x);
+    }
+    // Two steps of 0.23-0.27 m (the README's total: 0.497 m).
+    assert!((x[2] - x[0] - 0.497).abs() < 0.05, "travelled {:.3} m", x[2] - x[0]);
+}

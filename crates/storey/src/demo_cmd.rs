@@ -1,0 +1,251 @@
+//! `storey demo`: the first main job. Surveys the built-in building B (cached), stacks
+//! the integrated navigation map, and drives the simulated robot on a multi-floor tour of
+//! a Table 2 day (dock on floor 8 → the day's floors → back), localizing all the way.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use storey::drive::{Drive, DriveOptions, stats};
+use storey_map::{Bundle, StackOptions, png_bytes, render_floor_tracks};
+use storey_sim::{BuildingSpec, Sim, SurveyOptions, survey};
+
+/// The paper's measured figures of one day.
+pub struct PaperDay {
+    /// Mean localization error (m).
+    pub mean_err_m: f64,
+    /// Elevator boardings.
+    pub boardings: usize,
+    /// Daily distance (m).
+    pub distance_m: f64,
+}
+
+/// Table 2's figures per day (same order as [`TABLE2_DAYS`]).
+pub const TABLE2_FIGURES: [(f64, usize, f64); 15] = [
+    (0.1566, 5, 389.31),
+    (0.1497, 9, 553.57),
+    (0.1879, 5, 402.35),
+    (0.1344, 4, 273.48),
+    (0.3214, 7, 502.27),
+    (0.1933, 6, 457.26),
+    (0.1867, 5, 409.69),
+    (0.3363, 4, 296.32),
+    (0.1016, 6, 418.64),
+    (0.1175, 6, 378.45),
+    (0.0553, 3, 223.04),
+    (0.0749, 4, 316.1),
+    (0.1475, 7, 392.39),
+    (0.0567, 7, 404.96),
+    (0.0495, 2, 150.37),
+];
+
+/// The paper's figures of day `day` (1-15).
+pub fn paper_day(day: usize) -> Option<PaperDay> {
+    TABLE2_FIGURES.get(day.wrapping_sub(1)).map(|&(m, b, d)| PaperDay { mean_err_m: m, boardings: b, distance_m: d })
+}
+
+/// The delivery-floor sequences of the 15 field-test days of the seed paper's Table 2
+/// (`data/field-test/table2.csv`): each trip leaves the 8th-floor dock and returns to it.
+pub const TABLE2_DAYS: [(&str, &str); 15] = [
+    ("2023-11-01", "8-7-4-8 8-7-8"),
+    ("2023-11-02", "8-2-8 8-2-8 8-6-4-8 8-5-8"),
+    ("2023-11-03", "8-6-3-8 8-5-8"),
+    ("2023-11-06", "8-4-8 8-4-8"),
+    ("2023-11-07", "8-7-6-5-8 8-6-4-8"),
+    ("2023-11-09", "8-7-3-8 8-3-2-8"),
+    ("2023-11-10", "8-4-3-8 8-4-8"),
+    ("2023-11-13", "8-7-3-2-8"),
+    ("2023-11-14", "8-6-5-4-8 8-2-8"),
+    ("2023-11-15", "8-7-6-5-3-2-8"),
+    ("2023-11-20", "8-7-4-8"),
+    ("2023-11-21", "8-7-5-3-8"),
+    ("2023-11-22", "8-2-8 8-7-6-8 8-7-8"),
+    ("2023-11-23", "8-7-5-4-3-8 8-2-8"),
+    ("2023-11-24", "8-2-8"),
+];
+
+/// `storey demo` arguments.
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Table 2 day to replay (1-15).
+    #[arg(long, default_value_t = 1)]
+    pub day: usize,
+    /// Cache folder for the survey maps (default `$STOREY_CACHE`, else `~/.cache/storey`).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Where the per-floor trajectory PNGs go.
+    #[arg(long, default_value = "storey-demo")]
+    pub out: PathBuf,
+    /// Survey again even if the cache is valid.
+    #[arg(long)]
+    pub fresh: bool,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Version of the cached survey: bump when the simulator or survey changes its output
+/// (a change of the built-in spec changes the key by itself).
+const CACHE_VERSION: &str = "building-B survey v2 (os1-64x512, 0.75 m steps, 0.1 m voxels, seed 1)";
+
+fn cache_key() -> String {
+    // FNV-1a of the spec text.
+    let h = storey_sim::BUILDING_B
+        .bytes()
+        .fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+    format!("{CACHE_VERSION} spec {h:016x}")
+}
+
+fn cache_dir(a: &DemoArgs) -> Result<PathBuf> {
+    if let Some(d) = &a.data {
+        return Ok(d.clone());
+    }
+    if let Some(d) = std::env::var_os("STOREY_CACHE") {
+        return Ok(PathBuf::from(d));
+    }
+    match std::env::var_os("HOME") {
+        Some(h) => Ok(PathBuf::from(h).join(".cache").join("storey")),
+        None => bail!("no --data folder given and neither STOREY_CACHE nor HOME is set"),
+    }
+}
+
+/// The stacked survey of building B under `root`, made if missing or stale.
+pub fn survey_cached(root: &Path, fresh: bool, say: &mut dyn FnMut(&str)) -> Result<PathBuf> {
+    let dir = root.join("building-B");
+    let key = dir.join("cache-key.txt");
+    let valid =
+        !fresh && std::fs::read_to_string(&key).is_ok_and(|k| k == cache_key()) && dir.join("building.pcd").is_file();
+    if valid {
+        say(&format!("using the cached survey in {}", dir.display()));
+        return Ok(dir);
+    }
+    let _ = std::fs::remove_file(&key);
+    say(&format!("surveying building B into {} (once; cached after)", dir.display()));
+    let spec = BuildingSpec::builtin("B").context("built-in building B")?;
+    survey(spec, &dir, &SurveyOptions::default(), say)?;
+    say("stacking the floors (NDT on the stairwell, eq. 1)");
+    let mut bundle = Bundle::load(&dir)?;
+    let stacks = bundle.build(&StackOptions::default(), 0.2)?;
+    for s in &stacks {
+        if let Some(w) = &s.warning {
+            bail!("stacking: {w}");
+        }
+    }
+    std::fs::write(&key, cache_key()).with_context(|| format!("writing {}", key.display()))?;
+    Ok(dir)
+}
+
+/// The rooms of a day: one per stop, on its floor, spread over the floor.
+pub fn day_rooms(day: usize) -> Result<Vec<Vec<String>>> {
+    let (_, seqs) = TABLE2_DAYS.get(day.wrapping_sub(1)).with_context(|| format!("--day must be 1-15, not {day}"))?;
+    let mut n = day * 7;
+    Ok(seqs
+        .split_whitespace()
+        .map(|trip| {
+            let floors: Vec<&str> = trip.split('-').collect();
+            floors[1..floors.len() - 1]
+                .iter()
+                .map(|f| {
+                    n = n * 5 + 3;
+                    format!("{f}{:02}", n % 14 + 1)
+                })
+                .collect()
+        })
+        .collect())
+}
+
+/// Runs `storey demo`.
+pub fn run(a: DemoArgs) -> Result<()> {
+    let start = Instant::now();
+    let trips = day_rooms(a.day)?;
+    let json_out = a.json;
+    let mut say = |m: &str| {
+        if !json_out {
+            eprintln!("[{:6.1} s] {m}", start.elapsed().as_secs_f64());
+        }
+    };
+    let map = survey_cached(&cache_dir(&a)?, a.fresh, &mut say)?;
+    let sim = Sim::new(BuildingSpec::builtin("B").context("built-in building B")?);
+    let mut d = Drive::new(sim, &map, DriveOptions::default())?;
+    let dock_yaw = d.sim.world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
+    d.start_at("dock", dock_yaw)?;
+    say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));
+    for trip in &trips {
+        for room in trip.iter().map(String::as_str).chain(["dock"]) {
+            say(&format!("driving to {room}"));
+            d.go_to(room)?;
+        }
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let bundle = Bundle::load(&map)?;
+    let mut floors = Vec::new();
+    for (k, f) in d.sim.world.floors.iter().enumerate() {
+        let here: Vec<_> = d.samples.iter().filter(|s| s.floor == k).collect();
+        if here.is_empty() {
+            continue;
+        }
+        let s = stats(here.iter().copied());
+        let truth: Vec<[f64; 2]> = here.iter().map(|s| [s.truth[0], s.truth[1]]).collect();
+        let est: Vec<[f64; 2]> = here.iter().map(|s| [s.estimate[0], s.estimate[1]]).collect();
+        let cloud = bundle.floor_cloud(&f.name)?.unwrap_or_default();
+        let img = render_floor_tracks(&bundle.graph, k, &cloud, &[(&truth, [20, 160, 60]), (&est, [210, 30, 30])]);
+        let png = a.out.join(format!("floor_{}.png", f.name));
+        storey_cloud::write_atomic(&png, &png_bytes(&img)?).with_context(|| format!("writing {}", png.display()))?;
+        floors.push((f.name.clone(), d.distance_m[k], s, png));
+    }
+    let all = stats(d.samples.iter());
+    let lost = d.samples.iter().any(|s| s.lost);
+    let loc_ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
+    let mut sorted = loc_ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    let collisions = d.sim.robot.as_ref().map_or(0, |r| r.collisions);
+    let distance: f64 = d.distance_m.iter().sum();
+    if a.json {
+        let fl: Vec<_> = floors
+            .iter()
+            .map(|(name, dist, s, _)| {
+                json!({"name": name, "distance_m": dist, "scans": s.scans, "mean_err_m": s.mean_m,
+                       "max_err_m": s.max_m, "rms_err_m": s.rms_m, "failures": s.failures, "recoveries": s.recoveries})
+            })
+            .collect();
+        println!(
+            "{}",
+            json!({"day": TABLE2_DAYS[a.day - 1].0, "floors": fl, "mean_err_m": all.mean_m, "max_err_m": all.max_m,
+                   "yaw_mean_err_deg": all.yaw_mean_deg, "lost": lost, "distance_m": distance,
+                   "elevator_rides": d.rides,
+                   "paper": paper_day(a.day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
+                   "collisions": collisions, "localization_median_ms": median,
+                   "seconds": start.elapsed().as_secs_f64()})
+        );
+        return Ok(());
+    }
+    println!("day {} ({}), {:.1} m driven, {} collisions", a.day, TABLE2_DAYS[a.day - 1].0, distance, collisions);
+    println!("floor  distance_m  scans  mean_err_m  max_err_m  rms_err_m  failures  recoveries");
+    for (name, dist, s, _) in &floors {
+        println!(
+            "{name:>5}  {dist:10.1}  {:5}  {:10.4}  {:9.4}  {:9.4}  {:8}  {:10}",
+            s.scans, s.mean_m, s.max_m, s.rms_m, s.failures, s.recoveries
+        );
+    }
+    println!(
+        "overall: mean {:.4} m, max {:.4} m, yaw mean {:.3}°, lost {lost}, {} elevator rides",
+        all.mean_m, all.max_m, all.yaw_mean_deg, d.rides
+    );
+    if let Some(p) = paper_day(a.day) {
+        println!(
+            "paper, Table 2 ({}): mean {:.4} m, {} boardings, {:.1} m (measured in building B; ours is its simulation)",
+            TABLE2_DAYS[a.day - 1].0,
+            p.mean_err_m,
+            p.boardings,
+            p.distance_m
+        );
+    }
+    println!(
+        "localization median {median:.1} ms per scan; trajectories (green truth, red estimate) in {}; {:.0} s",
+        a.out.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
