@@ -77,11 +77,11 @@ impl Default for LocalizerOptions {
             method: MapMethod::Vgicp,
             resolution_m: 0.5,
             odometry_resolution_m: 1.0,
-            min_overlap: 0.6,
+            min_overlap: 0.8,
             max_rmse_m: 0.2,
             max_jump_m: 0.5,
             max_jump_rad: 8f64.to_radians(),
-            high_overlap: 0.8,
+            high_overlap: 0.9,
             lost_after: 10,
             recover_radius_m: 5.0,
             max_speed_mps: 3.0,
@@ -358,8 +358,13 @@ impl Localizer {
             }
             _ => pts,
         };
-        let odo = voxel_downsample(&pts, self.o.odometry_voxel_m).unwrap_or_default();
         let loc = voxel_downsample(&pts, self.o.scan_voxel_m).unwrap_or_default();
+        // The coarser odometry grid from the finer one (a tenth of the points to sort).
+        let odo = if self.o.odometry_voxel_m >= self.o.scan_voxel_m {
+            voxel_downsample(&loc, self.o.odometry_voxel_m).unwrap_or_default()
+        } else {
+            voxel_downsample(&pts, self.o.odometry_voxel_m).unwrap_or_default()
+        };
         (pts, odo, loc)
     }
 
@@ -575,6 +580,18 @@ impl Localizer {
             },
             None => None,
         };
+        // Gate the LiDAR step: no faster than the base moves, and near the wheels' own
+        // motion when they report it (a jump neither allows is a kidnapping, not motion).
+        let dt = scan.last_stamp_gap(self.last_stamp).max(1e-3);
+        let measured = measured.filter(|m| {
+            let fast = m.translation.vector.norm() > self.o.max_speed_mps * dt
+                || m.rotation.angle() > self.o.max_turn_rps * dt;
+            let off_wheels = scan.odometry.is_some_and(|w| {
+                let d = w.inverse() * m;
+                d.translation.vector.norm() > 0.3 || d.rotation.angle() > 10f64.to_radians()
+            });
+            !fast && !off_wheels
+        });
         let step = measured.unwrap_or(guess);
         // The motion model (next guess, deskew) follows scan-to-scan odometry, not the
         // difference of map poses: map-registration noise fed back through the deskew

@@ -249,3 +249,29 @@ pub fn run(a: DemoArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_day_of_table2_maps_to_rooms_of_building_b() {
+        let world = storey_sim::World::new(BuildingSpec::builtin("B").expect("B"));
+        let rooms: Vec<&str> = world.floors.iter().flat_map(|f| f.rooms.iter().map(|r| r.number.as_str())).collect();
+        for day in 1..=15 {
+            let trips = day_rooms(day).expect("day");
+            let (_, seqs) = TABLE2_DAYS[day - 1];
+            assert_eq!(trips.len(), seqs.split_whitespace().count());
+            for (trip, seq) in trips.iter().zip(seqs.split_whitespace()) {
+                let floors: Vec<&str> = seq.split('-').collect();
+                assert_eq!(trip.len(), floors.len() - 2, "day {day}: {trip:?} for {seq}");
+                for (room, floor) in trip.iter().zip(&floors[1..]) {
+                    assert!(room.starts_with(floor), "day {day}: {room} not on floor {floor}");
+                    assert!(rooms.contains(&room.as_str()), "day {day}: no room {room} in building B");
+                }
+            }
+        }
+        assert!(day_rooms(0).is_err() && day_rooms(16).is_err());
+        assert_eq!(paper_day(1).map(|p| p.boardings), Some(5));
+    }
+}

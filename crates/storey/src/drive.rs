@@ -258,8 +258,9 @@ impl Drive {
         Ok(s)
     }
 
-    /// Something within the front laser's stopping box (people in the way).
-    fn blocked_ahead(&mut self) -> Result<bool> {
+    /// Something within the front laser's stopping box (people in the way), up to `reach`
+    /// metres ahead of the base centre (the goal may lie just before a wall or a door).
+    fn blocked_ahead(&mut self, reach: f64) -> Result<bool> {
         let scan = self.sim.laser_scan(&self.front)?;
         let mount = self.front.mount[0];
         let hit: Vec<[f64; 2]> = scan
@@ -267,7 +268,7 @@ impl Drive {
             .into_iter()
             .filter(|p| {
                 let x = p[0] + mount;
-                x > 0.3 && x < 1.1 && p[1].abs() < 0.38
+                x > 0.3 && x < reach && p[1].abs() < 0.38
             })
             .collect();
         if self.trace && !hit.is_empty() {
@@ -324,7 +325,7 @@ impl Drive {
                 // Recovery (as Nav2's back-up behaviour): give way to whoever stands in front.
                 backing -= 1;
                 (v, w) = (-0.2, 0.0);
-            } else if v > 0.0 && self.blocked_ahead()? {
+            } else if v > 0.0 && self.blocked_ahead((d(goal) + 0.35).min(1.1))? {
                 (v, w) = (0.0, 0.0);
                 waited += 1;
                 if waited >= 30 {

@@ -1,0 +1,142 @@
+//! Localization on simulated drives in the built-in building A (surveyed once here):
+//! accuracy with people walking, floor switches on look-alike floors, the mirror-walled
+//! car, kidnapping, and unusable scans. Truth comes from the simulator.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use storey::drive::{Drive, DriveOptions, stats};
+use storey_localize::{Confidence, Event, ScanInput};
+use storey_map::{Bundle, StackOptions};
+use storey_sim::{BuildingSpec, LidarModel, Sim, SurveyOptions, survey};
+
+/// Building A surveyed and stacked, once per test binary.
+fn map() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("temp dir").keep();
+        survey(BuildingSpec::builtin("A").expect("A"), &dir, &SurveyOptions::default(), &mut |_| {}).expect("survey");
+        let stacks = Bundle::load(&dir).expect("bundle").build(&StackOptions::default(), 0.2).expect("stack");
+        assert!(stacks.iter().all(|s| s.warning.is_none()), "{stacks:?}");
+        dir
+    })
+}
+
+fn drive(people: bool) -> Drive {
+    let mut sim = Sim::new(BuildingSpec::builtin("A").expect("A"));
+    if !people {
+        sim.people.clear();
+    }
+    let options = DriveOptions { lidar: LidarModel::os1_64(512), ..DriveOptions::default() };
+    Drive::new(sim, map(), options).expect("drive")
+}
+
+#[test]
+fn an_ordinary_drive_with_people_is_accurate() {
+    let mut d = drive(true);
+    d.start_at("101", 0.0).expect("start");
+    d.go_to("107").expect("107");
+    d.go_to("103").expect("103");
+    let s = stats(d.samples.iter());
+    eprintln!("{s:?}");
+    assert!(s.scans > 200);
+    assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
+    assert!(s.max_m <= 0.25, "max {:.3} m", s.max_m);
+    assert!(s.yaw_mean_deg <= 0.5, "yaw {:.3}°", s.yaw_mean_deg);
+    assert_eq!(s.lost_scans, 0, "lost on an ordinary drive");
+}
+
+#[test]
+fn after_a_floor_switch_the_robot_localizes_on_the_new_floor() {
+    // Floors 1-3 share one layout (look-alike floors): only the current floor's map is used.
+    let mut d = drive(false);
+    d.start_at("104", 0.0).expect("start");
+    d.go_to("305").expect("to floor 3");
+    d.go_to("202").expect("to floor 2");
+    assert_eq!(d.rides, 2);
+    for k in [2usize, 1] {
+        let on: Vec<_> = d.samples.iter().filter(|s| s.floor == k).collect();
+        assert!(on.len() > 50, "floor {k}: {} scans", on.len());
+        let s = stats(on.iter().copied());
+        assert!(s.max_m <= 0.25 && s.mean_m <= 0.05, "floor {k}: {s:?}");
+    }
+    assert_eq!(d.loc.floor(), 1);
+    assert_eq!(d.sim.robot.as_ref().map(|r| r.floor), Some(1));
+}
+
+fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
+}
+
+#[test]
+fn inside_the_mirror_car_registration_is_flagged_not_trusted() {
+    let mut d = drive(false);
+    d.start_at("101", 0.0).expect("start");
+    // Into car L1 (interior [3.4, 2.5, 5.4, 4.5] on floor 1) with its doors shut: only the
+    // car's mirror walls and their reflections are in view.
+    let (cx, cy) = (4.4, 3.5);
+    d.sim.teleport_robot(0, [cx, cy, 0.3]);
+    let (_, truth) = d.truth_in_map().expect("truth");
+    let z = d.options.lidar.mount_z;
+    d.loc.set_floor(0, planar(truth[0], truth[1], z, truth[2])).expect("floor");
+    let mut low = 0;
+    for _ in 0..20 {
+        let s = d.cycle(0.0, 0.0).expect("cycle").clone();
+        if !s.high_confidence {
+            low += 1;
+        } else {
+            assert!(s.err_m < 0.1, "a confident estimate {:.3} m off", s.err_m);
+        }
+    }
+    assert!(low >= 15, "only {low} of 20 scans in the car were flagged low-confidence");
+}
+
+#[test]
+fn a_kidnapped_robot_is_declared_lost_and_recovers() {
+    let mut d = drive(false);
+    d.start_at("101", 0.0).expect("start");
+    for _ in 0..5 {
+        d.cycle(0.0, 0.0).expect("settle");
+    }
+    // Carried 3 m along the corridor without the localizer knowing.
+    let p = d.sim.robot.as_ref().expect("robot").pose;
+    d.sim.teleport_robot(0, [p[0] + 3.0, p[1], p[2]]);
+    let t0 = d.sim.time;
+    let (mut lost_at, mut found_at) = (None, None);
+    for _ in 0..150 {
+        let s = d.cycle(0.0, 0.0).expect("cycle").clone();
+        if lost_at.is_none() && s.events.contains(&Event::Lost) {
+            lost_at = Some(d.sim.time - t0);
+        }
+        if lost_at.is_some() && s.events.contains(&Event::Recovered) {
+            found_at = Some(d.sim.time - t0);
+        }
+        if found_at.is_some() {
+            break;
+        }
+    }
+    let lost_at = lost_at.expect("never declared lost");
+    assert!(lost_at <= 2.0, "declared lost after {lost_at:.1} s");
+    let found_at = found_at.expect("never recovered");
+    assert!(found_at <= 10.0, "recovered after {found_at:.1} s");
+    let s = d.cycle(0.0, 0.0).expect("cycle");
+    assert!(s.err_m < 0.1, "after recovery {:.3} m off", s.err_m);
+}
+
+#[test]
+fn unusable_scans_are_events_not_panics() {
+    let mut d = drive(false);
+    d.start_at("101", 0.0).expect("start");
+    let before = d.loc.pose();
+    let empty = d.loc.update(&ScanInput { stamp: 100.0, points: &[], t: None, odometry: None });
+    assert!(matches!(empty.events.first(), Some(Event::BadScan(_))), "{:?}", empty.events);
+    assert_eq!(empty.confidence, Confidence::Low);
+    let far = vec![[500.0f32, 0.0, 0.0]; 1000];
+    let out = d.loc.update(&ScanInput { stamp: 100.1, points: &far, t: None, odometry: None });
+    assert!(matches!(out.events.first(), Some(Event::BadScan(_))), "{:?}", out.events);
+    let nan = vec![[f32::NAN, 0.0, 1.0]; 1000];
+    let out = d.loc.update(&ScanInput { stamp: 100.2, points: &nan, t: None, odometry: None });
+    assert!(!out.accepted);
+    // Dead reckoning with no motion keeps the pose.
+    assert!((d.loc.pose().translation.vector - before.translation.vector).norm() < 1e-9);
+}
