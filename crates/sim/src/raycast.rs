@@ -210,3 +210,235 @@ impl Scene<'_> {
         None
     }
 }
+
+/// What a vertical fan of rays (one LiDAR column: one azimuth, many elevations) meets in
+/// the plane, in order of distance: the 2D traversal is shared by the fan's beams, each of
+/// which then only checks heights. Beams that meet a mirror fall back to [`Scene::trace`].
+#[derive(Clone, Debug, Default)]
+pub struct Column {
+    o: [f64; 3],
+    u: [f64; 2],
+    items: Vec<ColumnItem>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct ColumnItem {
+    /// Plane distance where the fan enters it (m).
+    t_in: f64,
+    /// ... and leaves it (boxes, cylinders).
+    t_out: f64,
+    z0: f64,
+    z1: f64,
+    mirror_from: f64,
+    /// Boxes can be hit on their top or bottom face.
+    solid: bool,
+}
+
+fn seg_t(s: &Segment, o: [f64; 3], u: [f64; 2]) -> Option<f64> {
+    let e = [s.b[0] - s.a[0], s.b[1] - s.a[1]];
+    let den = u[0] * e[1] - u[1] * e[0];
+    if den.abs() < 1e-12 {
+        return None;
+    }
+    let ao = [s.a[0] - o[0], s.a[1] - o[1]];
+    let t = (ao[0] * e[1] - ao[1] * e[0]) / den;
+    let v = (ao[0] * u[1] - ao[1] * u[0]) / den;
+    (t > EPS && (-1e-9..=1.0 + 1e-9).contains(&v)).then_some(t)
+}
+
+fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64)> {
+    let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+    for k in 0..2 {
+        if u[k].abs() < 1e-15 {
+            if o[k] < b.min[k] || o[k] > b.max[k] {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / u[k];
+        let (mut a, mut c) = ((b.min[k] - o[k]) * inv, (b.max[k] - o[k]) * inv);
+        if a > c {
+            std::mem::swap(&mut a, &mut c);
+        }
+        t0 = t0.max(a);
+        t1 = t1.min(c);
+    }
+    (t0 <= t1 && t1 > EPS).then_some((t0.max(0.0), t1))
+}
+
+impl Scene<'_> {
+    /// The plane traversal of the fan from `o` along the unit plane direction `u`, up to
+    /// `reach` metres in the plane.
+    pub fn column(&self, o: [f64; 3], u: [f64; 2], reach: f64) -> Column {
+        let f = self.floor;
+        let full = |s: &Segment| s.z0 <= f.z0 + 1e-9 && s.z1 >= f.z1 - 1e-9 && s.mirror_from.is_infinite();
+        let mut items = Vec::new();
+        let mut stop = reach;
+        let add_seg = |s: &Segment, items: &mut Vec<ColumnItem>, stop: &mut f64| {
+            if let Some(t) = seg_t(s, o, u)
+                && t < *stop
+            {
+                items.push(ColumnItem {
+                    t_in: t,
+                    t_out: t,
+                    z0: s.z0,
+                    z1: s.z1,
+                    mirror_from: s.mirror_from,
+                    solid: false,
+                });
+                if full(s) {
+                    *stop = t;
+                }
+            }
+        };
+        for s in &self.dynamic {
+            add_seg(s, &mut items, &mut stop);
+        }
+        for c in &self.people {
+            let (px, py) = (o[0] - c.c[0], o[1] - c.c[1]);
+            let b = px * u[0] + py * u[1];
+            let cc = px * px + py * py - c.r * c.r;
+            let disc = b * b - cc;
+            if disc >= 0.0 && cc >= 0.0 {
+                let (t0, t1) = (-b - disc.sqrt(), -b + disc.sqrt());
+                if t0 > EPS {
+                    items.push(ColumnItem {
+                        t_in: t0,
+                        t_out: t1,
+                        z0: c.z0,
+                        z1: c.z1,
+                        mirror_from: f64::INFINITY,
+                        solid: false,
+                    });
+                }
+            }
+        }
+        let g = &f.grid;
+        let [mut i, mut j] = g.cell([o[0], o[1]]);
+        let step = |v: f64| if v > 0.0 { 1i64 } else { -1 };
+        let (si, sj) = (step(u[0]), step(u[1]));
+        let next = |c: usize, s: i64, origin: f64| origin + (c as f64 + if s > 0 { 1.0 } else { 0.0 }) * CELL_M;
+        let inf = f64::INFINITY;
+        let mut tx = if u[0].abs() > 1e-15 { (next(i, si, g.origin[0]) - o[0]) / u[0] } else { inf };
+        let mut ty = if u[1].abs() > 1e-15 { (next(j, sj, g.origin[1]) - o[1]) / u[1] } else { inf };
+        let dtx = if u[0].abs() > 1e-15 { CELL_M / u[0].abs() } else { inf };
+        let dty = if u[1].abs() > 1e-15 { CELL_M / u[1].abs() } else { inf };
+        let mut seen: Vec<u32> = Vec::new();
+        let mut t_entry = 0.0f64;
+        loop {
+            for &id in g.items(i, j) {
+                if seen.contains(&id) {
+                    continue;
+                }
+                seen.push(id);
+                if id >= BOX_BASE {
+                    let b = &f.boxes[(id - BOX_BASE) as usize];
+                    if let Some((t0, t1)) = box_t(b, o, u)
+                        && t0 < stop
+                    {
+                        items.push(ColumnItem {
+                            t_in: t0,
+                            t_out: t1,
+                            z0: b.min[2],
+                            z1: b.max[2],
+                            mirror_from: f64::INFINITY,
+                            solid: true,
+                        });
+                    }
+                } else {
+                    add_seg(&f.segments[id as usize], &mut items, &mut stop);
+                }
+            }
+            let t_exit = tx.min(ty);
+            if t_exit >= stop || t_entry >= stop || !t_exit.is_finite() {
+                break;
+            }
+            t_entry = t_exit;
+            if tx < ty {
+                let ni = i as i64 + si;
+                if ni < 0 || ni >= g.dims[0] as i64 {
+                    break;
+                }
+                i = ni as usize;
+                tx += dtx;
+            } else {
+                let nj = j as i64 + sj;
+                if nj < 0 || nj >= g.dims[1] as i64 {
+                    break;
+                }
+                j = nj as usize;
+                ty += dty;
+            }
+        }
+        items.retain(|it| it.t_in < stop + 1e-12);
+        items.sort_by(|a, b| a.t_in.total_cmp(&b.t_in));
+        Column { o, u, items }
+    }
+
+    /// The range along the beam of elevation `(cos e, sin e)` of `column` (as
+    /// [`Scene::trace`] gives it, mirrors included), within `range_max`.
+    pub fn column_beam(
+        &self,
+        column: &Column,
+        ce: f64,
+        se: f64,
+        range_max: f64,
+        bounces: usize,
+    ) -> Option<(f64, bool)> {
+        let f = self.floor;
+        let o = column.o;
+        let tan = se / ce;
+        let z_at = |s: f64| o[2] + s * tan;
+        // Plane distance to the floor / ceiling, and the range cap.
+        let mut best = range_max * ce;
+        let mut mirror = false;
+        if se < -1e-12 {
+            best = best.min((f.z0 - o[2]) / tan);
+        } else if se > 1e-12 {
+            best = best.min((f.z1 - o[2]) / tan);
+        }
+        let cap = range_max * ce;
+        let plane_hit = best < cap;
+        let mut hit_any = plane_hit;
+        for it in &column.items {
+            if it.t_in >= best {
+                break;
+            }
+            let z = z_at(it.t_in);
+            if z >= it.z0 && z <= it.z1 {
+                if it.t_in > EPS {
+                    best = it.t_in;
+                    mirror = z >= it.mirror_from;
+                    hit_any = true;
+                }
+                continue;
+            }
+            if it.solid {
+                // Through the top (going down) or the bottom (going up) face.
+                let face = if tan < 0.0 && z > it.z1 {
+                    Some(it.z1)
+                } else if tan > 0.0 && z < it.z0 {
+                    Some(it.z0)
+                } else {
+                    None
+                };
+                if let Some(zf) = face {
+                    let s = (zf - o[2]) / tan;
+                    if s >= it.t_in && s <= it.t_out && s < best && s > EPS {
+                        best = s;
+                        mirror = false;
+                        hit_any = true;
+                    }
+                }
+            }
+        }
+        if !hit_any {
+            return None;
+        }
+        if mirror {
+            let d = [ce * column.u[0], ce * column.u[1], se];
+            return self.trace(o, d, range_max, bounces);
+        }
+        Some((best / ce, false))
+    }
+}

@@ -107,12 +107,12 @@ pub fn cast_lidar(
             let (sa, ca) = az.sin_cos();
             let (sy, cy) = (yaw + az).sin_cos();
             let o = [px, py, floor_z + model.mount_z];
+            let column = scene.column(o, [cy, sy], model.range_max);
             let mut pts = Vec::with_capacity(ch);
             let mut ts = Vec::with_capacity(ch);
             let mut rings = Vec::with_capacity(ch);
             for (r, &(ce, se)) in elev.iter().enumerate() {
-                let d = [ce * cy, ce * sy, se];
-                let Some((range, mirrored)) = scene.trace(o, d, model.range_max, model.bounces) else {
+                let Some((range, mirrored)) = scene.column_beam(&column, ce, se, model.range_max, model.bounces) else {
                     continue;
                 };
                 let k = mix(key ^ ((c as u64) << 20 | r as u64));

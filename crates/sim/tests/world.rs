@@ -226,3 +226,49 @@ fn bad_specs_name_the_item() {
         assert!(err.contains(want) && err.starts_with("bad.toml"), "got `{err}`, want `{want}`");
     }
 }
+
+#[test]
+fn the_shared_column_traversal_gives_the_per_ray_ranges() {
+    // Building B with people, both cars' doors in every state, and origins in corridors,
+    // rooms, the stairwell and inside a mirror-walled car.
+    let mut s = Sim::new(BuildingSpec::builtin("B").expect("B"));
+    s.step(120.0);
+    s.elevators.hall_call(0, 2);
+    let origins =
+        [[3.0, 9.0], [20.0, 9.2], [25.1, 15.0], [12.0, 4.0], [2.0, 5.5], [5.4, 5.9], [7.8, 5.6], [44.0, 16.0]];
+    let mut rng = storey_sim::rng::Rng::new(9);
+    let mut checked = 0;
+    for round in 0..6 {
+        s.step(1.5);
+        for k in [0usize, 2, 7] {
+            let scene = s.scene(k);
+            let z = s.world.floors[k].z0 + 0.65;
+            for o in origins {
+                let o = [o[0], o[1], z];
+                for _ in 0..40 {
+                    let az = rng.range(-std::f64::consts::PI, std::f64::consts::PI);
+                    let u = [az.cos(), az.sin()];
+                    let col = scene.column(o, u, 120.0);
+                    for _ in 0..8 {
+                        let e = rng.range(-22.5, 22.5).to_radians();
+                        let (ce, se) = (e.cos(), e.sin());
+                        let a = scene.trace(o, [ce * u[0], ce * u[1], se], 120.0, 3);
+                        let b = scene.column_beam(&col, ce, se, 120.0, 3);
+                        match (a, b) {
+                            (Some((ra, ma)), Some((rb, mb))) => {
+                                assert!(
+                                    (ra - rb).abs() < 1e-6 && ma == mb,
+                                    "round {round} floor {k} {o:?} az {az} e {e}: {a:?} vs {b:?}"
+                                )
+                            }
+                            (None, None) => {}
+                            _ => panic!("round {round} floor {k} {o:?} az {az} e {e}: {a:?} vs {b:?}"),
+                        }
+                        checked += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert!(checked > 30_000);
+}
