@@ -44,8 +44,16 @@ pub struct LocalizerOptions {
     pub resolution_m: f64,
     /// NDT odometry grid (m).
     pub odometry_resolution_m: f64,
-    /// Accept: overlap (share of scan points within `resolution_m` of the map) at least.
+    /// Accept: overlap (share of scan points within `resolution_m` of the map) at least
+    /// this, or ...
     pub min_overlap: f64,
+    /// ... at least this when the correction from the prediction is within `weak_jump_m`
+    /// and `weak_jump_rad`.
+    pub min_weak_overlap: f64,
+    /// See `min_weak_overlap` (m).
+    pub weak_jump_m: f64,
+    /// See `min_weak_overlap` (rad).
+    pub weak_jump_rad: f64,
     /// Accept: RMS distance (m) of the overlapping scan points to the map at most.
     pub max_rmse_m: f64,
     /// Accept: the correction from the prediction at most (m).
@@ -78,6 +86,9 @@ impl Default for LocalizerOptions {
             resolution_m: 0.5,
             odometry_resolution_m: 1.0,
             min_overlap: 0.8,
+            min_weak_overlap: 0.55,
+            weak_jump_m: 0.15,
+            weak_jump_rad: 2f64.to_radians(),
             max_rmse_m: 0.2,
             max_jump_m: 0.5,
             max_jump_rad: 8f64.to_radians(),
@@ -207,6 +218,7 @@ pub struct Localizer {
     failures: usize,
     lost: bool,
     odometry_step: Option<Isometry3<f64>>,
+    prepared: Vec<Option<std::sync::Arc<GaussianCloud>>>,
 }
 
 fn to_v(p: &Point) -> Vector3<f64> {
@@ -246,6 +258,7 @@ impl Localizer {
                 return Err(Error::Setting { name, value: v.to_string(), expected: "a positive length in metres" });
             }
         }
+        let n_floors = floors.len();
         if o.lost_after == 0 {
             return Err(Error::Setting { name: "lost_after", value: "0".into(), expected: "at least 1" });
         }
@@ -262,6 +275,7 @@ impl Localizer {
             failures: 0,
             lost: false,
             odometry_step: None,
+            prepared: vec![None; n_floors],
         })
     }
 
@@ -368,28 +382,46 @@ impl Localizer {
         (pts, odo, loc)
     }
 
+    /// The current floor's map voxelised at `window_voxel_m` with per-point covariances,
+    /// made once per floor (the window is then a selection: no covariances per rebuild).
+    fn prepared(&mut self) -> Result<std::sync::Arc<GaussianCloud>> {
+        if let Some(p) = &self.prepared[self.floor] {
+            return Ok(p.clone());
+        }
+        let f = &self.floors[self.floor];
+        let pts = voxel_downsample(&f.points, self.o.window_voxel_m).map_err(|e| Error::Map(e.to_string()))?;
+        let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
+        let cloud =
+            GaussianCloud::new(pts, &cov, "floor map").map_err(|e| Error::Map(format!("floor {}: {e}", f.name)))?;
+        let cloud = std::sync::Arc::new(cloud);
+        self.prepared[self.floor] = Some(cloud.clone());
+        Ok(cloud)
+    }
+
     fn build_window(&mut self, center: Vector3<f64>) -> Result<()> {
+        let all = self.prepared()?;
         let f = &self.floors[self.floor];
         let r2 = self.o.window_radius_m * self.o.window_radius_m;
-        let pts: Vec<Point> = f
-            .points
-            .iter()
-            .filter(|p| (p[0] as f64 - center.x).powi(2) + (p[1] as f64 - center.y).powi(2) <= r2)
-            .copied()
+        let keep: Vec<usize> = (0..all.points.len())
+            .filter(|&i| {
+                let p = all.points[i];
+                (p[0] as f64 - center.x).powi(2) + (p[1] as f64 - center.y).powi(2) <= r2
+            })
             .collect();
-        let pts = voxel_downsample(&pts, self.o.window_voxel_m).unwrap_or_default();
-        if pts.len() < 50 {
+        if keep.len() < 50 {
             return Err(Error::Map(format!(
                 "floor {}: the window at ({:.1}, {:.1}) holds {} points",
                 f.name,
                 center.x,
                 center.y,
-                pts.len()
+                keep.len()
             )));
         }
+        let pts: Vec<Point> = keep.iter().map(|&i| all.points[i]).collect();
+        let covariances = keep.iter().map(|&i| all.covariances[i]).collect();
         let occupied = pts.iter().map(|p| cell(&to_v(p), self.o.resolution_m)).collect();
-        let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
-        let cloud = GaussianCloud::new(pts, &cov, "window").map_err(|e| Error::Map(e.to_string()))?;
+        let tree = storey_cloud::KdTree::build(&pts);
+        let cloud = GaussianCloud { points: pts, covariances, tree };
         let (vgicp, gicp) = match self.o.method {
             MapMethod::Vgicp => {
                 (Some(GaussianVoxelMap::new(cloud, self.o.resolution_m).map_err(|e| Error::Map(e.to_string()))?), None)
@@ -438,8 +470,18 @@ impl Localizer {
         if !r.converged {
             return Err(format!("did not converge in {} iterations", r.iterations));
         }
-        if r.overlap < self.o.min_overlap {
-            return Err(format!("overlap {:.2} < {:.2}", r.overlap, self.o.min_overlap));
+        if r.overlap < self.o.min_weak_overlap {
+            return Err(format!("overlap {:.2} < {:.2}", r.overlap, self.o.min_weak_overlap));
+        }
+        // A partial match (a crowd, doors changed) is believed only where it confirms the
+        // prediction; a jump on weak evidence is how a kidnapping or aliasing looks.
+        if r.overlap < self.o.min_overlap && (dt > self.o.weak_jump_m || dr > self.o.weak_jump_rad) {
+            return Err(format!(
+                "overlap {:.2} < {:.2} with a {dt:.2} m / {:.1}° correction",
+                r.overlap,
+                self.o.min_overlap,
+                dr.to_degrees()
+            ));
         }
         if r.inlier_rmse_m > self.o.max_rmse_m {
             return Err(format!("inlier RMSE {:.3} m > {:.3}", r.inlier_rmse_m, self.o.max_rmse_m));

@@ -349,19 +349,25 @@ impl Drive {
     /// same place on floor `to` (the car's hall), and the localizer is put on floor `to` at
     /// its estimate carried through the building frame.
     pub fn ride(&mut self, to: usize) -> Result<()> {
+        // Come to a stop at the hall first (the car does not take a moving robot).
+        for _ in 0..30 {
+            if self.sim.robot.as_ref().is_some_and(|r| r.v.abs() < 1e-3 && r.w.abs() < 1e-3) {
+                break;
+            }
+            self.cycle(0.0, 0.0)?;
+        }
         let r = self.sim.robot.as_ref().ok_or_else(|| anyhow!("no robot"))?;
         let (from, pose) = (r.floor, r.pose);
         self.sim.teleport_robot(to, pose);
         self.rides += 1;
         let carried = self.loc.carry(from, to, &self.loc.pose())?;
         self.loc.set_floor(to, carried)?;
-        self.last_odom = None;
-        self.sim.take_odometry();
+        // Wheel odometry goes on across the ride (it measured no motion in the car).
+        self.last_odom = self.sim.take_odometry().last().map(|o| o.pose).or(self.last_odom);
         // Ten scans standing at the hall: the localizer converges before driving on.
         for _ in 0..10 {
             self.cycle(0.0, 0.0)?;
         }
-        self.last_odom = None;
         Ok(())
     }
 
