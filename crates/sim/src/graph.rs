@@ -101,7 +101,8 @@ pub fn building_graph(world: &World) -> Graph {
             });
         }
         for c in world.cars.iter().filter(|c| c.floors.contains(&k)) {
-            let front = [c.door[0] + c.out[0] * DOOR_STANDOFF_M, c.door[1] + c.out[1] * DOOR_STANDOFF_M];
+            let d = c.door(k);
+            let front = [d.center[0] + d.out[0] * DOOR_STANDOFF_M, d.center[1] + d.out[1] * DOOR_STANDOFF_M];
             let centre = [0.5 * (c.rect[0] + c.rect[2]), 0.5 * (c.rect[1] + c.rect[3])];
             attach.push(Attach {
                 front,

@@ -31,8 +31,8 @@ pub use sensors::{
 };
 pub use sim::{Activity, BaseLimits, Person, Robot, STEP_S, Sim};
 pub use spec::{
-    BUILDING_A, BUILDING_B, BankSpec, BoxSpec, BuildingSpec, CarSpec, DockSpec, FloorSpec, FloorWallSpec, LayoutSpec,
-    MarkerSpec, PeopleSpec, RoomSpec, Side, StairSpec, WallSpec,
+    BUILDING_A, BUILDING_B, BankSpec, BoxSpec, BuildingSpec, CarDoorSpec, CarSpec, DockSpec, FloorSpec, FloorWallSpec,
+    LayoutSpec, MarkerSpec, PeopleSpec, RoomSpec, Side, StairSpec, WallSpec,
 };
 pub use survey::{SurveyOptions, SurveyReport, survey};
-pub use world::{Aabb, Bank, CELL_M, Car, Dock, FloorGeom, Grid, KICK_PLATE_M, Room, Segment, World};
+pub use world::{Aabb, Bank, CELL_M, Car, CarDoor, Dock, FloorGeom, Grid, KICK_PLATE_M, Room, Segment, World};

@@ -2,7 +2,7 @@
 //! 2D uniform grid (Amanatides-Woo traversal), and the moving parts (landing doors, people)
 //! tested directly. Mirrors reflect (returns appear behind the mirror, as in Fig. 7).
 
-use crate::world::{Aabb, BOX_BASE, CELL_M, FloorGeom, Segment};
+use crate::world::{Aabb, BOX_BASE, CELL_M, FloorGeom, Grid, Segment};
 
 /// A standing cylinder (a person).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -40,6 +40,44 @@ pub struct Hit {
 }
 
 const EPS: f64 = 1e-7;
+
+/// Visits the cells of `g` along `o + t·d` in the plane, nearest first (Amanatides & Woo
+/// 1987), with the ray parameters where the ray enters and leaves each cell; `visit`
+/// returns `false` to stop. `t` is in units of `d` (3D distance for a 3D unit ray).
+fn walk(g: &Grid, o: [f64; 2], d: [f64; 2], mut visit: impl FnMut(&[u32], f64, f64) -> bool) {
+    let [mut i, mut j] = g.cell(o);
+    let step = |v: f64| if v > 0.0 { 1i64 } else { -1 };
+    let (si, sj) = (step(d[0]), step(d[1]));
+    let next = |c: usize, s: i64, origin: f64| origin + (c as f64 + if s > 0 { 1.0 } else { 0.0 }) * CELL_M;
+    let inf = f64::INFINITY;
+    let mut tx = if d[0].abs() > 1e-15 { (next(i, si, g.origin[0]) - o[0]) / d[0] } else { inf };
+    let mut ty = if d[1].abs() > 1e-15 { (next(j, sj, g.origin[1]) - o[1]) / d[1] } else { inf };
+    let dtx = if d[0].abs() > 1e-15 { CELL_M / d[0].abs() } else { inf };
+    let dty = if d[1].abs() > 1e-15 { CELL_M / d[1].abs() } else { inf };
+    let mut t_entry = 0.0f64;
+    loop {
+        let t_exit = tx.min(ty);
+        if !visit(g.items(i, j), t_entry, t_exit) || !t_exit.is_finite() {
+            return;
+        }
+        t_entry = t_exit;
+        if tx < ty {
+            let ni = i as i64 + si;
+            if ni < 0 || ni >= g.dims[0] as i64 {
+                return;
+            }
+            i = ni as usize;
+            tx += dtx;
+        } else {
+            let nj = j as i64 + sj;
+            if nj < 0 || nj >= g.dims[1] as i64 {
+                return;
+            }
+            j = nj as usize;
+            ty += dty;
+        }
+    }
+}
 
 fn hit_segment(s: &Segment, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
     let e = [s.b[0] - s.a[0], s.b[1] - s.a[1]];
@@ -144,20 +182,8 @@ impl Scene<'_> {
         for c in &self.people {
             hit_cylinder(c, o, d, &mut best, tmax);
         }
-        // Grid traversal in the plane.
-        let g = &f.grid;
-        let [mut i, mut j] = g.cell([o[0], o[1]]);
-        let step = |v: f64| if v > 0.0 { 1i64 } else { -1 };
-        let (si, sj) = (step(d[0]), step(d[1]));
-        let next = |c: usize, s: i64, origin: f64| origin + (c as f64 + if s > 0 { 1.0 } else { 0.0 }) * CELL_M;
-        let inf = f64::INFINITY;
-        let mut tx = if d[0].abs() > 1e-15 { (next(i, si, g.origin[0]) - o[0]) / d[0] } else { inf };
-        let mut ty = if d[1].abs() > 1e-15 { (next(j, sj, g.origin[1]) - o[1]) / d[1] } else { inf };
-        let dtx = if d[0].abs() > 1e-15 { CELL_M / d[0].abs() } else { inf };
-        let dty = if d[1].abs() > 1e-15 { CELL_M / d[1].abs() } else { inf };
-        let mut t_entry = 0.0f64;
-        loop {
-            for &id in g.items(i, j) {
+        walk(&f.grid, [o[0], o[1]], [d[0], d[1]], |items, t_entry, t_exit| {
+            for &id in items {
                 if id >= BOX_BASE {
                     hit_box(&f.boxes[(id - BOX_BASE) as usize], o, d, &mut best, tmax);
                 } else {
@@ -165,27 +191,8 @@ impl Scene<'_> {
                 }
             }
             let limit = best.map_or(tmax, |h| h.t);
-            let t_exit = tx.min(ty);
-            if t_exit >= limit || t_entry >= limit || !t_exit.is_finite() {
-                break;
-            }
-            t_entry = t_exit;
-            if tx < ty {
-                let ni = i as i64 + si;
-                if ni < 0 || ni >= g.dims[0] as i64 {
-                    break;
-                }
-                i = ni as usize;
-                tx += dtx;
-            } else {
-                let nj = j as i64 + sj;
-                if nj < 0 || nj >= g.dims[1] as i64 {
-                    break;
-                }
-                j = nj as usize;
-                ty += dty;
-            }
-        }
+            t_exit < limit && t_entry < limit
+        });
         best
     }
 
@@ -313,20 +320,9 @@ impl Scene<'_> {
                 }
             }
         }
-        let g = &f.grid;
-        let [mut i, mut j] = g.cell([o[0], o[1]]);
-        let step = |v: f64| if v > 0.0 { 1i64 } else { -1 };
-        let (si, sj) = (step(u[0]), step(u[1]));
-        let next = |c: usize, s: i64, origin: f64| origin + (c as f64 + if s > 0 { 1.0 } else { 0.0 }) * CELL_M;
-        let inf = f64::INFINITY;
-        let mut tx = if u[0].abs() > 1e-15 { (next(i, si, g.origin[0]) - o[0]) / u[0] } else { inf };
-        let mut ty = if u[1].abs() > 1e-15 { (next(j, sj, g.origin[1]) - o[1]) / u[1] } else { inf };
-        let dtx = if u[0].abs() > 1e-15 { CELL_M / u[0].abs() } else { inf };
-        let dty = if u[1].abs() > 1e-15 { CELL_M / u[1].abs() } else { inf };
         let mut seen: Vec<u32> = Vec::new();
-        let mut t_entry = 0.0f64;
-        loop {
-            for &id in g.items(i, j) {
+        walk(&f.grid, [o[0], o[1]], u, |cell, t_entry, t_exit| {
+            for &id in cell {
                 if seen.contains(&id) {
                     continue;
                 }
@@ -349,27 +345,8 @@ impl Scene<'_> {
                     add_seg(&f.segments[id as usize], &mut items, &mut stop);
                 }
             }
-            let t_exit = tx.min(ty);
-            if t_exit >= stop || t_entry >= stop || !t_exit.is_finite() {
-                break;
-            }
-            t_entry = t_exit;
-            if tx < ty {
-                let ni = i as i64 + si;
-                if ni < 0 || ni >= g.dims[0] as i64 {
-                    break;
-                }
-                i = ni as usize;
-                tx += dtx;
-            } else {
-                let nj = j as i64 + sj;
-                if nj < 0 || nj >= g.dims[1] as i64 {
-                    break;
-                }
-                j = nj as usize;
-                ty += dty;
-            }
-        }
+            t_exit < stop && t_entry < stop
+        });
         items.retain(|it| it.t_in < stop + 1e-12);
         items.sort_by(|a, b| a.t_in.total_cmp(&b.t_in));
         Column { o, u, items }

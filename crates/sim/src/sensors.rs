@@ -243,20 +243,24 @@ impl Default for OdometryModel {
     }
 }
 
-/// A gyro about z (the one axis a planar base needs).
+/// A planar IMU: the gyro about z and the accelerometer's two horizontal axes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ImuModel {
     /// Constant gyro bias (rad/s).
     pub gyro_bias: f64,
     /// Gyro white noise, 1σ (rad/s).
     pub gyro_sigma: f64,
+    /// Constant accelerometer bias `[x, y]` (m/s²).
+    pub accel_bias: [f64; 2],
+    /// Accelerometer white noise, 1σ (m/s²).
+    pub accel_sigma: f64,
     /// Output rate (Hz).
     pub rate_hz: f64,
 }
 
 impl Default for ImuModel {
     fn default() -> Self {
-        ImuModel { gyro_bias: 0.002, gyro_sigma: 0.003, rate_hz: 100.0 }
+        ImuModel { gyro_bias: 0.002, gyro_sigma: 0.003, accel_bias: [0.02, -0.01], accel_sigma: 0.03, rate_hz: 100.0 }
     }
 }
 
@@ -280,4 +284,6 @@ pub struct ImuSample {
     pub stamp: f64,
     /// Yaw rate (rad/s).
     pub gyro_z: f64,
+    /// Specific force in the body frame `[forward, left]` (m/s²).
+    pub accel: [f64; 2],
 }

@@ -102,6 +102,7 @@ pub struct Robot {
     /// The car it is riding between floors.
     pub riding: Option<usize>,
     in_contact: bool,
+    v_prev: f64,
     odometry_model: OdometryModel,
     imu_model: ImuModel,
     odom_pose: [f64; 3],
@@ -181,6 +182,7 @@ impl Sim {
             collisions: 0,
             riding: None,
             in_contact: false,
+            v_prev: 0.0,
             odometry_model: OdometryModel::default(),
             imu_model: ImuModel::default(),
             odom_pose: [0.0; 3],
@@ -245,7 +247,7 @@ impl Sim {
                 continue;
             }
             let open = self.elevators.door_on(ci, k);
-            let [p, q] = c.door_ends;
+            let [p, q] = c.door(k).ends;
             let half = 0.5 * (1.0 - open);
             if half > 1e-3 {
                 let l = [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half];
@@ -356,6 +358,7 @@ impl Sim {
         let Some(mut r) = self.robot.take() else { return };
         let l = r.limits;
         let (cv, cw) = (r.command.0.clamp(-l.v_max, l.v_max), r.command.1.clamp(-l.w_max, l.w_max));
+        r.v_prev = r.v;
         r.v += (cv - r.v).clamp(-l.a_max * h, l.a_max * h);
         r.w += (cw - r.w).clamp(-l.alpha_max * h, l.alpha_max * h);
         // Riding: the car carries the robot; it arrives when the car is level at a floor.
@@ -402,8 +405,13 @@ impl Sim {
             r.next_odom += 1.0 / m.rate_hz;
         }
         if self.time + 1e-9 >= r.next_imu {
-            let g = r.w + r.imu_model.gyro_bias + r.imu_model.gyro_sigma * crate::rng::hash_normal(key ^ 0x1A1);
-            r.imu.push(ImuSample { stamp: self.time, gyro_z: g });
+            let m = &r.imu_model;
+            let g = r.w + m.gyro_bias + m.gyro_sigma * crate::rng::hash_normal(key ^ 0x1A1);
+            // Body-frame specific force in the plane: along-track acceleration and the
+            // centripetal v·ω (gravity is along z and not reported).
+            let ax = (r.v - r.v_prev) / h + m.accel_bias[0] + m.accel_sigma * crate::rng::hash_normal(key ^ 0x2A2);
+            let ay = r.v * r.w + m.accel_bias[1] + m.accel_sigma * crate::rng::hash_normal(key ^ 0x3A3);
+            r.imu.push(ImuSample { stamp: self.time, gyro_z: g, accel: [ax, ay] });
             r.next_imu += 1.0 / r.imu_model.rate_hz;
         }
         r.history.push_back((self.time, r.pose));
@@ -467,6 +475,13 @@ impl Sim {
     }
 
     fn plan_trip(&mut self, i: usize) {
+        // Outside the schedule's windows nobody sets off: wait for the next window.
+        let sched = &self.world.spec.people.schedule;
+        if !sched.is_empty() && !sched.iter().any(|w| self.time >= w[0] && self.time < w[1]) {
+            let next = sched.iter().map(|w| w[0]).filter(|&s| s > self.time).fold(f64::INFINITY, f64::min);
+            self.people[i].activity = Activity::Pausing { until: next };
+            return;
+        }
         let p = &self.people[i];
         let k = p.floor;
         let other = self.world.spec.people.elevator_trip_chance > 0.0
@@ -518,7 +533,7 @@ impl Sim {
             }
             // Wait beside the door, not in front of it (people leave the way free).
             if let (Some(last), Some(c)) = (waypoints.back().copied(), self.world.banks[bi].cars.first()) {
-                let out = self.world.cars[*c].out;
+                let out = self.world.cars[*c].door(self.people[i].floor).out;
                 let side = if self.rng.uniform() < 0.5 { 1.0 } else { -1.0 };
                 waypoints.push_back([last[0] - out[1] * 1.3 * side, last[1] + out[0] * 1.3 * side]);
             }
@@ -562,7 +577,8 @@ impl Sim {
                     self.people[i].floor = self.elevators.nearest_floor(car);
                     if self.elevators.door_on(car, to) > 0.8 {
                         let c = &self.world.cars[car];
-                        let hall = [c.door[0] + c.out[0] * DOOR_STANDOFF_M, c.door[1] + c.out[1] * DOOR_STANDOFF_M];
+                        let d = c.door(to);
+                        let hall = [d.center[0] + d.out[0] * DOOR_STANDOFF_M, d.center[1] + d.out[1] * DOOR_STANDOFF_M];
                         let p = &mut self.people[i];
                         p.floor = to;
                         p.position = hall;

@@ -208,6 +208,21 @@ pub struct CarSpec {
     pub door_width_m: f64,
     /// Where the car starts.
     pub start_floor: String,
+    /// Floors where the door is on another side or of another width (a through car).
+    #[serde(default)]
+    pub doors: Vec<CarDoorSpec>,
+}
+
+/// A car's door on one floor, where it differs from the car's default.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CarDoorSpec {
+    /// The floor.
+    pub floor: String,
+    /// The door's side there.
+    pub side: Side,
+    /// Its width there (m).
+    pub width_m: f64,
 }
 
 /// An AprilTag marker on a wall.
@@ -279,6 +294,10 @@ pub struct PeopleSpec {
     /// Mean pause at a room before the next trip (s).
     #[serde(default = "default_pause")]
     pub pause_s: f64,
+    /// Windows of simulation time `[start_s, end_s]` in which people start trips (office
+    /// hours, lunch); outside them they stay where they are. Empty: always.
+    #[serde(default)]
+    pub schedule: Vec<[f64; 2]>,
 }
 
 fn default_walk() -> f64 {
@@ -303,6 +322,7 @@ impl Default for PeopleSpec {
             height_m: default_height(),
             elevator_trip_chance: 0.0,
             pause_s: default_pause(),
+            schedule: Vec::new(),
         }
     }
 }
@@ -478,6 +498,25 @@ impl BuildingSpec {
                         format!("starts on floor `{}`, which the bank does not serve", c.start_floor),
                     ));
                 }
+                for d in &c.doors {
+                    if !b.floors.contains(&d.floor) {
+                        return Err(err(
+                            citem,
+                            format!("has a door on floor `{}`, which the bank does not serve", d.floor),
+                        ));
+                    }
+                    if d.width_m.is_nan() || d.width_m <= 0.3 {
+                        return Err(err(citem, format!("door on floor {} must be wider than 0.3 m", d.floor)));
+                    }
+                }
+            }
+        }
+        for (i, w) in self.people.schedule.iter().enumerate() {
+            if !(w[0].is_finite() && w[1].is_finite() && w[1] > w[0]) {
+                return Err(err(
+                    format!("people.schedule[{i}]"),
+                    format!("{w:?} is not [start_s, end_s] with end > start"),
+                ));
             }
         }
         if let Some(d) = &self.dock {

@@ -48,6 +48,21 @@ pub struct Room {
     pub out: [f64; 2],
 }
 
+/// A car's door on one floor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CarDoor {
+    /// Side of the car.
+    pub side: Side,
+    /// Door centre.
+    pub center: [f64; 2],
+    /// Unit normal of the door, pointing out of the car.
+    pub out: [f64; 2],
+    /// Door ends.
+    pub ends: [[f64; 2]; 2],
+    /// Width (m).
+    pub width: f64,
+}
+
 /// An elevator car's shaft.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Car {
@@ -57,14 +72,17 @@ pub struct Car {
     pub bank: usize,
     /// Interior `[xmin, ymin, xmax, ymax]`.
     pub rect: [f64; 4],
-    /// Door centre.
-    pub door: [f64; 2],
-    /// Unit normal of the door, pointing out of the car.
-    pub out: [f64; 2],
-    /// Door ends.
-    pub door_ends: [[f64; 2]; 2],
+    /// The door on each floor (indexed by floor; the car's default where it does not stop).
+    pub doors: Vec<CarDoor>,
     /// Floors served (indices).
     pub floors: Vec<usize>,
+}
+
+impl Car {
+    /// The door on floor `k`.
+    pub fn door(&self, k: usize) -> &CarDoor {
+        &self.doors[k.min(self.doors.len() - 1)]
+    }
 }
 
 /// An elevator bank.
@@ -253,17 +271,21 @@ impl World {
             let floors: Vec<usize> = b.floors.iter().filter_map(|f| spec.floor_index(f)).collect();
             let mut ids = Vec::new();
             for c in &b.cars {
-                let (door, ends, out) = doorway(&c.rect, c.door, c.door_width_m, None);
+                let doors = spec
+                    .floors
+                    .iter()
+                    .map(|f| {
+                        let (side, width) = c
+                            .doors
+                            .iter()
+                            .find(|d| d.floor == f.name)
+                            .map_or((c.door, c.door_width_m), |d| (d.side, d.width_m));
+                        let (center, ends, out) = doorway(&c.rect, side, width, None);
+                        CarDoor { side, center, out, ends, width }
+                    })
+                    .collect();
                 ids.push(cars.len());
-                cars.push(Car {
-                    name: c.name.clone(),
-                    bank: bi,
-                    rect: c.rect,
-                    door,
-                    out,
-                    door_ends: ends,
-                    floors: floors.clone(),
-                });
+                cars.push(Car { name: c.name.clone(), bank: bi, rect: c.rect, doors, floors: floors.clone() });
             }
             banks.push(Bank {
                 name: b.name.clone(),
@@ -333,12 +355,12 @@ impl World {
                     continue;
                 }
                 let bank = &spec.elevators[c.bank];
-                let door = bank.cars.iter().find(|s| s.name == c.name).map(|s| (s.door, s.door_width_m, None));
-                for [a, b] in rect_walls(&c.rect, door) {
+                let d = c.door(k);
+                for [a, b] in rect_walls(&c.rect, Some((d.side, d.width, None))) {
                     let mut s = plain(a, b, None);
                     // The door wall is the landing's; the other three are the car's.
-                    let on_door_side = ((a[0] - b[0]) * c.out[0] + (a[1] - b[1]) * c.out[1]).abs() < 1e-9
-                        && ((a[0] - c.door[0]) * c.out[0] + (a[1] - c.door[1]) * c.out[1]).abs() < 1e-9;
+                    let on_door_side = ((a[0] - b[0]) * d.out[0] + (a[1] - b[1]) * d.out[1]).abs() < 1e-9
+                        && ((a[0] - d.center[0]) * d.out[0] + (a[1] - d.center[1]) * d.out[1]).abs() < 1e-9;
                     if bank.mirror && !on_door_side {
                         s.mirror_from = z0 + KICK_PLATE_M;
                     }

@@ -272,3 +272,81 @@ fn the_shared_column_traversal_gives_the_per_ray_ranges() {
     }
     assert!(checked > 30_000);
 }
+
+#[test]
+fn a_through_car_opens_on_another_side_on_one_floor() {
+    // E1's door is on the south on floor 1 and on the north on floor 2.
+    let text = TEST.replace(
+        "start_floor = \"1\" }]",
+        "start_floor = \"1\", doors = [{ floor = \"2\", side = \"north\", width_m = 1.2 }] }]",
+    );
+    let mut s = Sim::new(BuildingSpec::parse(&text, "through").expect("spec"));
+    let north = [0.0, 1.0, 0.0];
+    let south = [0.0, -1.0, 0.0];
+    // Floor 1: shut landing door at y = 8 (from the south hall); floor 2: at y = 10 (from the north).
+    assert!(close(s.scene(0).cast([9.0, 6.0, 1.0], north, 100.0).expect("door").t, 2.0, 1e-9));
+    let d2 = s.scene(1).cast([9.0, 12.0, 5.0], south, 100.0).expect("door");
+    assert!(close(d2.t, 2.0, 1e-9) && !d2.mirror, "{d2:?}");
+    // On floor 2 the south side is a mirror car wall now.
+    let inside = s.scene(1).cast([9.0, 9.0, 5.0], south, 100.0).expect("car wall");
+    assert!(close(inside.t, 1.0, 1e-9) && inside.mirror, "{inside:?}");
+    // The graph's hall node on floor 2 stands north of the car; the door opens there.
+    let hall = s.graph.nodes.iter().find(|n| n.name.as_deref() == Some("E1-hall@2")).expect("hall");
+    assert!(close(hall.position[1], 10.6, 1e-9), "{:?}", hall.position);
+    let car = s.elevators.hall_call(0, 1).expect("car");
+    for _ in 0..2000 {
+        s.step(0.01);
+        if s.elevators.door_on(car, 1) > 0.99 {
+            break;
+        }
+    }
+    assert!(s.elevators.door_on(car, 1) > 0.99);
+    let open = s.scene(1).cast([9.0, 12.0, 5.0], south, 100.0).expect("through");
+    assert!(open.t > 3.0, "{open:?}");
+    let bad = TEST.replace(
+        "start_floor = \"1\" }]",
+        "start_floor = \"1\", doors = [{ floor = \"3\", side = \"north\", width_m = 1.0 }] }]",
+    );
+    let err = BuildingSpec::parse(&bad, "bad.toml").expect_err("floor 3 is not served").to_string();
+    assert!(err.contains("car E1") && err.contains("door on floor `3`"), "{err}");
+}
+
+#[test]
+fn the_imu_reads_turn_rate_and_centripetal_acceleration() {
+    let mut s = sim();
+    s.place_robot("1", [10.0, 12.0, 0.0]).expect("robot");
+    s.command(0.5, 0.5);
+    s.step(3.0);
+    s.take_imu();
+    s.step(5.0);
+    let imu = s.take_imu();
+    assert!((imu.len() as i64 - 500).abs() <= 2, "{} samples in 5 s at 100 Hz", imu.len());
+    let n = imu.len() as f64;
+    let gyro = imu.iter().map(|m| m.gyro_z).sum::<f64>() / n;
+    let (ax, ay) = (imu.iter().map(|m| m.accel[0]).sum::<f64>() / n, imu.iter().map(|m| m.accel[1]).sum::<f64>() / n);
+    // Steady circle: ω = 0.5 (+0.002 bias), v·ω = 0.25 (-0.01 bias), no along-track acceleration (+0.02).
+    assert!((gyro - 0.502).abs() < 0.002, "gyro {gyro}");
+    assert!((ay - 0.24).abs() < 0.01, "centripetal {ay}");
+    assert!((ax - 0.02).abs() < 0.01, "along-track {ax}");
+}
+
+#[test]
+fn people_keep_to_the_schedule() {
+    let text = storey_sim::BUILDING_A.replace("[people]\n", "[people]\nschedule = [[0.0, 30.0]]\n");
+    let mut s = Sim::new(BuildingSpec::parse(&text, "scheduled A").expect("spec"));
+    s.step(30.0);
+    let walking_early = s.people.iter().filter(|p| !matches!(p.activity, storey_sim::Activity::Pausing { .. })).count();
+    s.step(300.0);
+    // Trips that began before 30 s are over; none began after.
+    assert!(walking_early > 0, "nobody set off within the window");
+    for p in &s.people {
+        assert!(
+            matches!(p.activity, storey_sim::Activity::Pausing { until } if until.is_infinite()),
+            "{:?}",
+            p.activity
+        );
+    }
+    let bad = storey_sim::BUILDING_A.replace("[people]\n", "[people]\nschedule = [[10.0, 5.0]]\n");
+    let err = BuildingSpec::parse(&bad, "bad.toml").expect_err("bad window").to_string();
+    assert!(err.contains("people.schedule[0]"), "{err}");
+}
