@@ -63,7 +63,13 @@ fn simulated(threads: usize) {
         sim.step(0.1);
         let scan = sim.lidar_scan(&model).expect("scan");
         let est = pool.install(|| {
-            loc.update(&ScanInput { stamp: scan.stamp, points: &scan.points, t: Some(&scan.t), odometry: None })
+            loc.update(&ScanInput {
+                stamp: scan.stamp,
+                points: &scan.points,
+                t: Some(&scan.t),
+                odometry: None,
+                gyro_z: None,
+            })
         });
         times.push(est.times);
         rejected += (!est.accepted) as usize;
@@ -114,7 +120,13 @@ fn real(threads: usize) {
         for (k, f) in frames.iter().enumerate() {
             let t = t_of(f);
             let est = pool.install(|| {
-                loc.update(&ScanInput { stamp: k as f64 * 0.1, points: f.points(), t: Some(&t), odometry: None })
+                loc.update(&ScanInput {
+                    stamp: k as f64 * 0.1,
+                    points: f.points(),
+                    t: Some(&t),
+                    odometry: None,
+                    gyro_z: None,
+                })
             });
             if k > 0 {
                 times.push(est.times);

@@ -27,6 +27,10 @@ pub struct LocalizerOptions {
     pub scan_voxel_m: f32,
     /// Scan voxel for NDT odometry (m).
     pub odometry_voxel_m: f32,
+    /// Most scan points kept for scan-to-map registration: beyond it the voxel grows.
+    pub max_scan_points: usize,
+    /// Most scan points kept for odometry.
+    pub max_odometry_points: usize,
     /// Points nearer than this to the sensor are dropped (the robot's own body) (m).
     pub min_range_m: f32,
     /// Points farther than this are dropped (m).
@@ -77,6 +81,8 @@ impl Default for LocalizerOptions {
         LocalizerOptions {
             scan_voxel_m: 0.25,
             odometry_voxel_m: 0.5,
+            max_scan_points: 12_000,
+            max_odometry_points: 5_000,
             min_range_m: 0.5,
             max_range_m: 60.0,
             window_radius_m: 25.0,
@@ -123,6 +129,9 @@ pub struct ScanInput<'a> {
     pub t: Option<&'a [f32]>,
     /// Wheel-odometry motion since the previous scan, `T_prev←cur` of the sensor.
     pub odometry: Option<Isometry3<f64>>,
+    /// Mean yaw rate from the IMU's gyro over the sweep (rad/s, sensor z up): used for
+    /// the rotation of the deskew.
+    pub gyro_z: Option<f64>,
 }
 
 /// How far to trust an estimate.
@@ -367,17 +376,33 @@ impl Localizer {
             Some(_) if !pts.is_empty() => {
                 let dt = scan.last_stamp_gap(self.last_stamp);
                 let motion = scan.odometry.unwrap_or(self.velocity);
-                let twist = Twist::from_motion(&motion, dt);
+                let mut twist = Twist::from_motion(&motion, dt);
+                // The gyro measures the turn during the sweep directly.
+                if let Some(w) = scan.gyro_z {
+                    twist.w = Vector3::new(0.0, 0.0, w);
+                }
                 deskew(&pts, &ts, &twist, 0.0).0
             }
             _ => pts,
         };
-        let loc = voxel_downsample(&pts, self.o.scan_voxel_m).unwrap_or_default();
+        // Voxel grids grow with the scene (as KISS-ICP adapts its voxel to the range): a
+        // big outdoor or atrium scan keeps ten times the voxels of a corridor at the same
+        // leaf, so the leaf is enlarged (x1.5 steps) until the cloud fits the budget.
+        let fit = |input: &[Point], leaf: f32, budget: usize| {
+            let mut leaf = leaf;
+            let mut out = voxel_downsample(input, leaf).unwrap_or_default();
+            while out.len() > budget && leaf < 2.0 {
+                leaf *= 1.5;
+                out = voxel_downsample(&out, leaf).unwrap_or_default();
+            }
+            out
+        };
+        let loc = fit(&pts, self.o.scan_voxel_m, self.o.max_scan_points);
         // The coarser odometry grid from the finer one (a tenth of the points to sort).
         let odo = if self.o.odometry_voxel_m >= self.o.scan_voxel_m {
-            voxel_downsample(&loc, self.o.odometry_voxel_m).unwrap_or_default()
+            fit(&loc, self.o.odometry_voxel_m, self.o.max_odometry_points)
         } else {
-            voxel_downsample(&pts, self.o.odometry_voxel_m).unwrap_or_default()
+            fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points)
         };
         (pts, odo, loc)
     }

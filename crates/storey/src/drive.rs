@@ -27,6 +27,8 @@ pub struct DriveOptions {
     pub wheel_odometry: bool,
     /// Cycles (0.1 s) allowed per metre of path before a leg counts as stuck.
     pub patience_cycles_per_m: f64,
+    /// Feed the gyro to the localizer (the rotation of its deskew).
+    pub use_imu: bool,
 }
 
 impl Default for DriveOptions {
@@ -38,6 +40,7 @@ impl Default for DriveOptions {
             localizer: LocalizerOptions::default(),
             wheel_odometry: true,
             patience_cycles_per_m: 60.0,
+            use_imu: true,
         }
     }
 }
@@ -187,7 +190,8 @@ impl Drive {
         let prior = self.graph.nodes[map_node].position;
         self.sim.step(0.1);
         let scan = self.sim.lidar_scan(&self.options.lidar)?;
-        let input = ScanInput { stamp: scan.stamp, points: &scan.points, t: Some(&scan.t), odometry: None };
+        let input =
+            ScanInput { stamp: scan.stamp, points: &scan.points, t: Some(&scan.t), odometry: None, gyro_z: None };
         let z = self.options.lidar.mount_z;
         if !self.loc.initialize(floor, &input, prior, z, None, 1.5)? {
             bail!("could not initialise the localizer at {name} (no pose within 1.5 m of the map node fits the scan)");
@@ -208,6 +212,10 @@ impl Drive {
         let scan = self.sim.lidar_scan(&self.options.lidar)?;
         let sim_ms = t.elapsed().as_secs_f64() * 1e3;
         let odom = self.sim.take_odometry().last().map(|o| o.pose);
+        // The gyro's mean rate over the sweep (with its bias: the robot's IMU as it reads).
+        let imu = self.sim.take_imu();
+        let gyro_z = (self.options.use_imu && !imu.is_empty())
+            .then(|| imu.iter().map(|m| m.gyro_z).sum::<f64>() / imu.len() as f64);
         let delta = match (self.last_odom, odom) {
             (Some(a), Some(b)) if self.options.wheel_odometry => {
                 Some(planar(a[0], a[1], 0.0, a[2]).inverse() * planar(b[0], b[1], 0.0, b[2]))
@@ -217,7 +225,7 @@ impl Drive {
         if odom.is_some() {
             self.last_odom = odom;
         }
-        let input = ScanInput { stamp: scan.stamp, points: &scan.points, t: Some(&scan.t), odometry: delta };
+        let input = ScanInput { stamp: scan.stamp, points: &scan.points, t: Some(&scan.t), odometry: delta, gyro_z };
         let est = self.loc.update(&input);
         let e = xy_yaw(&est.pose);
         let err_m = ((e[0] - truth[0]).powi(2) + (e[1] - truth[1]).powi(2)).sqrt();

@@ -1,6 +1,7 @@
-//! Localization on simulated drives in the built-in building A (surveyed once here):
-//! accuracy with people walking, floor switches on look-alike floors, the mirror-walled
-//! car, kidnapping, and unusable scans. Truth comes from the simulator.
+//! Localization on simulated drives in the built-in buildings (each surveyed once here):
+//! accuracy with people walking and floor switches on look-alike floors in the default
+//! building B; the mirror-walled car, kidnapping and unusable scans in the small building A.
+//! Truth comes from the simulator.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
@@ -10,33 +11,40 @@ use storey_localize::{Confidence, Event, ScanInput};
 use storey_map::{Bundle, StackOptions};
 use storey_sim::{BuildingSpec, LidarModel, Sim, SurveyOptions, survey};
 
-/// Building A surveyed and stacked, once per test binary.
-fn map() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
+/// A built-in building surveyed and stacked, once per test binary.
+fn surveyed(name: &str, cell: &'static OnceLock<PathBuf>) -> &'static Path {
+    cell.get_or_init(|| {
         let dir = tempfile::tempdir().expect("temp dir").keep();
-        survey(BuildingSpec::builtin("A").expect("A"), &dir, &SurveyOptions::default(), &mut |_| {}).expect("survey");
+        survey(BuildingSpec::builtin(name).expect("built-in"), &dir, &SurveyOptions::default(), &mut |_| {})
+            .expect("survey");
         let stacks = Bundle::load(&dir).expect("bundle").build(&StackOptions::default(), 0.2).expect("stack");
         assert!(stacks.iter().all(|s| s.warning.is_none()), "{stacks:?}");
         dir
     })
 }
 
-fn drive(people: bool) -> Drive {
-    let mut sim = Sim::new(BuildingSpec::builtin("A").expect("A"));
+fn drive_in(name: &str, people: bool) -> Drive {
+    static A: OnceLock<PathBuf> = OnceLock::new();
+    static B: OnceLock<PathBuf> = OnceLock::new();
+    let map = surveyed(name, if name == "A" { &A } else { &B });
+    let mut sim = Sim::new(BuildingSpec::builtin(name).expect("built-in"));
     if !people {
         sim.people.clear();
     }
     let options = DriveOptions { lidar: LidarModel::os1_64(512), ..DriveOptions::default() };
-    Drive::new(sim, map(), options).expect("drive")
+    Drive::new(sim, map, options).expect("drive")
+}
+
+fn drive(people: bool) -> Drive {
+    drive_in("A", people)
 }
 
 #[test]
-fn an_ordinary_drive_with_people_is_accurate() {
-    let mut d = drive(true);
-    d.start_at("101", 0.0).expect("start");
-    d.go_to("107").expect("107");
-    d.go_to("103").expect("103");
+fn an_ordinary_drive_with_people_in_building_b_is_accurate() {
+    let mut d = drive_in("B", true);
+    d.start_at("305", 0.0).expect("start");
+    d.go_to("313").expect("313");
+    d.go_to("309").expect("309");
     let s = stats(d.samples.iter());
     eprintln!("{s:?}");
     assert!(s.scans > 200);
@@ -48,13 +56,13 @@ fn an_ordinary_drive_with_people_is_accurate() {
 
 #[test]
 fn after_a_floor_switch_the_robot_localizes_on_the_new_floor() {
-    // Floors 1-3 share one layout (look-alike floors): only the current floor's map is used.
-    let mut d = drive(false);
-    d.start_at("104", 0.0).expect("start");
-    d.go_to("305").expect("to floor 3");
+    // Floors 2-7 of B share one layout (look-alike floors): only the current floor's map is used.
+    let mut d = drive_in("B", false);
+    d.start_at("402", 0.0).expect("start");
+    d.go_to("603").expect("to floor 6");
     d.go_to("202").expect("to floor 2");
     assert_eq!(d.rides, 2);
-    for k in [2usize, 1] {
+    for k in [5usize, 1] {
         let on: Vec<_> = d.samples.iter().filter(|s| s.floor == k).collect();
         assert!(on.len() > 50, "floor {k}: {} scans", on.len());
         let s = stats(on.iter().copied());
@@ -128,15 +136,33 @@ fn unusable_scans_are_events_not_panics() {
     let mut d = drive(false);
     d.start_at("101", 0.0).expect("start");
     let before = d.loc.pose();
-    let empty = d.loc.update(&ScanInput { stamp: 100.0, points: &[], t: None, odometry: None });
+    let empty = d.loc.update(&ScanInput { stamp: 100.0, points: &[], t: None, odometry: None, gyro_z: None });
     assert!(matches!(empty.events.first(), Some(Event::BadScan(_))), "{:?}", empty.events);
     assert_eq!(empty.confidence, Confidence::Low);
     let far = vec![[500.0f32, 0.0, 0.0]; 1000];
-    let out = d.loc.update(&ScanInput { stamp: 100.1, points: &far, t: None, odometry: None });
+    let out = d.loc.update(&ScanInput { stamp: 100.1, points: &far, t: None, odometry: None, gyro_z: None });
     assert!(matches!(out.events.first(), Some(Event::BadScan(_))), "{:?}", out.events);
     let nan = vec![[f32::NAN, 0.0, 1.0]; 1000];
-    let out = d.loc.update(&ScanInput { stamp: 100.2, points: &nan, t: None, odometry: None });
+    let out = d.loc.update(&ScanInput { stamp: 100.2, points: &nan, t: None, odometry: None, gyro_z: None });
     assert!(!out.accepted);
     // Dead reckoning with no motion keeps the pose.
     assert!((d.loc.pose().translation.vector - before.translation.vector).norm() < 1e-9);
+}
+
+#[test]
+fn gicp_instead_of_vgicp_localizes_as_well() {
+    static A: OnceLock<PathBuf> = OnceLock::new();
+    let map = surveyed("A", &A);
+    let mut sim = Sim::new(BuildingSpec::builtin("A").expect("A"));
+    sim.people.clear();
+    let localizer = storey_localize::LocalizerOptions {
+        method: storey_localize::MapMethod::Gicp,
+        ..storey_localize::LocalizerOptions::default()
+    };
+    let options = DriveOptions { lidar: LidarModel::os1_64(512), localizer, ..DriveOptions::default() };
+    let mut d = Drive::new(sim, map, options).expect("drive");
+    d.start_at("101", 0.0).expect("start");
+    d.go_to("107").expect("107");
+    let s = stats(d.samples.iter());
+    assert!(s.scans > 50 && s.mean_m <= 0.05 && s.max_m <= 0.25 && s.lost_scans == 0, "{s:?}");
 }
