@@ -93,6 +93,7 @@ pub struct Drive {
     truth_t_b_m: Vec<Isometry3<f64>>,
     last_odom: Option<[f64; 3]>,
     front: LaserModel,
+    rear: LaserModel,
     /// Print every scan on stderr (`STOREY_TRACE` set).
     pub trace: bool,
     /// Elevator rides so far.
@@ -163,6 +164,7 @@ impl Drive {
             truth_t_b_m,
             last_odom: None,
             front: LaserModel::front(),
+            rear: LaserModel::rear(),
             trace: std::env::var_os("STOREY_TRACE").is_some(),
             rides: 0,
         })
@@ -293,6 +295,16 @@ impl Drive {
         Ok(!hit.is_empty())
     }
 
+    /// Nothing within 0.7 m behind the base (rear laser), in its width.
+    fn clear_behind(&mut self) -> Result<bool> {
+        let scan = self.sim.laser_scan(&self.rear)?;
+        let mount = -self.rear.mount[0];
+        Ok(!scan.points().iter().any(|p| {
+            let x = p[0] + mount;
+            x > 0.3 && x < 0.7 && p[1].abs() < 0.38
+        }))
+    }
+
     /// Follows `path` (floor frame) by pure pursuit on the estimate until within 0.2 m of
     /// its end.
     pub fn follow(&mut self, path: &[[f64; 2]]) -> Result<()> {
@@ -330,9 +342,10 @@ impl Drive {
             if self.loc.is_lost() {
                 (v, w) = (0.0, 0.0);
             } else if backing > 0 {
-                // Recovery (as Nav2's back-up behaviour): give way to whoever stands in front.
+                // Recovery (as Nav2's back-up behaviour): give way to whoever stands in
+                // front, if the rear laser sees the way back clear.
                 backing -= 1;
-                (v, w) = (-0.2, 0.0);
+                (v, w) = if self.clear_behind()? { (-0.2, 0.0) } else { (0.0, 0.0) };
             } else if v > 0.0 && self.blocked_ahead((d(goal) + 0.35).min(1.1))? {
                 (v, w) = (0.0, 0.0);
                 waited += 1;
