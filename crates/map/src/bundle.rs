@@ -79,12 +79,12 @@ const IDENTITY: [[f64; 4]; 4] =
     [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Io { path: path.to_owned(), source }
+    move |reason| Error::Io { path: path.to_owned(), reason }
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     storey_cloud::write_atomic(path, bytes)
-        .map_err(|e| Error::Io { path: path.to_owned(), source: std::io::Error::other(e.to_string()) })
+        .map_err(|e| Error::Io { path: path.to_owned(), reason: std::io::Error::other(e.to_string()) })
 }
 
 impl Bundle {

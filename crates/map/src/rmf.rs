@@ -143,6 +143,6 @@ pub fn import_rmf(text: &str, src: &str) -> Result<Graph> {
 
 /// Reads a building map file.
 pub fn import_rmf_file(path: &std::path::Path) -> Result<Graph> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_owned(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_owned(), reason: e })?;
     import_rmf(&text, &path.display().to_string())
 }

@@ -356,10 +356,17 @@ impl BuildingSpec {
 
     /// `B`, `A` or a file.
     pub fn resolve(what: &str) -> Result<BuildingSpec> {
-        match BuildingSpec::builtin(what) {
-            Some(b) => Ok(b),
-            None => BuildingSpec::load(std::path::Path::new(what)),
+        if let Some(b) = BuildingSpec::builtin(what) {
+            return Ok(b);
         }
+        let path = std::path::Path::new(what);
+        if !path.is_file() {
+            return Err(Error::Io {
+                path: path.to_owned(),
+                message: "neither a built-in building (B, A) nor a building spec file".into(),
+            });
+        }
+        BuildingSpec::load(path)
     }
 
     /// Parses and validates `text`; `src` names it in errors.

@@ -37,6 +37,12 @@ fn bad_buildings_and_options_are_clear_errors() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bad.toml") && err.contains("floors"), "{err}");
+    let o = storey(&["sim", "info", "--building", "nope"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("nope: neither a built-in building (B, A) nor a building spec file")
+    );
     let o = storey(&["sim", "survey", "--building", "A", "--out", "x", "--columns", "700"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("512, 1024 or 2048"));
