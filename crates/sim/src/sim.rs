@@ -82,6 +82,19 @@ impl Default for BaseLimits {
     }
 }
 
+/// One collision of the robot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Contact {
+    /// Simulation time (s).
+    pub time: f64,
+    /// Floor index.
+    pub floor: usize,
+    /// Where the base would have moved (building frame).
+    pub position: [f64; 2],
+    /// With a person (else a wall, box or door).
+    pub person: bool,
+}
+
 /// The simulated robot.
 #[derive(Clone, Debug)]
 pub struct Robot {
@@ -101,6 +114,8 @@ pub struct Robot {
     pub collisions: usize,
     /// The car it is riding between floors.
     pub riding: Option<usize>,
+    /// Every collision: when, where and with what.
+    pub contacts: Vec<Contact>,
     in_contact: bool,
     v_prev: f64,
     odometry_model: OdometryModel,
@@ -181,6 +196,7 @@ impl Sim {
             limits: BaseLimits::default(),
             collisions: 0,
             riding: None,
+            contacts: Vec::new(),
             in_contact: false,
             v_prev: 0.0,
             odometry_model: OdometryModel::default(),
@@ -382,6 +398,14 @@ impl Sim {
         if contact {
             if !r.in_contact {
                 r.collisions += 1;
+                // What it touched: a person (the nearest within reach) or the building.
+                let pr = self.world.spec.people.radius_m;
+                let person = self.people.iter().any(|q| {
+                    q.floor == r.floor
+                        && ((q.position[0] - next[0]).powi(2) + (q.position[1] - next[1]).powi(2)).sqrt()
+                            < l.radius + pr
+                });
+                r.contacts.push(Contact { time: self.time, floor: r.floor, position: [next[0], next[1]], person });
             }
             r.in_contact = true;
             r.v = 0.0;

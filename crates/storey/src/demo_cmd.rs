@@ -201,6 +201,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     sorted.sort_by(f64::total_cmp);
     let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
     let collisions = d.sim.robot.as_ref().map_or(0, |r| r.collisions);
+    let with_people = d.sim.robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
     let distance: f64 = d.distance_m.iter().sum();
     if a.json {
         let fl: Vec<_> = floors
@@ -216,12 +217,20 @@ pub fn run(a: DemoArgs) -> Result<()> {
                    "yaw_mean_err_deg": all.yaw_mean_deg, "lost": lost, "distance_m": distance,
                    "elevator_rides": d.rides,
                    "paper": paper_day(a.day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
-                   "collisions": collisions, "localization_median_ms": median,
+                   "collisions": collisions, "collisions_with_people": with_people,
+                   "localization_median_ms": median,
                    "seconds": start.elapsed().as_secs_f64()})
         );
         return Ok(());
     }
-    println!("day {} ({}), {:.1} m driven, {} collisions", a.day, TABLE2_DAYS[a.day - 1].0, distance, collisions);
+    println!(
+        "day {} ({}), {:.1} m driven, {} collisions ({} with people)",
+        a.day,
+        TABLE2_DAYS[a.day - 1].0,
+        distance,
+        collisions,
+        with_people
+    );
     println!("floor  distance_m  scans  mean_err_m  max_err_m  rms_err_m  failures  recoveries");
     for (name, dist, s, _) in &floors {
         println!(
