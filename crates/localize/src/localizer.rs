@@ -357,7 +357,8 @@ impl Localizer {
         Ok(p)
     }
 
-    fn preprocess(&self, scan: &ScanInput) -> (Vec<Point>, Vec<Point>, Vec<Point>) {
+    /// The scan filtered and deskewed, as (odometry points, scan-to-map points).
+    fn preprocess(&self, scan: &ScanInput) -> (Vec<Point>, Vec<Point>) {
         // Points beyond the window (less the rebuild distance) have no map to match.
         let reach = (self.o.max_range_m as f64).min(self.o.window_radius_m - self.o.window_rebuild_m).max(1.0) as f32;
         let (lo, hi) = (self.o.min_range_m * self.o.min_range_m, reach * reach);
@@ -404,7 +405,7 @@ impl Localizer {
         } else {
             fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points)
         };
-        (pts, odo, loc)
+        (odo, loc)
     }
 
     /// The current floor's map voxelised at `window_voxel_m` with per-point covariances,
@@ -600,7 +601,7 @@ impl Localizer {
             self.window = None;
         }
         self.floor = k;
-        let (_, odo, loc) = self.preprocess(scan);
+        let (odo, loc) = self.preprocess(scan);
         let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
         let Ok(source) = GaussianCloud::new(loc, &cov, "scan") else { return Ok(false) };
         match self.search(&source, xy, z, yaw, radius) {
@@ -628,7 +629,7 @@ impl Localizer {
         let mut events = Vec::new();
         let before = self.pose;
         let t0 = Instant::now();
-        let (_, odo, loc) = self.preprocess(scan);
+        let (odo, loc) = self.preprocess(scan);
         times.preprocess = t0.elapsed().as_secs_f64() * 1e3;
         let guess = scan.odometry.unwrap_or(self.velocity);
         if loc.len() < 20 || odo.is_empty() {

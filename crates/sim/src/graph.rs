@@ -5,20 +5,12 @@
 //! `CAR@FLOOR`, with a hall node in front of the door) and the dock behind the station's
 //! gate. Positions are in the building frame.
 
-use crate::world::World;
+use crate::world::{World, project_on_segment};
 use std::collections::BTreeMap;
 use storey_map::{Edge, Floor, FloorId, Graph, Node, NodeKind};
 
 /// How far in front of a door its destination or hall node stands (m).
 pub const DOOR_STANDOFF_M: f64 = 0.6;
-
-fn project(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, [f64; 2], f64) {
-    let d = [b[0] - a[0], b[1] - a[1]];
-    let l2 = (d[0] * d[0] + d[1] * d[1]).max(1e-18);
-    let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / l2).clamp(0.0, 1.0);
-    let q = [a[0] + t * d[0], a[1] + t * d[1]];
-    (t, q, ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
-}
 
 fn crossing(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> Option<(f64, f64)> {
     let r = [b[0] - a[0], b[1] - a[1]];
@@ -132,7 +124,7 @@ pub fn building_graph(world: &World) -> Graph {
                 .iter()
                 .enumerate()
                 .map(|(i, s)| {
-                    let (t, _, d) = project(a.front, s.0, s.1);
+                    let (t, _, d) = project_on_segment(a.front, s.0, s.1);
                     (i, t, d)
                 })
                 .min_by(|x, y| x.2.total_cmp(&y.2))

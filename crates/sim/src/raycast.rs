@@ -80,22 +80,17 @@ fn walk(g: &Grid, o: [f64; 2], d: [f64; 2], mut visit: impl FnMut(&[u32], f64, f
 }
 
 fn hit_segment(s: &Segment, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
-    let e = [s.b[0] - s.a[0], s.b[1] - s.a[1]];
-    let den = d[0] * e[1] - d[1] * e[0];
-    if den.abs() < 1e-12 {
-        return;
-    }
-    let ao = [s.a[0] - o[0], s.a[1] - o[1]];
-    let t = (ao[0] * e[1] - ao[1] * e[0]) / den;
-    let u = (ao[0] * d[1] - ao[1] * d[0]) / den;
+    // `t` in units of `d`: the 3D distance for a 3D unit ray.
+    let Some(t) = seg_t(s, o, [d[0], d[1]]) else { return };
     let limit = best.map_or(tmax, |h| h.t);
-    if t <= EPS || t >= limit || !(-1e-9..=1.0 + 1e-9).contains(&u) {
+    if t >= limit {
         return;
     }
     let z = o[2] + t * d[2];
     if z < s.z0 || z > s.z1 {
         return;
     }
+    let e = [s.b[0] - s.a[0], s.b[1] - s.a[1]];
     let len = (e[0] * e[0] + e[1] * e[1]).sqrt();
     let mut n = [-e[1] / len, e[0] / len, 0.0];
     if n[0] * d[0] + n[1] * d[1] > 0.0 {

@@ -11,7 +11,7 @@ use crate::sensors::{
     cast_lidar,
 };
 use crate::spec::BuildingSpec;
-use crate::world::{CELL_M, Segment, World, point_segment_distance};
+use crate::world::{CELL_M, Segment, World, project_on_segment};
 use std::collections::VecDeque;
 use storey_map::{FloorId, Graph, NodeKind};
 use storey_plan::{Leg, Planner, PlannerOptions};
@@ -255,31 +255,23 @@ impl Sim {
     }
 
     /// The landing-door leaves of floor `k` now (none where a car stands with open doors).
-    pub fn doors(&self, k: usize) -> Vec<Segment> {
+    pub fn doors(&self, k: usize) -> impl Iterator<Item = Segment> + '_ {
         let f = &self.world.floors[k];
-        let mut dynamic = Vec::new();
-        for (ci, c) in self.world.cars.iter().enumerate() {
-            if !c.floors.contains(&k) {
-                continue;
-            }
+        self.world.cars.iter().enumerate().filter(move |(_, c)| c.floors.contains(&k)).flat_map(move |(ci, c)| {
             let open = self.elevators.door_on(ci, k);
             let [p, q] = c.door(k).ends;
             let half = 0.5 * (1.0 - open);
-            if half > 1e-3 {
-                let l = [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half];
-                let r = [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half];
-                let seg = |a, b| Segment { a, b, z0: f.z0, z1: f.z1, mirror_from: f64::INFINITY };
-                dynamic.push(seg(p, l));
-                dynamic.push(seg(r, q));
-            }
-        }
-        dynamic
+            let l = [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half];
+            let r = [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half];
+            let seg = move |a, b| Segment { a, b, z0: f.z0, z1: f.z1, mirror_from: f64::INFINITY };
+            (half > 1e-3).then(|| [seg(p, l), seg(r, q)]).into_iter().flatten()
+        })
     }
 
     /// The scene of floor `k` now: its geometry, landing doors and the people on it.
     pub fn scene(&self, k: usize) -> Scene<'_> {
         let f = &self.world.floors[k];
-        let dynamic = self.doors(k);
+        let dynamic = self.doors(k).collect();
         let sp = &self.world.spec.people;
         let people = self
             .people
@@ -330,30 +322,7 @@ impl Sim {
     }
 
     fn blocked(&self, k: usize, p: [f64; 2], radius: f64, skip_person: Option<usize>, with_people: bool) -> bool {
-        let f = &self.world.floors[k];
-        let g = &f.grid;
-        let reach = ((radius / CELL_M).ceil() as usize) + 1;
-        let [ci, cj] = g.cell(p);
-        for j in cj.saturating_sub(reach)..=(cj + reach).min(g.dims[1] - 1) {
-            for i in ci.saturating_sub(reach)..=(ci + reach).min(g.dims[0] - 1) {
-                for &id in g.items(i, j) {
-                    if id >= crate::world::BOX_BASE {
-                        let b = &f.boxes[(id - crate::world::BOX_BASE) as usize];
-                        let dx = (b.min[0] - p[0]).max(p[0] - b.max[0]).max(0.0);
-                        let dy = (b.min[1] - p[1]).max(p[1] - b.max[1]).max(0.0);
-                        if dx * dx + dy * dy < radius * radius && b.max[2] - f.z0 > 0.05 {
-                            return true;
-                        }
-                    } else {
-                        let s = &f.segments[id as usize];
-                        if point_segment_distance(p, s.a, s.b) < radius {
-                            return true;
-                        }
-                    }
-                }
-            }
-        }
-        if self.doors(k).iter().any(|s| point_segment_distance(p, s.a, s.b) < radius) {
+        if self.nearest_obstacle(k, p, radius).is_some_and(|(d, _)| d < radius) {
             return true;
         }
         if with_people {
@@ -460,12 +429,7 @@ impl Sim {
                 best = Some((d, dir));
             }
         };
-        let closest = |a: [f64; 2], b: [f64; 2]| {
-            let e = [b[0] - a[0], b[1] - a[1]];
-            let l2 = (e[0] * e[0] + e[1] * e[1]).max(1e-18);
-            let t = (((p[0] - a[0]) * e[0] + (p[1] - a[1]) * e[1]) / l2).clamp(0.0, 1.0);
-            [a[0] + t * e[0], a[1] + t * e[1]]
-        };
+        let closest = |a: [f64; 2], b: [f64; 2]| project_on_segment(p, a, b).1;
         for j in cj.saturating_sub(cells)..=(cj + cells).min(g.dims[1] - 1) {
             for i in ci.saturating_sub(cells)..=(ci + cells).min(g.dims[0] - 1) {
                 for &id in g.items(i, j) {

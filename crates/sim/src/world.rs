@@ -391,12 +391,19 @@ impl World {
     }
 }
 
+/// The point of segment `a`-`b` nearest `p`: its parameter in `[0, 1]`, the point, and
+/// the distance.
+pub fn project_on_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, [f64; 2], f64) {
+    let e = [b[0] - a[0], b[1] - a[1]];
+    let l2 = e[0] * e[0] + e[1] * e[1];
+    let t = if l2 > 0.0 { (((p[0] - a[0]) * e[0] + (p[1] - a[1]) * e[1]) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let q = [a[0] + t * e[0], a[1] + t * e[1]];
+    (t, q, ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
+}
+
 /// Distance from `p` to the segment `a`-`b`.
 pub fn point_segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let d = [b[0] - a[0], b[1] - a[1]];
-    let l2 = d[0] * d[0] + d[1] * d[1];
-    let t = if l2 > 0.0 { (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / l2).clamp(0.0, 1.0) } else { 0.0 };
-    ((p[0] - a[0] - t * d[0]).powi(2) + (p[1] - a[1] - t * d[1]).powi(2)).sqrt()
+    project_on_segment(p, a, b).2
 }
 
 /// A desk against the wall opposite the door and a cabinet in a far corner.
