@@ -1,9 +1,11 @@
-//! Route-query time on synthetic buildings (`cargo bench -p storey-plan`): a 100-floor
-//! building of ~1,000,000 dense nodes with 4 elevator banks, and an 8-floor one, each with
-//! seeded random cross-floor queries; prints the median and p90 per query. (The issue's
-//! petgraph baseline and hierarchical search are not in yet.)
+//! Route-query time (`cargo bench -p storey-plan`): synthetic buildings of 8 and 100 floors
+//! (the latter ~1,000,000 dense nodes) with 4 elevator banks, and the simulator's built-in
+//! 8-floor building B, each with seeded random cross-floor queries. Prints the median and
+//! p90 per query of storey's hierarchical search and of petgraph's Dijkstra (with the goal
+//! given, so it stops there) on the same dense graph and queries, and their ratio.
 #![allow(missing_docs)]
 
+use petgraph::graph::{DiGraph, NodeIndex};
 use std::time::Instant;
 use storey_map::{Edge, Floor, FloorId, Graph, Node, NodeKind};
 use storey_plan::{Planner, PlannerOptions};
@@ -48,36 +50,68 @@ fn building(floors: u16, side: usize) -> Graph {
     g
 }
 
-fn measure(name: &str, g: Graph, queries: usize) {
+fn median_p90(mut t: Vec<f64>) -> (f64, f64) {
+    t.sort_by(f64::total_cmp);
+    (t[t.len() / 2], t[(t.len() * 9 / 10).min(t.len() - 1)])
+}
+
+/// Times `queries` cross-floor queries with ours, the first `baseline` of them with petgraph.
+fn measure(name: &str, g: Graph, queries: usize, baseline: usize) {
     let t0 = Instant::now();
     let planner = Planner::new(g, &PlannerOptions::default());
     let build_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let n = planner.graph().nodes.len();
+    let (n, dense) = (planner.graph().nodes.len(), planner.dense().nodes.len());
     let mut s = 7u64;
     let mut next = || {
         s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         (s >> 33) as usize % n
     };
-    let mut times = Vec::with_capacity(queries);
-    for _ in 0..queries {
-        let (a, mut b) = (next(), next());
-        while planner.graph().nodes[b].floor == planner.graph().nodes[a].floor {
-            b = next();
-        }
+    let pairs: Vec<(usize, usize)> = (0..queries)
+        .map(|_| {
+            let (a, mut b) = (next(), next());
+            while planner.graph().nodes[b].floor == planner.graph().nodes[a].floor {
+                b = next();
+            }
+            (a, b)
+        })
+        .collect();
+    let mut ours = Vec::with_capacity(queries);
+    let mut answers = Vec::with_capacity(queries);
+    for &(a, b) in &pairs {
         let t = Instant::now();
-        std::hint::black_box(planner.route(a, b).expect("connected"));
-        times.push(t.elapsed().as_secs_f64() * 1e3);
+        let r = std::hint::black_box(planner.route(a, b).expect("connected"));
+        ours.push(t.elapsed().as_secs_f64() * 1e3);
+        answers.push(r.time_s);
     }
-    times.sort_by(f64::total_cmp);
+    let mut pg = DiGraph::<(), f64>::with_capacity(dense, 0);
+    for _ in 0..dense {
+        pg.add_node(());
+    }
+    for (a, b, t) in planner.dense_arcs() {
+        pg.add_edge(NodeIndex::new(a), NodeIndex::new(b), t);
+    }
+    let mut theirs = Vec::with_capacity(baseline);
+    for (&(a, b), &want) in pairs.iter().zip(&answers).take(baseline) {
+        let t = Instant::now();
+        let d = std::hint::black_box(petgraph::algo::dijkstra(&pg, NodeIndex::new(a), Some(NodeIndex::new(b)), |e| {
+            *e.weight()
+        }));
+        theirs.push(t.elapsed().as_secs_f64() * 1e3);
+        let got = d.get(&NodeIndex::new(b)).copied().unwrap_or(f64::INFINITY);
+        assert!((got - want).abs() < 1e-6, "petgraph {got} vs ours {want}");
+    }
+    let (om, o90) = median_p90(ours);
+    let (pm, p90) = median_p90(theirs);
     println!(
-        "{name}: {n} base nodes, planner built in {build_ms:.0} ms; {queries} cross-floor queries: median {:.3} ms, p90 {:.3} ms",
-        times[times.len() / 2],
-        times[times.len() * 9 / 10]
+        "{name}: {n} base / {dense} dense nodes, planner built in {build_ms:.0} ms\n  storey   {queries:>4} cross-floor queries: median {om:.4} ms, p90 {o90:.4} ms\n  petgraph {baseline:>4} of them (same answers): median {pm:.3} ms, p90 {p90:.3} ms\n  ours / petgraph median: {:.5}",
+        om / pm
     );
 }
 
 fn main() {
+    let b = storey_sim::BuildingSpec::builtin("B").expect("built-in building B");
+    measure("building B (simulator, 8 floors)", storey_sim::building_graph(&storey_sim::World::new(b)), 1000, 1000);
     // 24 x 24 grid: 1104 edges of 5 m at 0.5 m spacing -> ~10.5k dense nodes per floor.
-    measure("8 floors", building(8, 24), 1000);
-    measure("100 floors", building(100, 24), 40);
+    measure("synthetic 8 floors", building(8, 24), 1000, 200);
+    measure("synthetic 100 floors", building(100, 24), 1000, 20);
 }

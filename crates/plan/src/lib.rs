@@ -1,7 +1,7 @@
 //! Route planning for storey (paper section IV.B.1, eq. 5-8): optimal routes across floors
-//! through elevator banks by Dijkstra over the dense graph of every floor, elevator rides
-//! costed as expected time (eq. 6), closed edges and banks out of service; and the order
-//! of many deliveries (Held-Karp, never worse than the paper's descending-floor sort).
+//! through elevator banks (a hierarchical search equal to Dijkstra over the dense graph of
+//! every floor: see [`Planner`]), elevator rides costed as expected time (eq. 6), closed
+//! edges and banks out of service; and the order of many deliveries (Held-Karp, never worse than the paper's descending-floor sort).
 //! Data flow: `storey_map::Graph` → [`Planner::new`] → [`Planner::route`] → [`Route`] of
 //! [`Leg`]s, or [`Planner::order`] → [`Tour`].
 //!

@@ -1,12 +1,13 @@
-//! Optimal multi-floor routes (paper section IV.B.1, eq. 5-8, done by Dijkstra instead of
-//! DFS): the search runs over the dense graph of every floor at once, where moving along
-//! an edge costs its length over the speed limit and riding an elevator between two of a
-//! bank's nodes costs `g_elevator = w_elevator · cost(n_i, n_j)` (eq. 6), the cost being
-//! the expected time of waiting, doors, boarding and the ride itself.
+//! Optimal multi-floor routes (paper section IV.B.1, eq. 5-8, done by an optimal search
+//! instead of DFS): moving along an edge costs its length over the speed limit and riding
+//! an elevator between two of a bank's nodes costs `g_elevator = w_elevator · cost(n_i, n_j)`
+//! (eq. 6), the cost being the expected time of waiting, doors, boarding and the ride
+//! itself. The search is hierarchical (see [`Planner`]) and returns the same optimum as
+//! Dijkstra over the dense graph of every floor at once.
 
 use crate::error::{PlanError, Result};
 use std::cmp::Ordering;
-use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
+use std::collections::{BTreeMap, BinaryHeap};
 use storey_map::{DenseGraph, FloorId, Graph, NodeKind, interpolate};
 
 /// Elevator timing (eq. 6's `cost`), per bank.
@@ -116,26 +117,42 @@ pub struct Route {
     pub time_s: f64,
 }
 
+/// No node / portal.
+const NONE: u32 = u32::MAX;
+
+/// One direction of a base edge.
 #[derive(Clone, Copy, Debug)]
-struct Arc {
-    to: usize,
-    time: f64,
-    length: f64,
-    /// Index of the bank for elevator arcs.
-    bank: Option<usize>,
-    /// Base edge it belongs to (for closing edges).
-    edge: Option<usize>,
+struct Drive {
+    /// The node at the other end.
+    to: u32,
+    /// The edge (index into `Graph::edges`).
+    edge: u32,
 }
 
-/// A routable building: the dense graph with elevator arcs, built once.
-#[derive(Clone, Debug)]
-pub struct Planner {
-    graph: Graph,
-    dense: DenseGraph,
-    arcs: Vec<Vec<Arc>>,
-    banks: Vec<String>,
-    closed_edges: BTreeSet<usize>,
-    closed_banks: BTreeSet<String>,
+/// How a search reached a node.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Via {
+    /// Not reached.
+    None,
+    /// A start of the search.
+    Seed,
+    /// Along `edge` from node `from` (in a backward search: travel goes from this node to `from`).
+    Drive { from: u32, edge: u32 },
+    /// By elevator from node `from`.
+    Ride { from: u32 },
+}
+
+/// Distances and how each node was reached.
+struct Search {
+    dist: Vec<f64>,
+    via: Vec<Via>,
+}
+
+/// A step of a route on the base graph.
+#[derive(Clone, Copy, Debug)]
+enum Step {
+    Drive { from: usize, to: usize, edge: usize },
+    Ride { from: usize, to: usize },
 }
 
 #[derive(PartialEq)]
@@ -152,41 +169,137 @@ impl Ord for Item {
     }
 }
 
+/// A routable building, prepared once.
+///
+/// Routes are optimal over the dense graph, but the search is hierarchical: a dense path
+/// between base nodes only follows base edges, so the searches run on the base graph
+/// (the dense nodes are filled in afterwards), and the building is cut at its elevator
+/// nodes ("portals"). For every portal the driving times to the other portals it reaches
+/// without an elevator (its floor, usually) are computed once. A query then searches the
+/// start's floor forwards, the goal's floor backwards, and between them only the small
+/// overlay of portals: table arcs on a floor and elevator arcs of a bank. Closing an edge
+/// recomputes the tables of the portals that can reach it.
+#[derive(Clone, Debug)]
+pub struct Planner {
+    graph: Graph,
+    dense: DenseGraph,
+    /// Interpolated dense nodes of each base edge, in order from its `from` node.
+    edge_dense: Vec<Vec<u32>>,
+    /// Dense nodes of each floor.
+    floor_dense: Vec<Vec<u32>>,
+    edge_length: Vec<f64>,
+    edge_time: Vec<f64>,
+    /// Drive arcs leaving / entering each base node.
+    out: Vec<Vec<Drive>>,
+    inc: Vec<Vec<Drive>>,
+    banks: Vec<String>,
+    models: Vec<ElevatorModel>,
+    /// Elevator nodes; `portal_of[node]` is the index into `portals` or [`NONE`].
+    portals: Vec<u32>,
+    portal_of: Vec<u32>,
+    portal_bank: Vec<u32>,
+    bank_portals: Vec<Vec<u32>>,
+    /// Component of each base node when driving only (edges taken both ways, closed or not).
+    component: Vec<u32>,
+    /// Per portal: the other portals reached by driving only, with the times.
+    tables: Vec<Vec<(u32, f64)>>,
+    edge_closed: Vec<bool>,
+    bank_closed: Vec<bool>,
+}
+
 impl Planner {
     /// Prepares `graph` for routing.
     pub fn new(graph: Graph, o: &PlannerOptions) -> Planner {
         let dense = interpolate(&graph, o.spacing_m);
-        let mut arcs = vec![Vec::new(); dense.nodes.len()];
-        for (&(a, b, len, two_way), &edge) in dense.links.iter().zip(&dense.link_edge) {
-            let speed = graph.edges.get(edge).and_then(|e| e.speed_limit).unwrap_or(o.speed_mps).max(1e-3);
-            let arc = |to| Arc { to, time: len / speed, length: len, bank: None, edge: Some(edge) };
-            arcs[a].push(arc(b));
-            if two_way {
-                arcs[b].push(arc(a));
+        let n = graph.nodes.len();
+        let mut edge_dense = vec![Vec::new(); graph.edges.len()];
+        for (i, d) in dense.nodes.iter().enumerate().skip(n) {
+            if let Some((e, _)) = d.on_edge {
+                edge_dense[e].push(i as u32);
             }
         }
-        let mut banks: Vec<String> = Vec::new();
-        let mut by_bank: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
-        for (i, n) in graph.nodes.iter().enumerate() {
-            if let NodeKind::Elevator { bank } = &n.kind {
-                by_bank.entry(bank.as_str()).or_default().push(i);
+        let mut floor_dense = vec![Vec::new(); graph.floors.len()];
+        for (i, d) in dense.nodes.iter().enumerate() {
+            if let Some(f) = floor_dense.get_mut(d.floor.0 as usize) {
+                f.push(i as u32);
             }
         }
+        let (mut out, mut inc) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+        let (mut edge_length, mut edge_time) = (Vec::new(), Vec::new());
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn root(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        for (ei, e) in graph.edges.iter().enumerate() {
+            let (a, b) = (graph.nodes[e.from].position, graph.nodes[e.to].position);
+            let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+            let speed = e.speed_limit.unwrap_or(o.speed_mps).max(1e-3);
+            edge_length.push(len);
+            edge_time.push(len / speed);
+            if e.from == e.to {
+                continue;
+            }
+            let (f, t, edge) = (e.from as u32, e.to as u32, ei as u32);
+            out[e.from].push(Drive { to: t, edge });
+            inc[e.to].push(Drive { to: f, edge });
+            if e.bidirectional {
+                out[e.to].push(Drive { to: f, edge });
+                inc[e.from].push(Drive { to: t, edge });
+            }
+            let (ra, rb) = (root(&mut parent, e.from), root(&mut parent, e.to));
+            parent[ra] = rb;
+        }
+        let component = (0..n).map(|i| root(&mut parent, i) as u32).collect();
+        let mut by_bank: BTreeMap<&str, Vec<u32>> = BTreeMap::new();
+        for (i, node) in graph.nodes.iter().enumerate() {
+            if let NodeKind::Elevator { bank } = &node.kind {
+                by_bank.entry(bank.as_str()).or_default().push(i as u32);
+            }
+        }
+        let (mut banks, mut models, mut portals, mut portal_bank, mut bank_portals) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut portal_of = vec![NONE; n];
         for (bank, nodes) in by_bank {
-            let model = o.banks.get(bank).copied().unwrap_or(o.elevator);
-            let bi = banks.len();
+            let bi = banks.len() as u32;
             banks.push(bank.to_owned());
-            for &a in &nodes {
-                for &b in &nodes {
-                    let (fa, fb) = (graph.nodes[a].floor, graph.nodes[b].floor);
-                    if fa != fb {
-                        let h = graph.floors[fb.0 as usize].elevation_m - graph.floors[fa.0 as usize].elevation_m;
-                        arcs[a].push(Arc { to: b, time: model.time_s(h), length: 0.0, bank: Some(bi), edge: None });
-                    }
-                }
+            models.push(o.banks.get(bank).copied().unwrap_or(o.elevator));
+            let mut members = Vec::new();
+            for node in nodes {
+                portal_of[node as usize] = portals.len() as u32;
+                members.push(portals.len() as u32);
+                portals.push(node);
+                portal_bank.push(bi);
             }
+            bank_portals.push(members);
         }
-        Planner { graph, dense, arcs, banks, closed_edges: BTreeSet::new(), closed_banks: BTreeSet::new() }
+        let mut p = Planner {
+            edge_closed: vec![false; graph.edges.len()],
+            bank_closed: vec![false; banks.len()],
+            tables: vec![Vec::new(); portals.len()],
+            graph,
+            dense,
+            edge_dense,
+            floor_dense,
+            edge_length,
+            edge_time,
+            out,
+            inc,
+            banks,
+            models,
+            portals,
+            portal_of,
+            portal_bank,
+            bank_portals,
+            component,
+        };
+        for q in 0..p.portals.len() {
+            p.tables[q] = p.table(q);
+        }
+        p
     }
 
     /// The graph routed on.
@@ -194,71 +307,144 @@ impl Planner {
         &self.graph
     }
 
-    /// Closes (or reopens) a base edge, e.g. a blocked corridor.
-    pub fn set_edge_closed(&mut self, edge: usize, closed: bool) {
-        if closed {
-            self.closed_edges.insert(edge)
-        } else {
-            self.closed_edges.remove(&edge)
-        };
+    /// The dense graph routes are expressed in.
+    pub fn dense(&self) -> &DenseGraph {
+        &self.dense
     }
 
-    /// Marks a bank out of service (or back in).
-    pub fn set_bank_closed(&mut self, bank: &str, closed: bool) {
-        if closed {
-            self.closed_banks.insert(bank.to_owned())
-        } else {
-            self.closed_banks.remove(bank)
-        };
-    }
-
-    fn usable(&self, a: &Arc) -> bool {
-        a.edge.is_none_or(|e| !self.closed_edges.contains(&e))
-            && a.bank.is_none_or(|b| !self.closed_banks.contains(&self.banks[b]))
-    }
-
-    /// Shortest times from `from` to every dense node, with predecessors.
-    fn dijkstra(&self, from: usize, stop_at: Option<usize>) -> (Vec<f64>, Vec<usize>) {
-        let n = self.dense.nodes.len();
-        let (mut dist, mut prev) = (vec![f64::INFINITY; n], vec![usize::MAX; n]);
-        let mut heap = BinaryHeap::new();
-        dist[from] = 0.0;
-        heap.push(Item(0.0, from));
-        while let Some(Item(d, u)) = heap.pop() {
-            if d > dist[u] {
+    /// Every usable directed arc of the dense graph with its expected time (s): driving
+    /// links and elevator rides between a bank's nodes. What a flat search would run on
+    /// (the benchmark's baseline).
+    pub fn dense_arcs(&self) -> Vec<(usize, usize, f64)> {
+        let mut arcs = Vec::with_capacity(2 * self.dense.links.len());
+        for (&(a, b, len, two_way), &e) in self.dense.links.iter().zip(&self.dense.link_edge) {
+            if self.edge_closed[e] {
                 continue;
             }
-            if Some(u) == stop_at {
-                break;
-            }
-            for a in self.arcs[u].iter().filter(|a| self.usable(a)) {
-                let nd = d + a.time;
-                if nd < dist[a.to] {
-                    dist[a.to] = nd;
-                    prev[a.to] = u;
-                    heap.push(Item(nd, a.to));
-                }
+            let t = if self.edge_length[e] > 0.0 { self.edge_time[e] * len / self.edge_length[e] } else { 0.0 };
+            arcs.push((a, b, t));
+            if two_way {
+                arcs.push((b, a, t));
             }
         }
-        (dist, prev)
+        for (q, &a) in self.portals.iter().enumerate() {
+            self.for_each_ride(q, |b, t| arcs.push((a as usize, b, t)));
+        }
+        arcs
+    }
+
+    /// Closes (or reopens) a base edge, e.g. a blocked corridor; out-of-range indices are ignored.
+    pub fn set_edge_closed(&mut self, edge: usize, closed: bool) {
+        let Some(e) = self.graph.edges.get(edge) else { return };
+        if self.edge_closed[edge] == closed {
+            return;
+        }
+        self.edge_closed[edge] = closed;
+        let c = self.component[e.from];
+        for q in 0..self.portals.len() {
+            if self.component[self.portals[q] as usize] == c {
+                self.tables[q] = self.table(q);
+            }
+        }
+    }
+
+    /// Marks a bank out of service (or back in); unknown names are ignored.
+    pub fn set_bank_closed(&mut self, bank: &str, closed: bool) {
+        if let Some(b) = self.banks.iter().position(|x| x == bank) {
+            self.bank_closed[b] = closed;
+        }
+    }
+
+    /// The expected time of riding from portal `q` to every other node of its bank on
+    /// another floor (nothing when the bank is out of service).
+    fn for_each_ride(&self, q: usize, mut f: impl FnMut(usize, f64)) {
+        let b = self.portal_bank[q] as usize;
+        if self.bank_closed[b] {
+            return;
+        }
+        let from = &self.graph.nodes[self.portals[q] as usize];
+        let h0 = self.graph.floors[from.floor.0 as usize].elevation_m;
+        for &r in &self.bank_portals[b] {
+            let to = &self.graph.nodes[self.portals[r as usize] as usize];
+            if to.floor != from.floor {
+                let h = self.graph.floors[to.floor.0 as usize].elevation_m - h0;
+                f(self.portals[r as usize] as usize, self.models[b].time_s(h));
+            }
+        }
+    }
+
+    /// Dijkstra on the base graph from `seeds` (node, time); backwards along the arcs when
+    /// `backward`, with elevator rides when `ride`, stopping once `stop` is settled.
+    fn search(&self, seeds: &[(usize, f64)], backward: bool, ride: bool, stop: Option<usize>) -> Search {
+        let n = self.graph.nodes.len();
+        let mut s = Search { dist: vec![f64::INFINITY; n], via: vec![Via::None; n] };
+        let mut heap = BinaryHeap::new();
+        for &(u, d) in seeds {
+            if d < s.dist[u] {
+                s.dist[u] = d;
+                s.via[u] = Via::Seed;
+                heap.push(Item(d, u));
+            }
+        }
+        while let Some(Item(d, u)) = heap.pop() {
+            if d > s.dist[u] {
+                continue;
+            }
+            if Some(u) == stop {
+                break;
+            }
+            let arcs = if backward { &self.inc[u] } else { &self.out[u] };
+            for a in arcs {
+                let (v, e) = (a.to as usize, a.edge as usize);
+                let nd = d + self.edge_time[e];
+                if !self.edge_closed[e] && nd < s.dist[v] {
+                    s.dist[v] = nd;
+                    s.via[v] = Via::Drive { from: u as u32, edge: a.edge };
+                    heap.push(Item(nd, v));
+                }
+            }
+            if ride && self.portal_of[u] != NONE {
+                self.for_each_ride(self.portal_of[u] as usize, |v, t| {
+                    if d + t < s.dist[v] {
+                        s.dist[v] = d + t;
+                        s.via[v] = Via::Ride { from: u as u32 };
+                        heap.push(Item(d + t, v));
+                    }
+                });
+            }
+        }
+        s
+    }
+
+    /// Driving times from portal `q` to the other portals it reaches.
+    fn table(&self, q: usize) -> Vec<(u32, f64)> {
+        let s = self.search(&[(self.portals[q] as usize, 0.0)], false, false, None);
+        (0..self.portals.len())
+            .filter(|&r| r != q && s.dist[self.portals[r] as usize].is_finite())
+            .map(|r| (r as u32, s.dist[self.portals[r] as usize]))
+            .collect()
     }
 
     /// Expected travel times (s) from base node `from` to every base node.
     pub fn times_from(&self, from: usize) -> Vec<f64> {
-        let (d, _) = self.dijkstra(from, None);
-        d[..self.graph.nodes.len()].to_vec()
+        if from >= self.graph.nodes.len() {
+            return vec![f64::INFINITY; self.graph.nodes.len()];
+        }
+        self.search(&[(from, 0.0)], false, true, None).dist
     }
 
     /// The dense node nearest to `position` on `floor` (the robot's pose snapped onto the
     /// graph); an error when it is farther than `max_snap_m`.
     pub fn snap(&self, floor: FloorId, position: [f64; 2], max_snap_m: f64) -> Result<usize> {
         let best = self
-            .dense
-            .nodes
-            .iter()
-            .enumerate()
-            .filter(|(_, n)| n.floor == floor)
-            .map(|(i, n)| (i, ((n.position[0] - position[0]).powi(2) + (n.position[1] - position[1]).powi(2)).sqrt()))
+            .floor_dense
+            .get(floor.0 as usize)
+            .into_iter()
+            .flatten()
+            .map(|&i| {
+                let p = self.dense.nodes[i as usize].position;
+                (i as usize, ((p[0] - position[0]).powi(2) + (p[1] - position[1]).powi(2)).sqrt())
+            })
             .min_by(|a, b| a.1.total_cmp(&b.1));
         match best {
             Some((i, d)) if d <= max_snap_m => Ok(i),
@@ -281,67 +467,152 @@ impl Planner {
         self.route_dense(from, to)
     }
 
+    /// Where a search from dense node `from` starts: base nodes with the time to reach them.
+    fn seeds(&self, from: usize) -> Vec<(usize, f64)> {
+        let d = &self.dense.nodes[from];
+        match (d.base, d.on_edge) {
+            (Some(b), _) => vec![(b, 0.0)],
+            (None, Some((e, s))) if !self.edge_closed[e] => {
+                let edge = &self.graph.edges[e];
+                let mut seeds = vec![(edge.to, (1.0 - s) * self.edge_time[e])];
+                if edge.bidirectional {
+                    seeds.push((edge.from, s * self.edge_time[e]));
+                }
+                seeds
+            }
+            _ => Vec::new(),
+        }
+    }
+
     fn route_dense(&self, from: usize, to: usize) -> Result<Route> {
         let n = self.graph.nodes.len();
         if from >= self.dense.nodes.len() || to >= n {
             return Err(PlanError::UnknownNode(from.max(to).to_string()));
         }
-        let (dist, prev) = self.dijkstra(from, Some(to));
-        if !dist[to].is_finite() {
-            let id = |i: usize| self.graph.nodes.get(i).map_or(-1, |n| n.id);
-            return Err(PlanError::NoRoute { from: id(from), to: id(to) });
+        if self.dense.nodes[from].base == Some(to) {
+            return Ok(Route { legs: Vec::new(), length_m: 0.0, time_s: 0.0 });
         }
-        let mut path = vec![to];
-        while *path.last().expect("non-empty") != from {
-            path.push(prev[*path.last().expect("non-empty")]);
+        let fwd = self.search(&self.seeds(from), false, false, None);
+        let bwd = self.search(&[(to, 0.0)], true, false, None);
+        // The overlay: portals 0..P and the goal P. `prev[x]` is the overlay node before x
+        // (NONE: reached from the start by driving), `rode[x]` whether that was a ride.
+        let p = self.portals.len();
+        let (mut dist, mut prev, mut rode) = (vec![f64::INFINITY; p + 1], vec![NONE; p + 1], vec![false; p + 1]);
+        let mut heap = BinaryHeap::new();
+        for (q, &node) in self.portals.iter().enumerate() {
+            if fwd.dist[node as usize].is_finite() {
+                dist[q] = fwd.dist[node as usize];
+                heap.push(Item(dist[q], q));
+            }
         }
-        path.reverse();
-        Ok(self.legs(&path, dist[to]))
-    }
-
-    fn legs(&self, path: &[usize], total: f64) -> Route {
-        let mut legs = Vec::new();
-        let mut length_m = 0.0;
-        // The floor leg being extended (always a `Leg::Floor`).
-        let mut cur: Option<Leg> = None;
-        for w in path.windows(2) {
-            let (a, b) = (w[0], w[1]);
-            let arc = self.arcs[a]
-                .iter()
-                .filter(|x| x.to == b && self.usable(x))
-                .min_by(|x, y| x.time.total_cmp(&y.time))
-                .copied();
-            let Some(arc) = arc else { continue };
-            if let Some(bi) = arc.bank {
-                legs.extend(cur.take());
-                legs.push(Leg::Elevator {
-                    bank: self.banks[bi].clone(),
-                    from: self.graph.nodes[a].floor,
-                    to: self.graph.nodes[b].floor,
-                    entry: a,
-                    exit: b,
-                    time_s: arc.time,
-                });
+        dist[p] = fwd.dist[to];
+        heap.push(Item(dist[p], p));
+        while let Some(Item(d, q)) = heap.pop() {
+            if d > dist[q] {
                 continue;
             }
-            let (na, nb) = (&self.dense.nodes[a], &self.dense.nodes[b]);
-            let leg = cur.get_or_insert_with(|| Leg::Floor {
-                floor: na.floor,
-                path: vec![na.position],
-                base_nodes: na.base.into_iter().collect(),
-                length_m: 0.0,
-                time_s: 0.0,
-            });
-            if let Leg::Floor { path, base_nodes, length_m: l, time_s: t, .. } = leg {
-                path.push(nb.position);
-                base_nodes.extend(nb.base);
-                *l += arc.length;
-                *t += arc.time;
+            if q == p {
+                break;
             }
-            length_m += arc.length;
+            let mut relax = |r: usize, nd: f64, ride: bool| {
+                if nd < dist[r] {
+                    dist[r] = nd;
+                    prev[r] = q as u32;
+                    rode[r] = ride;
+                    heap.push(Item(nd, r));
+                }
+            };
+            for &(r, t) in &self.tables[q] {
+                relax(r as usize, d + t, false);
+            }
+            let at_goal = bwd.dist[self.portals[q] as usize];
+            if at_goal.is_finite() {
+                relax(p, d + at_goal, false);
+            }
+            self.for_each_ride(q, |v, t| relax(self.portal_of[v] as usize, d + t, true));
         }
-        legs.extend(cur.take());
-        Route { legs, length_m, time_s: total }
+        if !dist[p].is_finite() {
+            let id = |i: usize| self.graph.nodes.get(i).map_or(-1, |n| n.id);
+            let start =
+                self.dense.nodes[from].base.or(self.dense.nodes[from].on_edge.map(|(e, _)| self.graph.edges[e].from));
+            return Err(PlanError::NoRoute { from: start.map_or(-1, id), to: id(to) });
+        }
+        let mut chain = vec![p];
+        while prev[*chain.last().expect("non-empty")] != NONE {
+            chain.push(prev[*chain.last().expect("non-empty")] as usize);
+        }
+        chain.reverse();
+        let node_of = |q: usize| if q == p { to } else { self.portals[q] as usize };
+        // Start to the first overlay node: the forward search's tree, walked back.
+        let mut steps = Vec::new();
+        let first = walk_back(&fwd, node_of(chain[0]), &mut steps);
+        for w in chain.windows(2) {
+            let (a, b) = (node_of(w[0]), node_of(w[1]));
+            if rode[w[1]] {
+                steps.push(Step::Ride { from: a, to: b });
+            } else if w[1] == p {
+                // Towards the goal: the backward search's tree, walked forwards.
+                let mut u = a;
+                while let Via::Drive { from, edge } = bwd.via[u] {
+                    steps.push(Step::Drive { from: u, to: from as usize, edge: edge as usize });
+                    u = from as usize;
+                }
+            } else {
+                let s = self.search(&[(a, 0.0)], false, false, Some(b));
+                let mut part = Vec::new();
+                walk_back(&s, b, &mut part);
+                steps.extend(part);
+            }
+        }
+        Ok(self.legs(from, first, &steps, dist[p]))
+    }
+
+    /// Turns base steps into legs with dense paths; `first` is the base node the start
+    /// (dense node `from`) drives to before the first step.
+    fn legs(&self, from: usize, first: usize, steps: &[Step], total: f64) -> Route {
+        let mut b = LegBuilder { planner: self, legs: Vec::new(), cur: None, at: from, length_m: 0.0 };
+        if let (None, Some((e, s))) = (self.dense.nodes[from].base, self.dense.nodes[from].on_edge) {
+            let along = &self.edge_dense[e];
+            let i = along.iter().position(|&x| x as usize == from).unwrap_or(0);
+            let (forward, frac) = if first == self.graph.edges[e].to { (true, 1.0 - s) } else { (false, s) };
+            let nodes: Vec<usize> = if forward {
+                along[i + 1..].iter().map(|&x| x as usize).collect()
+            } else {
+                along[..i].iter().rev().map(|&x| x as usize).collect()
+            };
+            b.drive(nodes.into_iter().chain([first]), frac * self.edge_length[e], frac * self.edge_time[e]);
+        }
+        for &step in steps {
+            match step {
+                Step::Drive { from, to, edge } => {
+                    let along = &self.edge_dense[edge];
+                    let nodes: Vec<usize> = if self.graph.edges[edge].from == from {
+                        along.iter().map(|&x| x as usize).collect()
+                    } else {
+                        along.iter().rev().map(|&x| x as usize).collect()
+                    };
+                    b.drive(nodes.into_iter().chain([to]), self.edge_length[edge], self.edge_time[edge]);
+                }
+                Step::Ride { from, to } => {
+                    b.legs.extend(b.cur.take());
+                    let q = self.portal_of[from] as usize;
+                    let bank = self.portal_bank[q] as usize;
+                    let (fa, fb) = (self.graph.nodes[from].floor, self.graph.nodes[to].floor);
+                    let h = self.graph.floors[fb.0 as usize].elevation_m - self.graph.floors[fa.0 as usize].elevation_m;
+                    b.legs.push(Leg::Elevator {
+                        bank: self.banks[bank].clone(),
+                        from: fa,
+                        to: fb,
+                        entry: from,
+                        exit: to,
+                        time_s: self.models[bank].time_s(h),
+                    });
+                    b.at = to;
+                }
+            }
+        }
+        b.legs.extend(b.cur.take());
+        Route { legs: b.legs, length_m: b.length_m, time_s: total }
     }
 
     /// The base node a user means: `FLOOR:NODE_ID`, a room number, or a node name.
@@ -360,5 +631,52 @@ impl Planner {
         room.or_else(|| g.nodes.iter().position(|n| n.name.as_deref() == Some(what)))
             .or_else(|| (what == "dock").then(|| g.nodes.iter().position(|n| n.kind == NodeKind::Dock)).flatten())
             .ok_or_else(|| PlanError::UnknownNode(what.into()))
+    }
+}
+
+/// Appends the drive steps of `s`'s tree from its seed to `node`; returns the seed.
+fn walk_back(s: &Search, node: usize, steps: &mut Vec<Step>) -> usize {
+    let start = steps.len();
+    let mut u = node;
+    while let Via::Drive { from, edge } = s.via[u] {
+        steps.push(Step::Drive { from: from as usize, to: u, edge: edge as usize });
+        u = from as usize;
+    }
+    steps[start..].reverse();
+    u
+}
+
+/// Collects floor legs from dense nodes driven through.
+struct LegBuilder<'a> {
+    planner: &'a Planner,
+    legs: Vec<Leg>,
+    /// The floor leg being extended (always a `Leg::Floor`).
+    cur: Option<Leg>,
+    /// The dense node the robot is at.
+    at: usize,
+    length_m: f64,
+}
+
+impl LegBuilder<'_> {
+    fn drive(&mut self, nodes: impl Iterator<Item = usize>, length_m: f64, time_s: f64) {
+        let dense = &self.planner.dense.nodes;
+        let at = &dense[self.at];
+        let leg = self.cur.get_or_insert_with(|| Leg::Floor {
+            floor: at.floor,
+            path: vec![at.position],
+            base_nodes: at.base.into_iter().collect(),
+            length_m: 0.0,
+            time_s: 0.0,
+        });
+        if let Leg::Floor { path, base_nodes, length_m: l, time_s: t, .. } = leg {
+            for i in nodes {
+                path.push(dense[i].position);
+                base_nodes.extend(dense[i].base);
+                self.at = i;
+            }
+            *l += length_m;
+            *t += time_s;
+        }
+        self.length_m += length_m;
     }
 }

@@ -1,5 +1,5 @@
 //! Routes on the real Open-RMF hotel and ROPOD maps, optimality against brute force, and
-//! delivery orders on the tours of the seed paper's Table 2.
+//! delivery orders on the tours of the seed paper's Table 2 (on the simulator's building B).
 
 use proptest::prelude::*;
 use storey_map::*;
@@ -152,80 +152,295 @@ proptest! {
     }
 }
 
-/// The seed paper's building B by hand: floors 1-8 (3.5 m apart), one corridor per floor
-/// with the elevator bank at x = 0 and rooms k01..k08 every 5 m; the dock on floor 8.
-fn building_b() -> Graph {
-    let mut g = Graph {
-        floors: (1..=8).map(|k| Floor { name: k.to_string(), elevation_m: (k - 1) as f64 * 3.5 }).collect(),
-        ..Graph::default()
-    };
-    for k in 0..8u16 {
-        let base = g.nodes.len();
-        g.nodes.push(Node {
-            id: k as i64 * 100,
-            floor: FloorId(k),
-            position: [0.0, 0.0],
-            kind: NodeKind::Elevator { bank: "B".into() },
-            name: None,
-        });
-        for r in 1..=8 {
-            let room = format!("{}{:02}", k + 1, r);
-            g.nodes.push(Node {
-                id: k as i64 * 100 + r,
-                floor: FloorId(k),
-                position: [5.0 * r as f64, 0.0],
-                kind: NodeKind::Destination { room },
-                name: None,
-            });
-            g.edges.push(Edge {
-                from: g.nodes.len() - 2,
-                to: g.nodes.len() - 1,
-                bidirectional: true,
-                speed_limit: None,
-            });
-        }
-        if k == 7 {
-            g.nodes.push(Node {
-                id: 799,
-                floor: FloorId(7),
-                position: [0.0, -6.0],
-                kind: NodeKind::Dock,
-                name: Some("dock".into()),
-            });
-            g.edges.push(Edge { from: base, to: g.nodes.len() - 1, bidirectional: true, speed_limit: None });
+/// Plain Dijkstra over every dense arc (the flat search the hierarchical one must equal).
+fn flat_time(planner: &Planner, from: usize, to: usize) -> f64 {
+    let n = planner.dense().nodes.len();
+    let mut adj = vec![Vec::new(); n];
+    for (a, b, t) in planner.dense_arcs() {
+        adj[a].push((b, t));
+    }
+    let mut dist = vec![f64::INFINITY; n];
+    let mut done = vec![false; n];
+    dist[from] = 0.0;
+    while let Some(u) = (0..n).filter(|&i| !done[i] && dist[i].is_finite()).min_by(|&a, &b| dist[a].total_cmp(&dist[b]))
+    {
+        done[u] = true;
+        for &(v, t) in &adj[u] {
+            dist[v] = dist[v].min(dist[u] + t);
         }
     }
-    g.banks.insert("B".into(), (0..8).map(FloorId).collect());
+    dist[to]
+}
+
+/// A route's own bookkeeping: leg times add up, floor legs move at most the spacing per
+/// step and stay on their floor's nodes, rides join nodes of one bank on two floors.
+fn check_route(planner: &Planner, r: &Route) -> std::result::Result<(), TestCaseError> {
+    let g = planner.graph();
+    let (mut time, mut length) = (0.0, 0.0);
+    for l in &r.legs {
+        match l {
+            Leg::Floor { path, length_m, time_s, .. } => {
+                let steps: f64 =
+                    path.windows(2).map(|w| ((w[0][0] - w[1][0]).powi(2) + (w[0][1] - w[1][1]).powi(2)).sqrt()).sum();
+                prop_assert!((steps - length_m).abs() < 1e-6, "path {steps} vs leg {length_m}");
+                prop_assert!(
+                    path.windows(2)
+                        .all(|w| ((w[0][0] - w[1][0]).powi(2) + (w[0][1] - w[1][1]).powi(2)).sqrt() <= 0.5 + 1e-9)
+                );
+                time += time_s;
+                length += length_m;
+            }
+            Leg::Elevator { bank, from, to, entry, exit, time_s } => {
+                prop_assert!(from != to);
+                prop_assert_eq!(g.nodes[*entry].floor, *from);
+                prop_assert_eq!(g.nodes[*exit].floor, *to);
+                for i in [entry, exit] {
+                    let same_bank = matches!(&g.nodes[*i].kind, NodeKind::Elevator { bank: b } if b == bank);
+                    prop_assert!(same_bank, "node {} is not of bank {}", i, bank);
+                }
+                time += time_s;
+            }
+        }
+    }
+    prop_assert!((time - r.time_s).abs() < 1e-6, "legs {time} vs route {}", r.time_s);
+    prop_assert!((length - r.length_m).abs() < 1e-6);
+    Ok(())
+}
+
+/// A random building: `floors` floors of random nodes and edges (some one-way), two banks
+/// with nodes on random floors, now and then a ramp between floors.
+fn random_building(
+    floors: u16,
+    pts: &[(f64, f64, u16)],
+    picks: &[(usize, usize, bool)],
+    lifts: &[(usize, u8)],
+) -> Graph {
+    let n = pts.len();
+    let mut g = Graph {
+        floors: (0..floors).map(|k| Floor { name: k.to_string(), elevation_m: k as f64 * 3.0 }).collect(),
+        ..Graph::default()
+    };
+    for (i, &(x, y, f)) in pts.iter().enumerate() {
+        g.nodes.push(Node {
+            id: i as i64,
+            floor: FloorId(f % floors),
+            position: [x, y],
+            kind: NodeKind::Ordinary,
+            name: None,
+        });
+    }
+    for &(i, bank) in lifts {
+        g.nodes[i % n].kind = NodeKind::Elevator { bank: format!("bank{}", bank % 2) };
+    }
+    for &(a, b, one_way) in picks {
+        let (a, b) = (a % n, b % n);
+        // Mostly edges on one floor; a few ramps across floors.
+        let ramp = g.nodes[a].floor != g.nodes[b].floor;
+        if a != b && (!ramp || (a + b) % 7 == 0) {
+            g.edges.push(Edge {
+                from: a,
+                to: b,
+                bidirectional: !one_way,
+                speed_limit: if a % 3 == 0 { Some(0.5) } else { None },
+            });
+        }
+    }
+    for b in 0..2 {
+        g.banks.insert(format!("bank{b}"), (0..floors).map(FloorId).collect());
+    }
     g
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+    /// The hierarchical search equals a flat Dijkstra over the dense graph on random
+    /// multi-floor buildings, from base and interpolated starts, with closed edges and banks.
+    #[test]
+    fn hierarchical_equals_flat_dijkstra(
+        floors in 1u16..4,
+        pts in proptest::collection::vec((0.0f64..6.0, 0.0f64..6.0, 0u16..4), 4..14),
+        picks in proptest::collection::vec((0usize..14, 0usize..14, proptest::bool::weighted(0.2)), 3..30),
+        lifts in proptest::collection::vec((0usize..14, 0u8..2), 0..9),
+        start in 0usize..10_000, goal in 0usize..14, closed in proptest::collection::vec(0usize..30, 0..3),
+        bank_closed in proptest::bool::weighted(0.2),
+    ) {
+        let g = random_building(floors, &pts, &picks, &lifts);
+        let n = g.nodes.len();
+        let n_edges = g.edges.len();
+        // Short rides, so that changing banks on the way (drive between two banks' nodes) pays.
+        let elevator = ElevatorModel { expected_wait_s: 2.0, doors_s: 1.0, boarding_s: 1.0, ..ElevatorModel::default() };
+        let mut planner = Planner::new(g, &PlannerOptions { elevator, ..PlannerOptions::default() });
+        for &e in &closed {
+            planner.set_edge_closed(e % n_edges.max(1), true);
+        }
+        planner.set_bank_closed("bank0", bank_closed);
+        let picked = &planner.dense().nodes[start % planner.dense().nodes.len()];
+        // The dense node a pose there snaps to (another node may share its position).
+        let from = planner.snap(picked.floor, picked.position, 1e-9).unwrap();
+        let goal = goal % n;
+        let want = flat_time(&planner, from, goal);
+        let d = &planner.dense().nodes[from];
+        let got = if d.base.is_some() {
+            planner.route(from, goal)
+        } else {
+            planner.route_from_pose(d.floor, d.position, 1e-9, goal)
+        };
+        match got {
+            Ok(r) => {
+                prop_assert!((r.time_s - want).abs() < 1e-6, "{} vs flat {}", r.time_s, want);
+                check_route(&planner, &r)?;
+            }
+            Err(PlanError::NoRoute { .. }) => prop_assert!(want.is_infinite(), "no route but flat {want}"),
+            Err(e) => prop_assert!(false, "{e}"),
+        }
+        // Reopening restores the unclosed optimum.
+        for &e in &closed {
+            planner.set_edge_closed(e % n_edges.max(1), false);
+        }
+        planner.set_bank_closed("bank0", false);
+        if let Ok(r) = planner.route(goal, n - 1 - goal.min(n - 1)) {
+            prop_assert!((r.time_s - flat_time(&planner, goal, n - 1 - goal.min(n - 1))).abs() < 1e-6);
+        }
+    }
+}
+
+/// Floors of `m` nodes each (a chain plus random extra edges, some one-way); bank "low"
+/// serves floors 0..=`split`, bank "high" floors `split`.. (a transfer on the way up), bank
+/// "slow" every floor with a long wait.
+fn transfer_building(
+    floors: u16,
+    pts: &[(f64, f64)],
+    extra: &[(usize, usize, bool)],
+    lifts: &[usize],
+    split: u16,
+) -> Graph {
+    let m = pts.len();
+    let mut g = Graph {
+        floors: (0..floors).map(|k| Floor { name: k.to_string(), elevation_m: k as f64 * 3.0 }).collect(),
+        ..Graph::default()
+    };
+    for f in 0..floors {
+        let base = g.nodes.len();
+        for (i, &(x, y)) in pts.iter().enumerate() {
+            let (x, y) = (x + f as f64 * 0.37, y - f as f64 * 0.21);
+            g.nodes.push(Node {
+                id: (f as usize * 100 + i) as i64,
+                floor: FloorId(f),
+                position: [x, y],
+                kind: NodeKind::Ordinary,
+                name: None,
+            });
+        }
+        for i in 1..m {
+            g.edges.push(Edge { from: base + i - 1, to: base + i, bidirectional: true, speed_limit: None });
+        }
+        for &(a, b, one_way) in extra {
+            if a % m != b % m {
+                g.edges.push(Edge { from: base + a % m, to: base + b % m, bidirectional: !one_way, speed_limit: None });
+            }
+        }
+        let lift = |k: usize| base + lifts[(f as usize * 3 + k) % lifts.len()] % m;
+        if f <= split {
+            g.nodes[lift(0)].kind = NodeKind::Elevator { bank: "low".into() };
+        }
+        if f >= split {
+            g.nodes[lift(1)].kind = NodeKind::Elevator { bank: "high".into() };
+        }
+        g.nodes[lift(2)].kind = NodeKind::Elevator { bank: "slow".into() };
+    }
+    g.banks.insert("low".into(), (0..=split).map(FloorId).collect());
+    g.banks.insert("high".into(), (split..floors).map(FloorId).collect());
+    g.banks.insert("slow".into(), (0..floors).map(FloorId).collect());
+    g
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 150, ..ProptestConfig::default() })]
+    /// Up through a transfer between banks: equal to the flat Dijkstra, legs consistent.
+    #[test]
+    fn transfers_equal_flat_dijkstra(
+        floors in 3u16..6,
+        pts in proptest::collection::vec((0.0f64..8.0, 0.0f64..8.0), 3..7),
+        extra in proptest::collection::vec((0usize..7, 0usize..7, proptest::bool::weighted(0.3)), 0..6),
+        lifts in proptest::collection::vec(0usize..7, 1..6),
+        split in 1u16..4, start in 0usize..10_000, goal in 0usize..7, slow_wait in 20.0f64..200.0,
+    ) {
+        let split = split.min(floors - 2);
+        let g = transfer_building(floors, &pts, &extra, &lifts, split);
+        let mut banks = std::collections::BTreeMap::new();
+        banks.insert("slow".to_string(), ElevatorModel { expected_wait_s: slow_wait, ..ElevatorModel::default() });
+        let planner = Planner::new(g, &PlannerOptions { banks, ..PlannerOptions::default() });
+        let floor0: Vec<usize> = (0..planner.dense().nodes.len()).filter(|&i| planner.dense().nodes[i].floor == FloorId(0)).collect();
+        let picked = &planner.dense().nodes[floor0[start % floor0.len()]];
+        let from = planner.snap(picked.floor, picked.position, 1e-9).unwrap();
+        let goal = (floors as usize - 1) * pts.len() + goal % pts.len();
+        let want = flat_time(&planner, from, goal);
+        let r = planner.route_from_pose(FloorId(0), planner.dense().nodes[from].position, 1e-9, goal);
+        match r {
+            Ok(r) => {
+                prop_assert!((r.time_s - want).abs() < 1e-6, "{} vs flat {}", r.time_s, want);
+                check_route(&planner, &r)?;
+            }
+            Err(e) => prop_assert!(want.is_infinite(), "{e} but flat {want}"),
+        }
+    }
+}
+
+/// Delivery orders of the 15 days of Table 2 on the simulator's building B (8 floors,
+/// rooms k01-k16, one bank of two cars, the dock on floor 8), several room choices per day.
 #[test]
-fn table2_tours_never_cost_more_than_the_descending_sort() {
+fn table2_tours_on_the_simulated_building_b() {
     let Some(csv) = storey_testdata::file("field-test", "table2.csv") else { return };
-    let planner = Planner::new(building_b(), &PlannerOptions::default());
+    let spec = storey_sim::BuildingSpec::builtin("B").unwrap();
+    let planner = Planner::new(storey_sim::building_graph(&storey_sim::World::new(spec)), &PlannerOptions::default());
     assert!(validate(planner.graph()).errors.is_empty());
     let dock = planner.find("dock").unwrap();
-    let (mut ours, mut paper) = (0.0, 0.0);
+    let (mut ours, mut sorted, mut better) = (0.0, 0.0, 0);
+    let mut n = 1usize;
     for line in std::fs::read_to_string(csv).unwrap().lines().skip(1) {
         let cols: Vec<&str> = line.split(',').collect();
         for tour in cols[3].split_whitespace() {
-            // "8-7-4-8": start and end at the 8th-floor dock; stops on the floors between,
-            // room 05 of each (mid-corridor).
-            let floors: Vec<&str> = tour.split('-').collect();
-            let stops: Vec<usize> =
-                floors[1..floors.len() - 1].iter().map(|f| planner.find(&format!("{f}05")).unwrap()).collect();
-            let t = planner.order(dock, &stops).unwrap();
-            assert!(
-                t.time_s <= t.descending_floor_time_s + 1e-9,
-                "{}: {} > {}",
-                cols[0],
-                t.time_s,
-                t.descending_floor_time_s
-            );
-            ours += t.time_s;
-            paper += t.descending_floor_time_s;
+            for _choice in 0..3 {
+                let floors: Vec<&str> = tour.split('-').collect();
+                let stops: Vec<usize> = floors[1..floors.len() - 1]
+                    .iter()
+                    .map(|f| {
+                        n = (n * 5 + 3) % 97;
+                        let room = if *f == "8" { n % 14 + 1 } else { n % 16 + 1 };
+                        planner.find(&format!("{f}{room:02}")).unwrap()
+                    })
+                    .collect();
+                let t = planner.order(dock, &stops).unwrap();
+                assert!(
+                    t.time_s <= t.descending_floor_time_s + 1e-9,
+                    "{}: {} > {}",
+                    cols[0],
+                    t.time_s,
+                    t.descending_floor_time_s
+                );
+                // Every leg of the tour is a real route: to another floor always through a ride.
+                let mut at = dock;
+                for &s in t.order.iter().chain([&dock]) {
+                    let r = planner.route(at, s).unwrap();
+                    let rides = r.legs.iter().filter(|l| matches!(l, Leg::Elevator { .. })).count();
+                    let same = planner.graph().nodes[at].floor == planner.graph().nodes[s].floor;
+                    assert_eq!(
+                        rides,
+                        usize::from(!same),
+                        "{:?} -> {:?}",
+                        planner.graph().nodes[at].name,
+                        planner.graph().nodes[s].kind
+                    );
+                    at = s;
+                }
+                better += usize::from(t.time_s + 1e-6 < t.descending_floor_time_s);
+                ours += t.time_s;
+                sorted += t.descending_floor_time_s;
+            }
         }
     }
-    eprintln!("Table 2 tours on building B: planned {ours:.0} s, descending-floor sort {paper:.0} s");
-    assert!(ours <= paper);
+    eprintln!(
+        "Table 2 tours x 3 room choices on the simulated building B: planned {ours:.0} s, descending-floor sort {sorted:.0} s, shorter on {better} tours"
+    );
+    assert!(ours <= sorted);
 }
