@@ -27,3 +27,69 @@ fn odometry_steps_agree_with_the_reference() {
         assert_eq!(s["converged"], true);
     }
 }
+
+/// `storey replay --map`: the localizer on a map of the recording's first frame (deskewed to
+/// its sweep start at the platform's 2.49 m/s, README, as a survey's SLAM would store it).
+/// The poses of the three frames' sweep starts are 0, then small_gicp's steps added up
+/// (0.2285 m, then 0.4973 m along x): each within 3 cm, every frame accepted.
+#[test]
+fn localization_on_a_map_of_the_first_frame() {
+    let Some(dir) = storey_testdata::dir("lidar-ouster") else { return };
+    let (pcap, meta) = (dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"), dir.join("OS-1-128_v2.3.0_1024x10.json"));
+    let (pcap, meta) = (pcap.to_str().unwrap(), meta.to_str().unwrap());
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = tmp.path().join("frames");
+    assert!(
+        storey(&["cloud", "from-pcap", pcap, "--metadata", meta, "--out", frames.to_str().unwrap()]).status.success()
+    );
+    // The bundle: the example floor graph (floor "2"), its cloud the deskewed first frame.
+    let map = tmp.path().join("map");
+    let osm = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/example-floor.osm");
+    assert!(storey(&["map", "import-osm", osm, map.to_str().unwrap()]).status.success());
+    let first = storey_cloud::read(&frames.join("frame_001795.pcd")).unwrap();
+    let t = first.field_f32("t").expect("t field");
+    let twist = storey_localize::Twist { v: nalgebra::Vector3::new(2.49, 0.0, 0.0), w: nalgebra::Vector3::zeros() };
+    let (deskewed, ok) = storey_localize::deskew(first.points(), t, &twist, 0.0);
+    assert!(ok);
+    let cloud = storey_cloud::PointCloud::from_points(storey_cloud::voxel_downsample(&deskewed, 0.1).unwrap());
+    storey_cloud::write(&map.join("scene.pcd"), &cloud, storey_cloud::Encoding::Binary).unwrap();
+    let manifest = map.join("storey-map.toml");
+    let text = std::fs::read_to_string(&manifest)
+        .unwrap()
+        .replace("elevation_m = 7.0", "elevation_m = 7.0\ncloud = \"scene.pcd\"");
+    std::fs::write(&manifest, text).unwrap();
+    let m = map.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        let mut args = vec!["replay", "--lidar-pcap", pcap, "--metadata", meta, "--map", m, "--window-radius", "60"];
+        args.extend_from_slice(extra);
+        storey(&args)
+    };
+    let out = run(&["--json", "--at", "1.5,-1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let f = j["frames"].as_array().unwrap();
+    assert_eq!(f.len(), 3);
+    for (row, want) in f.iter().zip([[0.0, 0.0, 0.0], [0.2285, 0.0045, 0.0060], [0.4973, 0.0125, 0.0028]]) {
+        let p = &row["pose"];
+        let got = [p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap(), p["z"].as_f64().unwrap()];
+        let err = ((got[0] - want[0]).powi(2) + (got[1] - want[1]).powi(2) + (got[2] - want[2]).powi(2)).sqrt();
+        eprintln!("frame {}: {got:?}, {err:.4} m from the reference", row["frame_id"]);
+        assert_eq!(row["accepted"], true, "{row}");
+        assert!(err < 0.03, "frame {}: {got:?} vs {want:?}", row["frame_id"]);
+        assert!(p["yaw"].as_f64().unwrap().abs() < 0.5f64.to_radians());
+    }
+    // Bad input: a clear exit 1 naming what is wrong.
+    for (args, says) in [
+        (vec!["--at", "one,two"], "--at"),
+        (vec!["--floor", "9"], "floors with clouds"),
+        (vec!["--at", "40,40", "--search-radius", "2"], "not found"),
+    ] {
+        let out = run(&args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(says),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
