@@ -65,8 +65,9 @@ pub enum PacketError {
     /// A column whose measurement id is outside the frame.
     #[error("measurement id {0} is outside the frame")]
     BadColumn(u16),
-    /// A frame within a capture that is IP-fragmented (not reassembled).
-    #[error("fragmented IP datagram")]
+    /// An IP-fragmented datagram in a capture that could not be reassembled: pieces
+    /// missing, overlapping, or waiting too long.
+    #[error("IP fragments that do not reassemble into a datagram")]
     Fragmented,
 }
 

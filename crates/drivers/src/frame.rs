@@ -5,6 +5,7 @@
 
 use crate::error::PacketError;
 use crate::metadata::SensorInfo;
+use crate::profile::Profile;
 use storey_cloud::{FieldData, PointCloud};
 
 /// One assembled frame: the staggered range image and per-column times.
@@ -88,6 +89,9 @@ impl FrameAssembler {
         let mut bad = None;
         let mut cols = Vec::with_capacity(info.columns_per_packet);
         profile.columns(packet, info.columns_per_packet, h, |c, at| cols.push((c, at)))?;
+        // Columns of the current frame whose pixels are still to be copied: (measurement
+        // column, offset in the packet, valid).
+        let mut batch = Vec::with_capacity(cols.len());
         for (c, at) in cols {
             let m = c.measurement_id as usize;
             if m >= w {
@@ -95,6 +99,10 @@ impl FrameAssembler {
                 continue;
             }
             if self.current.as_ref().is_none_or(|f| f.frame_id != c.frame_id) {
+                if let Some(f) = self.current.as_mut() {
+                    fill_pixels(f, packet, &batch, profile, w, h, ps);
+                }
+                batch.clear();
                 let fresh = self.empty(c.frame_id);
                 if let Some(prev) = self.current.replace(fresh) {
                     done = Some(self.finish(prev));
@@ -107,12 +115,10 @@ impl FrameAssembler {
             }
             frame.timestamps_ns[m] = c.timestamp_ns;
             frame.valid[m] = c.valid;
-            for r in 0..h {
-                let (range, refl) =
-                    if c.valid { profile.pixel(&packet[at + r * ps..at + (r + 1) * ps]) } else { (0, 0) };
-                frame.range_mm[r * w + m] = range;
-                frame.reflectivity[r * w + m] = refl;
-            }
+            batch.push((m, at, c.valid));
+        }
+        if let Some(f) = self.current.as_mut() {
+            fill_pixels(f, packet, &batch, profile, w, h, ps);
         }
         // A frame with every column of the window is finished now, not when the next
         // frame's first packet arrives (lower latency live, no wait at the end of a stream).
@@ -140,12 +146,52 @@ impl FrameAssembler {
     }
 }
 
+/// Copies the pixels of `batch`'s columns from `packet` into the frame, row by row (the
+/// image is row-major: a packet's columns are adjacent in each row), with the profile's
+/// pixel decoding resolved outside the loop.
+fn fill_pixels(
+    f: &mut Frame,
+    packet: &[u8],
+    batch: &[(usize, usize, bool)],
+    p: Profile,
+    w: usize,
+    h: usize,
+    ps: usize,
+) {
+    fn fill(
+        f: &mut Frame,
+        packet: &[u8],
+        batch: &[(usize, usize, bool)],
+        (w, h, ps): (usize, usize, usize),
+        pixel: impl Fn(&[u8]) -> (u32, u16),
+    ) {
+        for r in 0..h {
+            let (range, refl) = (&mut f.range_mm[r * w..(r + 1) * w], &mut f.reflectivity[r * w..(r + 1) * w]);
+            for &(m, at, valid) in batch {
+                let px = at + r * ps;
+                (range[m], refl[m]) = match packet.get(px..px + ps) {
+                    Some(b) if valid => pixel(b),
+                    _ => (0, 0),
+                };
+            }
+        }
+    }
+    let dims = (w, h, ps);
+    match p {
+        Profile::Legacy => fill(f, packet, batch, dims, |b| Profile::Legacy.pixel(b)),
+        Profile::Rng19Rfl8Sig16Nir16 => fill(f, packet, batch, dims, |b| Profile::Rng19Rfl8Sig16Nir16.pixel(b)),
+        Profile::Rng15Rfl8Nir8 => fill(f, packet, batch, dims, |b| Profile::Rng15Rfl8Nir8.pixel(b)),
+        Profile::Rng19Rfl8Sig16Nir16Dual => fill(f, packet, batch, dims, |b| Profile::Rng19Rfl8Sig16Nir16Dual.pixel(b)),
+    }
+}
+
 /// Per-pixel unit directions and offsets in the sensor frame: `p = range · dir + offset`
 /// (ouster-sdk's `XYZLut` without user extrinsics).
 #[derive(Clone, Debug)]
 pub struct XyzLut {
-    dir: Vec<[f64; 3]>,
-    offset: Vec<[f64; 3]>,
+    /// Per pixel: unit direction (x, y, z) and offset (m), computed in f64 and stored in
+    /// f32 (half the memory to stream per frame; a point's error stays below 0.1 mm).
+    dir_offset: Vec<[f32; 6]>,
     width: usize,
 }
 
@@ -160,7 +206,7 @@ impl XyzLut {
             std::array::from_fn(|i| m[i * 4] * v[0] + m[i * 4 + 1] * v[1] + m[i * 4 + 2] * v[2])
         };
         let t = [m[3] / 1000.0, m[7] / 1000.0, m[11] / 1000.0];
-        let (mut dir, mut offset) = (Vec::with_capacity(w * h), Vec::with_capacity(w * h));
+        let mut dir_offset = Vec::with_capacity(w * h);
         for r in 0..h {
             let alt = info.beam_altitude_deg[r].to_radians();
             let az = -info.beam_azimuth_deg[r].to_radians();
@@ -169,12 +215,12 @@ impl XyzLut {
                 let u = [(enc + az).cos() * alt.cos(), (enc + az).sin() * alt.cos(), alt.sin()];
                 // (r - n)·u + n·[cos enc, sin enc, 0] = r·u + n·([cos enc, sin enc, 0] - u).
                 let o = [n * (enc.cos() - u[0]), n * (enc.sin() - u[1]), -n * u[2] + bz];
-                let (ds, os) = (rot(u), rot(o));
-                dir.push(ds);
-                offset.push([os[0] + t[0], os[1] + t[1], os[2] + t[2]]);
+                let (d, o) = (rot(u), rot(o));
+                let f = |v: f64| v as f32;
+                dir_offset.push([f(d[0]), f(d[1]), f(d[2]), f(o[0] + t[0]), f(o[1] + t[1]), f(o[2] + t[2])]);
             }
         }
-        XyzLut { dir, offset, width: w }
+        XyzLut { dir_offset, width: w }
     }
 
     /// The frame's points: destaggered image, row-major (all of row 0 first), pixels with
@@ -185,28 +231,37 @@ impl XyzLut {
         let (w, h) = (self.width, info.pixels_per_column);
         let t0 = f.timestamp_ns().unwrap_or(0);
         let n = f.range_mm.iter().filter(|&&r| r != 0).count();
+        // Stream compaction without branches: every pixel is written at `i`, which only
+        // moves on for a kept one (hence one spare slot).
         let (mut pts, mut inten, mut t, mut ring) =
-            (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+            (vec![[0f32; 3]; n + 1], vec![0f32; n + 1], vec![0f32; n + 1], vec![0u16; n + 1]);
         // Seconds since the first valid column, per measurement column.
         let col_t: Vec<f32> = f.timestamps_ns.iter().map(|&ts| (ts.saturating_sub(t0)) as f64 as f32 * 1e-9).collect();
+        let mut i = 0;
         for r in 0..h {
             let shift = info.pixel_shift_by_row[r].rem_euclid(w as i64) as usize;
-            // Destaggered column vd shows measurement column (vd - shift) mod w.
-            let cols = (w - shift..w).chain(0..w - shift);
-            for c in cols {
-                let k = r * w + c;
-                let range = f.range_mm[k];
-                if range == 0 || !f.valid[c] {
-                    continue;
+            let row = r * w..(r + 1) * w;
+            let (range, refl, lut) = (&f.range_mm[row.clone()], &f.reflectivity[row.clone()], &self.dir_offset[row]);
+            // Destaggered column vd shows measurement column (vd - shift) mod w: the
+            // columns w - shift .. w, then 0 .. w - shift.
+            for span in [w - shift..w, 0..w - shift] {
+                let pixels = range[span.clone()].iter().zip(&lut[span.clone()]).zip(&refl[span.clone()]);
+                for (((&range, l), &refl), (&valid, &tc)) in pixels.zip(f.valid[span.clone()].iter().zip(&col_t[span]))
+                {
+                    let rm = range as f32 * 1e-3;
+                    pts[i] = [rm * l[0] + l[3], rm * l[1] + l[4], rm * l[2] + l[5]];
+                    inten[i] = refl as f32;
+                    t[i] = tc;
+                    ring[i] = r as u16;
+                    i += usize::from(range != 0 && valid);
                 }
-                let rm = range as f64 / 1000.0;
-                let (d, o) = (self.dir[k], self.offset[k]);
-                pts.push([(rm * d[0] + o[0]) as f32, (rm * d[1] + o[1]) as f32, (rm * d[2] + o[2]) as f32]);
-                inten.push(f.reflectivity[k] as f32);
-                t.push(col_t[c]);
-                ring.push(r as u16);
             }
         }
+        for v in [&mut inten, &mut t] {
+            v.truncate(i);
+        }
+        pts.truncate(i);
+        ring.truncate(i);
         let mut cloud = PointCloud::from_points(pts);
         for (name, data) in
             [("intensity", FieldData::F32(inten)), ("t", FieldData::F32(t)), ("ring", FieldData::U16(ring))]

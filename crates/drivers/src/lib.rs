@@ -82,7 +82,7 @@ pub fn read_pcap(path: &std::path::Path, info: &SensorInfo) -> Result<Replay> {
     let lut = XyzLut::new(info);
     let mut frames = Vec::new();
     for g in grams.iter().filter(|g| g.payload.len() != IMU_PACKET_SIZE) {
-        match asm.push(g.payload) {
+        match asm.push(&g.payload) {
             Ok(done) => {
                 stats.packets += 1;
                 frames.extend(done);

@@ -1,23 +1,39 @@
 //! UDP payloads from capture files: classic pcap (either byte order, µs or ns stamps) and
 //! pcapng (section header, interface description and enhanced packet blocks), over
-//! Ethernet (with VLAN tags), Linux cooked (SLL) or raw IPv4 links.
+//! Ethernet (with VLAN tags), Linux cooked (SLL) or raw IPv4 links; IP-fragmented datagrams
+//! (a lidar packet over a 1500-byte MTU) are reassembled.
 
 use crate::error::{Error, PacketError, Result};
+use std::borrow::Cow;
+use std::collections::HashMap;
 
 /// One UDP datagram from a capture.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Datagram<'a> {
-    /// Capture time (ns since the epoch, as recorded).
+    /// Capture time (ns since the epoch, as recorded; of the last fragment when the
+    /// datagram was IP-fragmented).
     pub time_ns: u64,
     /// UDP destination port.
     pub dst_port: u16,
-    /// UDP payload.
-    pub payload: &'a [u8],
+    /// UDP payload (borrowed from the capture, owned when reassembled from fragments).
+    pub payload: Cow<'a, [u8]>,
 }
 
-/// A frame's link-layer payload as an IPv4/UDP datagram, if it is one.
-fn udp(link: u32, frame: &[u8]) -> Option<Result<(u16, &[u8]), PacketError>> {
-    let mut ip = match link {
+/// An IPv4 packet carrying UDP (protocol 17).
+struct Ipv4<'a> {
+    /// Source, destination and identification: what the fragments of one datagram share.
+    key: (u32, u32, u16),
+    /// Byte offset of this fragment in the datagram's payload.
+    offset: usize,
+    /// More fragments follow.
+    more: bool,
+    /// The packet's payload (a UDP datagram, or a piece of one).
+    data: &'a [u8],
+}
+
+/// A frame's link-layer payload as an IPv4 packet carrying UDP, if it is one.
+fn ipv4(link: u32, frame: &[u8]) -> Option<Ipv4<'_>> {
+    let ip = match link {
         1 => {
             let mut at = 12;
             let mut ether = u16::from_be_bytes([*frame.get(at)?, *frame.get(at + 1)?]);
@@ -39,23 +55,91 @@ fn udp(link: u32, frame: &[u8]) -> Option<Result<(u16, &[u8]), PacketError>> {
         101 | 228 => frame,
         _ => return None,
     };
-    if ip.first()? >> 4 != 4 {
+    if ip.first()? >> 4 != 4 || *ip.get(9)? != 17 {
         return None;
     }
     let ihl = ((ip[0] & 0x0F) as usize) * 4;
     let total = u16::from_be_bytes([*ip.get(2)?, *ip.get(3)?]) as usize;
-    if *ip.get(9)? != 17 {
-        return None;
-    }
+    let word = |at: usize| -> Option<u32> { Some(u32::from_be_bytes(ip.get(at..at + 4)?.try_into().ok()?)) };
+    let id = u16::from_be_bytes([*ip.get(4)?, *ip.get(5)?]);
     let flags = u16::from_be_bytes([*ip.get(6)?, *ip.get(7)?]);
-    if flags & 0x2000 != 0 || flags & 0x1FFF != 0 {
-        return Some(Err(PacketError::Fragmented));
+    Some(Ipv4 {
+        key: (word(12)?, word(16)?, id),
+        offset: (flags & 0x1FFF) as usize * 8,
+        more: flags & 0x2000 != 0,
+        data: ip.get(ihl..total.min(ip.len()))?,
+    })
+}
+
+/// A UDP datagram's destination port and payload range.
+fn udp(d: &[u8]) -> Option<(u16, std::ops::Range<usize>)> {
+    let dst = u16::from_be_bytes([*d.get(2)?, *d.get(3)?]);
+    let len = u16::from_be_bytes([*d.get(4)?, *d.get(5)?]) as usize;
+    (len >= 8 && d.len() >= 8).then(|| (dst, 8..len.min(d.len())))
+}
+
+/// Most fragmented datagrams waiting for their other pieces; beyond, the oldest is dropped.
+const MAX_PENDING: usize = 64;
+
+/// Fragments of one IP datagram seen so far.
+#[derive(Default)]
+struct Pending {
+    /// (offset, bytes), in arrival order.
+    pieces: Vec<(usize, Vec<u8>)>,
+    /// Payload length, known once the last fragment arrived.
+    total: Option<usize>,
+    /// Arrival number of its first fragment (for dropping the oldest).
+    since: usize,
+    /// Pieces overlapped or disagreed: dropped when complete.
+    bad: bool,
+}
+
+/// IPv4 reassembly (RFC 791) of the fragmented datagrams in a capture: pieces in any
+/// order; overlapping pieces (RFC 5722), datagrams never completed, or pushed out by
+/// [`MAX_PENDING`] newer ones count as [`PacketError::Fragmented`].
+#[derive(Default)]
+struct Reassembly {
+    pending: HashMap<(u32, u32, u16), Pending>,
+    arrivals: usize,
+}
+
+impl Reassembly {
+    /// Adds a fragment; the whole datagram's payload when this one completes it.
+    fn push(&mut self, f: &Ipv4, errors: &mut Vec<PacketError>) -> Option<Vec<u8>> {
+        self.arrivals += 1;
+        if !self.pending.contains_key(&f.key) && self.pending.len() >= MAX_PENDING {
+            let oldest = self.pending.iter().min_by_key(|(_, p)| p.since).map(|(k, _)| *k);
+            if let Some(k) = oldest {
+                self.pending.remove(&k);
+                errors.push(PacketError::Fragmented);
+            }
+        }
+        let since = self.arrivals;
+        let p = self.pending.entry(f.key).or_insert_with(|| Pending { since, ..Pending::default() });
+        let (lo, hi) = (f.offset, f.offset + f.data.len());
+        if p.pieces.iter().any(|(o, d)| lo < o + d.len() && *o < hi) {
+            p.bad = true;
+        }
+        if !f.more {
+            p.bad |= p.total.is_some_and(|t| t != hi);
+            p.total = Some(hi);
+        }
+        p.pieces.push((f.offset, f.data.to_vec()));
+        let total = p.total?;
+        if p.pieces.iter().map(|(_, d)| d.len()).sum::<usize>() < total {
+            return None;
+        }
+        let p = self.pending.remove(&f.key)?;
+        if p.bad || p.pieces.iter().any(|(o, d)| o + d.len() > total) {
+            errors.push(PacketError::Fragmented);
+            return None;
+        }
+        let mut whole = vec![0u8; total];
+        for (o, d) in &p.pieces {
+            whole[*o..o + d.len()].copy_from_slice(d);
+        }
+        Some(whole)
     }
-    ip = ip.get(..total.min(ip.len()))?;
-    let u = ip.get(ihl..)?;
-    let dst = u16::from_be_bytes([*u.get(2)?, *u.get(3)?]);
-    let len = u16::from_be_bytes([*u.get(4)?, *u.get(5)?]) as usize;
-    Some(Ok((dst, u.get(8..len.max(8).min(u.len()))?)))
 }
 
 /// Every UDP datagram in a capture held in memory, with the frames that were not
@@ -65,10 +149,18 @@ pub fn datagrams<'a>(bytes: &'a [u8], src: &str) -> Result<(Vec<Datagram<'a>>, V
         |offset: usize, message: &str| Error::Capture { file: src.to_owned(), offset, message: message.to_owned() };
     let magic = bytes.get(..4).ok_or_else(|| bad(0, "shorter than a capture header"))?;
     let (mut out, mut errors) = (Vec::new(), Vec::new());
-    let mut push = |link: u32, time_ns: u64, frame: &'a [u8]| match udp(link, frame) {
-        Some(Ok((dst_port, payload))) => out.push(Datagram { time_ns, dst_port, payload }),
-        Some(Err(e)) => errors.push(e),
-        None => {}
+    let mut fragments = Reassembly::default();
+    let mut push = |link: u32, time_ns: u64, frame: &'a [u8]| {
+        let Some(ip) = ipv4(link, frame) else { return };
+        if ip.offset == 0 && !ip.more {
+            if let Some((dst_port, r)) = udp(ip.data) {
+                out.push(Datagram { time_ns, dst_port, payload: Cow::Borrowed(&ip.data[r]) });
+            }
+        } else if let Some(whole) = fragments.push(&ip, &mut errors)
+            && let Some((dst_port, r)) = udp(&whole)
+        {
+            out.push(Datagram { time_ns, dst_port, payload: Cow::Owned(whole[r].to_vec()) });
+        }
     };
     let rd32 = |b: &[u8], at: usize, be: bool| -> Option<u32> {
         let a: [u8; 4] = b.get(at..at + 4)?.try_into().ok()?;
@@ -129,5 +221,72 @@ pub fn datagrams<'a>(bytes: &'a [u8], src: &str) -> Result<(Vec<Datagram<'a>>, V
         }
         _ => return Err(bad(0, "not a pcap or pcapng file")),
     }
+    // Datagrams still missing pieces at the end of the capture.
+    errors.extend(fragments.pending.drain().map(|_| PacketError::Fragmented));
     Ok((out, errors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A raw-IPv4 pcap of fragments `(id, byte offset, more, data)`.
+    fn capture(pieces: &[(u16, usize, bool, &[u8])]) -> Vec<u8> {
+        let mut out = Vec::new();
+        for v in [0xA1B2C3D4u32, 0x0004_0002, 0, 0, 65535, 101] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        for &(id, offset, more, data) in pieces {
+            let mut ip = vec![0x45, 0];
+            ip.extend_from_slice(&((data.len() + 20) as u16).to_be_bytes());
+            ip.extend_from_slice(&id.to_be_bytes());
+            ip.extend_from_slice(&((if more { 0x2000u16 } else { 0 }) | (offset / 8) as u16).to_be_bytes());
+            ip.extend_from_slice(&[64, 17, 0, 0, 10, 0, 0, 1, 10, 0, 0, 2]);
+            ip.extend_from_slice(data);
+            for v in [1u32, 0, ip.len() as u32, ip.len() as u32] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            out.extend_from_slice(&ip);
+        }
+        out
+    }
+
+    /// UDP header to port 7502 with `n` payload bytes, then the payload 0, 1, 2, ...
+    fn udp_bytes(n: usize) -> Vec<u8> {
+        let mut d = vec![0x1D, 0x4E, 0x1D, 0x4E];
+        d.extend_from_slice(&((n + 8) as u16).to_be_bytes());
+        d.extend_from_slice(&[0, 0]);
+        d.extend((0..n).map(|i| i as u8));
+        d
+    }
+
+    #[test]
+    fn fragments_reassemble_in_any_order_and_bad_ones_are_counted() {
+        let d = udp_bytes(40);
+        // In order, out of order.
+        for order in [[0, 1, 2], [2, 0, 1]] {
+            let parts = [(7, 0, true, &d[..16]), (7, 16, true, &d[16..32]), (7, 32, false, &d[32..])];
+            let c = capture(&order.map(|i| parts[i]));
+            let (g, e) = datagrams(&c, "t").unwrap();
+            assert!(e.is_empty());
+            assert_eq!(g.len(), 1);
+            assert_eq!((g[0].dst_port, g[0].payload.as_ref()), (7502, &d[8..]));
+        }
+        // Overlapping pieces, a missing piece, two different ends: each one error, no datagram.
+        for parts in [
+            vec![(7, 0, true, &d[..24]), (7, 16, true, &d[16..32]), (7, 32, false, &d[32..])],
+            vec![(7, 0, true, &d[..16]), (7, 32, false, &d[32..])],
+            vec![(7, 0, true, &d[..16]), (7, 32, false, &d[32..40]), (7, 16, false, &d[16..32])],
+        ] {
+            let c = capture(&parts);
+            let (g, e) = datagrams(&c, "t").unwrap();
+            assert!(g.is_empty(), "{parts:?}");
+            assert_eq!(e, [PacketError::Fragmented], "{parts:?}");
+        }
+        // Too many unfinished datagrams at once: the oldest are given up.
+        let firsts: Vec<(u16, usize, bool, &[u8])> =
+            (0..MAX_PENDING as u16 + 3).map(|id| (id, 0, true, &d[..16])).collect();
+        let (_, e) = datagrams(&capture(&firsts), "t").unwrap();
+        assert_eq!(e.len(), MAX_PENDING + 3);
+    }
 }

@@ -106,7 +106,7 @@ pub fn replay_pcap_to(capture: &[u8], src: &str, to: SocketAddr, speed: Option<f
             }
             _ => std::thread::sleep(Duration::from_micros(200)),
         }
-        sock.send_to(g.payload, to).map_err(io)?;
+        sock.send_to(&g.payload, to).map_err(io)?;
         sent += 1;
     }
     Ok(sent)

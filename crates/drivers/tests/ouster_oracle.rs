@@ -52,7 +52,7 @@ fn bad_packets_are_counted_and_the_stream_goes_on() {
     let Some((dir, info)) = setup() else { return };
     let bytes = std::fs::read(dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap")).unwrap();
     let (grams, _) = datagrams(&bytes, "t.pcap").unwrap();
-    let lidar: Vec<&[u8]> = grams.iter().filter(|g| g.dst_port == 7502).map(|g| g.payload).collect();
+    let lidar: Vec<&[u8]> = grams.iter().filter(|g| g.dst_port == 7502).map(|g| g.payload.as_ref()).collect();
     assert_eq!(lidar.len(), 192);
     let mut asm = FrameAssembler::new(info.clone());
     let mut stats = Stats::default();
@@ -110,4 +110,124 @@ fn udp_loopback_gives_the_capture_frames() {
         assert!(f.complete);
         assert!(lut.cloud(&info, f).points() == want.points(), "frame {}", f.frame_id);
     }
+}
+
+/// Ethernet + IPv4 frames of UDP datagram `(dst_port, payload)` with IP id `id`, cut into
+/// fragments of at most `mtu` bytes of IP packet (as a 1500-byte MTU network carries a
+/// 24.8 kB lidar packet).
+fn fragments(dst_port: u16, payload: &[u8], id: u16, mtu: usize) -> Vec<Vec<u8>> {
+    let mut udp = Vec::with_capacity(payload.len() + 8);
+    udp.extend_from_slice(&7502u16.to_be_bytes());
+    udp.extend_from_slice(&dst_port.to_be_bytes());
+    udp.extend_from_slice(&((payload.len() + 8) as u16).to_be_bytes());
+    udp.extend_from_slice(&[0, 0]);
+    udp.extend_from_slice(payload);
+    let piece = (mtu - 20) / 8 * 8;
+    udp.chunks(piece)
+        .enumerate()
+        .map(|(k, chunk)| {
+            let more = (k + 1) * piece < udp.len();
+            let flags = (if more { 0x2000u16 } else { 0 }) | ((k * piece / 8) as u16);
+            let mut f = vec![0u8; 12];
+            f.extend_from_slice(&0x0800u16.to_be_bytes());
+            f.extend_from_slice(&[0x45, 0]);
+            f.extend_from_slice(&((chunk.len() + 20) as u16).to_be_bytes());
+            f.extend_from_slice(&id.to_be_bytes());
+            f.extend_from_slice(&flags.to_be_bytes());
+            f.extend_from_slice(&[64, 17, 0, 0, 192, 168, 1, 10, 192, 168, 1, 1]);
+            f.extend_from_slice(chunk);
+            f
+        })
+        .collect()
+}
+
+/// A classic pcap (µs, Ethernet) of `frames`.
+fn pcap_of(frames: &[Vec<u8>]) -> Vec<u8> {
+    let mut out = Vec::new();
+    for v in [0xA1B2C3D4u32, 0x0004_0002, 0, 0, 65535, 1] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    for (k, f) in frames.iter().enumerate() {
+        for v in [1000 + k as u32 / 1000, (k as u32 % 1000) * 1000, f.len() as u32, f.len() as u32] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(f);
+    }
+    out
+}
+
+/// The recording as it would be captured on a 1500-byte-MTU network: every lidar packet in
+/// 17 IP fragments, some datagrams' fragments reversed, some interleaved with the next
+/// datagram's. Reassembled, it decodes to exactly the frames of the original capture; a
+/// lost fragment loses that one packet (counted), a frame goes partial, the rest decodes.
+#[test]
+fn ip_fragmented_capture_reassembles_to_the_same_frames() {
+    let Some((dir, info)) = setup() else { return };
+    let path = dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap");
+    let whole = read_pcap(&path, &info).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let (grams, _) = datagrams(&bytes, "t.pcap").unwrap();
+    let build = |lose: Option<(usize, usize)>| {
+        let mut frames = Vec::new();
+        let per: Vec<Vec<Vec<u8>>> = grams
+            .iter()
+            .enumerate()
+            .map(|(k, g)| {
+                let mut f = fragments(g.dst_port, &g.payload, k as u16, 1500);
+                if k % 3 == 1 {
+                    f.reverse();
+                }
+                if let Some((gram, piece)) = lose
+                    && gram == k
+                {
+                    f.remove(piece);
+                }
+                f
+            })
+            .collect();
+        let mut k = 0;
+        while k < per.len() {
+            if k % 5 == 0 && k + 1 < per.len() {
+                // Two datagrams' fragments alternating.
+                let (a, b) = (&per[k], &per[k + 1]);
+                for i in 0..a.len().max(b.len()) {
+                    frames.extend(a.get(i).cloned());
+                    frames.extend(b.get(i).cloned());
+                }
+                k += 2;
+            } else {
+                frames.extend(per[k].iter().cloned());
+                k += 1;
+            }
+        }
+        pcap_of(&frames)
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("fragmented.pcap");
+    let capture = build(None);
+    let (again, dropped) = datagrams(&capture, "fragmented.pcap").unwrap();
+    assert!(dropped.is_empty(), "{dropped:?}");
+    assert_eq!(again.len(), grams.len());
+    // The same datagrams (interleaved pairs may complete in either order).
+    let sorted = |g: &[Datagram]| {
+        let mut v: Vec<(u16, Vec<u8>)> = g.iter().map(|d| (d.dst_port, d.payload.to_vec())).collect();
+        v.sort();
+        v
+    };
+    assert!(sorted(&again) == sorted(&grams));
+    std::fs::write(&file, &capture).unwrap();
+    let replay = read_pcap(&file, &info).unwrap();
+    assert_eq!(replay.stats, whole.stats);
+    for (a, b) in replay.clouds.iter().zip(&whole.clouds) {
+        assert_eq!(a.points(), b.points());
+        assert_eq!(a.field_f32("t"), b.field_f32("t"));
+    }
+    // One fragment of lidar packet 100 (frame 1796) lost.
+    let lidar_100 = grams.iter().enumerate().filter(|(_, g)| g.dst_port == 7502).nth(100).unwrap().0;
+    std::fs::write(&file, build(Some((lidar_100, 4)))).unwrap();
+    let replay = read_pcap(&file, &info).unwrap();
+    assert_eq!(replay.stats.errors.get("fragmented"), Some(&1), "{:?}", replay.stats);
+    assert_eq!(replay.stats.packets, 191);
+    let complete: Vec<bool> = replay.frames.iter().map(|f| f.complete).collect();
+    assert_eq!(complete, [true, false, true]);
 }
