@@ -206,6 +206,11 @@ impl Objective for NdtObjective<'_> {
 
     fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Linearized) {
         let x = t.apply(&to_v(&self.source[i]));
+        // The point's Jacobian J = [-[x]×, I] is the same in every cell, so the cells'
+        // terms are summed in 3-space first and lifted to 6x6 once per point:
+        //   Σ k (JᵀCJ − d2 JᵀCx̃ x̃ᵀCJ) = Jᵀ M J,  M = Σ k (C − d2 y yᵀ),  y = Cx̃,
+        //   Σ k JᵀCx̃ = Jᵀ Y,  Y = Σ k y,  and the second-derivative term is linear in Y.
+        let (mut m, mut y_sum) = (Matrix3::zeros(), Vector3::zeros());
         let mut used = false;
         for &v in self.map.near.near(&x) {
             let (mean, inv) = (&self.map.means[v as usize], &self.map.inv_covariances[v as usize]);
@@ -219,26 +224,21 @@ impl Objective for NdtObjective<'_> {
             let e = (-expo).exp();
             used = true;
             acc.error += self.d1 * e;
-            if !derivatives {
-                continue;
+            if derivatives {
+                let k = -self.d1 * self.d2 * e; // > 0: d1 < 0 < d2
+                m += inv * k - cx * (cx.transpose() * (self.d2 * k));
+                y_sum += cx * k;
             }
-            // JᵀCJ and the gradient of ½q, Jᵀ C x̃ = [x × Cx̃, Cx̃] (x̃ = x - μ).
-            let k = -self.d1 * self.d2 * e; // > 0: d1 < 0 < d2
-            let g = gradient(&x, &cx);
-            acc.b += g * k;
-            add_hessian(&mut acc.h, &x, inv, k);
+        }
+        if used && derivatives {
+            acc.b += gradient(&x, &y_sum);
+            add_hessian(&mut acc.h, &x, &m, 1.0);
+            // x̃ᵀ C ∂²x/∂ωᵢ∂ωⱼ summed: ½(Yⱼxᵢ + Yᵢxⱼ) − δᵢⱼ Y·x.
             let hs: &mut [f64; 36] = acc.h.as_mut_slice().try_into().expect("6x6");
-            let gk = g * (self.d2 * k);
-            for j in 0..6 {
-                for i in 0..6 {
-                    hs[j * 6 + i] -= gk[i] * g[j];
-                }
-            }
-            // x̃ᵀ C ∂²x/∂ωᵢ∂ωⱼ = ½(yⱼxᵢ + yᵢxⱼ) − δᵢⱼ y·x with y = Cx̃.
-            let yx = cx.dot(&x);
+            let yx = y_sum.dot(&x);
             for j in 0..3 {
                 for i in 0..3 {
-                    hs[j * 6 + i] += k * (0.5 * (cx[j] * x[i] + cx[i] * x[j]) - if i == j { yx } else { 0.0 });
+                    hs[j * 6 + i] += 0.5 * (y_sum[j] * x[i] + y_sum[i] * x[j]) - if i == j { yx } else { 0.0 };
                 }
             }
         }
