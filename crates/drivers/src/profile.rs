@@ -123,24 +123,21 @@ impl Profile {
         if packet.len() != expected {
             return Err(PacketError::Size { expected, got: packet.len() });
         }
-        let frame = self.packet_ids(packet).map(|ids| ids.0);
+        // Legacy packets carry the frame id per column; the 16 columns of a packet are of
+        // one frame and ouster-sdk takes the first column's (its writer fills only that).
+        let frame_id = self.packet_ids(packet).map_or_else(|| u16le(packet, 10), |ids| ids.0);
+        let legacy = self == Profile::Legacy;
         let stride = l.column_header + pixels * l.pixel + l.column_footer;
         for c in 0..columns {
             let at = l.header + c * stride;
             let col = &packet[at..at + stride];
-            let header = match frame {
-                Some(frame_id) => ColumnHeader {
-                    timestamp_ns: u64le(col, 0),
-                    measurement_id: u16le(col, 8),
-                    frame_id,
-                    valid: u16le(col, 10) & 1 == 1,
-                },
-                None => ColumnHeader {
-                    timestamp_ns: u64le(col, 0),
-                    measurement_id: u16le(col, 8),
-                    frame_id: u16le(col, 10),
-                    valid: u32le(col, stride - 4) == 0xFFFF_FFFF,
-                },
+            let header = ColumnHeader {
+                timestamp_ns: u64le(col, 0),
+                measurement_id: u16le(col, 8),
+                frame_id,
+                // Legacy sensors send all ones for a good column, ouster-sdk's packet
+                // writer the scan's status (1); like ouster-sdk's reader, bit 0 decides.
+                valid: if legacy { u32le(col, stride - 4) & 1 == 1 } else { u16le(col, 10) & 1 == 1 },
             };
             f(header, at + l.column_header);
         }

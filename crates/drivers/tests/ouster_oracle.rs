@@ -231,3 +231,46 @@ fn ip_fragmented_capture_reassembles_to_the_same_frames() {
     let complete: Vec<bool> = replay.frames.iter().map(|f| f.complete).collect();
     assert_eq!(complete, [true, false, true]);
 }
+
+/// The other profiles, verified against packets the vendor's ouster-sdk encoded
+/// (`scripts/ouster_profiles.py`: the recording's frames re-encoded as LEGACY,
+/// RNG19_RFL8_SIG16_NIR16 and its DUAL variant, with signal, near-IR and a second return
+/// filled in so that reading the wrong bytes shows). Each must decode to exactly the
+/// clouds of the original RNG15 recording. `.ci/run` makes them (ouster-sdk from PyPI) and
+/// names the folder in STOREY_OUSTER_PROFILES; without it the test says so and passes,
+/// unless STOREY_REQUIRE_DATA is set.
+#[test]
+fn other_profiles_decode_like_the_vendor_encodes_them() {
+    let Some((dir, info)) = setup() else { return };
+    let Some(made) = std::env::var_os("STOREY_OUSTER_PROFILES").map(std::path::PathBuf::from) else {
+        assert!(
+            std::env::var_os("STOREY_REQUIRE_DATA").is_none(),
+            "STOREY_OUSTER_PROFILES is not set: run scripts/ouster_profiles.py (see .ci/run)"
+        );
+        eprintln!("skipped: STOREY_OUSTER_PROFILES not set (scripts/ouster_profiles.py makes the packets)");
+        return;
+    };
+    let original = read_pcap(&dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"), &info).unwrap();
+    for (name, profile) in [
+        ("LEGACY", Profile::Legacy),
+        ("RNG19_RFL8_SIG16_NIR16", Profile::Rng19Rfl8Sig16Nir16),
+        ("RNG19_RFL8_SIG16_NIR16_DUAL", Profile::Rng19Rfl8Sig16Nir16Dual),
+    ] {
+        let other = SensorInfo::from_file(&made.join(format!("{name}.json"))).unwrap();
+        assert_eq!(other.profile, profile, "{name}");
+        let replay = read_pcap(&made.join(format!("{name}.pcap")), &other).unwrap();
+        assert!(replay.stats.errors.is_empty(), "{name}: {:?}", replay.stats);
+        assert_eq!(replay.stats.complete_frames, 3, "{name}");
+        for ((f, a), (g, b)) in
+            replay.frames.iter().zip(&replay.clouds).zip(original.frames.iter().zip(&original.clouds))
+        {
+            assert_eq!(f.frame_id, g.frame_id, "{name}");
+            assert_eq!(f.timestamp_ns(), g.timestamp_ns(), "{name}");
+            assert_eq!(f.range_mm, g.range_mm, "{name} frame {}", f.frame_id);
+            assert_eq!(a.points(), b.points(), "{name} frame {}", f.frame_id);
+            assert_eq!(a.field_f32("t"), b.field_f32("t"), "{name}");
+            assert_eq!(a.field_f32("intensity"), b.field_f32("intensity"), "{name}");
+        }
+        eprintln!("{name}: {} packets, 3 frames identical to the RNG15 recording's", replay.stats.packets);
+    }
+}
