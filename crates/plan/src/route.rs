@@ -456,44 +456,76 @@ impl Planner {
     /// The optimal route from a pose on a floor (snapped within `max_snap_m`) to a base node.
     pub fn route_from_pose(&self, floor: FloorId, position: [f64; 2], max_snap_m: f64, to: usize) -> Result<Route> {
         let from = self.snap(floor, position, max_snap_m)?;
-        self.route_dense(from, to)
-    }
-
-    /// The optimal route between two base nodes (graph node indices).
-    pub fn route(&self, from: usize, to: usize) -> Result<Route> {
-        if from >= self.graph.nodes.len() {
-            return Err(PlanError::UnknownNode(from.to_string()));
+        if to >= self.graph.nodes.len() {
+            return Err(PlanError::UnknownNode(to.to_string()));
         }
         self.route_dense(from, to)
     }
 
-    /// Where a search from dense node `from` starts: base nodes with the time to reach them.
-    fn seeds(&self, from: usize) -> Vec<(usize, f64)> {
-        let d = &self.dense.nodes[from];
-        match (d.base, d.on_edge) {
+    /// The optimal route between two poses, each snapped onto its floor's dense graph
+    /// within `max_snap_m` (the goal may lie on any floor and between base nodes).
+    pub fn route_between_poses(
+        &self,
+        from: (FloorId, [f64; 2]),
+        to: (FloorId, [f64; 2]),
+        max_snap_m: f64,
+    ) -> Result<Route> {
+        let a = self.snap(from.0, from.1, max_snap_m)?;
+        let b = self.snap(to.0, to.1, max_snap_m)?;
+        self.route_dense(a, b)
+    }
+
+    /// The optimal route between two base nodes (graph node indices).
+    pub fn route(&self, from: usize, to: usize) -> Result<Route> {
+        let n = self.graph.nodes.len();
+        if from >= n || to >= n {
+            return Err(PlanError::UnknownNode(from.max(to).to_string()));
+        }
+        self.route_dense(from, to)
+    }
+
+    /// Base nodes next to dense node `d` with the time between them and `d`: leaving it
+    /// (`towards`: the ends it can drive to) or arriving (the ends it can be reached from).
+    fn ends(&self, d: usize, towards: bool) -> Vec<(usize, f64)> {
+        let node = &self.dense.nodes[d];
+        match (node.base, node.on_edge) {
             (Some(b), _) => vec![(b, 0.0)],
             (None, Some((e, s))) if !self.edge_closed[e] => {
                 let edge = &self.graph.edges[e];
-                let mut seeds = vec![(edge.to, (1.0 - s) * self.edge_time[e])];
+                // Along the edge's direction: from `from` to `to`.
+                let (ahead, behind) = ((edge.to, (1.0 - s) * self.edge_time[e]), (edge.from, s * self.edge_time[e]));
+                let mut ends = vec![if towards { ahead } else { behind }];
                 if edge.bidirectional {
-                    seeds.push((edge.from, s * self.edge_time[e]));
+                    ends.push(if towards { behind } else { ahead });
                 }
-                seeds
+                ends
             }
             _ => Vec::new(),
         }
     }
 
+    /// Both dense nodes interpolated on one edge, the goal reachable along it: the time.
+    fn along_one_edge(&self, from: usize, to: usize) -> Option<f64> {
+        let (Some((e, s)), Some((f, u))) = (self.dense.nodes[from].on_edge, self.dense.nodes[to].on_edge) else {
+            return None;
+        };
+        (e == f && !self.edge_closed[e] && (u >= s || self.graph.edges[e].bidirectional))
+            .then(|| (u - s).abs() * self.edge_time[e])
+    }
+
     fn route_dense(&self, from: usize, to: usize) -> Result<Route> {
-        let n = self.graph.nodes.len();
-        if from >= self.dense.nodes.len() || to >= n {
-            return Err(PlanError::UnknownNode(from.max(to).to_string()));
-        }
-        if self.dense.nodes[from].base == Some(to) {
+        if from == to || self.dense.nodes[from].base.is_some_and(|b| self.dense.nodes[to].base == Some(b)) {
             return Ok(Route { legs: Vec::new(), length_m: 0.0, time_s: 0.0 });
         }
-        let fwd = self.search(&self.seeds(from), false, false, None);
-        let bwd = self.search(&[(to, 0.0)], true, false, None);
+        let goal_ends = self.ends(to, false);
+        let fwd = self.search(&self.ends(from, true), false, false, None);
+        let bwd = self.search(&goal_ends, true, false, None);
+        // Driving only: through the best end of the goal's edge (a drive path enters it there).
+        let (meet, direct) = goal_ends
+            .iter()
+            .map(|&(g, _)| (g, fwd.dist[g] + bwd.dist[g]))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((usize::MAX, f64::INFINITY));
         // The overlay: portals 0..P and the goal P. `prev[x]` is the overlay node before x
         // (NONE: reached from the start by driving), `rode[x]` whether that was a ride.
         let p = self.portals.len();
@@ -505,7 +537,7 @@ impl Planner {
                 heap.push(Item(dist[q], q));
             }
         }
-        dist[p] = fwd.dist[to];
+        dist[p] = direct;
         heap.push(Item(dist[p], p));
         while let Some(Item(d, q)) = heap.pop() {
             if d > dist[q] {
@@ -531,56 +563,101 @@ impl Planner {
             }
             self.for_each_ride(q, |v, t| relax(self.portal_of[v] as usize, d + t, true));
         }
+        // Start and goal on one edge: straight along it, when that is the quickest.
+        if let Some(t) = self.along_one_edge(from, to)
+            && t <= dist[p]
+        {
+            let (e, s) = self.dense.nodes[from].on_edge.expect("on an edge");
+            let u = self.dense.nodes[to].on_edge.expect("on an edge").1;
+            let along = &self.edge_dense[e];
+            let (i, j) = (self.index_on_edge(e, from), self.index_on_edge(e, to));
+            let nodes: Vec<usize> = if j > i {
+                along[i + 1..=j].iter().map(|&x| x as usize).collect()
+            } else {
+                along[j..i].iter().rev().map(|&x| x as usize).collect()
+            };
+            let mut b = LegBuilder { planner: self, legs: Vec::new(), cur: None, at: from, length_m: 0.0 };
+            b.drive(nodes.into_iter(), (u - s).abs() * self.edge_length[e], t);
+            b.legs.extend(b.cur.take());
+            return Ok(Route { legs: b.legs, length_m: b.length_m, time_s: t });
+        }
         if !dist[p].is_finite() {
-            let id = |i: usize| self.graph.nodes.get(i).map_or(-1, |n| n.id);
-            let start =
-                self.dense.nodes[from].base.or(self.dense.nodes[from].on_edge.map(|(e, _)| self.graph.edges[e].from));
-            return Err(PlanError::NoRoute { from: start.map_or(-1, id), to: id(to) });
+            let id = |d: usize| {
+                let n = &self.dense.nodes[d];
+                n.base.or(n.on_edge.map(|(e, _)| self.graph.edges[e].from)).map_or(-1, |i| self.graph.nodes[i].id)
+            };
+            return Err(PlanError::NoRoute { from: id(from), to: id(to) });
         }
         let mut chain = vec![p];
         while prev[*chain.last().expect("non-empty")] != NONE {
             chain.push(prev[*chain.last().expect("non-empty")] as usize);
         }
         chain.reverse();
-        let node_of = |q: usize| if q == p { to } else { self.portals[q] as usize };
+        let node_of = |q: usize| if q == p { meet } else { self.portals[q] as usize };
+        // The backward search's tree, walked forwards from `u` to an end of the goal's edge.
+        let towards_goal = |mut u: usize, steps: &mut Vec<Step>| {
+            while let Via::Drive { from, edge } = bwd.via[u] {
+                steps.push(Step::Drive { from: u, to: from as usize, edge: edge as usize });
+                u = from as usize;
+            }
+            u
+        };
         // Start to the first overlay node: the forward search's tree, walked back.
         let mut steps = Vec::new();
         let first = walk_back(&fwd, node_of(chain[0]), &mut steps);
+        let mut last = node_of(chain[0]);
+        if chain.len() == 1 {
+            last = towards_goal(last, &mut steps);
+        }
         for w in chain.windows(2) {
-            let (a, b) = (node_of(w[0]), node_of(w[1]));
+            let a = node_of(w[0]);
             if rode[w[1]] {
-                steps.push(Step::Ride { from: a, to: b });
+                steps.push(Step::Ride { from: a, to: node_of(w[1]) });
             } else if w[1] == p {
-                // Towards the goal: the backward search's tree, walked forwards.
-                let mut u = a;
-                while let Via::Drive { from, edge } = bwd.via[u] {
-                    steps.push(Step::Drive { from: u, to: from as usize, edge: edge as usize });
-                    u = from as usize;
-                }
+                last = towards_goal(a, &mut steps);
             } else {
+                let b = node_of(w[1]);
                 let s = self.search(&[(a, 0.0)], false, false, Some(b));
-                let mut part = Vec::new();
-                walk_back(&s, b, &mut part);
-                steps.extend(part);
+                walk_back(&s, b, &mut steps);
             }
         }
-        Ok(self.legs(from, first, &steps, dist[p]))
+        Ok(self.legs(from, first, &steps, (last, to), dist[p]))
     }
 
-    /// Turns base steps into legs with dense paths; `first` is the base node the start
-    /// (dense node `from`) drives to before the first step.
-    fn legs(&self, from: usize, first: usize, steps: &[Step], total: f64) -> Route {
+    /// Position of interpolated dense node `d` in `edge_dense[e]`.
+    fn index_on_edge(&self, e: usize, d: usize) -> usize {
+        self.edge_dense[e].iter().position(|&x| x as usize == d).unwrap_or(0)
+    }
+
+    /// The dense nodes between base node `end` of dense node `d`'s edge and `d`, from
+    /// `end` to `d` (excluding `end`, including `d`), or with `leaving` from `d` to `end`
+    /// (excluding `d`, including `end`); with the share of the edge covered and the edge.
+    /// Empty for a base node.
+    fn partial(&self, d: usize, end: usize, leaving: bool) -> (Vec<usize>, f64, usize) {
+        let Some((e, s)) = self.dense.nodes[d].on_edge else { return (Vec::new(), 0.0, usize::MAX) };
+        let along = &self.edge_dense[e];
+        let i = self.index_on_edge(e, d);
+        let (mut nodes, frac): (Vec<usize>, f64) = if end == self.graph.edges[e].from {
+            (along[..=i].iter().map(|&x| x as usize).collect(), s)
+        } else {
+            (along[i..].iter().rev().map(|&x| x as usize).collect(), 1.0 - s)
+        };
+        if leaving {
+            nodes.pop();
+            nodes.reverse();
+            nodes.push(end);
+        }
+        (nodes, frac, e)
+    }
+
+    /// Turns base steps into legs with dense paths; the start (dense node `from`) first
+    /// drives to base node `first`, and the last step ends at base node `goal.0`, from
+    /// where the goal (dense node `goal.1`) is reached along its edge.
+    fn legs(&self, from: usize, first: usize, steps: &[Step], goal: (usize, usize), total: f64) -> Route {
         let mut b = LegBuilder { planner: self, legs: Vec::new(), cur: None, at: from, length_m: 0.0 };
-        if let (None, Some((e, s))) = (self.dense.nodes[from].base, self.dense.nodes[from].on_edge) {
-            let along = &self.edge_dense[e];
-            let i = along.iter().position(|&x| x as usize == from).unwrap_or(0);
-            let (forward, frac) = if first == self.graph.edges[e].to { (true, 1.0 - s) } else { (false, s) };
-            let nodes: Vec<usize> = if forward {
-                along[i + 1..].iter().map(|&x| x as usize).collect()
-            } else {
-                along[..i].iter().rev().map(|&x| x as usize).collect()
-            };
-            b.drive(nodes.into_iter().chain([first]), frac * self.edge_length[e], frac * self.edge_time[e]);
+        let (nodes, frac, e) = self.partial(from, first, true);
+        if !nodes.is_empty() {
+            b.drive(nodes.into_iter(), frac * self.edge_length[e], frac * self.edge_time[e]);
         }
         for &step in steps {
             match step {
@@ -610,6 +687,10 @@ impl Planner {
                     b.at = to;
                 }
             }
+        }
+        let (nodes, frac, e) = self.partial(goal.1, goal.0, false);
+        if !nodes.is_empty() {
+            b.drive(nodes.into_iter(), frac * self.edge_length[e], frac * self.edge_time[e]);
         }
         b.legs.extend(b.cur.take());
         Route { legs: b.legs, length_m: b.length_m, time_s: total }

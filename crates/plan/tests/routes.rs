@@ -262,7 +262,7 @@ proptest! {
         picks in proptest::collection::vec((0usize..14, 0usize..14, proptest::bool::weighted(0.2)), 3..30),
         lifts in proptest::collection::vec((0usize..14, 0u8..2), 0..9),
         start in 0usize..10_000, goal in 0usize..14, closed in proptest::collection::vec(0usize..30, 0..3),
-        bank_closed in proptest::bool::weighted(0.2),
+        bank_closed in proptest::bool::weighted(0.2), goal_pose in 0usize..10_000,
     ) {
         let g = random_building(floors, &pts, &picks, &lifts);
         let n = g.nodes.len();
@@ -291,6 +291,25 @@ proptest! {
                 check_route(&planner, &r)?;
             }
             Err(PlanError::NoRoute { .. }) => prop_assert!(want.is_infinite(), "no route but flat {want}"),
+            Err(e) => prop_assert!(false, "{e}"),
+        }
+        // To a pose (between base nodes, on any floor): the same, and the path ends there.
+        let aim = &planner.dense().nodes[goal_pose % planner.dense().nodes.len()];
+        let to = planner.snap(aim.floor, aim.position, 1e-9).unwrap();
+        let want = flat_time(&planner, from, to);
+        match planner.route_between_poses((d.floor, d.position), (aim.floor, aim.position), 1e-9) {
+            Ok(r) => {
+                prop_assert!((r.time_s - want).abs() < 1e-6, "to a pose: {} vs flat {}", r.time_s, want);
+                check_route(&planner, &r)?;
+                // A floor leg that starts (ends) the route starts at the start (ends at the goal).
+                if let Some(Leg::Floor { path, .. }) = r.legs.first() {
+                    prop_assert_eq!(path[0], d.position);
+                }
+                if let Some(Leg::Floor { path, .. }) = r.legs.last() {
+                    prop_assert_eq!(*path.last().unwrap(), planner.dense().nodes[to].position);
+                }
+            }
+            Err(PlanError::NoRoute { .. }) => prop_assert!(want.is_infinite(), "no route to the pose but flat {want}"),
             Err(e) => prop_assert!(false, "{e}"),
         }
         // Reopening restores the unclosed optimum.

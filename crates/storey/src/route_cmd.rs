@@ -16,12 +16,16 @@ pub struct RouteArgs {
     /// The map bundle folder.
     #[arg(long)]
     map: Option<PathBuf>,
-    /// Start: `FLOOR:NODE_ID`, a room number or a node name.
+    /// Start: `FLOOR:NODE_ID`, a room number, a node name, or a pose `FLOOR@X,Y` (m, in the
+    /// floor's frame; snapped onto the graph).
     #[arg(long)]
     from: Option<String>,
-    /// Goal: `FLOOR:NODE_ID`, a room number or a node name.
+    /// Goal: the same forms as `--from`.
     #[arg(long)]
     to: Option<String>,
+    /// How far a pose may be from the graph (m).
+    #[arg(long, default_value_t = 3.0)]
+    snap: f64,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -78,7 +82,7 @@ pub fn run(a: RouteArgs) -> Result<()> {
         anyhow::bail!("storey route needs --map, --from and --to (or the `order` subcommand)");
     };
     let p = planner(&map)?;
-    let r = p.route(p.find(&from)?, p.find(&to)?)?;
+    let r = p.route_between_poses(place(&p, &from)?, place(&p, &to)?, a.snap)?;
     let g = p.graph();
     let floor = |f: storey_map::FloorId| g.floors[f.0 as usize].name.clone();
     let legs: Vec<Value> = r
@@ -116,6 +120,20 @@ pub fn run(a: RouteArgs) -> Result<()> {
     }
     println!("total {:.1} m, {:.1} s", r.length_m, r.time_s);
     Ok(())
+}
+
+/// Where `what` is: a pose `FLOOR@X,Y`, or the node `Planner::find` names.
+fn place(p: &Planner, what: &str) -> Result<(storey_map::FloorId, [f64; 2])> {
+    let Some((floor, xy)) = what.split_once('@') else {
+        let n = &p.graph().nodes[p.find(what)?];
+        return Ok((n.floor, n.position));
+    };
+    let f = p.graph().floor(floor).ok_or_else(|| anyhow::anyhow!("{what}: the map has no floor `{floor}`"))?;
+    let v: Vec<f64> = xy.split(',').filter_map(|x| x.trim().parse().ok()).filter(|x: &f64| x.is_finite()).collect();
+    match v[..] {
+        [x, y] => Ok((f, [x, y])),
+        _ => anyhow::bail!("{what}: a pose is FLOOR@X,Y (metres)"),
+    }
 }
 
 fn room_of(p: &Planner, i: usize) -> String {
