@@ -38,7 +38,10 @@ impl VoxelNeighbors {
     }
 }
 
-/// A multiply-shift hash for packed voxel keys (the default SipHash is 3x slower here).
+/// A fast hash for packed voxel keys (the default SipHash is 3x slower here): murmur3's
+/// 64-bit finaliser, so that the low bits (hashbrown's bucket) and the top bits (its tag)
+/// both depend on all three coordinates. A bare multiply left the low bits to z and a few
+/// bits of y: in a flat scan, long probe runs (a third of the NDT odometry time).
 #[derive(Default)]
 pub(crate) struct KeyHasher(u64);
 
@@ -52,7 +55,9 @@ impl Hasher for KeyHasher {
         }
     }
     fn write_u64(&mut self, k: u64) {
-        self.0 = (k ^ (k >> 29)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let mut h = (k ^ (k >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+        h = (h ^ (h >> 33)).wrapping_mul(0xC4CE_B9FE_1A85_EC53);
+        self.0 = h ^ (h >> 33);
     }
 }
 
