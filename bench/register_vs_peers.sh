@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # storey-register against its peers on the real scan pair, in the same run:
 #   small_gicp (PyPI): GICP and VGICP, end to end and align-only, 1 and 2 threads;
-#   PCL 1.13 (Debian): NDT (its tight-epsilon run: 0.5 m leaf, 1 m cells, eps 1e-4), 1 thread.
+#   PCL 1.13 (Debian): NDT (its tight-epsilon run: 0.5 m leaf, 1 m cells, eps 1e-4), 1 thread
+#   (PCL's NDT does not thread; ours is shown on 1 and 2).
 # Prints ours / theirs per stage (below 1.0: storey is faster) and each side's error against
 # small_gicp_T_target_source.txt.
 #
@@ -51,8 +52,10 @@ def find(j, key):
     return None
 tight = find(pcl, "ndt_tight") or find(pcl, "ndt")
 e2e = tight["end_to_end_ms"]["median"]; al = tight["align_ms"]["median"]
-o = ours["1"]["ndt"]
-print(f"{'ndt end to end (PCL)':<24} {'1':>3} {o['end_to_end_ms']['median']:>10.2f} {e2e:>9.2f} {o['end_to_end_ms']['median'] / e2e:>6.2f}  "
-      f"{o['err_m']:.4f} m {o['err_deg']:.3f}°  {tight['err_m']:.4f} m {tight['err_deg']:.3f}°")
-print(f"{'ndt align only (PCL)':<24} {'1':>3} {o['align_only_ms']['median']:>10.2f} {al:>9.2f} {o['align_only_ms']['median'] / al:>6.2f}")
+# PCL's NDT is single-threaded: ours on 1 and on 2 threads against the same PCL run.
+for t in sorted(ours):
+    o = ours[t]["ndt"]
+    print(f"{'ndt end to end (PCL)':<24} {t:>3} {o['end_to_end_ms']['median']:>10.2f} {e2e:>9.2f} {o['end_to_end_ms']['median'] / e2e:>6.2f}  "
+          f"{o['err_m']:.4f} m {o['err_deg']:.3f}°  {tight['err_m']:.4f} m {tight['err_deg']:.3f}°")
+    print(f"{'ndt align only (PCL)':<24} {t:>3} {o['align_only_ms']['median']:>10.2f} {al:>9.2f} {o['align_only_ms']['median'] / al:>6.2f}")
 PY

@@ -4,6 +4,7 @@ use crate::error::{Error, Result};
 use crate::gicp::{to_p, to_v};
 use crate::optimize::Outcome;
 use nalgebra::{Isometry3, Matrix6, Point3};
+use rayon::prelude::*;
 use storey_cloud::{KdTree, NearestNeighbors, Point};
 
 /// A registration's estimate and diagnostics.
@@ -54,19 +55,29 @@ pub fn fitness(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_corres
 /// Fitness, overlap and inlier RMSE (m) in one pass.
 fn fit_measures(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_correspondence_m: f64) -> (f64, f64, f64) {
     let max_sq = max_correspondence_m * max_correspondence_m;
-    let (mut sum, mut n, mut inside, mut inside_sum) = (0.0, 0usize, 0usize, 0.0);
-    for p in source {
-        let x = t * Point3::from(to_v(p));
-        if let Some(nn) = target.nearest(&to_p(&x), f32::INFINITY) {
-            let d = nn.sq_dist as f64;
-            sum += d;
-            n += 1;
-            if d <= max_sq {
-                inside += 1;
-                inside_sum += d;
+    // Nearest neighbours in parallel, summed per fixed chunk in order: the same figures on
+    // any number of threads.
+    let parts: Vec<(f64, usize, usize, f64)> = source
+        .par_chunks(256)
+        .map(|chunk| {
+            let (mut sum, mut n, mut inside, mut inside_sum) = (0.0, 0usize, 0usize, 0.0);
+            for p in chunk {
+                let x = t * Point3::from(to_v(p));
+                if let Some(nn) = target.nearest(&to_p(&x), f32::INFINITY) {
+                    let d = nn.sq_dist as f64;
+                    sum += d;
+                    n += 1;
+                    if d <= max_sq {
+                        inside += 1;
+                        inside_sum += d;
+                    }
+                }
             }
-        }
-    }
+            (sum, n, inside, inside_sum)
+        })
+        .collect();
+    let (sum, n, inside, inside_sum) =
+        parts.iter().fold((0.0, 0, 0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3));
     if n == 0 {
         return (f64::INFINITY, 0.0, f64::INFINITY);
     }
