@@ -51,8 +51,9 @@ impl Default for NdtMapOptions {
 struct NdtLayer {
     resolution: f64,
     near: Neighborhoods,
-    means: Vec<Vector3<f64>>,
-    inv_covariances: Vec<Matrix3<f64>>,
+    /// Per cell: the mean (x, y, z), then the inverse covariance's upper triangle
+    /// (xx, xy, xz, yy, yz, zz); one cache-friendly record of 72 bytes.
+    cells: Vec<[f64; 9]>,
 }
 
 /// The NDT target: grids of per-voxel mean and inverse covariance, coarsest first, and a
@@ -92,7 +93,7 @@ impl NdtMap {
 
     /// Number of distributions in the finest grid.
     pub fn len(&self) -> usize {
-        self.layers.last().map_or(0, |l| l.means.len())
+        self.layers.last().map_or(0, |l| l.cells.len())
     }
 
     /// True when there are none (never, for a map built by [`NdtMap::new`]).
@@ -125,7 +126,7 @@ impl NdtLayer {
             }
         }
         let mut renumber = vec![None; n];
-        let (mut means, mut inv_covariances, mut coords) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut cells, mut coords) = (Vec::new(), Vec::new());
         for k in 0..n {
             if count[k] < o.min_points_per_voxel.max(3) {
                 continue;
@@ -144,16 +145,16 @@ impl NdtLayer {
             let inv = vecs
                 * Matrix3::from_diagonal(&Vector3::new(1.0 / vals[0], 1.0 / vals[1], 1.0 / vals[2]))
                 * vecs.transpose();
-            renumber[k] = Some(means.len() as u32);
+            renumber[k] = Some(cells.len() as u32);
             coords.push(index.coord(&first[k]));
-            means.push(mean);
-            inv_covariances.push(inv);
+            let i = |r: usize, c: usize| inv[(r, c)];
+            cells.push([mean.x, mean.y, mean.z, i(0, 0), i(0, 1), i(0, 2), i(1, 1), i(1, 2), i(2, 2)]);
         }
-        if means.is_empty() {
+        if cells.is_empty() {
             return None;
         }
         let near = Neighborhoods::new(resolution, &coords, o.neighbors.offsets());
-        Some(NdtLayer { resolution, near, means, inv_covariances })
+        Some(NdtLayer { resolution, near, cells })
     }
 }
 
@@ -210,26 +211,42 @@ impl Objective for NdtObjective<'_> {
         // terms are summed in 3-space first and lifted to 6x6 once per point:
         //   Σ k (JᵀCJ − d2 JᵀCx̃ x̃ᵀCJ) = Jᵀ M J,  M = Σ k (C − d2 y yᵀ),  y = Cx̃,
         //   Σ k JᵀCx̃ = Jᵀ Y,  Y = Σ k y,  and the second-derivative term is linear in Y.
-        let (mut m, mut y_sum) = (Matrix3::zeros(), Vector3::zeros());
+        let (mut m, mut ys) = ([0f64; 6], [0f64; 3]);
         let mut used = false;
+        let (d1, d2) = (self.d1, self.d2);
         for &v in self.map.near.near(&x) {
-            let (mean, inv) = (&self.map.means[v as usize], &self.map.inv_covariances[v as usize]);
-            let xd = x - mean;
-            let cx = inv * xd;
-            let expo = 0.5 * self.d2 * xd.dot(&cx);
-            // Beyond ~5.5 sigma a cell adds less than 1e-7 of a point's score: skip it.
+            let c = &self.map.cells[v as usize];
+            let (dx, dy, dz) = (x.x - c[0], x.y - c[1], x.z - c[2]);
+            // y = C x̃ with C symmetric.
+            let y = [
+                c[3] * dx + c[4] * dy + c[5] * dz,
+                c[4] * dx + c[6] * dy + c[7] * dz,
+                c[5] * dx + c[7] * dy + c[8] * dz,
+            ];
+            let expo = 0.5 * d2 * (dx * y[0] + dy * y[1] + dz * y[2]);
+            // Beyond ~5.5 sigma a cell adds less than 1e-7 of a point's score: skip it (and NaN).
             if expo.is_nan() || expo >= NEGLIGIBLE_EXPONENT {
                 continue;
             }
             let e = (-expo).exp();
             used = true;
-            acc.error += self.d1 * e;
+            acc.error += d1 * e;
             if derivatives {
-                let k = -self.d1 * self.d2 * e; // > 0: d1 < 0 < d2
-                m += inv * k - cx * (cx.transpose() * (self.d2 * k));
-                y_sum += cx * k;
+                let k = -d1 * d2 * e; // > 0: d1 < 0 < d2
+                let kd = d2 * k;
+                m[0] += k * c[3] - kd * y[0] * y[0];
+                m[1] += k * c[4] - kd * y[0] * y[1];
+                m[2] += k * c[5] - kd * y[0] * y[2];
+                m[3] += k * c[6] - kd * y[1] * y[1];
+                m[4] += k * c[7] - kd * y[1] * y[2];
+                m[5] += k * c[8] - kd * y[2] * y[2];
+                for (s, yi) in ys.iter_mut().zip(y) {
+                    *s += k * yi;
+                }
             }
         }
+        let m = Matrix3::new(m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]);
+        let y_sum = Vector3::new(ys[0], ys[1], ys[2]);
         if used && derivatives {
             acc.b += gradient(&x, &y_sum);
             add_hessian(&mut acc.h, &x, &m, 1.0);
