@@ -136,9 +136,40 @@ fn real(threads: usize) {
     report(&format!("real OS1-128 frames 1796-1797, {threads} thread(s)"), &times);
 }
 
+/// The localizer's NDT odometry alone (`ndt_odometry`: both frames voxelised at 0.5 m, the
+/// 1 m grid with one coarse layer, align) between consecutive real frames.
+fn odometry(threads: usize) {
+    let Some(dir) = storey_testdata::dir("lidar-ouster") else { return };
+    let frames: Vec<Vec<[f32; 3]>> = (1795..=1797)
+        .map(|i| {
+            let c = storey_cloud::read(&dir.join(format!("os1-128_00{i}.pcd"))).expect("frame");
+            storey_cloud::remove_invalid(&c, 1.0, f32::INFINITY).into_points()
+        })
+        .collect();
+    let n = storey_cloud::voxel_downsample(&frames[1], 0.5).expect("voxel").len();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+    let mut ms = Vec::new();
+    for _ in 0..10 {
+        for k in 0..2 {
+            let t = std::time::Instant::now();
+            let r = pool.install(|| {
+                storey_localize::ndt_odometry(&frames[k], &frames[k + 1], &Isometry3::identity(), 0.5, 1.0)
+            });
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+            assert!(r.expect("odometry").converged);
+        }
+    }
+    println!(
+        "NDT odometry on real frames ({n} points at 0.5 m), {threads} thread(s): median {:.1} ms, p99 {:.1} ms",
+        pct(&ms, 0.5),
+        pct(&ms, 0.99)
+    );
+}
+
 fn main() {
     for threads in [1, 2] {
         simulated(threads);
         real(threads);
+        odometry(threads);
     }
 }
