@@ -189,9 +189,9 @@ fn fill_pixels(
 /// (ouster-sdk's `XYZLut` without user extrinsics).
 #[derive(Clone, Debug)]
 pub struct XyzLut {
-    /// Per pixel: unit direction (x, y, z) and offset (m), computed in f64 and stored in
-    /// f32 (half the memory to stream per frame; a point's error stays below 0.1 mm).
-    dir_offset: Vec<[f32; 6]>,
+    /// Per pixel: unit direction (x, y, z) and offset (m), in f64 as ouster-sdk computes
+    /// them, so that points come out bit for bit as its tools write them.
+    dir_offset: Vec<[f64; 6]>,
     width: usize,
 }
 
@@ -216,8 +216,7 @@ impl XyzLut {
                 // (r - n)·u + n·[cos enc, sin enc, 0] = r·u + n·([cos enc, sin enc, 0] - u).
                 let o = [n * (enc.cos() - u[0]), n * (enc.sin() - u[1]), -n * u[2] + bz];
                 let (d, o) = (rot(u), rot(o));
-                let f = |v: f64| v as f32;
-                dir_offset.push([f(d[0]), f(d[1]), f(d[2]), f(o[0] + t[0]), f(o[1] + t[1]), f(o[2] + t[2])]);
+                dir_offset.push([d[0], d[1], d[2], o[0] + t[0], o[1] + t[1], o[2] + t[2]]);
             }
         }
         XyzLut { dir_offset, width: w }
@@ -248,8 +247,8 @@ impl XyzLut {
                 let pixels = range[span.clone()].iter().zip(&lut[span.clone()]).zip(&refl[span.clone()]);
                 for (((&range, l), &refl), (&valid, &tc)) in pixels.zip(f.valid[span.clone()].iter().zip(&col_t[span]))
                 {
-                    let rm = range as f32 * 1e-3;
-                    pts[i] = [rm * l[0] + l[3], rm * l[1] + l[4], rm * l[2] + l[5]];
+                    let rm = range as f64 / 1000.0;
+                    pts[i] = [(rm * l[0] + l[3]) as f32, (rm * l[1] + l[4]) as f32, (rm * l[2] + l[5]) as f32];
                     inten[i] = refl as f32;
                     t[i] = tc;
                     ring[i] = r as u16;
