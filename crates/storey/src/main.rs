@@ -47,7 +47,7 @@ enum Command {
     /// The building simulator: survey maps, building specs.
     #[command(subcommand)]
     Sim(sim_cmd::SimCommand),
-    /// Replays an Ouster capture: decoding, NDT LiDAR odometry, per-frame timing and pose.
+    /// Replays an Ouster capture: decoding, NDT LiDAR odometry (or, with --map, localization), per-frame timing and pose.
     Replay(replay_cmd::ReplayArgs),
 }
 
