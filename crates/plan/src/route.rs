@@ -198,6 +198,11 @@ pub struct Planner {
     portals: Vec<u32>,
     portal_of: Vec<u32>,
     portal_bank: Vec<u32>,
+    /// Car of each portal: nodes named `CAR@FLOOR` (the simulator's and storey's
+    /// convention) belong to car `CAR` of their bank, a ride stays in one car; other
+    /// elevator nodes of a bank share one car (the bank's).
+    portal_car: Vec<String>,
+    portal_closed: Vec<bool>,
     bank_portals: Vec<Vec<u32>>,
     /// Component of each base node when driving only (edges taken both ways, closed or not).
     component: Vec<u32>,
@@ -260,8 +265,8 @@ impl Planner {
                 by_bank.entry(bank.as_str()).or_default().push(i as u32);
             }
         }
-        let (mut banks, mut models, mut portals, mut portal_bank, mut bank_portals) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut banks, mut models, mut portals, mut portal_bank, mut bank_portals, mut portal_car) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut portal_of = vec![NONE; n];
         for (bank, nodes) in by_bank {
             let bi = banks.len() as u32;
@@ -273,6 +278,8 @@ impl Planner {
                 members.push(portals.len() as u32);
                 portals.push(node);
                 portal_bank.push(bi);
+                let name = graph.nodes[node as usize].name.as_deref().unwrap_or("");
+                portal_car.push(name.split_once('@').map_or(String::new(), |(car, _)| car.to_owned()));
             }
             bank_portals.push(members);
         }
@@ -280,6 +287,8 @@ impl Planner {
             edge_closed: vec![false; graph.edges.len()],
             bank_closed: vec![false; banks.len()],
             tables: vec![Vec::new(); portals.len()],
+            portal_closed: vec![false; portals.len()],
+            portal_car,
             graph,
             dense,
             edge_dense,
@@ -355,20 +364,39 @@ impl Planner {
         }
     }
 
-    /// The expected time of riding from portal `q` to every other node of its bank on
-    /// another floor (nothing when the bank is out of service).
+    /// Marks one car out of service (or back in): every elevator node named `CAR@FLOOR`.
+    /// An error when no elevator node is of that car.
+    pub fn set_car_closed(&mut self, car: &str, closed: bool) -> Result<usize> {
+        let mut n = 0;
+        for (q, c) in self.portal_car.iter().enumerate() {
+            if c == car {
+                self.portal_closed[q] = closed;
+                n += 1;
+            }
+        }
+        if n == 0 {
+            return Err(PlanError::UnknownNode(format!("{car} (no elevator node named {car}@FLOOR)")));
+        }
+        Ok(n)
+    }
+
+    /// The expected time of riding from portal `q` to every node of its car on another
+    /// floor (nothing when the bank or the car is out of service).
     fn for_each_ride(&self, q: usize, mut f: impl FnMut(usize, f64)) {
         let b = self.portal_bank[q] as usize;
-        if self.bank_closed[b] {
+        if self.bank_closed[b] || self.portal_closed[q] {
             return;
         }
         let from = &self.graph.nodes[self.portals[q] as usize];
         let h0 = self.graph.floors[from.floor.0 as usize].elevation_m;
-        for &r in &self.bank_portals[b] {
-            let to = &self.graph.nodes[self.portals[r as usize] as usize];
+        for r in self.bank_portals[b].iter().map(|&r| r as usize) {
+            if self.portal_closed[r] || self.portal_car[r] != self.portal_car[q] {
+                continue;
+            }
+            let to = &self.graph.nodes[self.portals[r] as usize];
             if to.floor != from.floor {
                 let h = self.graph.floors[to.floor.0 as usize].elevation_m - h0;
-                f(self.portals[r as usize] as usize, self.models[b].time_s(h));
+                f(self.portals[r] as usize, self.models[b].time_s(h));
             }
         }
     }

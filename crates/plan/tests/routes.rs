@@ -450,6 +450,14 @@ fn table2_tours_on_the_simulated_building_b() {
                         planner.graph().nodes[at].name,
                         planner.graph().nodes[s].kind
                     );
+                    for l in &r.legs {
+                        if let Leg::Elevator { entry, exit, .. } = l {
+                            let car = |i: usize| {
+                                planner.graph().nodes[i].name.clone().unwrap().split('@').next().unwrap().to_owned()
+                            };
+                            assert_eq!(car(*entry), car(*exit), "a ride stays in its car");
+                        }
+                    }
                     at = s;
                 }
                 better += usize::from(t.time_s + 1e-6 < t.descending_floor_time_s);
@@ -462,4 +470,44 @@ fn table2_tours_on_the_simulated_building_b() {
         "Table 2 tours x 3 room choices on the simulated building B: planned {ours:.0} s, descending-floor sort {sorted:.0} s, shorter on {better} tours"
     );
     assert!(ours <= sorted);
+}
+
+/// Building B's bank A has two cars (A1, A2; nodes `A1@FLOOR`, `A2@FLOOR`): a ride stays in
+/// one car, a car out of service is avoided, both out means no route to another floor.
+#[test]
+fn a_car_out_of_service_is_avoided() {
+    let spec = storey_sim::BuildingSpec::builtin("B").unwrap();
+    let mut planner =
+        Planner::new(storey_sim::building_graph(&storey_sim::World::new(spec)), &PlannerOptions::default());
+    let (dock, room) = (planner.find("dock").unwrap(), planner.find("412").unwrap());
+    let car_of = |p: &Planner, r: &Route| {
+        r.legs
+            .iter()
+            .find_map(|l| match l {
+                Leg::Elevator { entry, .. } => p.graph().nodes[*entry].name.clone(),
+                _ => None,
+            })
+            .unwrap()
+            .split('@')
+            .next()
+            .unwrap()
+            .to_owned()
+    };
+    let best = planner.route(dock, room).unwrap();
+    let car = car_of(&planner, &best);
+    let other = if car == "A1" { "A2" } else { "A1" };
+    assert_eq!(planner.set_car_closed(&car, true), Ok(8), "one node per floor");
+    let detour = planner.route(dock, room).unwrap();
+    assert_eq!(car_of(&planner, &detour), other);
+    assert!(detour.time_s >= best.time_s);
+    eprintln!(
+        "dock -> 412: car {car} {:.1} s; with {car} out of service car {other} {:.1} s",
+        best.time_s, detour.time_s
+    );
+    planner.set_car_closed(other, true).unwrap();
+    assert!(matches!(planner.route(dock, room), Err(PlanError::NoRoute { .. })));
+    assert!(matches!(planner.set_car_closed("Z9", true), Err(PlanError::UnknownNode(_))));
+    planner.set_car_closed(&car, false).unwrap();
+    planner.set_car_closed(other, false).unwrap();
+    assert_eq!(planner.route(dock, room).unwrap(), best);
 }
