@@ -15,6 +15,9 @@ pub enum PlanError {
         /// The allowed snap distance (m).
         max_m: f64,
     },
+    /// No edge with this index in the graph.
+    #[error("no edge {0} in the graph")]
+    UnknownEdge(usize),
     /// The goal cannot be reached (closed edges, banks out of service, disconnected floors).
     #[error("no route from node {from} to node {to}")]
     NoRoute {

@@ -342,11 +342,12 @@ impl Planner {
         arcs
     }
 
-    /// Closes (or reopens) a base edge, e.g. a blocked corridor; out-of-range indices are ignored.
-    pub fn set_edge_closed(&mut self, edge: usize, closed: bool) {
-        let Some(e) = self.graph.edges.get(edge) else { return };
+    /// Closes (or reopens) a base edge (index into `Graph::edges`), e.g. a blocked
+    /// corridor; routes planned afterwards go around it.
+    pub fn set_edge_closed(&mut self, edge: usize, closed: bool) -> Result<()> {
+        let Some(e) = self.graph.edges.get(edge) else { return Err(PlanError::UnknownEdge(edge)) };
         if self.edge_closed[edge] == closed {
-            return;
+            return Ok(());
         }
         self.edge_closed[edge] = closed;
         let c = self.component[e.from];
@@ -355,13 +356,19 @@ impl Planner {
                 self.tables[q] = self.table(q);
             }
         }
+        Ok(())
     }
 
-    /// Marks a bank out of service (or back in); unknown names are ignored.
-    pub fn set_bank_closed(&mut self, bank: &str, closed: bool) {
-        if let Some(b) = self.banks.iter().position(|x| x == bank) {
-            self.bank_closed[b] = closed;
-        }
+    /// Marks a bank out of service (or back in); an error naming it when the graph has no
+    /// elevator node of that bank.
+    pub fn set_bank_closed(&mut self, bank: &str, closed: bool) -> Result<()> {
+        let b = self
+            .banks
+            .iter()
+            .position(|x| x == bank)
+            .ok_or_else(|| PlanError::UnknownNode(format!("{bank} (no elevator node of that bank)")))?;
+        self.bank_closed[b] = closed;
+        Ok(())
     }
 
     /// Marks one car out of service (or back in): every elevator node named `CAR@FLOOR`.

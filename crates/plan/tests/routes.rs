@@ -37,18 +37,19 @@ fn hotel_route_takes_the_faster_lift() {
     // The optimum is the better of the two lifts, each tried alone.
     let mut alone = Vec::new();
     for (closed, open) in [("Lift2", "Lift1"), ("Lift1", "Lift2")] {
-        planner.set_bank_closed(closed, true);
+        planner.set_bank_closed(closed, true).unwrap();
         let only = planner.route(from, to).unwrap();
         assert!(floors_of(&only)[1].starts_with(open));
         alone.push(only.time_s);
-        planner.set_bank_closed(closed, false);
+        planner.set_bank_closed(closed, false).unwrap();
     }
     let best = alone[0].min(alone[1]);
     assert!((r.time_s - best).abs() < 1e-9, "{} vs {alone:?}", r.time_s);
     eprintln!("hotel lobby -> L3_room15: {:.1} m, {:.1} s via {}", r.length_m, r.time_s, legs[1]);
     // Both lifts out of service: no route to another floor, a clear error.
-    planner.set_bank_closed("Lift1", true);
-    planner.set_bank_closed("Lift2", true);
+    planner.set_bank_closed("Lift1", true).unwrap();
+    planner.set_bank_closed("Lift2", true).unwrap();
+    assert!(matches!(planner.set_bank_closed("Lift 1", true), Err(PlanError::UnknownNode(_))));
     assert!(matches!(planner.route(from, to), Err(PlanError::NoRoute { .. })));
     assert!(matches!(planner.find("room 999"), Err(PlanError::UnknownNode(_))));
 }
@@ -92,10 +93,11 @@ fn beats_dfs_first_path() {
     let r = planner.route(0, 3).unwrap();
     assert!((r.length_m - 10.0).abs() < 1e-9, "{}", r.length_m);
     // The direct corridor blocked at run time: the route is recomputed around it.
-    planner.set_edge_closed(3, true);
+    planner.set_edge_closed(3, true).unwrap();
     let r = planner.route(0, 3).unwrap();
     assert!((r.length_m - 30.0).abs() < 1e-9, "{}", r.length_m);
-    planner.set_edge_closed(3, false);
+    planner.set_edge_closed(3, false).unwrap();
+    assert!(matches!(planner.set_edge_closed(99, true), Err(PlanError::UnknownEdge(99))));
     // From a pose: snapped onto the dense graph (0.5 m spacing), or refused when too far.
     let r = planner.route_from_pose(FloorId(0), [5.1, 0.2], 1.0, 3).unwrap();
     assert!((r.length_m - 5.0).abs() < 1e-9, "{}", r.length_m);
@@ -271,9 +273,11 @@ proptest! {
         let elevator = ElevatorModel { expected_wait_s: 2.0, doors_s: 1.0, boarding_s: 1.0, ..ElevatorModel::default() };
         let mut planner = Planner::new(g, &PlannerOptions { elevator, ..PlannerOptions::default() });
         for &e in &closed {
-            planner.set_edge_closed(e % n_edges.max(1), true);
+            // (A building without edges has none to close.)
+            let _ = planner.set_edge_closed(e % n_edges.max(1), true);
         }
-        planner.set_bank_closed("bank0", bank_closed);
+        // Random buildings may have no node of bank0: then there is nothing to close.
+        let _ = planner.set_bank_closed("bank0", bank_closed);
         let picked = &planner.dense().nodes[start % planner.dense().nodes.len()];
         // The dense node a pose there snaps to (another node may share its position).
         let from = planner.snap(picked.floor, picked.position, 1e-9).unwrap();
@@ -314,9 +318,9 @@ proptest! {
         }
         // Reopening restores the unclosed optimum.
         for &e in &closed {
-            planner.set_edge_closed(e % n_edges.max(1), false);
+            let _ = planner.set_edge_closed(e % n_edges.max(1), false);
         }
-        planner.set_bank_closed("bank0", false);
+        let _ = planner.set_bank_closed("bank0", false);
         if let Ok(r) = planner.route(goal, n - 1 - goal.min(n - 1)) {
             prop_assert!((r.time_s - flat_time(&planner, goal, n - 1 - goal.min(n - 1))).abs() < 1e-6);
         }
