@@ -14,6 +14,7 @@ use crate::result::{Registration, finish};
 use crate::se3::{add_hessian, gradient};
 use crate::voxelmap::{Neighborhoods, VoxelIndex, VoxelNeighbors, assign};
 use nalgebra::{Isometry3, Matrix3, Vector3};
+use rayon::prelude::*;
 use storey_cloud::{KdTree, Point, symmetric_eigen};
 
 /// How the NDT target grids are built (PCL's defaults, plus coarse layers).
@@ -78,17 +79,18 @@ impl NdtMap {
         if pts.is_empty() {
             return Err(Error::Empty("target"));
         }
-        let mut layers = Vec::new();
-        for k in (0..=o.coarse_layers.min(8)).rev() {
-            let res = o.resolution_m * (1u32 << k) as f64;
-            if let Some(layer) = NdtLayer::new(&pts, res, o) {
-                layers.push(layer);
-            } else if k == 0 {
-                return Err(Error::NoDistributions { min_points: o.min_points_per_voxel, resolution_m: res });
-            }
-        }
+        // The grids and the fitness tree are independent: built side by side.
         let finite: Vec<Point> = pts.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32]).collect();
-        Ok(NdtMap { layers, tree: KdTree::build(&finite) })
+        let resolutions: Vec<f64> =
+            (0..=o.coarse_layers.min(8)).rev().map(|k| o.resolution_m * (1u32 << k) as f64).collect();
+        let (built, tree) = rayon::join(
+            || resolutions.par_iter().map(|&res| NdtLayer::new(&pts, res, o)).collect::<Vec<_>>(),
+            || KdTree::build(&finite),
+        );
+        if built.last().is_none_or(|finest| finest.is_none()) {
+            return Err(Error::NoDistributions { min_points: o.min_points_per_voxel, resolution_m: o.resolution_m });
+        }
+        Ok(NdtMap { layers: built.into_iter().flatten().collect(), tree })
     }
 
     /// Number of distributions in the finest grid.

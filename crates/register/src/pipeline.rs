@@ -118,7 +118,8 @@ pub fn register(
         timer(stage, now - clock);
         clock = now;
     };
-    let (t, src) = (filter(target, s.min_range_m), filter(source, s.min_range_m));
+    // Target and source are independent until the alignment: each stage runs them side by side.
+    let (t, src) = rayon::join(|| filter(target, s.min_range_m), || filter(source, s.min_range_m));
     lap(Stage::Filter, timer);
     let down = |pts: Vec<Point>, leaf: f32, what| -> Result<Vec<Point>> {
         if leaf == 0.0 {
@@ -127,12 +128,16 @@ pub fn register(
         voxel_downsample(&pts, leaf).map_err(|source| Error::Cloud { what, source })
     };
     let target_leaf = s.target_downsample_m.unwrap_or(s.downsample_m);
-    let (t, src) = (down(t, target_leaf, "target")?, down(src, s.downsample_m, "source")?);
+    let (t, src) = rayon::join(|| down(t, target_leaf, "target"), || down(src, s.downsample_m, "source"));
+    let (t, src) = (t?, src?);
     lap(Stage::Downsample, timer);
     match s.method {
         MethodKind::Gicp | MethodKind::Vgicp => {
-            let target = GaussianCloud::new(t, &s.covariance, "target")?;
-            let source = GaussianCloud::new(src, &s.covariance, "source")?;
+            let (target, source) = rayon::join(
+                || GaussianCloud::new(t, &s.covariance, "target"),
+                || GaussianCloud::new(src, &s.covariance, "source"),
+            );
+            let (target, source) = (target?, source?);
             if s.method == MethodKind::Gicp {
                 lap(Stage::Prepare, timer);
                 let r = align_gicp(&target, &source, guess, &s.gicp);
