@@ -98,11 +98,9 @@ impl FrameAssembler {
                 bad = Some(PacketError::BadColumn(c.measurement_id));
                 continue;
             }
+            // A packet's columns share one frame id (`Profile::columns`): a new frame
+            // starts at the first column, before any pixel of this packet is batched.
             if self.current.as_ref().is_none_or(|f| f.frame_id != c.frame_id) {
-                if let Some(f) = self.current.as_mut() {
-                    fill_pixels(f, packet, &batch, profile, w, h, ps);
-                }
-                batch.clear();
                 let fresh = self.empty(c.frame_id);
                 if let Some(prev) = self.current.replace(fresh) {
                     done = Some(self.finish(prev));
@@ -256,10 +254,9 @@ impl XyzLut {
                 }
             }
         }
-        for v in [&mut inten, &mut t] {
-            v.truncate(i);
-        }
         pts.truncate(i);
+        inten.truncate(i);
+        t.truncate(i);
         ring.truncate(i);
         let mut cloud = PointCloud::from_points(pts);
         for (name, data) in

@@ -156,10 +156,13 @@ pub fn datagrams<'a>(bytes: &'a [u8], src: &str) -> Result<(Vec<Datagram<'a>>, V
             if let Some((dst_port, r)) = udp(ip.data) {
                 out.push(Datagram { time_ns, dst_port, payload: Cow::Borrowed(&ip.data[r]) });
             }
-        } else if let Some(whole) = fragments.push(&ip, &mut errors)
+        } else if let Some(mut whole) = fragments.push(&ip, &mut errors)
             && let Some((dst_port, r)) = udp(&whole)
         {
-            out.push(Datagram { time_ns, dst_port, payload: Cow::Owned(whole[r].to_vec()) });
+            // The payload in place: no second copy of the datagram.
+            whole.truncate(r.end);
+            whole.drain(..r.start);
+            out.push(Datagram { time_ns, dst_port, payload: Cow::Owned(whole) });
         }
     };
     let rd32 = |b: &[u8], at: usize, be: bool| -> Option<u32> {
