@@ -2,6 +2,7 @@
 //!
 //! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
 
+mod args;
 mod cloud_cmd;
 mod demo_cmd;
 mod localize_cmd;

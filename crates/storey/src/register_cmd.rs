@@ -1,7 +1,7 @@
 //! `storey register SOURCE TARGET`: one registration with stage timings (an adapter over
 //! `storey_register::register`).
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde_json::json;
@@ -52,14 +52,8 @@ pub struct RegisterArgs {
 }
 
 fn parse_guess(s: &str) -> Result<Isometry3<f64>> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>().with_context(|| format!("--guess: `{t}` is not a number")))
-        .collect::<Result<_>>()?;
-    let [x, y, z, roll, pitch, yaw] = v[..] else { bail!("--guess takes 6 numbers: x,y,z,roll,pitch,yaw") };
-    if v.iter().any(|c| !c.is_finite()) {
-        bail!("--guess values must be finite");
-    }
+    let v = crate::args::numbers(s, "--guess", "6 numbers: x,y,z,roll,pitch,yaw", 6, 6)?;
+    let [x, y, z, roll, pitch, yaw] = v[..] else { bail!("--guess takes 6 numbers") };
     Ok(Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw)))
 }
 

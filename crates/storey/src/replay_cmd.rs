@@ -55,16 +55,8 @@ pub struct ReplayArgs {
 
 /// `X,Y` or `X,Y,YAW_DEG`.
 fn parse_at(s: &str) -> Result<([f64; 2], Option<f64>)> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .with_context(|| format!("--at {s}: expected X,Y or X,Y,YAW_DEG"))?;
-    match v[..] {
-        [x, y] if x.is_finite() && y.is_finite() => Ok(([x, y], None)),
-        [x, y, yaw] if x.is_finite() && y.is_finite() && yaw.is_finite() => Ok(([x, y], Some(yaw.to_radians()))),
-        _ => bail!("--at {s}: expected X,Y or X,Y,YAW_DEG"),
-    }
+    let v = crate::args::numbers(s, "--at", "X,Y or X,Y,YAW_DEG", 2, 3)?;
+    Ok(([v[0], v[1]], v.get(2).map(|yaw| yaw.to_radians())))
 }
 
 /// A complete frame of the recording.

@@ -129,11 +129,8 @@ fn place(p: &Planner, what: &str) -> Result<(storey_map::FloorId, [f64; 2])> {
         return Ok((n.floor, n.position));
     };
     let f = p.graph().floor(floor).ok_or_else(|| anyhow::anyhow!("{what}: the map has no floor `{floor}`"))?;
-    let v: Vec<f64> = xy.split(',').filter_map(|x| x.trim().parse().ok()).filter(|x: &f64| x.is_finite()).collect();
-    match v[..] {
-        [x, y] => Ok((f, [x, y])),
-        _ => anyhow::bail!("{what}: a pose is FLOOR@X,Y (metres)"),
-    }
+    let v = crate::args::numbers(xy, what, "a pose is FLOOR@X,Y (metres)", 2, 2)?;
+    Ok((f, [v[0], v[1]]))
 }
 
 fn room_of(p: &Planner, i: usize) -> String {
