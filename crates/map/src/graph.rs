@@ -105,6 +105,16 @@ impl Graph {
 
     /// Nodes of each connected component, where elevator nodes of one bank join floors.
     pub fn components(&self) -> Vec<Vec<usize>> {
+        let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for (i, c) in self.component_ids(true).into_iter().enumerate() {
+            groups.entry(c).or_default().push(i);
+        }
+        groups.into_values().collect()
+    }
+
+    /// For every node, the smallest node index of its connected component (edges taken
+    /// both ways); with `through_elevators`, elevator nodes of one bank join floors too.
+    pub fn component_ids(&self, through_elevators: bool) -> Vec<usize> {
         let mut parent: Vec<usize> = (0..self.nodes.len()).collect();
         fn root(p: &mut [usize], mut i: usize) -> usize {
             while p[i] != i {
@@ -122,18 +132,15 @@ impl Graph {
         for e in &self.edges {
             union(e.from, e.to, &mut parent);
         }
-        let mut first_of_bank: BTreeMap<&str, usize> = BTreeMap::new();
-        for (i, n) in self.nodes.iter().enumerate() {
-            if let NodeKind::Elevator { bank } = &n.kind {
-                let f = *first_of_bank.entry(bank.as_str()).or_insert(i);
-                union(f, i, &mut parent);
+        if through_elevators {
+            let mut first_of_bank: BTreeMap<&str, usize> = BTreeMap::new();
+            for (i, n) in self.nodes.iter().enumerate() {
+                if let NodeKind::Elevator { bank } = &n.kind {
+                    let f = *first_of_bank.entry(bank.as_str()).or_insert(i);
+                    union(f, i, &mut parent);
+                }
             }
         }
-        let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
-        for i in 0..self.nodes.len() {
-            let r = root(&mut parent, i);
-            groups.entry(r).or_default().push(i);
-        }
-        groups.into_values().collect()
+        (0..self.nodes.len()).map(|i| root(&mut parent, i)).collect()
     }
 }

@@ -138,8 +138,8 @@ enum Via {
     Seed,
     /// Along `edge` from node `from` (in a backward search: travel goes from this node to `from`).
     Drive { from: u32, edge: u32 },
-    /// By elevator from node `from`.
-    Ride { from: u32 },
+    /// By elevator (only `times_from` rides; its paths are never walked back).
+    Ride,
 }
 
 /// Distances and how each node was reached.
@@ -198,14 +198,15 @@ pub struct Planner {
     portals: Vec<u32>,
     portal_of: Vec<u32>,
     portal_bank: Vec<u32>,
-    /// Car of each portal: nodes named `CAR@FLOOR` (the simulator's and storey's
-    /// convention) belong to car `CAR` of their bank, a ride stays in one car; other
-    /// elevator nodes of a bank share one car (the bank's).
-    portal_car: Vec<String>,
+    /// Car of each portal (index into `cars`): nodes named `CAR@FLOOR` (the simulator's
+    /// and storey's convention) belong to car `CAR` of their bank, a ride stays in one
+    /// car; other elevator nodes of a bank share one car (named "").
+    portal_car: Vec<u32>,
+    cars: Vec<String>,
     portal_closed: Vec<bool>,
     bank_portals: Vec<Vec<u32>>,
     /// Component of each base node when driving only (edges taken both ways, closed or not).
-    component: Vec<u32>,
+    component: Vec<usize>,
     /// Per portal: the other portals reached by driving only, with the times.
     tables: Vec<Vec<(u32, f64)>>,
     edge_closed: Vec<bool>,
@@ -231,14 +232,6 @@ impl Planner {
         }
         let (mut out, mut inc) = (vec![Vec::new(); n], vec![Vec::new(); n]);
         let (mut edge_length, mut edge_time) = (Vec::new(), Vec::new());
-        let mut parent: Vec<usize> = (0..n).collect();
-        fn root(p: &mut [usize], mut i: usize) -> usize {
-            while p[i] != i {
-                p[i] = p[p[i]];
-                i = p[i];
-            }
-            i
-        }
         for (ei, e) in graph.edges.iter().enumerate() {
             let (a, b) = (graph.nodes[e.from].position, graph.nodes[e.to].position);
             let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
@@ -255,10 +248,8 @@ impl Planner {
                 out[e.to].push(Drive { to: f, edge });
                 inc[e.from].push(Drive { to: t, edge });
             }
-            let (ra, rb) = (root(&mut parent, e.from), root(&mut parent, e.to));
-            parent[ra] = rb;
         }
-        let component = (0..n).map(|i| root(&mut parent, i) as u32).collect();
+        let component = graph.component_ids(false);
         let mut by_bank: BTreeMap<&str, Vec<u32>> = BTreeMap::new();
         for (i, node) in graph.nodes.iter().enumerate() {
             if let NodeKind::Elevator { bank } = &node.kind {
@@ -267,6 +258,7 @@ impl Planner {
         }
         let (mut banks, mut models, mut portals, mut portal_bank, mut bank_portals, mut portal_car) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut cars: Vec<String> = Vec::new();
         let mut portal_of = vec![NONE; n];
         for (bank, nodes) in by_bank {
             let bi = banks.len() as u32;
@@ -279,7 +271,12 @@ impl Planner {
                 portals.push(node);
                 portal_bank.push(bi);
                 let name = graph.nodes[node as usize].name.as_deref().unwrap_or("");
-                portal_car.push(name.split_once('@').map_or(String::new(), |(car, _)| car.to_owned()));
+                let car = name.split_once('@').map_or("", |(car, _)| car);
+                let id = cars.iter().position(|c| c == car).unwrap_or_else(|| {
+                    cars.push(car.to_owned());
+                    cars.len() - 1
+                });
+                portal_car.push(id as u32);
             }
             bank_portals.push(members);
         }
@@ -289,6 +286,7 @@ impl Planner {
             tables: vec![Vec::new(); portals.len()],
             portal_closed: vec![false; portals.len()],
             portal_car,
+            cars,
             graph,
             dense,
             edge_dense,
@@ -374,9 +372,10 @@ impl Planner {
     /// Marks one car out of service (or back in): every elevator node named `CAR@FLOOR`.
     /// An error when no elevator node is of that car.
     pub fn set_car_closed(&mut self, car: &str, closed: bool) -> Result<usize> {
+        let id = self.cars.iter().position(|c| c == car && !car.is_empty()).map(|i| i as u32);
         let mut n = 0;
         for (q, c) in self.portal_car.iter().enumerate() {
-            if c == car {
+            if Some(*c) == id {
                 self.portal_closed[q] = closed;
                 n += 1;
             }
@@ -442,7 +441,7 @@ impl Planner {
                 self.for_each_ride(self.portal_of[u] as usize, |v, t| {
                     if d + t < s.dist[v] {
                         s.dist[v] = d + t;
-                        s.via[v] = Via::Ride { from: u as u32 };
+                        s.via[v] = Via::Ride;
                         heap.push(Item(d + t, v));
                     }
                 });
