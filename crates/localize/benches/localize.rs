@@ -96,18 +96,16 @@ fn simulated(threads: usize) {
     println!("  (rejected {rejected}, lost {lost}, worst error {worst:.3} m)");
 }
 
+/// The three real OS1-128 frames of `data/lidar-ouster`, if the data is there.
+fn real_frames() -> Option<Vec<storey_cloud::PointCloud>> {
+    let dir = storey_testdata::dir("lidar-ouster")?;
+    Some((1795..=1797).map(|i| storey_cloud::read(&dir.join(format!("os1-128_00{i}.pcd"))).expect("frame")).collect())
+}
+
 fn real(threads: usize) {
-    let Some(dir) = storey_testdata::dir("lidar-ouster") else {
+    let Some(frames) = real_frames() else {
         println!("real OS1-128 frames: skipped (no data)");
         return;
-    };
-    let frames: Vec<storey_cloud::PointCloud> =
-        (1795..=1797).map(|i| storey_cloud::read(&dir.join(format!("os1-128_00{i}.pcd"))).expect("frame")).collect();
-    let t_of = |c: &storey_cloud::PointCloud| -> Vec<f32> {
-        match c.field("t").map(|f| &f.data) {
-            Some(storey_cloud::FieldData::F32(v)) => v.clone(),
-            _ => Vec::new(),
-        }
     };
     let map = storey_cloud::voxel_downsample(frames[0].points(), 0.1).expect("map");
     let floors = vec![FloorMap { name: "scene".into(), points: map, t_b_m: Isometry3::identity() }];
@@ -118,12 +116,11 @@ fn real(threads: usize) {
         let mut loc = Localizer::new(floors.clone(), o.clone()).expect("localizer");
         loc.set_floor(0, Isometry3::identity()).expect("floor");
         for (k, f) in frames.iter().enumerate() {
-            let t = t_of(f);
             let est = pool.install(|| {
                 loc.update(&ScanInput {
                     stamp: k as f64 * 0.1,
                     points: f.points(),
-                    t: Some(&t),
+                    t: f.field_f32("t"),
                     odometry: None,
                     gyro_z: None,
                 })
@@ -139,13 +136,9 @@ fn real(threads: usize) {
 /// The localizer's NDT odometry alone (`ndt_odometry`: both frames voxelised at 0.5 m, the
 /// 1 m grid with one coarse layer, align) between consecutive real frames.
 fn odometry(threads: usize) {
-    let Some(dir) = storey_testdata::dir("lidar-ouster") else { return };
-    let frames: Vec<Vec<[f32; 3]>> = (1795..=1797)
-        .map(|i| {
-            let c = storey_cloud::read(&dir.join(format!("os1-128_00{i}.pcd"))).expect("frame");
-            storey_cloud::remove_invalid(&c, 1.0, f32::INFINITY).into_points()
-        })
-        .collect();
+    let Some(frames) = real_frames() else { return };
+    let frames: Vec<Vec<[f32; 3]>> =
+        frames.iter().map(|c| storey_cloud::remove_invalid(c, 1.0, f32::INFINITY).into_points()).collect();
     let n = storey_cloud::voxel_downsample(&frames[1], 0.5).expect("voxel").len();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
     let mut ms = Vec::new();

@@ -5,7 +5,7 @@
 //! little (the README's check: under 1 mm for GICP).
 
 use nalgebra::{Isometry3, Vector3};
-use storey_cloud::{FieldData, PointCloud};
+use storey_cloud::PointCloud;
 use storey_localize::{FloorMap, Localizer, LocalizerOptions, ScanInput, Twist, deskew, ndt_odometry};
 
 fn frames() -> Option<Vec<PointCloud>> {
@@ -13,11 +13,8 @@ fn frames() -> Option<Vec<PointCloud>> {
     Some((1795..=1797).map(|i| storey_cloud::read(&dir.join(format!("os1-128_00{i}.pcd"))).expect("frame")).collect())
 }
 
-fn times(c: &PointCloud) -> Vec<f32> {
-    match c.field("t").map(|f| &f.data) {
-        Some(FieldData::F32(v)) => v.clone(),
-        _ => panic!("no t field"),
-    }
+fn times(c: &PointCloud) -> &[f32] {
+    c.field_f32("t").expect("a t field")
 }
 
 /// Points beyond 1 m (the README's check drops nearer ones).
@@ -25,7 +22,7 @@ fn usable(c: &PointCloud) -> (Vec<[f32; 3]>, Vec<f32>) {
     let t = times(c);
     c.points()
         .iter()
-        .zip(t)
+        .zip(t.iter().copied())
         .filter(|(p, _)| p[0] * p[0] + p[1] * p[1] + p[2] * p[2] > 1.0)
         .map(|(p, t)| (*p, t))
         .unzip()
@@ -80,7 +77,7 @@ fn the_localizer_tracks_the_real_frames_on_a_map_of_the_first() {
     // The map: frame 1795 deskewed to its sweep start (2.49 m/s, README), as a survey's
     // SLAM would have it; the localizer deskews each new frame the same way itself.
     let twist = Twist { v: Vector3::new(2.49, 0.0, 0.0), w: Vector3::zeros() };
-    let (first, _) = deskew(f[0].points(), &times(&f[0]), &twist, 0.0);
+    let (first, _) = deskew(f[0].points(), times(&f[0]), &twist, 0.0);
     let map = storey_cloud::voxel_downsample(&first, 0.1).expect("map");
     let floors = vec![FloorMap { name: "scene".into(), points: map, t_b_m: Isometry3::identity() }];
     let o = LocalizerOptions { window_radius_m: 60.0, max_range_m: 60.0, ..LocalizerOptions::default() };
@@ -92,7 +89,7 @@ fn the_localizer_tracks_the_real_frames_on_a_map_of_the_first() {
         // The platform's own odometry (as wheel odometry would give it): 2.49 m/s.
         let odometry = Some(Isometry3::translation(0.249, 0.0, 0.0));
         let e =
-            loc.update(&ScanInput { stamp: k as f64 * 0.1, points: c.points(), t: Some(&t), odometry, gyro_z: None });
+            loc.update(&ScanInput { stamp: k as f64 * 0.1, points: c.points(), t: Some(t), odometry, gyro_z: None });
         assert!(e.accepted, "frame {k}: {:?}", e.events);
         x.push(e.pose.translation.vector.x);
     }
