@@ -37,4 +37,6 @@ pub use io::{Encoding, Format, encode, read, read_detect, write, write_atomic};
 pub use kdtree::{BruteForce, KdTree, LEAF_SIZE, NearestNeighbors, Neighbor};
 pub use pcd::{PcdEncoding, read_pcd, write_pcd};
 pub use ply::{PlyEncoding, read_ply, write_ply};
-pub use voxel::{floor_i64, voxel_downsample};
+pub use voxel::{
+    VOXEL_KEY_LIMIT, VoxelKeyHasher, VoxelKeyMap, floor_i64, voxel_centroids, voxel_downsample, voxel_key,
+};

@@ -1,21 +1,23 @@
 //! Voxel-grid downsampling: one point per occupied voxel, at the centroid of its points.
 //!
-//! Each point gets an integer voxel key `floor(p / leaf)`. Keys are packed with the point
-//! index into one `u64` (only as many bits per axis as the cloud's extent needs) and
-//! radix-sorted, so the points of a voxel become one run; runs are reduced to centroids
-//! in `f64`, in parallel. The output is in key order and each centroid sums its points in
-//! index order, so the result is the same, bit for bit, for any number of threads.
+//! Each point gets an integer voxel key `floor(p / leaf)`, packed into one `u64`, and is
+//! summed (in `f64`) into its voxel's slot of a hash table. The points are cut into fixed
+//! chunks of [`CHUNK`] that are summed in parallel, each into its own table; the tables are
+//! then merged in chunk order. The output is in the order of each voxel's first point, and
+//! each centroid sums its points in the same order whatever the number of threads, so the
+//! result is the same, bit for bit, on any thread count. (A radix sort of the keys, as
+//! before, cost 2.7x as much on one thread on the real 69k-point scan.)
 
 use crate::cloud::Point;
 use crate::error::{Error, Result};
 use rayon::prelude::*;
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
-/// Half-range of a voxel coordinate: keys use 21 signed bits per axis in the worst case.
-const KEY_LIMIT: i64 = 1 << 20;
-/// Radix digit width for the sort.
-const RADIX_BITS: u32 = 11;
-/// Below this many points the work is done on one thread.
-const PAR_MIN: usize = 16_384;
+/// Half-range of a voxel coordinate: keys use 21 signed bits per axis.
+pub const VOXEL_KEY_LIMIT: i64 = 1 << 20;
+/// Points summed per task, fixed so that the sums do not depend on the thread count.
+const CHUNK: usize = 16_384;
 
 /// `floor(v)` as an integer, inlined (`f64::floor` is a libm call here: a tenth of the
 /// downsampling time). Saturates like `as` for values beyond `i64`.
@@ -25,15 +27,84 @@ pub fn floor_i64(v: f64) -> i64 {
     if (i as f64) > v { i - 1 } else { i }
 }
 
-fn bits_for(range: u64) -> u32 {
-    64 - range.leading_zeros()
+/// The voxel coordinates packed into one key (21 bits per axis), `None` beyond
+/// ±[`VOXEL_KEY_LIMIT`].
+#[inline]
+pub fn voxel_key(c: [i64; 3]) -> Option<u64> {
+    if c.iter().any(|&v| !(-VOXEL_KEY_LIMIT..VOXEL_KEY_LIMIT).contains(&v)) {
+        return None;
+    }
+    Some(c.iter().fold(0u64, |k, &v| (k << 21) | (v + VOXEL_KEY_LIMIT) as u64))
 }
 
-/// Downsamples `points` on a grid of `leaf` metres; non-finite points are skipped.
+/// A fast hash for packed voxel keys (SipHash is ~3x slower here): murmur3's 64-bit
+/// finaliser, so that both the low bits (hashbrown's bucket) and the top bits (its tag)
+/// depend on all three coordinates. A bare multiply left the low bits to z and a few bits
+/// of y: on a flat scan, long probe runs.
+#[derive(Default, Clone, Copy, Debug)]
+pub struct VoxelKeyHasher(u64);
+
+impl Hasher for VoxelKeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    #[inline]
+    fn write_u64(&mut self, k: u64) {
+        let mut h = (k ^ (k >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+        h = (h ^ (h >> 33)).wrapping_mul(0xC4CE_B9FE_1A85_EC53);
+        self.0 = h ^ (h >> 33);
+    }
+}
+
+/// A hash map from [`voxel_key`]s.
+pub type VoxelKeyMap<V> = HashMap<u64, V, BuildHasherDefault<VoxelKeyHasher>>;
+
+/// One chunk's voxels, in the order of their first point: keys and `(Σp, n)`.
+struct Sums {
+    slot: VoxelKeyMap<u32>,
+    keys: Vec<u64>,
+    sums: Vec<([f64; 3], u32)>,
+}
+
+/// Sums `points` (starting at index `first` of the cloud) per voxel; `Err(index)` for the
+/// first point whose voxel is out of range.
+fn sum_chunk(points: &[Point], first: usize, inv: f64) -> std::result::Result<Sums, usize> {
+    let mut s = Sums { slot: VoxelKeyMap::default(), keys: Vec::new(), sums: Vec::new() };
+    for (i, p) in points.iter().enumerate() {
+        if !p.iter().all(|c| c.is_finite()) {
+            continue;
+        }
+        let k = voxel_key(p.map(|c| floor_i64(c as f64 * inv))).ok_or(first + i)?;
+        let next = s.sums.len() as u32;
+        let id = *s.slot.entry(k).or_insert(next);
+        if id == next {
+            s.keys.push(k);
+            s.sums.push(([0.0; 3], 0));
+        }
+        let e = &mut s.sums[id as usize];
+        (0..3).for_each(|a| e.0[a] += p[a] as f64);
+        e.1 += 1;
+    }
+    Ok(s)
+}
+
+/// Downsamples `points` on a grid of `leaf` metres; non-finite points are skipped. The
+/// centroids come in the order of each voxel's first point.
 ///
 /// Errors on a leaf that is not positive and finite, and on points so far out that a
 /// voxel coordinate would not fit in 21 bits (±1,048,576 leaves: ±262 km at 0.25 m).
 pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
+    Ok(voxel_centroids(points, leaf)?.0)
+}
+
+/// [`voxel_downsample`] with the number of points each centroid stands for (a weighted
+/// thinning: NDT's coarse layers score it).
+pub fn voxel_centroids(points: &[Point], leaf: f32) -> Result<(Vec<Point>, Vec<u32>)> {
     if !(leaf.is_finite() && leaf > 0.0) {
         return Err(Error::InvalidParameter {
             name: "leaf",
@@ -42,117 +113,35 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
         });
     }
     let inv = 1.0 / leaf as f64;
-    let coord = |p: &Point| p.map(|c| floor_i64(c as f64 * inv));
-    let finite = |p: &&Point| p.iter().all(|c| c.is_finite());
-    // Extent of the voxel coordinates (checked against the key range).
-    type Extent = ([i64; 3], [i64; 3]);
-    let merge = |(lo, hi): Extent, (lo2, hi2): Extent| -> Extent {
-        (std::array::from_fn(|a| lo[a].min(lo2[a])), std::array::from_fn(|a| hi[a].max(hi2[a])))
-    };
-    let empty = ([i64::MAX; 3], [i64::MIN; 3]);
-    let (lo, hi) = if points.len() >= PAR_MIN {
-        points.par_iter().filter(finite).map(&coord).map(|c| (c, c)).reduce(|| empty, merge)
+    let chunks: Vec<_> = if points.len() > CHUNK {
+        points.par_chunks(CHUNK).enumerate().map(|(c, p)| sum_chunk(p, c * CHUNK, inv)).collect()
     } else {
-        points.iter().filter(finite).map(coord).map(|c| (c, c)).fold(empty, merge)
+        vec![sum_chunk(points, 0, inv)]
     };
-    if lo[0] > hi[0] {
-        return Ok(Vec::new());
-    }
-    if (0..3).any(|a| lo[a] < -KEY_LIMIT || hi[a] >= KEY_LIMIT) {
-        let outside = |p: &Point| coord(p).iter().any(|&c| !(-KEY_LIMIT..KEY_LIMIT).contains(&c));
-        let index = points.iter().position(|p| finite(&p) && outside(p)).unwrap_or(0);
-        let p = points[index];
-        return Err(Error::VoxelRange {
-            index,
-            x: p[0],
-            y: p[1],
-            z: p[2],
-            limit: KEY_LIMIT as f64 * leaf as f64,
-            leaf,
-        });
-    }
-    let bits: [u32; 3] = std::array::from_fn(|a| bits_for((hi[a] - lo[a]) as u64));
-    let idx_bits = bits_for(points.len() as u64);
-    let key_bits = bits.iter().sum::<u32>();
-    let pack = |c: [i64; 3]| -> u128 {
-        let mut k = 0u128;
-        for a in 0..3 {
-            k = (k << bits[a]) | (c[a] - lo[a]) as u128;
-        }
-        k
-    };
-    let centroids = if key_bits + idx_bits <= 64 {
-        // The common case: key and index in one u64, radix-sorted.
-        let make = |(i, p): (usize, &Point)| finite(&p).then(|| ((pack(coord(p)) as u64) << idx_bits) | i as u64);
-        let mut keys: Vec<u64> = if points.len() >= PAR_MIN {
-            points.par_iter().enumerate().filter_map(make).collect()
-        } else {
-            points.iter().enumerate().filter_map(make).collect()
+    let mut merged: Option<Sums> = None;
+    for chunk in chunks {
+        let chunk = chunk.map_err(|index| {
+            let p = points[index];
+            Error::VoxelRange { index, x: p[0], y: p[1], z: p[2], limit: VOXEL_KEY_LIMIT as f64 * leaf as f64, leaf }
+        })?;
+        let Some(m) = merged.as_mut() else {
+            merged = Some(chunk);
+            continue;
         };
-        radix_sort(&mut keys, key_bits + idx_bits);
-        let mask = (1u64 << idx_bits) - 1;
-        reduce_runs(points, &keys, |k| k >> idx_bits, |k| (k & mask) as usize)
-    } else {
-        let mut keys: Vec<(u128, u32)> =
-            points.par_iter().enumerate().filter(|(_, p)| finite(p)).map(|(i, p)| (pack(coord(p)), i as u32)).collect();
-        keys.par_sort_unstable();
-        reduce_runs(points, &keys, |k| k.0, |k| k.1 as usize)
-    };
-    Ok(centroids)
-}
-
-/// LSD radix sort of the low `bits` bits (the rest are zero).
-fn radix_sort(keys: &mut Vec<u64>, bits: u32) {
-    let mut buf = vec![0u64; keys.len()];
-    let mut shift = 0;
-    while shift < bits {
-        let mut hist = [0usize; 1 << RADIX_BITS];
-        let digit = |k: u64| ((k >> shift) & ((1 << RADIX_BITS) - 1)) as usize;
-        keys.iter().for_each(|&k| hist[digit(k)] += 1);
-        let mut sum = 0;
-        for h in hist.iter_mut() {
-            let c = *h;
-            *h = sum;
-            sum += c;
-        }
-        for &k in keys.iter() {
-            let d = digit(k);
-            buf[hist[d]] = k;
-            hist[d] += 1;
-        }
-        std::mem::swap(keys, &mut buf);
-        shift += RADIX_BITS;
-    }
-}
-
-/// Centroids of the runs of equal `voxel(key)` in the sorted `keys`.
-fn reduce_runs<K: Sync, V: PartialEq>(
-    points: &[Point],
-    keys: &[K],
-    voxel: impl Fn(&K) -> V + Sync,
-    index: impl Fn(&K) -> usize + Sync,
-) -> Vec<Point> {
-    let mut starts: Vec<usize> = Vec::with_capacity(keys.len() / 4 + 1);
-    for i in 0..keys.len() {
-        if i == 0 || voxel(&keys[i]) != voxel(&keys[i - 1]) {
-            starts.push(i);
+        for (k, (sum, n)) in chunk.keys.into_iter().zip(chunk.sums) {
+            let next = m.sums.len() as u32;
+            let id = *m.slot.entry(k).or_insert(next);
+            if id == next {
+                m.sums.push((sum, n));
+            } else {
+                let e = &mut m.sums[id as usize];
+                (0..3).for_each(|a| e.0[a] += sum[a]);
+                e.1 += n;
+            }
         }
     }
-    starts.push(keys.len());
-    let centroid = |w: &[usize]| {
-        let mut s = [0f64; 3];
-        for k in &keys[w[0]..w[1]] {
-            let p = points[index(k)];
-            (0..3).for_each(|a| s[a] += p[a] as f64);
-        }
-        let n = (w[1] - w[0]) as f64;
-        s.map(|v| (v / n) as f32)
-    };
-    if keys.len() >= PAR_MIN {
-        starts.par_windows(2).map(centroid).collect()
-    } else {
-        starts.windows(2).map(centroid).collect()
-    }
+    let sums = merged.map_or_else(Vec::new, |m| m.sums);
+    Ok(sums.iter().map(|(s, n)| (s.map(|v| (v / *n as f64) as f32), *n)).unzip())
 }
 
 #[cfg(test)]
@@ -192,12 +181,20 @@ mod tests {
             let pts = lcg_points(n, 20.0);
             let ours = voxel_downsample(&pts, 0.5).unwrap();
             let theirs = brute(&pts, 0.5);
+            // In the order of each voxel's first point: the first centroid is the first point's.
+            if let Some(p) = pts.first() {
+                let v = p.map(|c| (c / 0.5).floor());
+                let first = theirs.iter().find(|q| q.map(|c| (c / 0.5).floor()) == v);
+                assert_eq!(ours.first(), first, "n = {n}");
+            }
             assert_eq!(sorted(ours), sorted(theirs), "n = {n}");
+            let (_, counts) = voxel_centroids(&pts, 0.5).unwrap();
+            assert_eq!(counts.iter().map(|&c| c as usize).sum::<usize>(), n, "every point counted once");
         }
     }
 
     #[test]
-    fn wide_extent_uses_the_wide_key_path() {
+    fn a_wide_extent_downsamples_like_brute_force() {
         let mut pts = lcg_points(2000, 10.0);
         pts.push([200_000.0, -200_000.0, 100_000.0]);
         pts.push([f32::NAN, 0.0, 0.0]);

@@ -1,9 +1,7 @@
 //! Hashed voxel grids, shared by VGICP's Gaussian voxels and NDT's normal distributions.
 
 use nalgebra::Vector3;
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
-use storey_cloud::floor_i64;
+use storey_cloud::{VoxelKeyMap, floor_i64, voxel_key};
 
 /// Which voxels a transformed source point is compared with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -38,63 +36,30 @@ impl VoxelNeighbors {
     }
 }
 
-/// A fast hash for packed voxel keys (the default SipHash is 3x slower here): murmur3's
-/// 64-bit finaliser, so that the low bits (hashbrown's bucket) and the top bits (its tag)
-/// both depend on all three coordinates. A bare multiply left the low bits to z and a few
-/// bits of y: in a flat scan, long probe runs (a third of the NDT odometry time).
-#[derive(Default)]
-pub(crate) struct KeyHasher(u64);
-
-impl Hasher for KeyHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 = (self.0 ^ b as u64).wrapping_mul(0x100_0000_01b3);
-        }
-    }
-    fn write_u64(&mut self, k: u64) {
-        let mut h = (k ^ (k >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-        h = (h ^ (h >> 33)).wrapping_mul(0xC4CE_B9FE_1A85_EC53);
-        self.0 = h ^ (h >> 33);
-    }
-}
-
-/// Half-range of a voxel coordinate (21 bits per axis).
-const LIMIT: i64 = 1 << 20;
-
 /// A map from voxel coordinates to dense indices.
 #[derive(Clone, Debug)]
 pub(crate) struct VoxelIndex {
     pub resolution: f64,
     inv: f64,
-    map: HashMap<u64, u32, BuildHasherDefault<KeyHasher>>,
+    map: VoxelKeyMap<u32>,
 }
 
 impl VoxelIndex {
     pub fn new(resolution: f64) -> Self {
-        VoxelIndex { resolution, inv: 1.0 / resolution, map: HashMap::default() }
+        VoxelIndex { resolution, inv: 1.0 / resolution, map: VoxelKeyMap::default() }
     }
 
     pub fn coord(&self, p: &Vector3<f64>) -> [i64; 3] {
         [floor_i64(p.x * self.inv), floor_i64(p.y * self.inv), floor_i64(p.z * self.inv)]
     }
 
-    fn pack(c: [i64; 3]) -> Option<u64> {
-        if c.iter().any(|&v| !(-LIMIT..LIMIT).contains(&v)) {
-            return None;
-        }
-        Some(c.iter().fold(0u64, |k, &v| (k << 21) | (v + LIMIT) as u64))
-    }
-
     /// The index of voxel `c`, inserting `next` when it is new; `None` out of range.
     pub fn entry(&mut self, c: [i64; 3], next: u32) -> Option<u32> {
-        Some(*self.map.entry(Self::pack(c)?).or_insert(next))
+        Some(*self.map.entry(voxel_key(c)?).or_insert(next))
     }
 
     pub fn get(&self, c: [i64; 3]) -> Option<u32> {
-        self.map.get(&Self::pack(c)?).copied()
+        self.map.get(&voxel_key(c)?).copied()
     }
 }
 
