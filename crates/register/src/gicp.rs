@@ -128,5 +128,5 @@ pub fn align_gicp(
     let max = options.max_correspondence_m;
     let obj = GicpObjective { target, source, max_sq: (max * max) as f32, kernel: options.kernel };
     let out = optimize(&obj, guess, &options.optimizer);
-    finish(out, &target.tree, &source.points, max, None)
+    finish(out, Some(&target.tree), &source.points, max, None)
 }

@@ -33,6 +33,11 @@ pub struct NdtMapOptions {
     /// Cells a point is scored in. 27 is close to PCL's radius search of one cell;
     /// ndt_omp's fastest modes use 7 or 1.
     pub neighbors: VoxelNeighbors,
+    /// Build the KD-tree that [`Registration::fitness`], `overlap` and `inlier_rmse_m`
+    /// are measured on (PCL's fitness: one nearest-neighbour query per source point after
+    /// the align). Without it those three are NaN: LiDAR odometry only needs the
+    /// transform, and the tree and the queries are a fifth of its time.
+    pub fitness_tree: bool,
 }
 
 impl Default for NdtMapOptions {
@@ -43,6 +48,7 @@ impl Default for NdtMapOptions {
             min_points_per_voxel: 6,
             min_eigen_ratio: 0.01,
             neighbors: VoxelNeighbors::TwentySeven,
+            fitness_tree: true,
         }
     }
 }
@@ -57,12 +63,12 @@ struct NdtLayer {
     cells: Vec<[f64; 9]>,
 }
 
-/// The NDT target: grids of per-voxel mean and inverse covariance, coarsest first, and a
-/// tree for the fitness.
+/// The NDT target: grids of per-voxel mean and inverse covariance, coarsest first, and
+/// (unless [`NdtMapOptions::fitness_tree`] is off) a tree for the fitness.
 #[derive(Clone, Debug)]
 pub struct NdtMap {
     layers: Vec<NdtLayer>,
-    tree: KdTree,
+    tree: Option<KdTree>,
 }
 
 impl NdtMap {
@@ -80,12 +86,16 @@ impl NdtMap {
             return Err(Error::Empty("target"));
         }
         // The grids and the fitness tree are independent: built side by side.
-        let finite: Vec<Point> = pts.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32]).collect();
+        let finite: Vec<Point> = if o.fitness_tree {
+            pts.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32]).collect()
+        } else {
+            Vec::new()
+        };
         let resolutions: Vec<f64> =
             (0..=o.coarse_layers.min(8)).rev().map(|k| o.resolution_m * (1u32 << k) as f64).collect();
         let (built, tree) = rayon::join(
             || resolutions.par_iter().map(|&res| NdtLayer::new(&pts, res, o)).collect::<Vec<_>>(),
-            || KdTree::build(&finite),
+            || o.fitness_tree.then(|| KdTree::build(&finite)),
         );
         if built.last().is_none_or(|finest| finest.is_none()) {
             return Err(Error::NoDistributions { min_points: o.min_points_per_voxel, resolution_m: o.resolution_m });
@@ -165,12 +175,14 @@ impl NdtLayer {
 pub struct NdtOptions {
     /// Share of outliers in the mixture (PCL: 0.55).
     pub outlier_ratio: f64,
-    /// On a coarse layer of cell edge R the source is voxelised at R / this, each centroid
-    /// weighted by the number of points it stands for (a cell's score varies little across
-    /// R / 3). On the real scan pair the 8 m and 4 m layers then score a tenth and a
-    /// quarter of the points, the align takes half the time, and the basin of convergence
-    /// is the same (3 of 402 perturbed starts up to 0.5 m / 10° fail either way). 0 keeps
-    /// every point on every layer; the finest layer always scores every source point.
+    /// On a coarse layer (all but the finest; cell edge R) the source is voxelised at
+    /// R / this, each centroid weighted by the number of points it stands for; 0 (the
+    /// default) scores every point on every layer. For wide scans: on the real scan pair
+    /// 3 (the [`crate::Settings`] default) has the 8, 4 and 2 m layers score a tenth, a
+    /// quarter and 60 % of the points and the align take half the time, with the same
+    /// basin (of 402 starts perturbed up to 0.5 m / 10°, 3 fail, 4 without; of 41 known
+    /// synthetic motions, 3 either way). Not for small areas: stacking floors on a
+    /// stairwell's few square metres, it leaves 6-7° of yaw.
     pub coarse_thinning: f64,
     /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule.
     pub optimizer: OptimizerOptions,
@@ -180,7 +192,7 @@ impl Default for NdtOptions {
     fn default() -> Self {
         NdtOptions {
             outlier_ratio: 0.55,
-            coarse_thinning: 3.0,
+            coarse_thinning: 0.0,
             optimizer: OptimizerOptions {
                 max_iterations: 35,
                 method: Method::LevenbergMarquardt { initial_lambda: 1e-4 },
@@ -320,7 +332,7 @@ pub fn align_ndt(
     let Some(mut out) = last else { return Err(Error::Empty("target")) };
     out.iterations = iterations;
     let probability = -out.last.error / source.len() as f64;
-    finish(out, &target.tree, source, target.resolution_m(), Some(probability))
+    finish(out, target.tree.as_ref(), source, target.resolution_m(), Some(probability))
 }
 
 #[cfg(test)]

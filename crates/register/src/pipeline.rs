@@ -73,7 +73,8 @@ pub struct Settings {
     pub vgicp: VgicpOptions,
     /// NDT cell settings (its resolution is `resolution_m`).
     pub ndt_map: NdtMapOptions,
-    /// NDT settings.
+    /// NDT settings (default: PCL's, with the coarse layers scoring a thinned source,
+    /// [`NdtOptions::coarse_thinning`] 3, as these are whole scans).
     pub ndt: NdtOptions,
 }
 
@@ -89,7 +90,7 @@ impl Default for Settings {
             gicp: GicpOptions::default(),
             vgicp: VgicpOptions::default(),
             ndt_map: NdtMapOptions::default(),
-            ndt: NdtOptions::default(),
+            ndt: NdtOptions { coarse_thinning: 3.0, ..NdtOptions::default() },
         }
     }
 }

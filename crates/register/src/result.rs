@@ -22,7 +22,8 @@ pub struct Registration {
     pub error: f64,
     /// PCL's `getFitnessScore()`: mean squared distance (m²) from each transformed source
     /// point to its nearest target point, so a "score < 0.2" test means what it means in
-    /// PCL, ndt_omp and the seed paper (eq. 1).
+    /// PCL, ndt_omp and the seed paper (eq. 1). NaN (as are `overlap` and
+    /// `inlier_rmse_m`) for an NDT map built without its fitness tree.
     pub fitness: f64,
     /// Share of source points within the correspondence distance of a target point.
     pub overlap: f64,
@@ -85,9 +86,10 @@ fn fit_measures(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_corre
     (sum / n as f64, inside as f64 / source.len().max(1) as f64, rmse)
 }
 
+/// The registration of `out`; the fit measures are NaN without a `target` tree.
 pub(crate) fn finish(
     out: Outcome,
-    target: &KdTree,
+    target: Option<&KdTree>,
     source: &[Point],
     max_correspondence_m: f64,
     transformation_probability: Option<f64>,
@@ -95,7 +97,10 @@ pub(crate) fn finish(
     if out.last.inliers == 0 {
         return Err(Error::NoCorrespondences { max_distance_m: max_correspondence_m });
     }
-    let (fitness, overlap, inlier_rmse_m) = fit_measures(target, source, &out.transform, max_correspondence_m);
+    let (fitness, overlap, inlier_rmse_m) = match target {
+        Some(tree) => fit_measures(tree, source, &out.transform, max_correspondence_m),
+        None => (f64::NAN, f64::NAN, f64::NAN),
+    };
     Ok(Registration {
         transform: out.transform,
         converged: out.converged,

@@ -120,5 +120,5 @@ pub fn align_vgicp(
     crate::result::check_guess(guess)?;
     let obj = VgicpObjective { map: target, source, neighbors: options.neighbors, kernel: options.kernel };
     let out = optimize(&obj, guess, &options.optimizer);
-    finish(out, &target.tree, &source.points, target.index.resolution, None)
+    finish(out, Some(&target.tree), &source.points, target.index.resolution, None)
 }

@@ -43,7 +43,7 @@ type AlignFn<'a> = dyn Fn(&[Point], &[Point], &Isometry3<f64>) -> Registration +
 
 /// Every method: prepared once, aligned from identity and 20 perturbed guesses, forwards
 /// and inverse.
-fn check_method(method: MethodKind, target_leaf: f32, source_leaf: f32) {
+fn check_method(method: MethodKind, target_leaf: f32, source_leaf: f32, ndt: NdtOptions) {
     let Some((target, source, gt)) = load() else { return };
     let cov = Settings::default().covariance;
     let (t, s) = (voxel_downsample(&target, target_leaf).unwrap(), voxel_downsample(&source, source_leaf).unwrap());
@@ -62,7 +62,7 @@ fn check_method(method: MethodKind, target_leaf: f32, source_leaf: f32) {
         }),
         MethodKind::Ndt => Box::new(|t: &[Point], s: &[Point], g: &Isometry3<f64>| {
             let map = NdtMap::new(t, &NdtMapOptions::default()).unwrap();
-            align_ndt(&map, s, g, &NdtOptions::default()).unwrap()
+            align_ndt(&map, s, g, &ndt).unwrap()
         }),
     };
     let mut guesses = vec![Isometry3::identity()];
@@ -86,22 +86,33 @@ fn check_method(method: MethodKind, target_leaf: f32, source_leaf: f32) {
             }
         }
     }
-    eprintln!("{method:?}: worst of 21 guesses x (forwards, inverse): {:.4} m, {:.3} deg", worst.0, worst.1);
+    eprintln!(
+        "{method:?} (NDT thinning {}): worst of 21 guesses x (forwards, inverse): {:.4} m, {:.3} deg",
+        ndt.coarse_thinning, worst.0, worst.1
+    );
 }
 
 #[test]
 fn gicp_recovers_the_reference() {
-    check_method(MethodKind::Gicp, 0.25, 0.25);
+    check_method(MethodKind::Gicp, 0.25, 0.25, NdtOptions::default());
 }
 
 #[test]
 fn vgicp_recovers_the_reference() {
-    check_method(MethodKind::Vgicp, 0.25, 0.25);
+    check_method(MethodKind::Vgicp, 0.25, 0.25, NdtOptions::default());
 }
 
 #[test]
 fn ndt_recovers_the_reference() {
-    check_method(MethodKind::Ndt, 0.25, 0.5);
+    check_method(MethodKind::Ndt, 0.25, 0.5, NdtOptions::default());
+}
+
+/// The pipeline's NDT: coarse layers score a thinned source.
+#[test]
+fn ndt_on_thinned_coarse_layers_recovers_the_reference() {
+    let ndt = Settings::default().ndt;
+    assert!(ndt.coarse_thinning > 0.0);
+    check_method(MethodKind::Ndt, 0.25, 0.5, ndt);
 }
 
 /// A real scan moved by an exactly known motion, with 5 mm noise: recovered within 1 cm / 0.1°.
