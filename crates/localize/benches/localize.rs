@@ -152,10 +152,31 @@ fn odometry(threads: usize) {
             assert!(r.expect("odometry").converged);
         }
     }
+    let times = |v: &[f64]| format!("median {:.1} ms, p99 {:.1} ms", pct(v, 0.5), pct(v, 0.99));
+    println!("NDT odometry on real frames ({n} points at 0.5 m), {threads} thread(s): {}", times(&ms));
+    // Streaming (NdtOdometry): per scan one voxelisation, the registration onto the previous
+    // grid from the constant-velocity prediction, and the scan's own grid meanwhile.
+    let mut per_scan = Vec::new();
+    for _ in 0..10 {
+        let mut odo = storey_localize::NdtOdometry::new(
+            storey_localize::odometry_map_options(1.0),
+            storey_register::NdtOptions::default(),
+        );
+        for (k, f) in frames.iter().enumerate() {
+            let t = std::time::Instant::now();
+            let r = pool.install(|| {
+                let scan = storey_cloud::voxel_downsample(f, 0.5).expect("voxel");
+                odo.push(&scan, None, None).expect("odometry")
+            });
+            if k > 0 {
+                per_scan.push(t.elapsed().as_secs_f64() * 1e3);
+                assert!(r.expect("a previous grid").converged);
+            }
+        }
+    }
     println!(
-        "NDT odometry on real frames ({n} points at 0.5 m), {threads} thread(s): median {:.1} ms, p99 {:.1} ms",
-        pct(&ms, 0.5),
-        pct(&ms, 0.99)
+        "NDT odometry streamed (voxelise + register + next grid per scan), {threads} thread(s): {}",
+        times(&per_scan)
     );
 }
 

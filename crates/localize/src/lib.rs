@@ -12,10 +12,11 @@
 mod deskew;
 mod error;
 mod localizer;
+mod odometry;
 
 pub use deskew::{Twist, deskew};
 pub use error::{Error, Result};
 pub use localizer::{
-    Confidence, Estimate, Event, FloorMap, Localizer, LocalizerOptions, MapMethod, ScanInput, StageTimes, ndt_odometry,
-    odometry_map_options,
+    Confidence, Estimate, Event, FloorMap, Localizer, LocalizerOptions, MapMethod, ScanInput, StageTimes,
 };
+pub use odometry::{NdtOdometry, ndt_odometry, odometry_map_options};

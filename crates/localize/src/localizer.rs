@@ -2,13 +2,14 @@
 
 use crate::deskew::{Twist, deskew};
 use crate::error::{Error, Result};
+use crate::odometry::{NdtOdometry, odometry_map_options};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::collections::HashSet;
 use std::time::Instant;
 use storey_cloud::{CovarianceOptions, Point, voxel_downsample};
 use storey_register::{
-    GaussianCloud, GaussianVoxelMap, GicpOptions, NdtMap, NdtMapOptions, NdtOptions, OptimizerOptions, Registration,
-    VgicpOptions, VoxelNeighbors, align_gicp, align_ndt, align_vgicp,
+    GaussianCloud, GaussianVoxelMap, GicpOptions, NdtOptions, OptimizerOptions, Registration, VgicpOptions, align_gicp,
+    align_vgicp,
 };
 
 /// Scan-to-map method.
@@ -222,7 +223,7 @@ pub struct Localizer {
     last_good: Isometry3<f64>,
     velocity: Isometry3<f64>,
     last_stamp: Option<f64>,
-    previous: Option<NdtMap>,
+    odometry: NdtOdometry,
     window: Option<Window>,
     failures: usize,
     lost: bool,
@@ -271,7 +272,9 @@ impl Localizer {
         if o.lost_after == 0 {
             return Err(Error::Setting { name: "lost_after", value: "0".into(), expected: "at least 1" });
         }
+        let odometry = NdtOdometry::new(odometry_map_options(o.odometry_resolution_m), NdtOptions::default());
         Ok(Localizer {
+            odometry,
             o,
             floors,
             floor: 0,
@@ -279,7 +282,6 @@ impl Localizer {
             last_good: Isometry3::identity(),
             velocity: Isometry3::identity(),
             last_stamp: None,
-            previous: None,
             window: None,
             failures: 0,
             lost: false,
@@ -338,7 +340,7 @@ impl Localizer {
         self.pose = pose;
         self.last_good = pose;
         self.window = None;
-        self.previous = None;
+        self.odometry.reset();
         self.velocity = Isometry3::identity();
         self.failures = 0;
         self.lost = false;
@@ -612,15 +614,13 @@ impl Localizer {
                 self.lost = false;
                 self.velocity = Isometry3::identity();
                 self.last_stamp = Some(scan.stamp);
-                self.previous = self.odometry_target(&odo);
+                // The first scan of the odometry: only its grid is built.
+                self.odometry.reset();
+                let _ = self.odometry.push(&odo, None, None);
                 Ok(true)
             }
             None => Ok(false),
         }
-    }
-
-    fn odometry_target(&self, pts: &[Point]) -> Option<NdtMap> {
-        NdtMap::new(pts, &odometry_map_options(self.o.odometry_resolution_m)).ok()
     }
 
     /// Localizes one scan.
@@ -639,14 +639,12 @@ impl Localizer {
             events.push(Event::BadScan(format!("{} points in range (of {})", loc.len(), scan.points.len())));
             return self.finish(scan, None, false, events, times, Some(before));
         }
-        // 1. NDT odometry against the previous scan: the prediction.
+        // 1. NDT odometry against the previous scan: the prediction (this scan's grid, the
+        // next one's target, is built meanwhile). A failed step falls back to the guess.
         let t = Instant::now();
-        let measured = match &self.previous {
-            Some(map) => match align_ndt(map, &odo, &guess, &NdtOptions::default()) {
-                Ok(r) if r.converged => Some(r.transform),
-                _ => None,
-            },
-            None => None,
+        let measured = match self.odometry.push(&odo, None, Some(&guess)) {
+            Ok(Some(r)) if r.converged => Some(r.transform),
+            _ => None,
         };
         // Gate the LiDAR step: no faster than the base moves, and near the wheels' own
         // motion when they report it (a jump neither allows is a kidnapping, not motion).
@@ -666,7 +664,6 @@ impl Localizer {
         // would otherwise grow into an oscillation.
         self.odometry_step = measured;
         let prediction = self.pose * step;
-        self.previous = self.odometry_target(&odo);
         times.odometry = t.elapsed().as_secs_f64() * 1e3;
         // 2. Scan to the current floor's window.
         match self.ensure_window(&prediction) {
@@ -760,30 +757,6 @@ impl Localizer {
             times,
         }
     }
-}
-
-/// The NDT grid the localizer's odometry registers onto: one layer (consecutive scans
-/// start inside its basin) and the seven nearest cells.
-pub fn odometry_map_options(resolution_m: f64) -> NdtMapOptions {
-    NdtMapOptions { resolution_m, coarse_layers: 1, neighbors: VoxelNeighbors::Seven, ..NdtMapOptions::default() }
-}
-
-/// One step of the localizer's NDT LiDAR odometry, stand-alone: `T_prev←cur` of `cur`
-/// registered onto `prev` (both already filtered; voxelised here at `voxel_m`) from
-/// `guess`.
-pub fn ndt_odometry(
-    prev: &[Point],
-    cur: &[Point],
-    guess: &Isometry3<f64>,
-    voxel_m: f32,
-    resolution_m: f64,
-) -> std::result::Result<Registration, storey_register::Error> {
-    let v = |p: &[Point]| {
-        voxel_downsample(p, voxel_m).map_err(|e| storey_register::Error::Cloud { what: "scan", source: e })
-    };
-    let (target, source) = (v(prev)?, v(cur)?);
-    let map = NdtMap::new(&target, &odometry_map_options(resolution_m))?;
-    align_ndt(&map, &source, guess, &NdtOptions::default())
 }
 
 impl Localizer {

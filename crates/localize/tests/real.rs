@@ -6,7 +6,10 @@
 
 use nalgebra::{Isometry3, Vector3};
 use storey_cloud::PointCloud;
-use storey_localize::{FloorMap, Localizer, LocalizerOptions, ScanInput, Twist, deskew, ndt_odometry};
+use storey_localize::{
+    FloorMap, Localizer, LocalizerOptions, NdtOdometry, ScanInput, Twist, deskew, ndt_odometry, odometry_map_options,
+};
+use storey_register::NdtOptions;
 
 fn frames() -> Option<Vec<PointCloud>> {
     let dir = storey_testdata::dir("lidar-ouster")?;
@@ -47,6 +50,30 @@ fn ndt_odometry_agrees_with_small_gicp_on_real_frames() {
         assert!(r.converged, "step {k} did not converge");
         assert!(dt < 0.03 && dr < 0.3, "step {k}: {dt:.4} m / {dr:.3}° from small_gicp");
     }
+}
+
+/// The streaming odometry: the first frame gives no step, the second is registered from
+/// identity, the third from the second's step (constant velocity); both agree with
+/// small_gicp as the stand-alone step does. Without a previous grid there is no step.
+#[test]
+fn streaming_odometry_agrees_with_small_gicp_on_real_frames() {
+    let Some(f) = frames() else { return };
+    let mut odo = NdtOdometry::new(odometry_map_options(1.0), NdtOptions::default());
+    let scans: Vec<Vec<[f32; 3]>> =
+        f.iter().map(|c| storey_cloud::voxel_downsample(&usable(c).0, 0.5).expect("voxel")).collect();
+    assert!(odo.push(&scans[0], None, None).expect("first").is_none() && odo.has_previous());
+    for (k, reference) in REFERENCE.iter().enumerate() {
+        let r = odo.push(&scans[k + 1], None, None).expect("step").expect("a previous grid");
+        let t = r.transform.translation.vector;
+        let dt = (t - Vector3::new(reference.0, reference.1, reference.2)).norm();
+        let dr = (r.transform.rotation.angle().to_degrees() - reference.3).abs();
+        eprintln!("streamed step {k}: {dt:.4} m, {dr:.3}° from small_gicp, {} iterations", r.iterations);
+        assert!(r.converged && dt < 0.03 && dr < 0.3, "step {k}: {dt:.4} m / {dr:.3}° from small_gicp");
+        // No fitness tree on the odometry grid: the fit measures are not taken.
+        assert!(r.fitness.is_nan() && r.overlap.is_nan());
+    }
+    odo.reset();
+    assert!(!odo.has_previous() && odo.push(&scans[0], None, None).expect("after reset").is_none());
 }
 
 #[test]

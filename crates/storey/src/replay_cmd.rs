@@ -9,7 +9,8 @@ use nalgebra::Isometry3;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use storey_register::{NdtMap, NdtOptions, align_ndt};
+use storey_localize::NdtOdometry;
+use storey_register::{NdtMapOptions, NdtOptions};
 
 /// `storey replay` arguments.
 #[derive(Args)]
@@ -156,24 +157,20 @@ pub fn run(a: ReplayArgs) -> Result<()> {
 /// NDT odometry frame to frame with a constant-velocity prediction.
 fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>> {
     let mut pose = Isometry3::identity();
-    let mut velocity = Isometry3::identity();
-    let mut previous: Option<NdtMap> = None;
+    // The localizer's odometry grid (1 m and one coarse layer, seven cells), with the
+    // fitness tree: the rows report the fitness.
+    let grid = NdtMapOptions { fitness_tree: true, ..storey_localize::odometry_map_options(1.0) };
+    let mut odometry = NdtOdometry::new(grid, NdtOptions::default());
     let mut rows = Vec::new();
     for &Decoded { frame_id, cloud, .. } in frames {
         let t = Instant::now();
         let valid = storey_cloud::remove_invalid(cloud, a.min_range, f32::INFINITY);
         let source = storey_cloud::voxel_downsample(valid.points(), a.voxel)?;
-        let mut step = None;
-        if let Some(map) = &previous {
-            // Constant-velocity prediction; the registration corrects it.
-            let r = align_ndt(map, &source, &velocity, &NdtOptions::default())?;
-            velocity = r.transform;
-            pose *= r.transform;
-            step = Some(r);
-        }
         let target = storey_cloud::voxel_downsample(valid.points(), a.target_voxel)?;
-        // The localizer's odometry grid (1 m and one coarse layer, seven cells).
-        previous = Some(NdtMap::new(&target, &storey_localize::odometry_map_options(1.0))?);
+        let step = odometry.push(&source, Some(&target), None)?;
+        if let Some(r) = &step {
+            pose *= r.transform;
+        }
         let odom_ms = t.elapsed().as_secs_f64() * 1e3;
         let s = step.map(|r| {
             let d = r.transform.translation.vector;
