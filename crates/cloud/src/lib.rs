@@ -38,5 +38,6 @@ pub use kdtree::{BruteForce, KdTree, LEAF_SIZE, NearestNeighbors, Neighbor};
 pub use pcd::{PcdEncoding, read_pcd, write_pcd};
 pub use ply::{PlyEncoding, read_ply, write_ply};
 pub use voxel::{
-    VOXEL_KEY_LIMIT, VoxelKeyHasher, VoxelKeyMap, floor_i64, voxel_centroids, voxel_downsample, voxel_key,
+    VOXEL_KEY_LIMIT, VoxelKeyHasher, VoxelKeyMap, floor_i64, voxel_centroids, voxel_centroids_where, voxel_downsample,
+    voxel_key,
 };

@@ -73,10 +73,19 @@ struct Sums {
 
 /// Sums `points` (starting at index `first` of the cloud) per voxel; `Err(index)` for the
 /// first point whose voxel is out of range.
-fn sum_chunk(points: &[Point], first: usize, inv: f64) -> std::result::Result<Sums, usize> {
-    let mut s = Sums { slot: VoxelKeyMap::default(), keys: Vec::new(), sums: Vec::new() };
+fn sum_chunk(
+    points: &[Point],
+    first: usize,
+    inv: f64,
+    keep: &(impl Fn(&Point) -> bool + Sync),
+) -> std::result::Result<Sums, usize> {
+    let mut s = Sums {
+        slot: VoxelKeyMap::with_capacity_and_hasher(points.len() / 4, Default::default()),
+        keys: Vec::new(),
+        sums: Vec::new(),
+    };
     for (i, p) in points.iter().enumerate() {
-        if !p.iter().all(|c| c.is_finite()) {
+        if !(p.iter().all(|c| c.is_finite()) && keep(p)) {
             continue;
         }
         let k = voxel_key(p.map(|c| floor_i64(c as f64 * inv))).ok_or(first + i)?;
@@ -105,6 +114,16 @@ pub fn voxel_downsample(points: &[Point], leaf: f32) -> Result<Vec<Point>> {
 /// [`voxel_downsample`] with the number of points each centroid stands for (a weighted
 /// thinning: NDT's coarse layers score it).
 pub fn voxel_centroids(points: &[Point], leaf: f32) -> Result<(Vec<Point>, Vec<u32>)> {
+    voxel_centroids_where(points, leaf, |_| true)
+}
+
+/// [`voxel_centroids`] of the points `keep` accepts (a filter fused into the pass: no
+/// copy of the cloud).
+pub fn voxel_centroids_where(
+    points: &[Point],
+    leaf: f32,
+    keep: impl Fn(&Point) -> bool + Sync,
+) -> Result<(Vec<Point>, Vec<u32>)> {
     if !(leaf.is_finite() && leaf > 0.0) {
         return Err(Error::InvalidParameter {
             name: "leaf",
@@ -114,9 +133,9 @@ pub fn voxel_centroids(points: &[Point], leaf: f32) -> Result<(Vec<Point>, Vec<u
     }
     let inv = 1.0 / leaf as f64;
     let chunks: Vec<_> = if points.len() > CHUNK {
-        points.par_chunks(CHUNK).enumerate().map(|(c, p)| sum_chunk(p, c * CHUNK, inv)).collect()
+        points.par_chunks(CHUNK).enumerate().map(|(c, p)| sum_chunk(p, c * CHUNK, inv, &keep)).collect()
     } else {
-        vec![sum_chunk(points, 0, inv)]
+        vec![sum_chunk(points, 0, inv, &keep)]
     };
     let mut merged: Option<Sums> = None;
     for chunk in chunks {
