@@ -180,9 +180,9 @@ pub struct NdtOptions {
     /// default) scores every point on every layer. For wide scans: on the real scan pair
     /// 3 (the [`crate::Settings`] default) has the 8, 4 and 2 m layers score a tenth, a
     /// quarter and 60 % of the points and the align take half the time, with the same
-    /// basin (of 402 starts perturbed up to 0.5 m / 10°, 3 fail, 4 without; of 41 known
-    /// synthetic motions, 3 either way). Not for small areas: stacking floors on a
-    /// stairwell's few square metres, it leaves 6-7° of yaw.
+    /// basin (of 302 starts perturbed up to 0.5 m / 10°, forwards and inverse, 4 fail
+    /// either way; of 41 known synthetic motions, 3 either way). Not for small areas:
+    /// stacking floors on a stairwell's few square metres, it leaves 6-7° of yaw.
     pub coarse_thinning: f64,
     /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule.
     pub optimizer: OptimizerOptions,

@@ -9,7 +9,7 @@ use crate::result::Registration;
 use crate::vgicp::{GaussianVoxelMap, VgicpOptions, align_vgicp};
 use nalgebra::Isometry3;
 use std::time::{Duration, Instant};
-use storey_cloud::{CovarianceOptions, Point, voxel_downsample};
+use storey_cloud::{CovarianceOptions, Point, voxel_centroids_where};
 
 /// The registration method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -26,7 +26,8 @@ pub enum MethodKind {
 /// The stages [`register`] reports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
-    /// Dropping non-finite points and returns closer than `min_range_m`.
+    /// Dropping non-finite points and returns closer than `min_range_m` (for a cloud that
+    /// is downsampled, done in the downsampling pass: its time is counted there).
     Filter,
     /// Voxel-grid downsampling of both clouds.
     Downsample,
@@ -95,15 +96,6 @@ impl Default for Settings {
     }
 }
 
-fn filter(points: &[Point], min_range: f32) -> Vec<Point> {
-    let min2 = min_range * min_range;
-    points
-        .iter()
-        .filter(|p| storey_cloud::is_valid(p) && p[0] * p[0] + p[1] * p[1] + p[2] * p[2] >= min2)
-        .copied()
-        .collect()
-}
-
 /// Registers `source` onto `target` (raw points in their own frames) from `guess`,
 /// calling `timer` after each stage.
 pub fn register(
@@ -119,17 +111,25 @@ pub fn register(
         timer(stage, now - clock);
         clock = now;
     };
-    // Target and source are independent until the alignment: each stage runs them side by side.
-    let (t, src) = rayon::join(|| filter(target, s.min_range_m), || filter(source, s.min_range_m));
-    lap(Stage::Filter, timer);
-    let down = |pts: Vec<Point>, leaf: f32, what| -> Result<Vec<Point>> {
-        if leaf == 0.0 {
-            return Ok(pts);
-        }
-        voxel_downsample(&pts, leaf).map_err(|source| Error::Cloud { what, source })
-    };
+    // Target and source are independent until the alignment: each stage runs them side by
+    // side. A cloud that is downsampled is filtered in the same pass (no copy).
+    let min2 = s.min_range_m * s.min_range_m;
+    let keep = |p: &Point| storey_cloud::is_valid(p) && p[0] * p[0] + p[1] * p[1] + p[2] * p[2] >= min2;
     let target_leaf = s.target_downsample_m.unwrap_or(s.downsample_m);
-    let (t, src) = rayon::join(|| down(t, target_leaf, "target"), || down(src, s.downsample_m, "source"));
+    let filter = |pts: &[Point], leaf: f32| (leaf == 0.0).then(|| pts.iter().filter(|p| keep(p)).copied().collect());
+    let (t, src): (Option<Vec<Point>>, Option<Vec<Point>>) =
+        rayon::join(|| filter(target, target_leaf), || filter(source, s.downsample_m));
+    lap(Stage::Filter, timer);
+    let down = |raw: &[Point], filtered: Option<Vec<Point>>, leaf: f32, what| -> Result<Vec<Point>> {
+        match filtered {
+            Some(pts) => Ok(pts),
+            None => {
+                voxel_centroids_where(raw, leaf, keep).map(|(p, _)| p).map_err(|source| Error::Cloud { what, source })
+            }
+        }
+    };
+    let (t, src) =
+        rayon::join(|| down(target, t, target_leaf, "target"), || down(source, src, s.downsample_m, "source"));
     let (t, src) = (t?, src?);
     lap(Stage::Downsample, timer);
     match s.method {

@@ -95,24 +95,36 @@ impl Neighborhoods {
     /// `coords[i]` is the voxel of cell `i`.
     pub fn new(resolution: f64, coords: &[[i64; 3]], offsets: &[[i64; 3]]) -> Self {
         let mut slots = VoxelIndex::new(resolution);
-        let mut lists: Vec<Vec<u32>> = Vec::new();
+        slots.map.reserve(coords.len() * 2);
+        // (slot, cell) for every cell and offset, then bucketed by slot (counting sort):
+        // within a slot the cells stay in increasing order.
+        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(coords.len() * offsets.len());
+        let mut n_slots = 0u32;
         for (cell, c) in coords.iter().enumerate() {
             for o in offsets {
                 // The query voxel q sees cell when cell = q + o, i.e. q = cell - o.
                 let q = [c[0] - o[0], c[1] - o[1], c[2] - o[2]];
-                if let Some(slot) = slots.entry(q, lists.len() as u32) {
-                    if slot as usize == lists.len() {
-                        lists.push(Vec::new());
-                    }
-                    lists[slot as usize].push(cell as u32);
+                if let Some(slot) = slots.entry(q, n_slots) {
+                    n_slots += (slot == n_slots) as u32;
+                    pairs.push((slot, cell as u32));
                 }
             }
         }
-        let mut ranges = Vec::with_capacity(lists.len());
-        let mut cells = Vec::new();
-        for l in lists {
-            ranges.push((cells.len() as u32, (cells.len() + l.len()) as u32));
-            cells.extend(l);
+        let mut ranges = vec![(0u32, 0u32); n_slots as usize];
+        for &(slot, _) in &pairs {
+            ranges[slot as usize].1 += 1;
+        }
+        let mut start = 0;
+        for r in &mut ranges {
+            let n = r.1;
+            *r = (start, start);
+            start += n;
+        }
+        let mut cells = vec![0u32; pairs.len()];
+        for &(slot, cell) in &pairs {
+            let r = &mut ranges[slot as usize];
+            cells[r.1 as usize] = cell;
+            r.1 += 1;
         }
         Neighborhoods { slots, ranges, cells }
     }
