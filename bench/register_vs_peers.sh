@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # storey-register against its peers on the real scan pair, in the same run:
-#   small_gicp (PyPI): GICP and VGICP, end to end and align-only, 1 and 2 threads;
+#   small_gicp (PyPI): GICP and VGICP, end to end and align-only, 1 and 2 threads (our align
+#     also without its fit-measure pass, the work small_gicp's align does);
 #   PCL 1.13 (Debian): NDT (its tight-epsilon run: 0.5 m leaf, 1 m cells, eps 1e-4), 1 thread
 #   (PCL's NDT does not thread; ours is shown on 1 and 2).
 # Prints ours / theirs per stage (below 1.0: storey is faster) and each side's error against
@@ -35,7 +36,10 @@ for t in sorted(ours):
     for m in ("gicp", "vgicp"):
         o, s = ours[t][m], sg[t]
         res = s[f"{m}_end_to_end_result"]["vs_small_gicp_gt"]
-        for stage, ok, sk in (("end to end", "end_to_end_ms", f"{m}_end_to_end_ms"), ("align only", "align_only_ms", f"{m}_align_only_ms")):
+        # "align, no fit": ours without the fit-measure pass (fitness, overlap, RMSE), which
+        # small_gicp's align does not have: the same work on both sides.
+        for stage, ok, sk in (("end to end", "end_to_end_ms", f"{m}_end_to_end_ms"), ("align only", "align_only_ms", f"{m}_align_only_ms"),
+                              ("align, no fit", "align_no_fit_ms", f"{m}_align_only_ms")):
             a, b = o[ok]["median"], s[sk]["median"]
             print(f"{m + ' ' + stage:<24} {t:>3} {a:>10.2f} {b:>9.2f} {a / b:>6.2f}  "
                   f"{o['err_m']:.4f} m {o['err_deg']:.3f}°  {res['trans_m']:.4f} m {res['rot_deg']:.3f}°")

@@ -65,25 +65,29 @@ fn main() {
                 let s = Settings { method, downsample_m: leaf, target_downsample_m: tleaf, ..base };
                 let (e2e, r) = time(runs, || register(&target, &source, &id, &s, &mut |_, _| {}).expect("register"));
                 let (t, sp) = (clean(&target, tleaf.unwrap_or(leaf)), clean(&source, leaf));
-                let align = match method {
+                // Align alone, and (GICP, VGICP) without the fit measures, as small_gicp's align.
+                let (align, no_fit) = match method {
                     MethodKind::Gicp => {
                         let (a, b) = (GaussianCloud::new(t, &s.covariance, "t").unwrap(), GaussianCloud::new(sp, &s.covariance, "s").unwrap());
-                        time(runs, || align_gicp(&a, &b, &id, &s.gicp).unwrap()).0
+                        let bare = GicpOptions { fit_measures: false, ..s.gicp };
+                        (time(runs, || align_gicp(&a, &b, &id, &s.gicp).unwrap()).0, time(runs, || align_gicp(&a, &b, &id, &bare).unwrap()).0)
                     }
                     MethodKind::Vgicp => {
                         let a = GaussianVoxelMap::new(GaussianCloud::new(t, &s.covariance, "t").unwrap(), s.resolution_m).unwrap();
                         let b = GaussianCloud::new(sp, &s.covariance, "s").unwrap();
-                        time(runs, || align_vgicp(&a, &b, &id, &s.vgicp).unwrap()).0
+                        let bare = VgicpOptions { fit_measures: false, ..s.vgicp };
+                        (time(runs, || align_vgicp(&a, &b, &id, &s.vgicp).unwrap()).0, time(runs, || align_vgicp(&a, &b, &id, &bare).unwrap()).0)
                     }
                     MethodKind::Ndt => {
                         let a = NdtMap::new(&t, &s.ndt_map).unwrap();
-                        time(runs, || align_ndt(&a, &sp, &id, &s.ndt).unwrap()).0
+                        let t = time(runs, || align_ndt(&a, &sp, &id, &s.ndt).unwrap()).0;
+                        (t, t)
                     }
                 };
                 let (et, er) = se3::pose_error(&gt, &r.transform);
                 parts.push(format!(
-                    "\"{name}\": {{\"end_to_end_ms\": {{\"median\": {:.4}, \"min\": {:.4}}}, \"align_only_ms\": {{\"median\": {:.4}, \"min\": {:.4}}}, \"iterations\": {}, \"err_m\": {et:.5}, \"err_deg\": {:.4}}}",
-                    e2e.0, e2e.1, align.0, align.1, r.iterations, er.to_degrees()
+                    "\"{name}\": {{\"end_to_end_ms\": {{\"median\": {:.4}, \"min\": {:.4}}}, \"align_only_ms\": {{\"median\": {:.4}, \"min\": {:.4}}}, \"align_no_fit_ms\": {{\"median\": {:.4}, \"min\": {:.4}}}, \"iterations\": {}, \"err_m\": {et:.5}, \"err_deg\": {:.4}}}",
+                    e2e.0, e2e.1, align.0, align.1, no_fit.0, no_fit.1, r.iterations, er.to_degrees()
                 ));
             }
         });

@@ -55,11 +55,19 @@ pub struct GicpOptions {
     pub kernel: RobustKernel,
     /// Iteration settings.
     pub optimizer: OptimizerOptions,
+    /// Measure [`Registration::fitness`], `overlap` and `inlier_rmse_m` after the align
+    /// (one nearest-neighbour query per source point); off, they are NaN.
+    pub fit_measures: bool,
 }
 
 impl Default for GicpOptions {
     fn default() -> Self {
-        GicpOptions { max_correspondence_m: 1.0, kernel: RobustKernel::None, optimizer: OptimizerOptions::default() }
+        GicpOptions {
+            max_correspondence_m: 1.0,
+            kernel: RobustKernel::None,
+            optimizer: OptimizerOptions::default(),
+            fit_measures: true,
+        }
     }
 }
 
@@ -128,5 +136,5 @@ pub fn align_gicp(
     let max = options.max_correspondence_m;
     let obj = GicpObjective { target, source, max_sq: (max * max) as f32, kernel: options.kernel };
     let out = optimize(&obj, guess, &options.optimizer);
-    finish(out, Some(&target.tree), &source.points, max, None)
+    finish(out, options.fit_measures.then_some(&target.tree), &source.points, max, None)
 }

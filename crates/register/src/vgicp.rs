@@ -72,6 +72,10 @@ pub struct VgicpOptions {
     pub kernel: RobustKernel,
     /// Iteration settings.
     pub optimizer: OptimizerOptions,
+    /// Measure [`Registration::fitness`], `overlap` and `inlier_rmse_m` after the align
+    /// (one nearest-neighbour query per source point: on the real pair 40 % of the align
+    /// time; small_gicp's align has no such pass); off, they are NaN.
+    pub fit_measures: bool,
 }
 
 impl Default for VgicpOptions {
@@ -80,6 +84,7 @@ impl Default for VgicpOptions {
             neighbors: VoxelNeighbors::One,
             kernel: RobustKernel::None,
             optimizer: OptimizerOptions::default(),
+            fit_measures: true,
         }
     }
 }
@@ -120,5 +125,5 @@ pub fn align_vgicp(
     crate::result::check_guess(guess)?;
     let obj = VgicpObjective { map: target, source, neighbors: options.neighbors, kernel: options.kernel };
     let out = optimize(&obj, guess, &options.optimizer);
-    finish(out, Some(&target.tree), &source.points, target.index.resolution, None)
+    finish(out, options.fit_measures.then_some(&target.tree), &source.points, target.index.resolution, None)
 }

@@ -161,3 +161,22 @@ fn parallel_matches_serial() {
         assert_eq!(a.iterations, b.iterations);
     }
 }
+
+/// Without the fit measures GICP and VGICP give the same estimate, and NaN for the fit.
+#[test]
+fn fit_measures_off_change_only_the_fit() {
+    let Some((target, source, _)) = load() else { return };
+    let cov = Settings::default().covariance;
+    let (t, s) = (voxel_downsample(&target, 0.25).unwrap(), voxel_downsample(&source, 0.25).unwrap());
+    let (t, s) = (GaussianCloud::new(t, &cov, "t").unwrap(), GaussianCloud::new(s, &cov, "s").unwrap());
+    let id = Isometry3::identity();
+    let with = align_gicp(&t, &s, &id, &GicpOptions::default()).unwrap();
+    let without = align_gicp(&t, &s, &id, &GicpOptions { fit_measures: false, ..Default::default() }).unwrap();
+    assert_eq!(with.transform, without.transform);
+    assert!(with.fitness.is_finite() && without.fitness.is_nan() && without.overlap.is_nan());
+    let map = GaussianVoxelMap::new(t, 1.0).unwrap();
+    let with = align_vgicp(&map, &s, &id, &VgicpOptions::default()).unwrap();
+    let without = align_vgicp(&map, &s, &id, &VgicpOptions { fit_measures: false, ..Default::default() }).unwrap();
+    assert_eq!(with.transform, without.transform);
+    assert!(with.overlap > 0.5 && without.inlier_rmse_m.is_nan());
+}
