@@ -23,7 +23,8 @@ pub struct Registration {
     /// PCL's `getFitnessScore()`: mean squared distance (m²) from each transformed source
     /// point to its nearest target point, so a "score < 0.2" test means what it means in
     /// PCL, ndt_omp and the seed paper (eq. 1). NaN (as are `overlap` and
-    /// `inlier_rmse_m`) for an NDT map built without its fitness tree.
+    /// `inlier_rmse_m`) when not measured: an NDT map built without its fitness tree, or
+    /// GICP / VGICP with `fit_measures` off.
     pub fitness: f64,
     /// Share of source points within the correspondence distance of a target point.
     pub overlap: f64,
