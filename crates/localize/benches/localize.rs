@@ -160,7 +160,7 @@ fn odometry(threads: usize) {
     for _ in 0..10 {
         let mut odo = storey_localize::NdtOdometry::new(
             storey_localize::odometry_map_options(1.0),
-            storey_register::NdtOptions::default(),
+            storey_localize::odometry_options(),
         );
         for (k, f) in frames.iter().enumerate() {
             let t = std::time::Instant::now();

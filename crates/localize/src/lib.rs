@@ -19,4 +19,4 @@ pub use error::{Error, Result};
 pub use localizer::{
     Confidence, Estimate, Event, FloorMap, Localizer, LocalizerOptions, MapMethod, ScanInput, StageTimes,
 };
-pub use odometry::{NdtOdometry, ndt_odometry, odometry_map_options};
+pub use odometry::{NdtOdometry, ndt_odometry, odometry_map_options, odometry_options};

@@ -2,14 +2,13 @@
 
 use crate::deskew::{Twist, deskew};
 use crate::error::{Error, Result};
-use crate::odometry::{NdtOdometry, odometry_map_options};
+use crate::odometry::{NdtOdometry, odometry_map_options, odometry_options};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::collections::HashSet;
 use std::time::Instant;
 use storey_cloud::{CovarianceOptions, Point, voxel_downsample};
 use storey_register::{
-    GaussianCloud, GaussianVoxelMap, GicpOptions, NdtOptions, OptimizerOptions, Registration, VgicpOptions, align_gicp,
-    align_vgicp,
+    GaussianCloud, GaussianVoxelMap, GicpOptions, OptimizerOptions, Registration, VgicpOptions, align_gicp, align_vgicp,
 };
 
 /// Scan-to-map method.
@@ -272,7 +271,7 @@ impl Localizer {
         if o.lost_after == 0 {
             return Err(Error::Setting { name: "lost_after", value: "0".into(), expected: "at least 1" });
         }
-        let odometry = NdtOdometry::new(odometry_map_options(o.odometry_resolution_m), NdtOptions::default());
+        let odometry = NdtOdometry::new(odometry_map_options(o.odometry_resolution_m), odometry_options());
         Ok(Localizer {
             odometry,
             o,

@@ -22,6 +22,13 @@ pub fn odometry_map_options(resolution_m: f64) -> NdtMapOptions {
     }
 }
 
+/// The NDT settings odometry registers with: PCL's, with the coarse layer scoring the
+/// scan thinned to a third of its cell edge ([`NdtOptions::coarse_thinning`]; a scan is
+/// wide, and the fine layer scores every point).
+pub fn odometry_options() -> NdtOptions {
+    NdtOptions { coarse_thinning: 3.0, ..NdtOptions::default() }
+}
+
 /// Scan-to-scan NDT odometry with a constant-velocity prediction.
 #[derive(Clone, Debug)]
 pub struct NdtOdometry {
@@ -81,7 +88,7 @@ impl NdtOdometry {
 
 /// One step of NDT LiDAR odometry, stand-alone: `T_prev←cur` of `cur` registered onto
 /// `prev` (both already filtered; voxelised here at `voxel_m`, side by side) from `guess`,
-/// on the [`odometry_map_options`] grid of `resolution_m`.
+/// on the [`odometry_map_options`] grid of `resolution_m` with the [`odometry_options`].
 pub fn ndt_odometry(
     prev: &[Point],
     cur: &[Point],
@@ -93,5 +100,5 @@ pub fn ndt_odometry(
     let (target, source) = rayon::join(|| v(prev), || v(cur));
     let (target, source) = (target?, source?);
     let map = NdtMap::new(&target, &odometry_map_options(resolution_m))?;
-    align_ndt(&map, &source, guess, &NdtOptions::default())
+    align_ndt(&map, &source, guess, &odometry_options())
 }

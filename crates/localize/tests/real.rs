@@ -8,8 +8,8 @@ use nalgebra::{Isometry3, Vector3};
 use storey_cloud::PointCloud;
 use storey_localize::{
     FloorMap, Localizer, LocalizerOptions, NdtOdometry, ScanInput, Twist, deskew, ndt_odometry, odometry_map_options,
+    odometry_options,
 };
-use storey_register::NdtOptions;
 
 fn frames() -> Option<Vec<PointCloud>> {
     let dir = storey_testdata::dir("lidar-ouster")?;
@@ -58,7 +58,7 @@ fn ndt_odometry_agrees_with_small_gicp_on_real_frames() {
 #[test]
 fn streaming_odometry_agrees_with_small_gicp_on_real_frames() {
     let Some(f) = frames() else { return };
-    let mut odo = NdtOdometry::new(odometry_map_options(1.0), NdtOptions::default());
+    let mut odo = NdtOdometry::new(odometry_map_options(1.0), odometry_options());
     let scans: Vec<Vec<[f32; 3]>> =
         f.iter().map(|c| storey_cloud::voxel_downsample(&usable(c).0, 0.5).expect("voxel")).collect();
     assert!(odo.push(&scans[0], None, None).expect("first").is_none() && odo.has_previous());

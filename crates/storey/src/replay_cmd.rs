@@ -10,7 +10,7 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use storey_localize::NdtOdometry;
-use storey_register::{NdtMapOptions, NdtOptions};
+use storey_register::NdtMapOptions;
 
 /// `storey replay` arguments.
 #[derive(Args)]
@@ -160,7 +160,7 @@ fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>
     // The localizer's odometry grid (1 m and one coarse layer, seven cells), with the
     // fitness tree: the rows report the fitness.
     let grid = NdtMapOptions { fitness_tree: true, ..storey_localize::odometry_map_options(1.0) };
-    let mut odometry = NdtOdometry::new(grid, NdtOptions::default());
+    let mut odometry = NdtOdometry::new(grid, storey_localize::odometry_options());
     let mut rows = Vec::new();
     for &Decoded { frame_id, cloud, .. } in frames {
         let t = Instant::now();
