@@ -182,7 +182,8 @@ pub struct NdtOptions {
     /// quarter and 60 % of the points and the align take half the time, with the same
     /// basin (of 302 starts perturbed up to 0.5 m / 10°, forwards and inverse, 4 fail
     /// either way; of 41 known synthetic motions, 3 either way). Not for small areas:
-    /// stacking floors on a stairwell's few square metres, it leaves 6-7° of yaw.
+    /// stacking building B's floors on a stairwell's few square metres, it put floor 2
+    /// 2.1 m and 10.8° off.
     pub coarse_thinning: f64,
     /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule.
     pub optimizer: OptimizerOptions,

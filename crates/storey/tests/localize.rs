@@ -23,10 +23,12 @@ fn surveyed(name: &str, cell: &'static OnceLock<PathBuf>) -> &'static Path {
     })
 }
 
+/// The surveys of A and B, made once per test binary.
+static SURVEY_A: OnceLock<PathBuf> = OnceLock::new();
+static SURVEY_B: OnceLock<PathBuf> = OnceLock::new();
+
 fn drive_in(name: &str, people: bool) -> Drive {
-    static A: OnceLock<PathBuf> = OnceLock::new();
-    static B: OnceLock<PathBuf> = OnceLock::new();
-    let map = surveyed(name, if name == "A" { &A } else { &B });
+    let map = surveyed(name, if name == "A" { &SURVEY_A } else { &SURVEY_B });
     let mut sim = Sim::new(BuildingSpec::builtin(name).expect("built-in"));
     if !people {
         sim.people.clear();
@@ -165,4 +167,35 @@ fn gicp_instead_of_vgicp_localizes_as_well() {
     d.go_to("107").expect("107");
     let s = stats(d.samples.iter());
     assert!(s.scans > 50 && s.mean_m <= 0.05 && s.max_m <= 0.25 && s.lost_scans == 0, "{s:?}");
+}
+
+/// Stacking building B's floors on their stairwell (eq. 1) recovers the simulator's true
+/// floor frames relative to the first floor: within 5 cm and 0.3° (a thinned NDT source on
+/// the coarse layers puts floor 2 2.1 m and 10.8° off).
+#[test]
+fn stacking_building_b_recovers_the_true_floor_frames() {
+    let dir = surveyed("B", &SURVEY_B);
+    let stacks = Bundle::load(dir).expect("bundle").build(&StackOptions::default(), 0.2).expect("stack");
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).expect("truth")).expect("json");
+    let iso = |m: &serde_json::Value| {
+        let v: Vec<f64> =
+            (0..4).flat_map(|r| (0..4).map(move |c| (r, c))).map(|(r, c)| m[r][c].as_f64().unwrap()).collect();
+        let m = nalgebra::Matrix4::from_row_slice(&v);
+        let r = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+        Isometry3::from_parts(
+            Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
+    };
+    let floors = truth["floors"].as_array().expect("floors");
+    assert_eq!(floors.len(), stacks.len());
+    let (t0, s0) = (iso(&floors[0]["T_B_M"]), stacks[0].t_b_m);
+    for (s, t) in stacks.iter().zip(floors) {
+        assert_eq!(t["name"].as_str(), Some(s.name.as_str()));
+        let d = (t0.inverse() * iso(&t["T_B_M"])).inverse() * (s0.inverse() * s.t_b_m);
+        let (et, er) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+        eprintln!("floor {}: {et:.4} m {er:.3}° from the truth, score {:.3}", s.name, s.score);
+        assert!(et < 0.05 && er < 0.3, "floor {}: {et:.4} m {er:.3}°", s.name);
+    }
 }
