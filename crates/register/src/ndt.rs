@@ -180,11 +180,20 @@ pub struct NdtOptions {
     /// default) scores every point on every layer. For wide scans: on the real scan pair
     /// 3 (the [`crate::Settings`] default) has the 8, 4 and 2 m layers score a tenth, a
     /// quarter and 60 % of the points and the align take half the time, with the same
-    /// basin (of 302 starts perturbed up to 0.5 m / 10°, forwards and inverse, 4 fail
-    /// either way; of 41 known synthetic motions, 3 either way). Not for small areas:
+    /// basin (see `resweep_deg` for the counts). Not for small areas:
     /// stacking building B's floors on a stairwell's few square metres, it put floor 2
     /// 2.1 m and 10.8° off.
     pub coarse_thinning: f64,
+    /// When one coarse-to-fine sweep turns the pose by more than this (degrees), the
+    /// sweep is run once more from its result; 0 never. The coarse layers fix the rotation
+    /// and the translation together, and a translation found under the wrong rotation can
+    /// leave the fine layers in a local minimum along the direction of travel. On the real
+    /// scan pair, from 602 starts perturbed up to 0.5 m / 10° (forwards and inverse), none
+    /// fail with it and 5 without (9 with `coarse_thinning` 3); of 151 known synthetic
+    /// motions as large, none (1 thinned) against 5 (4). Such starts take about twice the
+    /// time; starts that need no large turn (odometry, the identity guess on the pair) pay
+    /// nothing.
+    pub resweep_deg: f64,
     /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule.
     pub optimizer: OptimizerOptions,
 }
@@ -194,6 +203,7 @@ impl Default for NdtOptions {
         NdtOptions {
             outlier_ratio: 0.55,
             coarse_thinning: 0.0,
+            resweep_deg: 1.0,
             optimizer: OptimizerOptions {
                 max_iterations: 35,
                 method: Method::LevenbergMarquardt { initial_lambda: 1e-4 },
@@ -305,30 +315,45 @@ pub fn align_ndt(
     let mut iterations = 0;
     let mut last = None;
     let finest = target.resolution_m();
-    for layer in &target.layers {
-        let (d1, d2) = gauss_constants(layer.resolution, options.outlier_ratio);
-        let thinning = options.coarse_thinning.is_finite() && options.coarse_thinning > 0.0;
-        let thinned = (thinning && layer.resolution > finest)
-            .then(|| voxel_centroids(source, (layer.resolution / options.coarse_thinning) as f32).ok())
-            .flatten()
-            // Not worth it when it saves less than a quarter of the points.
-            .filter(|(p, _)| p.len() * 4 < source.len() * 3)
-            .map(|(p, n)| (p, n.into_iter().map(f64::from).collect::<Vec<_>>()));
-        let obj = match &thinned {
-            Some((p, w)) => NdtObjective { map: layer, source: p, weights: Some(w), d1, d2 },
-            None => NdtObjective { map: layer, source, weights: None, d1, d2 },
-        };
-        // A coarse layer only has to bring the finer one into its basin: looser stops.
-        let scale = layer.resolution / finest;
-        let o = OptimizerOptions {
-            rotation_eps_rad: options.optimizer.rotation_eps_rad * scale,
-            translation_eps_m: options.optimizer.translation_eps_m * scale,
-            ..options.optimizer
-        };
-        let out = optimize(&obj, &pose, &o);
-        iterations += out.iterations;
-        pose = out.transform;
-        last = Some(out);
+    let thinning = options.coarse_thinning.is_finite() && options.coarse_thinning > 0.0;
+    let sources: Vec<Option<(Vec<Point>, Vec<f64>)>> = target
+        .layers
+        .iter()
+        .map(|layer| {
+            (thinning && layer.resolution > finest)
+                .then(|| voxel_centroids(source, (layer.resolution / options.coarse_thinning) as f32).ok())
+                .flatten()
+                // Not worth it when it saves less than a quarter of the points.
+                .filter(|(p, _)| p.len() * 4 < source.len() * 3)
+                .map(|(p, n)| (p, n.into_iter().map(f64::from).collect::<Vec<_>>()))
+        })
+        .collect();
+    // A sweep that turned the pose a lot placed the coarse layers' translation under the
+    // wrong rotation: one more sweep from its result, now with the rotation right.
+    let again = options.resweep_deg.is_finite() && options.resweep_deg > 0.0;
+    for sweep in 0..1 + again as usize {
+        let start = pose;
+        for (layer, thinned) in target.layers.iter().zip(&sources) {
+            let (d1, d2) = gauss_constants(layer.resolution, options.outlier_ratio);
+            let obj = match thinned {
+                Some((p, w)) => NdtObjective { map: layer, source: p, weights: Some(w), d1, d2 },
+                None => NdtObjective { map: layer, source, weights: None, d1, d2 },
+            };
+            // A coarse layer only has to bring the finer one into its basin: looser stops.
+            let scale = layer.resolution / finest;
+            let o = OptimizerOptions {
+                rotation_eps_rad: options.optimizer.rotation_eps_rad * scale,
+                translation_eps_m: options.optimizer.translation_eps_m * scale,
+                ..options.optimizer
+            };
+            let out = optimize(&obj, &pose, &o);
+            iterations += out.iterations;
+            pose = out.transform;
+            last = Some(out);
+        }
+        if sweep == 0 && (start.inverse() * pose).rotation.angle().to_degrees() <= options.resweep_deg {
+            break;
+        }
     }
     let Some(mut out) = last else { return Err(Error::Empty("target")) };
     out.iterations = iterations;
