@@ -30,9 +30,16 @@ pub struct NdtMapOptions {
     pub min_points_per_voxel: usize,
     /// Eigenvalues below this share of the largest are raised to it (PCL: 0.01).
     pub min_eigen_ratio: f64,
-    /// Cells a point is scored in. 27 is close to PCL's radius search of one cell;
-    /// ndt_omp's fastest modes use 7 or 1.
+    /// Cells a point is scored in on the finest grid. 27 is close to PCL's radius search
+    /// of one cell; ndt_omp's fastest modes use 7 or 1.
     pub neighbors: VoxelNeighbors,
+    /// Cells a point is scored in on the coarse grids. A coarse cell is wide, so its own
+    /// cell stands for a point's neighbourhood well enough: on the real scan pair 1 cell
+    /// (instead of 27) takes the align from 30 to 14 iterations and half the time, with
+    /// the same estimate and no failure among 602 perturbed starts and 151 synthetic
+    /// motions (with [`NdtOptions::resweep_deg`]; without it, 0 and 3 fail, where 7 cells
+    /// fail 5 and 5 and 27 cells 9 and 4).
+    pub coarse_neighbors: VoxelNeighbors,
     /// Build the KD-tree that [`Registration::fitness`], `overlap` and `inlier_rmse_m`
     /// are measured on (PCL's fitness: one nearest-neighbour query per source point after
     /// the align). Without it those three are NaN: LiDAR odometry only needs the
@@ -48,6 +55,7 @@ impl Default for NdtMapOptions {
             min_points_per_voxel: 6,
             min_eigen_ratio: 0.01,
             neighbors: VoxelNeighbors::TwentySeven,
+            coarse_neighbors: VoxelNeighbors::One,
             fitness_tree: true,
         }
     }
@@ -94,7 +102,15 @@ impl NdtMap {
         let resolutions: Vec<f64> =
             (0..=o.coarse_layers.min(8)).rev().map(|k| o.resolution_m * (1u32 << k) as f64).collect();
         let (built, tree) = rayon::join(
-            || resolutions.par_iter().map(|&res| NdtLayer::new(&pts, res, o)).collect::<Vec<_>>(),
+            || {
+                resolutions
+                    .par_iter()
+                    .map(|&res| {
+                        let near = if res > o.resolution_m { o.coarse_neighbors } else { o.neighbors };
+                        NdtLayer::new(&pts, res, near, o)
+                    })
+                    .collect::<Vec<_>>()
+            },
             || o.fitness_tree.then(|| KdTree::build(&finite)),
         );
         if built.last().is_none_or(|finest| finest.is_none()) {
@@ -121,7 +137,7 @@ impl NdtMap {
 
 impl NdtLayer {
     /// `None` when no voxel holds enough points.
-    fn new(pts: &[Vector3<f64>], resolution: f64, o: &NdtMapOptions) -> Option<Self> {
+    fn new(pts: &[Vector3<f64>], resolution: f64, neighbors: VoxelNeighbors, o: &NdtMapOptions) -> Option<Self> {
         let mut index = VoxelIndex::new(resolution);
         let (ids, n) = assign(&mut index, pts.iter());
         let mut sum = vec![Vector3::zeros(); n];
@@ -165,7 +181,7 @@ impl NdtLayer {
         if cells.is_empty() {
             return None;
         }
-        let near = Neighborhoods::new(resolution, &coords, o.neighbors.offsets());
+        let near = Neighborhoods::new(resolution, &coords, neighbors.offsets());
         Some(NdtLayer { resolution, near, cells })
     }
 }
@@ -181,8 +197,8 @@ pub struct NdtOptions {
     /// 3 (the [`crate::Settings`] default) has the 8, 4 and 2 m layers score a tenth, a
     /// quarter and 60 % of the points and the align take half the time, with the same
     /// basin (see `resweep_deg` for the counts). Not for small areas:
-    /// stacking building B's floors on a stairwell's few square metres, it put floor 2
-    /// 2.1 m and 10.8° off.
+    /// stacking building B's floors on a stairwell's few square metres, it leaves a floor
+    /// 0.4-2 m and 1-11° off (depending on the other settings).
     pub coarse_thinning: f64,
     /// When one coarse-to-fine sweep turns the pose by more than this (degrees), the
     /// sweep is run once more from its result; 0 never. The coarse layers fix the rotation

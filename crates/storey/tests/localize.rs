@@ -171,7 +171,7 @@ fn gicp_instead_of_vgicp_localizes_as_well() {
 
 /// Stacking building B's floors on their stairwell (eq. 1) recovers the simulator's true
 /// floor frames relative to the first floor: within 5 cm and 0.3° (a thinned NDT source on
-/// the coarse layers puts floor 2 2.1 m and 10.8° off).
+/// the coarse layers leaves a floor 0.4-2 m and 1-11° off).
 #[test]
 fn stacking_building_b_recovers_the_true_floor_frames() {
     let dir = surveyed("B", &SURVEY_B);
