@@ -345,8 +345,9 @@ pub fn align_ndt(
         })
         .collect();
     // A sweep that turned the pose a lot placed the coarse layers' translation under the
-    // wrong rotation: one more sweep from its result, now with the rotation right.
-    let again = options.resweep_deg.is_finite() && options.resweep_deg > 0.0;
+    // wrong rotation: one more sweep from its result, now with the rotation right (with
+    // one grid only, that would repeat a converged run).
+    let again = options.resweep_deg.is_finite() && options.resweep_deg > 0.0 && target.layers.len() > 1;
     for sweep in 0..1 + again as usize {
         let start = pose;
         for (layer, thinned) in target.layers.iter().zip(&sources) {
