@@ -37,8 +37,8 @@ pub struct NdtMapOptions {
     /// cell stands for a point's neighbourhood well enough: on the real scan pair 1 cell
     /// (instead of 27) takes the align from 30 to 14 iterations and half the time, with
     /// the same estimate and no failure among 602 perturbed starts and 151 synthetic
-    /// motions (with [`NdtOptions::resweep_deg`]; without it, 0 and 3 fail, where 7 cells
-    /// fail 5 and 5 and 27 cells 9 and 4).
+    /// motions (with [`NdtOptions::resweep_deg`]; without it and with `coarse_thinning` 3,
+    /// 0 and 3 fail, where 7 cells fail 5 and 5 and 27 cells 9 and 4).
     pub coarse_neighbors: VoxelNeighbors,
     /// Build the KD-tree that [`Registration::fitness`], `overlap` and `inlier_rmse_m`
     /// are measured on (PCL's fitness: one nearest-neighbour query per source point after
@@ -204,10 +204,10 @@ pub struct NdtOptions {
     /// sweep is run once more from its result; 0 never. The coarse layers fix the rotation
     /// and the translation together, and a translation found under the wrong rotation can
     /// leave the fine layers in a local minimum along the direction of travel. On the real
-    /// scan pair, from 602 starts perturbed up to 0.5 m / 10° (forwards and inverse), none
-    /// fail with it and 5 without (9 with `coarse_thinning` 3); of 151 known synthetic
-    /// motions as large, none (1 thinned) against 5 (4). Such starts take about twice the
-    /// time; starts that need no large turn (odometry, the identity guess on the pair) pay
+    /// scan pair, of 602 starts perturbed up to 0.5 m / 10° (forwards and inverse) and 151
+    /// known synthetic motions as large, none fail with it; without it 1 and 3 (with the
+    /// 27-cell coarse grids of before, 5 and 5). Such starts take about twice the time;
+    /// starts that need no large turn (odometry, the identity guess on the pair) pay
     /// nothing.
     pub resweep_deg: f64,
     /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule.

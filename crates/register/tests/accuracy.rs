@@ -38,6 +38,28 @@ fn perturbations(n: usize) -> Vec<Isometry3<f64>> {
         .collect()
 }
 
+/// Seeded uniform noise in ±5 mm.
+fn noise(seed: u64) -> impl FnMut() -> f64 {
+    let mut s = seed;
+    move || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.01
+    }
+}
+
+/// `points` as a scanner moved by `motion` sees them, plus noise:
+/// p_target = motion · p_source  ⇒  p_source = motion⁻¹ · p_target.
+fn moved(points: &[Point], motion: &Isometry3<f64>, noise: &mut impl FnMut() -> f64) -> Vec<Point> {
+    let inv = motion.inverse();
+    points
+        .iter()
+        .map(|p| {
+            let q = inv * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            [(q.x + noise()) as f32, (q.y + noise()) as f32, (q.z + noise()) as f32]
+        })
+        .collect()
+}
+
 /// Prepares both clouds and aligns from a guess.
 type AlignFn<'a> = dyn Fn(&[Point], &[Point], &Isometry3<f64>) -> Registration + 'a;
 
@@ -120,20 +142,7 @@ fn ndt_on_thinned_coarse_layers_recovers_the_reference() {
 fn known_motion_is_recovered_exactly() {
     let Some((target, _, _)) = load() else { return };
     let motion = Isometry3::new(Vector3::new(0.31, -0.12, 0.04), Vector3::new(0.01, -0.02, 0.09));
-    let mut s = 7u64;
-    let mut noise = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.01
-    };
-    // p_target = motion · p_source  ⇒  p_source = motion⁻¹ · p_target.
-    let inv = motion.inverse();
-    let source: Vec<Point> = target
-        .iter()
-        .map(|p| {
-            let q = inv * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            [(q.x + noise()) as f32, (q.y + noise()) as f32, (q.z + noise()) as f32]
-        })
-        .collect();
+    let source = moved(&target, &motion, &mut noise(7));
     for (method, leaf, target_leaf) in
         [(MethodKind::Gicp, 0.25, None), (MethodKind::Vgicp, 0.25, None), (MethodKind::Ndt, 0.5, Some(0.25))]
     {
@@ -179,4 +188,57 @@ fn fit_measures_off_change_only_the_fit() {
     let without = align_vgicp(&map, &s, &id, &VgicpOptions { fit_measures: false, ..Default::default() }).unwrap();
     assert_eq!(with.transform, without.transform);
     assert!(with.overlap > 0.5 && without.inlier_rmse_m.is_nan());
+}
+
+/// NDT's basin beyond the 20 starts above: 150 more seeded starts perturbed up to 0.5 m /
+/// 10° (forwards and inverse) on the real pair, and the target scan moved by 150 known
+/// motions as large (5 mm noise, the register pipeline): all within the bounds. Without
+/// the re-sweep (`NdtOptions::resweep_deg` 0) some of the known motions end in a local
+/// minimum (3 of 151 in a harness run; the test checks that too).
+#[test]
+fn ndt_basin_holds_on_many_starts() {
+    let Some((target, source, gt)) = load() else { return };
+    let failures = |ndt: NdtOptions| {
+        let (t, s) = (voxel_downsample(&target, 0.25).unwrap(), voxel_downsample(&source, 0.5).unwrap());
+        let (forward, inverse) =
+            (NdtMap::new(&t, &NdtMapOptions::default()).unwrap(), NdtMap::new(&s, &NdtMapOptions::default()).unwrap());
+        let mut failed = Vec::new();
+        let ok = |r: &Registration, want: &Isometry3<f64>| {
+            let (et, er) = se3::pose_error(want, &r.transform);
+            (et < MAX_T && er.to_degrees() < MAX_R_DEG && r.converged, format!("{et:.3} m {:.2}°", er.to_degrees()))
+        };
+        let starts = perturbations(320);
+        for (k, p) in starts.iter().enumerate().skip(20).take(150) {
+            let g = gt * p;
+            for (map, src, guess, want) in [(&forward, &s, g, gt), (&inverse, &t, g.inverse(), gt.inverse())] {
+                let (good, what) = ok(&align_ndt(map, src, &guess, &ndt).unwrap(), &want);
+                if !good {
+                    failed.push(format!("start {k}: {what}"));
+                }
+            }
+        }
+        // Known motions: the target scan moved by the remaining perturbations.
+        let mut noise = noise(7);
+        let settings = Settings {
+            method: MethodKind::Ndt,
+            downsample_m: 0.5,
+            target_downsample_m: Some(0.25),
+            ndt,
+            ..Default::default()
+        };
+        for (k, motion) in starts.iter().enumerate().skip(170) {
+            let source = moved(&target, motion, &mut noise);
+            let r = register(&target, &source, &Isometry3::identity(), &settings, &mut |_, _| {}).unwrap();
+            let (good, what) = ok(&r, motion);
+            if !good {
+                failed.push(format!("motion {k}: {what}"));
+            }
+        }
+        failed
+    };
+    let failed = failures(Settings::default().ndt);
+    assert!(failed.is_empty(), "{} of 450 failed: {failed:?}", failed.len());
+    let without = failures(NdtOptions { resweep_deg: 0.0, ..Settings::default().ndt });
+    eprintln!("without the re-sweep: {without:?}");
+    assert!(!without.is_empty(), "the re-sweep made no difference on these starts");
 }
