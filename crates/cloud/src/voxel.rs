@@ -71,6 +71,22 @@ struct Sums {
     sums: Vec<([f64; 3], u32)>,
 }
 
+impl Sums {
+    /// Adds `n` points summing to `sum` to voxel `key` (made when new).
+    #[inline]
+    fn add(&mut self, key: u64, sum: [f64; 3], n: u32) {
+        let next = self.sums.len() as u32;
+        let id = *self.slot.entry(key).or_insert(next);
+        if id == next {
+            self.keys.push(key);
+            self.sums.push(([0.0; 3], 0));
+        }
+        let e = &mut self.sums[id as usize];
+        (0..3).for_each(|a| e.0[a] += sum[a]);
+        e.1 += n;
+    }
+}
+
 /// Sums `points` (starting at index `first` of the cloud) per voxel; `Err(index)` for the
 /// first point whose voxel is out of range.
 fn sum_chunk(
@@ -89,15 +105,7 @@ fn sum_chunk(
             continue;
         }
         let k = voxel_key(p.map(|c| floor_i64(c as f64 * inv))).ok_or(first + i)?;
-        let next = s.sums.len() as u32;
-        let id = *s.slot.entry(k).or_insert(next);
-        if id == next {
-            s.keys.push(k);
-            s.sums.push(([0.0; 3], 0));
-        }
-        let e = &mut s.sums[id as usize];
-        (0..3).for_each(|a| e.0[a] += p[a] as f64);
-        e.1 += 1;
+        s.add(k, p.map(|c| c as f64), 1);
     }
     Ok(s)
 }
@@ -148,15 +156,7 @@ pub fn voxel_centroids_where(
             continue;
         };
         for (k, (sum, n)) in chunk.keys.into_iter().zip(chunk.sums) {
-            let next = m.sums.len() as u32;
-            let id = *m.slot.entry(k).or_insert(next);
-            if id == next {
-                m.sums.push((sum, n));
-            } else {
-                let e = &mut m.sums[id as usize];
-                (0..3).for_each(|a| e.0[a] += sum[a]);
-                e.1 += n;
-            }
+            m.add(k, sum, n);
         }
     }
     let sums = merged.map_or_else(Vec::new, |m| m.sums);
