@@ -89,16 +89,12 @@ impl NdtMap {
                 expected: "a positive voxel size in metres",
             });
         }
-        let pts: Vec<Vector3<f64>> = points.iter().filter(|p| p.iter().all(|c| c.is_finite())).map(to_v).collect();
-        if pts.is_empty() {
+        let finite: Vec<Point> = points.iter().filter(|p| p.iter().all(|c| c.is_finite())).copied().collect();
+        if finite.is_empty() {
             return Err(Error::Empty("target"));
         }
+        let pts: Vec<Vector3<f64>> = finite.iter().map(to_v).collect();
         // The grids and the fitness tree are independent: built side by side.
-        let finite: Vec<Point> = if o.fitness_tree {
-            pts.iter().map(|v| [v.x as f32, v.y as f32, v.z as f32]).collect()
-        } else {
-            Vec::new()
-        };
         let resolutions: Vec<f64> =
             (0..=o.coarse_layers.min(8)).rev().map(|k| o.resolution_m * (1u32 << k) as f64).collect();
         let (built, tree) = rayon::join(
@@ -246,7 +242,7 @@ struct NdtObjective<'a> {
     map: &'a NdtLayer,
     source: &'a [Point],
     /// Points each source point stands for (a thinned source), else one each.
-    weights: Option<&'a [f64]>,
+    weights: Option<&'a [u32]>,
     d1: f64,
     d2: f64,
 }
@@ -265,7 +261,7 @@ impl Objective for NdtObjective<'_> {
         let (mut m, mut ys) = ([0f64; 6], [0f64; 3]);
         let mut used = false;
         // Every term is linear in d1: a point standing for w points scales it by w.
-        let (d1, d2) = (self.d1 * self.weights.map_or(1.0, |w| w[i]), self.d2);
+        let (d1, d2) = (self.d1 * self.weights.map_or(1.0, |w| w[i] as f64), self.d2);
         for &v in self.map.near.near(&x) {
             let c = &self.map.cells[v as usize];
             let (dx, dy, dz) = (x.x - c[0], x.y - c[1], x.z - c[2]);
@@ -332,7 +328,7 @@ pub fn align_ndt(
     let mut last = None;
     let finest = target.resolution_m();
     let thinning = options.coarse_thinning.is_finite() && options.coarse_thinning > 0.0;
-    let sources: Vec<Option<(Vec<Point>, Vec<f64>)>> = target
+    let sources: Vec<Option<(Vec<Point>, Vec<u32>)>> = target
         .layers
         .iter()
         .map(|layer| {
@@ -341,7 +337,6 @@ pub fn align_ndt(
                 .flatten()
                 // Not worth it when it saves less than a quarter of the points.
                 .filter(|(p, _)| p.len() * 4 < source.len() * 3)
-                .map(|(p, n)| (p, n.into_iter().map(f64::from).collect::<Vec<_>>()))
         })
         .collect();
     // A sweep that turned the pose a lot placed the coarse layers' translation under the
