@@ -613,9 +613,7 @@ impl Localizer {
                 self.lost = false;
                 self.velocity = Isometry3::identity();
                 self.last_stamp = Some(scan.stamp);
-                // The first scan of the odometry: only its grid is built.
-                self.odometry.reset();
-                let _ = self.odometry.push(&odo, None, None);
+                self.odometry.restart(&odo);
                 Ok(true)
             }
             None => Ok(false),

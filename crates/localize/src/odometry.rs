@@ -77,6 +77,13 @@ impl NdtOdometry {
         Ok(step)
     }
 
+    /// Starts over from `scan` (downsampled, sensor frame): forgets the previous scan and
+    /// the velocity and builds `scan`'s grid, the next scan's target.
+    pub fn restart(&mut self, scan: &[Point]) {
+        self.velocity = Isometry3::identity();
+        self.previous = NdtMap::new(scan, &self.map).ok();
+    }
+
     /// Whether the next [`push`](Self::push) has a grid to register onto.
     pub fn has_previous(&self) -> bool {
         self.previous.is_some()

@@ -74,6 +74,11 @@ fn streaming_odometry_agrees_with_small_gicp_on_real_frames() {
     }
     odo.reset();
     assert!(!odo.has_previous() && odo.push(&scans[0], None, None).expect("after reset").is_none());
+    // A restart from a scan: its grid is the next target, and the velocity is forgotten.
+    odo.restart(&scans[1]);
+    let r = odo.push(&scans[2], None, None).expect("after restart").expect("a grid");
+    let dt = (r.transform.translation.vector - Vector3::new(REFERENCE[1].0, REFERENCE[1].1, REFERENCE[1].2)).norm();
+    assert!(r.converged && dt < 0.03, "after restart, from identity: {dt:.4} m from small_gicp");
 }
 
 #[test]

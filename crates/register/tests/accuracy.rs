@@ -198,10 +198,10 @@ fn fit_measures_off_change_only_the_fit() {
 #[test]
 fn ndt_basin_holds_on_many_starts() {
     let Some((target, source, gt)) = load() else { return };
+    let (t, s) = (voxel_downsample(&target, 0.25).unwrap(), voxel_downsample(&source, 0.5).unwrap());
+    let (forward, inverse) =
+        (NdtMap::new(&t, &NdtMapOptions::default()).unwrap(), NdtMap::new(&s, &NdtMapOptions::default()).unwrap());
     let failures = |ndt: NdtOptions| {
-        let (t, s) = (voxel_downsample(&target, 0.25).unwrap(), voxel_downsample(&source, 0.5).unwrap());
-        let (forward, inverse) =
-            (NdtMap::new(&t, &NdtMapOptions::default()).unwrap(), NdtMap::new(&s, &NdtMapOptions::default()).unwrap());
         let mut failed = Vec::new();
         let ok = |r: &Registration, want: &Isometry3<f64>| {
             let (et, er) = se3::pose_error(want, &r.transform);
