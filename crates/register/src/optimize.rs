@@ -181,6 +181,11 @@ fn solve(h: &Matrix6<f64>, b: &Vector6<f64>, damping: f64, degenerate: Option<f6
     a.cholesky().map(|c| c.solve(&-b))
 }
 
+/// Whether step `d` is below both convergence thresholds.
+fn small(d: &Vector6<f64>, o: &OptimizerOptions) -> bool {
+    d.fixed_rows::<3>(0).norm() < o.rotation_eps_rad && d.fixed_rows::<3>(3).norm() < o.translation_eps_m
+}
+
 fn clamp_step(mut d: Vector6<f64>, max_step: f64) -> Vector6<f64> {
     let v = d.fixed_rows::<3>(3).norm();
     if v > max_step {
@@ -221,10 +226,18 @@ pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOption
             }
             Method::LevenbergMarquardt { .. } => {
                 let mut accepted = None;
-                for _ in 0..12 {
+                for attempt in 0..12 {
                     if let Some(d) = solve(&lin.h, &lin.b, lambda * scale, deg) {
                         let d = clamp_step(d, o.max_step_m);
                         let cand = retract(&t, &d);
+                        if attempt == 0 && small(&d, o) {
+                            // Converged: a first step this small changes the cost by next
+                            // to nothing, so it is taken without a pass to check it (after
+                            // a rejection the model is poor here: then it is checked).
+                            t = cand;
+                            accepted = Some((d, None));
+                            break;
+                        }
                         // Linearize at the candidate: if it is accepted, that is the next
                         // iteration's linearization, so an accepted step costs one pass.
                         let next = linearize(obj, &cand, true, o.parallel);
@@ -245,7 +258,7 @@ pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOption
             outcome.converged = true;
             break;
         };
-        if d.fixed_rows::<3>(0).norm() < o.rotation_eps_rad && d.fixed_rows::<3>(3).norm() < o.translation_eps_m {
+        if small(&d, o) {
             // A tiny step: the last linearization stands for the final pose.
             if let Some(next) = next {
                 lin = next;
