@@ -226,17 +226,23 @@ pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOption
             }
             Method::LevenbergMarquardt { .. } => {
                 let mut accepted = None;
-                for attempt in 0..12 {
+                for _ in 0..12 {
                     if let Some(d) = solve(&lin.h, &lin.b, lambda * scale, deg) {
                         let d = clamp_step(d, o.max_step_m);
                         let cand = retract(&t, &d);
-                        if attempt == 0 && small(&d, o) {
-                            // Converged: a first step this small changes the cost by next
-                            // to nothing, so it is taken without a pass to check it (after
-                            // a rejection the model is poor here: then it is checked).
-                            t = cand;
-                            accepted = Some((d, None));
-                            break;
+                        if small(&d, o) {
+                            // A step this small ends the run if it lowers the cost: its
+                            // derivatives would go unused, so only the cost is evaluated.
+                            let next = linearize(obj, &cand, false, o.parallel);
+                            if next.inliers > 0 && next.error <= lin.error {
+                                t = cand;
+                                lin.error = next.error;
+                                lin.inliers = next.inliers;
+                                accepted = Some((d, None));
+                                break;
+                            }
+                            lambda *= 10.0;
+                            continue;
                         }
                         // Linearize at the candidate: if it is accepted, that is the next
                         // iteration's linearization, so an accepted step costs one pass.
