@@ -374,19 +374,6 @@ impl Localizer {
                 }
             }
         }
-        let pts = match scan.t {
-            Some(_) if !pts.is_empty() => {
-                let dt = scan.last_stamp_gap(self.last_stamp);
-                let motion = scan.odometry.unwrap_or(self.velocity);
-                let mut twist = Twist::from_motion(&motion, dt);
-                // The gyro measures the turn during the sweep directly.
-                if let Some(w) = scan.gyro_z {
-                    twist.w = Vector3::new(0.0, 0.0, w);
-                }
-                deskew(&pts, &ts, &twist, 0.0).0
-            }
-            _ => pts,
-        };
         // Voxel grids grow with the scene (as KISS-ICP adapts its voxel to the range): a
         // big outdoor or atrium scan keeps ten times the voxels of a corridor at the same
         // leaf, so the leaf is enlarged (x1.5 steps) until the cloud fits the budget.
@@ -399,14 +386,37 @@ impl Localizer {
             }
             out
         };
-        let loc = fit(&pts, self.o.scan_voxel_m, self.o.max_scan_points);
-        // The coarser odometry grid from the finer one (a tenth of the points to sort).
-        let odo = if self.o.odometry_voxel_m >= self.o.scan_voxel_m {
-            fit(&loc, self.o.odometry_voxel_m, self.o.max_odometry_points)
-        } else {
-            fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points)
-        };
-        (odo, loc)
+        match scan.t {
+            Some(_) if !pts.is_empty() => {
+                let dt = scan.last_stamp_gap(self.last_stamp);
+                let motion = scan.odometry.unwrap_or(self.velocity);
+                let mut twist = Twist::from_motion(&motion, dt);
+                // The gyro measures the turn during the sweep directly.
+                if let Some(w) = scan.gyro_z {
+                    twist.w = Vector3::new(0.0, 0.0, w);
+                }
+                // Odometry registers the scans as swept, not deskewed: deskewed by the
+                // motion odometry itself measured, a wrong step distorts both scans of the
+                // next step, which then measures about minus the error (a robot that
+                // stops sees its steps alternate +-0.1 m and grow until it is lost).
+                // Swept at a steady motion, two scans are distorted alike and their step
+                // is the motion.
+                rayon::join(
+                    || fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points),
+                    || fit(&deskew(&pts, &ts, &twist, 0.0).0, self.o.scan_voxel_m, self.o.max_scan_points),
+                )
+            }
+            _ => {
+                let loc = fit(&pts, self.o.scan_voxel_m, self.o.max_scan_points);
+                // The coarser odometry grid from the finer one (a tenth of the points to sort).
+                let odo = if self.o.odometry_voxel_m >= self.o.scan_voxel_m {
+                    fit(&loc, self.o.odometry_voxel_m, self.o.max_odometry_points)
+                } else {
+                    fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points)
+                };
+                (odo, loc)
+            }
+        }
     }
 
     /// The current floor's map voxelised at `window_voxel_m` with per-point covariances,

@@ -199,3 +199,43 @@ fn stacking_building_b_recovers_the_true_floor_frames() {
         assert!(et < 0.05 && er < 0.3, "floor {}: {et:.4} m {er:.3}°", s.name);
     }
 }
+
+/// LiDAR alone (no wheel odometry, no gyro): a robot that drives and then stops keeps its
+/// pose. The constant-velocity prediction is wrong when it stops; odometry on deskewed
+/// scans then measured steps alternating about ±0.1 m that grew until the robot was lost
+/// (odometry registers the scans as swept, so the error is not fed back).
+#[test]
+fn lidar_only_a_robot_that_stops_keeps_its_pose() {
+    let map = surveyed("A", &SURVEY_A);
+    let mut sim = Sim::new(BuildingSpec::builtin("A").expect("A"));
+    sim.people.clear();
+    let options = DriveOptions {
+        lidar: LidarModel::os1_64(512),
+        wheel_odometry: false,
+        use_imu: false,
+        ..DriveOptions::default()
+    };
+    let mut d = Drive::new(sim, map, options).expect("drive");
+    d.start_at("101", 0.0).expect("start");
+    for _ in 0..20 {
+        d.cycle(0.8, 0.0).expect("drive");
+    }
+    let moved = d.samples.len();
+    for _ in 0..40 {
+        d.cycle(0.0, 0.0).expect("stand");
+    }
+    let still = &d.samples[moved..];
+    let s = stats(still.iter());
+    eprintln!("{s:?}");
+    assert!(still.iter().all(|s| s.accepted), "rejected scans while standing");
+    assert_eq!(s.lost_scans, 0);
+    assert!(s.max_m <= 0.05, "standing still, the estimate is {:.3} m off", s.max_m);
+    // How far the estimate moves between scans beyond the true motion.
+    let off = |s: &storey::drive::Sample| [s.estimate[0] - s.truth[0], s.estimate[1] - s.truth[1]];
+    let jitter = still.windows(2).map(|w| {
+        let (a, b) = (off(&w[0]), off(&w[1]));
+        (b[0] - a[0]).hypot(b[1] - a[1])
+    });
+    let jitter = jitter.fold(0.0f64, f64::max);
+    assert!(jitter <= 0.03, "standing still, the estimate jumps {jitter:.3} m between scans");
+}
