@@ -10,16 +10,18 @@ use storey_cloud::{Point, voxel_downsample};
 use storey_register::{Error, NdtMap, NdtMapOptions, NdtOptions, Registration, VoxelNeighbors, align_ndt};
 
 /// The NDT grid odometry registers onto: the 1 m cells and one coarse layer (consecutive
-/// scans start inside its basin), the seven nearest cells on both (one cell on the coarse
-/// layer, the register pipeline's choice, cost the localizer's simulated drive in building
-/// A 15 rejected scans and a lost one instead of 3; one cell on the fine layer fails the
-/// kidnapping test), and no fitness tree (odometry reads the transform only).
+/// scans start inside its basin), a point scored in its own cell on both (ndt_omp's
+/// `DIRECT1`), and no fitness tree (odometry reads the transform only). Seven cells on
+/// both cost 15 % more per scan for nothing measurable: the localizer's simulated drive in
+/// building A has no rejected scan either way, and a robot standing still jitters 1.1 cm
+/// between scans with one cell, 1.6 cm with seven. (One cell had looked worse while the
+/// localizer fed odometry deskewed scans, whose feedback made any error grow.)
 pub fn odometry_map_options(resolution_m: f64) -> NdtMapOptions {
     NdtMapOptions {
         resolution_m,
         coarse_layers: 1,
-        neighbors: VoxelNeighbors::Seven,
-        coarse_neighbors: VoxelNeighbors::Seven,
+        neighbors: VoxelNeighbors::One,
+        coarse_neighbors: VoxelNeighbors::One,
         fitness_tree: false,
         ..NdtMapOptions::default()
     }

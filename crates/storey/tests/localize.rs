@@ -230,12 +230,14 @@ fn lidar_only_a_robot_that_stops_keeps_its_pose() {
     assert!(still.iter().all(|s| s.accepted), "rejected scans while standing");
     assert_eq!(s.lost_scans, 0);
     assert!(s.max_m <= 0.05, "standing still, the estimate is {:.3} m off", s.max_m);
-    // How far the estimate moves between scans beyond the true motion.
+    // How far the estimate moves between scans beyond the true motion, once at rest (the
+    // first two scans still see the robot brake).
     let off = |s: &storey::drive::Sample| [s.estimate[0] - s.truth[0], s.estimate[1] - s.truth[1]];
-    let jitter = still.windows(2).map(|w| {
+    let jitter = still[2..].windows(2).map(|w| {
         let (a, b) = (off(&w[0]), off(&w[1]));
         (b[0] - a[0]).hypot(b[1] - a[1])
     });
     let jitter = jitter.fold(0.0f64, f64::max);
+    eprintln!("jitter {jitter:.4} m");
     assert!(jitter <= 0.03, "standing still, the estimate jumps {jitter:.3} m between scans");
 }
