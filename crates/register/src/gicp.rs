@@ -4,9 +4,8 @@
 
 use crate::error::{Error, Result};
 use crate::kernel::RobustKernel;
-use crate::optimize::{Linearized, Objective, OptimizerOptions, Pose, optimize};
+use crate::optimize::{Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
-use crate::se3::{add_hessian, gradient};
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use storey_cloud::{CovarianceOptions, KdTree, NearestNeighbors, Point, estimate_covariances};
 
@@ -87,15 +86,15 @@ pub(crate) fn mahalanobis_terms(
     r: &Vector3<f64>,
     kernel: &RobustKernel,
     derivatives: bool,
-    acc: &mut Linearized,
+    acc: &mut Terms,
 ) {
     let e2 = r.dot(&(m * r));
     let (w, rho) = kernel.weigh(e2);
     acc.error += rho;
     acc.inliers += 1;
     if derivatives {
-        add_hessian(&mut acc.h, x, m, w);
-        acc.b -= gradient(x, &(m * r)) * w;
+        acc.add_hessian(x, &[m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 1)], m[(1, 2)], m[(2, 2)]], w);
+        acc.add_gradient(x, &(m * r), -w);
     }
 }
 
@@ -111,7 +110,7 @@ impl Objective for GicpObjective<'_> {
         self.source.len()
     }
 
-    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Linearized) {
+    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Terms) {
         let x = t.apply(&to_v(&self.source.points[i]));
         let Some(nn) = self.target.tree.nearest(&[x.x as f32, x.y as f32, x.z as f32], self.max_sq) else { return };
         let j = nn.index as usize;

@@ -9,9 +9,8 @@
 
 use crate::error::{Error, Result};
 use crate::gicp::to_v;
-use crate::optimize::{Linearized, Method, Objective, OptimizerOptions, Pose, optimize};
+use crate::optimize::{Method, Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
-use crate::se3::{add_hessian, gradient};
 use crate::voxelmap::{Neighborhoods, VoxelIndex, VoxelNeighbors, assign};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
@@ -252,7 +251,7 @@ impl Objective for NdtObjective<'_> {
         self.source.len()
     }
 
-    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Linearized) {
+    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Terms) {
         let x = t.apply(&to_v(&self.source[i]));
         // The point's Jacobian J = [-[x]×, I] is the same in every cell, so the cells'
         // terms are summed in 3-space first and lifted to 6x6 once per point:
@@ -293,19 +292,14 @@ impl Objective for NdtObjective<'_> {
                 }
             }
         }
-        let m = Matrix3::new(m[0], m[1], m[2], m[1], m[3], m[4], m[2], m[4], m[5]);
-        let y_sum = Vector3::new(ys[0], ys[1], ys[2]);
         if used && derivatives {
-            acc.b += gradient(&x, &y_sum);
-            add_hessian(&mut acc.h, &x, &m, 1.0);
+            let y_sum = Vector3::new(ys[0], ys[1], ys[2]);
+            acc.add_gradient(&x, &y_sum, 1.0);
+            acc.add_hessian(&x, &m, 1.0);
             // x̃ᵀ C ∂²x/∂ωᵢ∂ωⱼ summed: ½(Yⱼxᵢ + Yᵢxⱼ) − δᵢⱼ Y·x.
-            let hs: &mut [f64; 36] = acc.h.as_mut_slice().try_into().expect("6x6");
             let yx = y_sum.dot(&x);
-            for j in 0..3 {
-                for i in 0..3 {
-                    hs[j * 6 + i] += 0.5 * (y_sum[j] * x[i] + y_sum[i] * x[j]) - if i == j { yx } else { 0.0 };
-                }
-            }
+            let s = |i: usize, j: usize| 0.5 * (ys[j] * x[i] + ys[i] * x[j]);
+            acc.add_rotation_block(&[s(0, 0) - yx, s(0, 1), s(0, 2), s(1, 1) - yx, s(1, 2), s(2, 2) - yx]);
         }
         acc.inliers += used as usize;
     }
@@ -402,12 +396,13 @@ mod tests {
         let obj = NdtObjective { map: &map.layers[0], source: &src, weights: None, d1, d2 };
         let t = Isometry3::new(Vector3::new(0.02, -0.03, 0.01), Vector3::new(0.05, -0.02, 0.1));
         let cost = |d: &Vector6<f64>| {
-            let mut a = Linearized::zero();
+            let mut a = Terms::zero();
             obj.accumulate(0, &Pose::new(&retract(&t, d)), false, &mut a);
             a.error
         };
-        let mut lin = Linearized::zero();
-        obj.accumulate(0, &Pose::new(&t), true, &mut lin);
+        let mut acc = Terms::zero();
+        obj.accumulate(0, &Pose::new(&t), true, &mut acc);
+        let lin = acc.linearized();
         let h = 1e-5;
         for i in 0..6 {
             let mut di = Vector6::zeros();

@@ -66,18 +66,110 @@ pub struct Linearized {
     pub inliers: usize,
 }
 
-impl Linearized {
+/// The running sum of per-point terms, with the Hessian kept as its 21 distinct entries:
+/// the blocks of `Jᵀ M J` for `J = [-[x]×, I]` are `[x]×ᵀ M [x]×` (rotation, symmetric),
+/// `[x]× M` (rotation × translation) and `M` (translation, symmetric). Summing those
+/// directly instead of a full 6x6 per residual: VGICP's align on the real pair 19.2 ->
+/// 16.4 M instructions (NDT's, which lifts once per point, is unchanged).
+#[derive(Clone, Copy, Debug)]
+pub struct Terms {
+    /// Rotation block, upper triangle: (0,0), (0,1), (0,2), (1,1), (1,2), (2,2).
+    rr: [f64; 6],
+    /// Rotation × translation block, row-major (row: rotation axis).
+    rt: [f64; 9],
+    /// Translation block, upper triangle as `rr`.
+    tt: [f64; 6],
+    /// Gradient.
+    b: [f64; 6],
+    /// Cost.
+    pub error: f64,
+    /// Points that contributed.
+    pub inliers: usize,
+}
+
+impl Terms {
     /// Nothing summed yet.
     pub fn zero() -> Self {
-        Linearized { h: Matrix6::zeros(), b: Vector6::zeros(), error: 0.0, inliers: 0 }
+        Terms { rr: [0.0; 6], rt: [0.0; 9], tt: [0.0; 6], b: [0.0; 6], error: 0.0, inliers: 0 }
     }
 
-    fn add(mut self, o: Linearized) -> Self {
-        self.h += o.h;
-        self.b += o.b;
+    /// `H += w·Jᵀ M J` for `J = [-[x]×, I]` (`x` the transformed point, `M` symmetric,
+    /// given by its upper triangle in the order of `rr`): one residual's (Gauss-)Newton
+    /// Hessian in the target frame.
+    #[inline]
+    pub fn add_hessian(&mut self, x: &Vector3<f64>, m: &[f64; 6], w: f64) {
+        let (px, py, pz) = (x.x, x.y, x.z);
+        let [m00, m01, m02, m11, m12, m22] = m.map(|v| v * w);
+        // A = [x]× M, rows of [x]× = (0,-z,y), (z,0,-x), (-y,x,0).
+        let a = [
+            -pz * m01 + py * m02,
+            -pz * m11 + py * m12,
+            -pz * m12 + py * m22,
+            pz * m00 - px * m02,
+            pz * m01 - px * m12,
+            pz * m02 - px * m22,
+            -py * m00 + px * m01,
+            -py * m01 + px * m11,
+            -py * m02 + px * m12,
+        ];
+        // [x]×ᵀ M [x]× = -A [x]×; columns of [x]× = (0,z,-y), (-z,0,x), (y,-x,0).
+        let rr = [
+            a[2] * py - a[1] * pz,
+            a[0] * pz - a[2] * px,
+            a[1] * px - a[0] * py,
+            a[3] * pz - a[5] * px,
+            a[4] * px - a[3] * py,
+            a[7] * px - a[6] * py,
+        ];
+        for (s, v) in self.rr.iter_mut().zip(rr) {
+            *s += v;
+        }
+        for (s, v) in self.rt.iter_mut().zip(a) {
+            *s += v;
+        }
+        for (s, v) in self.tt.iter_mut().zip([m00, m01, m02, m11, m12, m22]) {
+            *s += v;
+        }
+    }
+
+    /// `b += w·Jᵀ y = w·[x × y, y]`: with `y = M r`, one residual's gradient direction.
+    #[inline]
+    pub fn add_gradient(&mut self, x: &Vector3<f64>, y: &Vector3<f64>, w: f64) {
+        let c = x.cross(y);
+        for (s, v) in self.b.iter_mut().zip([c.x, c.y, c.z, y.x, y.y, y.z]) {
+            *s += w * v;
+        }
+    }
+
+    /// Adds a symmetric term (upper triangle, as `rr`) to the rotation block only.
+    #[inline]
+    pub fn add_rotation_block(&mut self, r: &[f64; 6]) {
+        for (s, v) in self.rr.iter_mut().zip(r) {
+            *s += v;
+        }
+    }
+
+    fn add(mut self, o: Terms) -> Self {
+        let sum = |a: &mut [f64], b: &[f64]| a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
+        sum(&mut self.rr, &o.rr);
+        sum(&mut self.rt, &o.rt);
+        sum(&mut self.tt, &o.tt);
+        sum(&mut self.b, &o.b);
         self.error += o.error;
         self.inliers += o.inliers;
         self
+    }
+
+    /// The full 6x6 system.
+    pub fn linearized(&self) -> Linearized {
+        let sym = |u: &[f64; 6]| Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5]);
+        let rt = Matrix3::from_row_slice(&self.rt);
+        let mut h = Matrix6::zeros();
+        h.fixed_view_mut::<3, 3>(0, 0).copy_from(&sym(&self.rr));
+        h.fixed_view_mut::<3, 3>(0, 3).copy_from(&rt);
+        h.fixed_view_mut::<3, 3>(3, 0).copy_from(&rt.transpose());
+        h.fixed_view_mut::<3, 3>(3, 3).copy_from(&sym(&self.tt));
+        Linearized { h, b: Vector6::from_column_slice(&self.b), error: self.error, inliers: self.inliers }
     }
 }
 
@@ -109,7 +201,7 @@ pub trait Objective: Sync {
     fn len(&self) -> usize;
     /// Adds point `i`'s terms at pose `t` to `acc`; `with_derivatives == false` asks for
     /// the cost only.
-    fn accumulate(&self, i: usize, t: &Pose, with_derivatives: bool, acc: &mut Linearized);
+    fn accumulate(&self, i: usize, t: &Pose, with_derivatives: bool, acc: &mut Terms);
 }
 
 const CHUNK: usize = 256;
@@ -121,18 +213,19 @@ pub fn linearize(obj: &impl Objective, t: &Isometry3<f64>, derivatives: bool, pa
     let n = obj.len();
     let t = &Pose::new(t);
     let chunk = |c: usize| {
-        let mut acc = Linearized::zero();
+        let mut acc = Terms::zero();
         for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
             obj.accumulate(i, t, derivatives, &mut acc);
         }
         acc
     };
     let chunks = n.div_ceil(CHUNK);
-    if parallel {
-        (0..chunks).into_par_iter().map(chunk).reduce(Linearized::zero, Linearized::add)
+    let sum = if parallel {
+        (0..chunks).into_par_iter().map(chunk).reduce(Terms::zero, Terms::add)
     } else {
-        (0..chunks).map(chunk).fold(Linearized::zero(), Linearized::add)
-    }
+        (0..chunks).map(chunk).fold(Terms::zero(), Terms::add)
+    };
+    sum.linearized()
 }
 
 /// Where the optimization ended.

@@ -6,7 +6,7 @@
 //! and (for NDT's Hessian) `∂²x/∂ωᵢ∂ωⱼ = ½([eᵢ]×[eⱼ]× + [eⱼ]×[eᵢ]×)·x`: everything is
 //! computed from the world point, with no per-point rotation of covariances.
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// The cross-product matrix `[v]×`.
 pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -19,39 +19,6 @@ pub fn retract(t: &Isometry3<f64>, delta: &Vector6<f64>) -> Isometry3<f64> {
     let v = delta.fixed_rows::<3>(3).into_owned();
     let q = UnitQuaternion::from_scaled_axis(w);
     Isometry3::from_parts(Translation3::from(q * t.translation.vector + v), q * t.rotation)
-}
-
-/// `H += w·Aᵀ C A` for `A = [-[p]×, I]`: with `p` the transformed point and `C` a
-/// residual's weight `M` (target frame), one residual's Gauss-Newton Hessian, added in
-/// place (no 6x6 temporary: this is the inner loop of every method).
-#[inline]
-pub fn add_hessian(h: &mut Matrix6<f64>, p: &Vector3<f64>, c: &Matrix3<f64>, w: f64) {
-    let (x, y, z) = (p.x, p.y, p.z);
-    let c = [[c[(0, 0)], c[(0, 1)], c[(0, 2)]], [c[(1, 0)], c[(1, 1)], c[(1, 2)]], [c[(2, 0)], c[(2, 1)], c[(2, 2)]]];
-    // CP = C [p]×, row by row.
-    let cp: [[f64; 3]; 3] =
-        std::array::from_fn(|i| [c[i][1] * z - c[i][2] * y, c[i][2] * x - c[i][0] * z, c[i][0] * y - c[i][1] * x]);
-    // TL = [p]×ᵀ C [p]× = -[p]× (C [p]×).
-    let tl: [[f64; 3]; 3] = std::array::from_fn(|j| {
-        [z * cp[1][j] - y * cp[2][j], x * cp[2][j] - z * cp[0][j], y * cp[0][j] - x * cp[1][j]]
-    });
-    // [[TL, P C], [-C P, C]] with P C = -(C P)ᵀ; `tl` is indexed [column][row]. Column-major.
-    let hs: &mut [f64; 36] = h.as_mut_slice().try_into().expect("a 6x6 matrix has 36 entries");
-    for j in 0..3 {
-        for i in 0..3 {
-            hs[j * 6 + i] += w * tl[j][i];
-            hs[(j + 3) * 6 + i] -= w * cp[j][i];
-            hs[j * 6 + i + 3] -= w * cp[i][j];
-            hs[(j + 3) * 6 + i + 3] += w * c[i][j];
-        }
-    }
-}
-
-/// `Aᵀ y = [p × y, y]`: with `y = M r`, the gradient direction of one residual.
-#[inline]
-pub fn gradient(p: &Vector3<f64>, y: &Vector3<f64>) -> Vector6<f64> {
-    let py = p.cross(y);
-    Vector6::new(py.x, py.y, py.z, y.x, y.y, y.z)
 }
 
 /// Translation (m) and rotation angle (rad) of `a⁻¹·b`.
@@ -80,9 +47,11 @@ mod tests {
             0.5 * e.dot(&(m * e))
         };
         let x = (t * nalgebra::Point3::from(p)).coords;
-        let mut h = Matrix6::zeros();
-        add_hessian(&mut h, &x, &m, 1.0);
-        let aty = gradient(&x, &(m * r));
+        let mut acc = crate::optimize::Terms::zero();
+        acc.add_hessian(&x, &[m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 1)], m[(1, 2)], m[(2, 2)]], 1.0);
+        acc.add_gradient(&x, &(m * r), 1.0);
+        let lin = acc.linearized();
+        let (h, aty) = (lin.h, lin.b);
         let grad = -aty; // b = Jᵣᵀ M r = -Aᵀ y
         for i in 0..6 {
             let mut d = Vector6::zeros();

@@ -5,7 +5,7 @@
 use crate::error::{Error, Result};
 use crate::gicp::{GaussianCloud, mahalanobis_terms, to_v};
 use crate::kernel::RobustKernel;
-use crate::optimize::{Linearized, Objective, OptimizerOptions, Pose, optimize};
+use crate::optimize::{Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
 use crate::voxelmap::{VoxelIndex, VoxelNeighbors, assign};
 use nalgebra::{Isometry3, Matrix3, Vector3};
@@ -101,7 +101,7 @@ impl Objective for VgicpObjective<'_> {
         self.source.len()
     }
 
-    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Linearized) {
+    fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Terms) {
         let x = t.apply(&to_v(&self.source.points[i]));
         let c = self.map.index.coord(&x);
         let rcr = t.rot * self.source.covariances[i].cast::<f64>() * t.rot.transpose();
