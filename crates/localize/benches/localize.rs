@@ -155,8 +155,10 @@ fn odometry(threads: usize) {
     let times = |v: &[f64]| format!("median {:.1} ms, p99 {:.1} ms", pct(v, 0.5), pct(v, 0.99));
     println!("NDT odometry on real frames ({n} points at 0.5 m), {threads} thread(s): {}", times(&ms));
     // Streaming (NdtOdometry): per scan one voxelisation, the registration onto the previous
-    // grid from the constant-velocity prediction, and the scan's own grid meanwhile.
-    let mut per_scan = Vec::new();
+    // grid from the constant-velocity prediction, and the scan's own grid meanwhile. Of the
+    // two steps per pass the first starts from identity (no velocity yet), the second from
+    // the prediction (every step after the first in a stream).
+    let (mut per_scan, mut first, mut predicted, mut voxel) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..10 {
         let mut odo = storey_localize::NdtOdometry::new(
             storey_localize::odometry_map_options(1.0),
@@ -164,12 +166,16 @@ fn odometry(threads: usize) {
         );
         for (k, f) in frames.iter().enumerate() {
             let t = std::time::Instant::now();
-            let r = pool.install(|| {
+            let (r, v) = pool.install(|| {
                 let scan = storey_cloud::voxel_downsample(f, 0.5).expect("voxel");
-                odo.push(&scan, None, None).expect("odometry")
+                let v = t.elapsed().as_secs_f64() * 1e3;
+                (odo.push(&scan, None, None).expect("odometry"), v)
             });
+            let total = t.elapsed().as_secs_f64() * 1e3;
             if k > 0 {
-                per_scan.push(t.elapsed().as_secs_f64() * 1e3);
+                per_scan.push(total);
+                voxel.push(v);
+                if k == 1 { &mut first } else { &mut predicted }.push(total - v);
                 assert!(r.expect("a previous grid").converged);
             }
         }
@@ -177,6 +183,12 @@ fn odometry(threads: usize) {
     println!(
         "NDT odometry streamed (voxelise + register + next grid per scan), {threads} thread(s): {}",
         times(&per_scan)
+    );
+    println!(
+        "  of which voxelising the frame {:.1} ms; per 0.5 m scan (register + next grid): first step from identity {:.1} ms, predicted steps {:.1} ms (medians)",
+        pct(&voxel, 0.5),
+        pct(&first, 0.5),
+        pct(&predicted, 0.5)
     );
 }
 
