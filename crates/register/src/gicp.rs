@@ -6,6 +6,7 @@ use crate::error::{Error, Result};
 use crate::kernel::RobustKernel;
 use crate::optimize::{Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
+use crate::sym::{self, Sym3};
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use storey_cloud::{CovarianceOptions, KdTree, NearestNeighbors, Point, estimate_covariances};
 
@@ -78,63 +79,17 @@ pub(crate) fn to_p(v: &Point3<f64>) -> Point {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
-/// The upper triangle (xx, xy, xz, yy, yz, zz) of `R C Rᵀ`: a covariance rotated into
-/// the target frame, symmetric, so six entries instead of two full 3x3 products.
-#[inline]
-pub(crate) fn rotated(rot: &Matrix3<f64>, c: &Matrix3<f32>) -> [f64; 6] {
-    let c = c.cast::<f64>();
-    let rc = rot * c;
-    let e = |i: usize, j: usize| rc[(i, 0)] * rot[(j, 0)] + rc[(i, 1)] * rot[(j, 1)] + rc[(i, 2)] * rot[(j, 2)];
-    [e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2)]
-}
-
-/// The upper triangle of a 3x3 matrix.
-#[inline]
-pub(crate) fn upper(m: &Matrix3<f64>) -> [f64; 6] {
-    [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 1)], m[(1, 2)], m[(2, 2)]]
-}
-
-/// `a + b` for two upper triangles.
-#[inline]
-pub(crate) fn add_upper(a: &[f64; 6], b: &[f64; 6]) -> [f64; 6] {
-    std::array::from_fn(|k| a[k] + b[k])
-}
-
-/// The inverse of a symmetric 3x3 matrix by its cofactors (upper triangles); `None` when
-/// it is singular (a zero or non-finite determinant), as `try_inverse`.
-#[inline]
-pub(crate) fn inverse_upper(a: &[f64; 6]) -> Option<[f64; 6]> {
-    let [a00, a01, a02, a11, a12, a22] = *a;
-    let c00 = a11 * a22 - a12 * a12;
-    let c01 = a02 * a12 - a01 * a22;
-    let c02 = a01 * a12 - a02 * a11;
-    let det = a00 * c00 + a01 * c01 + a02 * c02;
-    if det == 0.0 || !det.is_finite() {
-        return None;
-    }
-    let inv = 1.0 / det;
-    let c11 = a00 * a22 - a02 * a02;
-    let c12 = a01 * a02 - a00 * a12;
-    let c22 = a00 * a11 - a01 * a01;
-    Some([c00 * inv, c01 * inv, c02 * inv, c11 * inv, c12 * inv, c22 * inv])
-}
-
 /// The terms of one Mahalanobis residual `r` of the transformed point `x` with weight `m`
 /// (eq. 4; target frame; `m` symmetric, its upper triangle).
 pub(crate) fn mahalanobis_terms(
     x: &Vector3<f64>,
-    m: &[f64; 6],
+    m: &Sym3,
     r: &Vector3<f64>,
     kernel: &RobustKernel,
     derivatives: bool,
     acc: &mut Terms,
 ) {
-    let [m00, m01, m02, m11, m12, m22] = *m;
-    let mr = Vector3::new(
-        m00 * r.x + m01 * r.y + m02 * r.z,
-        m01 * r.x + m11 * r.y + m12 * r.z,
-        m02 * r.x + m12 * r.y + m22 * r.z,
-    );
+    let mr = sym::mul(m, r);
     let e2 = r.dot(&mr);
     let (w, rho) = kernel.weigh(e2);
     acc.error += rho;
@@ -162,9 +117,8 @@ impl Objective for GicpObjective<'_> {
         let Some(nn) = self.target.tree.nearest(&[x.x as f32, x.y as f32, x.z as f32], self.max_sq) else { return };
         let j = nn.index as usize;
         // eq. (3): C_t + R C_s Rᵀ
-        let fused =
-            add_upper(&upper(&self.target.covariances[j].cast::<f64>()), &rotated(&t.rot, &self.source.covariances[i]));
-        let Some(m) = inverse_upper(&fused) else { return };
+        let ct = sym::upper(&self.target.covariances[j].cast::<f64>());
+        let Some(m) = sym::inverse(&sym::add(&ct, &sym::rotated(&t.rot, &self.source.covariances[i]))) else { return };
         let r = to_v(&self.target.points[j]) - x; // eq. (2)
         mahalanobis_terms(&x, &m, &r, &self.kernel, derivatives, acc);
     }
@@ -183,25 +137,4 @@ pub fn align_gicp(
     let obj = GicpObjective { target, source, max_sq: (max * max) as f32, kernel: options.kernel };
     let out = optimize(&obj, guess, &options.optimizer);
     finish(out, options.fit_measures.then_some(&target.tree), &source.points, max, None)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::Rotation3;
-
-    /// The symmetric helpers against nalgebra's general products and inverse.
-    #[test]
-    fn symmetric_rotation_and_inverse_match_nalgebra() {
-        let rot = Rotation3::from_euler_angles(0.3, -1.1, 2.4).into_inner();
-        let a = Matrix3::new(2.0f32, 0.3, -0.1, 0.3, 1.0, 0.2, -0.1, 0.2, 0.05);
-        let full = rot * a.cast::<f64>() * rot.transpose();
-        let r = rotated(&rot, &a);
-        assert!(r.iter().zip(upper(&full)).all(|(x, y)| (x - y).abs() < 1e-12), "{r:?} vs {full}");
-        let inv = inverse_upper(&r).expect("positive definite");
-        let expect = full.try_inverse().expect("invertible");
-        assert!(inv.iter().zip(upper(&expect)).all(|(x, y)| (x - y).abs() < 1e-9 * y.abs().max(1.0)));
-        assert_eq!(inverse_upper(&[1.0, 1.0, 0.0, 1.0, 0.0, 1.0]), None, "a singular matrix");
-        assert_eq!(inverse_upper(&[f64::NAN, 0.0, 0.0, 1.0, 0.0, 1.0]), None);
-    }
 }

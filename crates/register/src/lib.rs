@@ -24,6 +24,7 @@ mod optimize;
 mod pipeline;
 mod result;
 pub mod se3;
+mod sym;
 mod vgicp;
 mod voxelmap;
 

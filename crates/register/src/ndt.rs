@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 use crate::gicp::to_v;
 use crate::optimize::{Method, Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
+use crate::sym::{self, Sym3};
 use crate::voxelmap::{Neighborhoods, VoxelIndex, VoxelNeighbors, assign};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
@@ -60,14 +61,19 @@ impl Default for NdtMapOptions {
     }
 }
 
+/// One normal distribution: its mean and inverse covariance, one record of 72 bytes.
+#[derive(Clone, Copy, Debug)]
+struct Cell {
+    mean: [f64; 3],
+    inv: Sym3,
+}
+
 /// One grid of normal distributions.
 #[derive(Clone, Debug)]
 struct NdtLayer {
     resolution: f64,
     near: Neighborhoods,
-    /// Per cell: the mean (x, y, z), then the inverse covariance's upper triangle
-    /// (xx, xy, xz, yy, yz, zz); one cache-friendly record of 72 bytes.
-    cells: Vec<[f64; 9]>,
+    cells: Vec<Cell>,
 }
 
 /// The NDT target: grids of per-voxel mean and inverse covariance, coarsest first, and
@@ -148,7 +154,6 @@ impl NdtLayer {
                 count[k] += 1;
             }
         }
-        let mut renumber = vec![None; n];
         let (mut cells, mut coords) = (Vec::new(), Vec::new());
         for k in 0..n {
             if count[k] < o.min_points_per_voxel.max(3) {
@@ -168,10 +173,8 @@ impl NdtLayer {
             let inv = vecs
                 * Matrix3::from_diagonal(&Vector3::new(1.0 / vals[0], 1.0 / vals[1], 1.0 / vals[2]))
                 * vecs.transpose();
-            renumber[k] = Some(cells.len() as u32);
             coords.push(index.coord(&first[k]));
-            let i = |r: usize, c: usize| inv[(r, c)];
-            cells.push([mean.x, mean.y, mean.z, i(0, 0), i(0, 1), i(0, 2), i(1, 1), i(1, 2), i(2, 2)]);
+            cells.push(Cell { mean: [mean.x, mean.y, mean.z], inv: sym::upper(&inv) });
         }
         if cells.is_empty() {
             return None;
@@ -257,19 +260,14 @@ impl Objective for NdtObjective<'_> {
         // terms are summed in 3-space first and lifted to 6x6 once per point:
         //   Σ k (JᵀCJ − d2 JᵀCx̃ x̃ᵀCJ) = Jᵀ M J,  M = Σ k (C − d2 y yᵀ),  y = Cx̃,
         //   Σ k JᵀCx̃ = Jᵀ Y,  Y = Σ k y,  and the second-derivative term is linear in Y.
-        let (mut m, mut ys) = ([0f64; 6], [0f64; 3]);
+        let (mut m, mut y_sum) = ([0f64; 6], Vector3::zeros());
         let mut used = false;
         // Every term is linear in d1: a point standing for w points scales it by w.
         let (d1, d2) = (self.d1 * self.weights.map_or(1.0, |w| w[i] as f64), self.d2);
         for &v in self.map.near.near(&x) {
-            let c = &self.map.cells[v as usize];
-            let (dx, dy, dz) = (x.x - c[0], x.y - c[1], x.z - c[2]);
-            // y = C x̃ with C symmetric.
-            let y = [
-                c[3] * dx + c[4] * dy + c[5] * dz,
-                c[4] * dx + c[6] * dy + c[7] * dz,
-                c[5] * dx + c[7] * dy + c[8] * dz,
-            ];
+            let Cell { mean, inv: c } = &self.map.cells[v as usize];
+            let (dx, dy, dz) = (x.x - mean[0], x.y - mean[1], x.z - mean[2]);
+            let y = sym::mul(c, &Vector3::new(dx, dy, dz)); // y = C x̃
             let expo = 0.5 * d2 * (dx * y[0] + dy * y[1] + dz * y[2]);
             // Beyond ~5.5 sigma a cell adds less than 1e-7 of a point's score: skip it (and NaN).
             if expo.is_nan() || expo >= NEGLIGIBLE_EXPONENT {
@@ -281,24 +279,21 @@ impl Objective for NdtObjective<'_> {
             if derivatives {
                 let k = -d1 * d2 * e; // > 0: d1 < 0 < d2
                 let kd = d2 * k;
-                m[0] += k * c[3] - kd * y[0] * y[0];
-                m[1] += k * c[4] - kd * y[0] * y[1];
-                m[2] += k * c[5] - kd * y[0] * y[2];
-                m[3] += k * c[6] - kd * y[1] * y[1];
-                m[4] += k * c[7] - kd * y[1] * y[2];
-                m[5] += k * c[8] - kd * y[2] * y[2];
-                for (s, yi) in ys.iter_mut().zip(y) {
-                    *s += k * yi;
-                }
+                m[0] += k * c[0] - kd * y[0] * y[0];
+                m[1] += k * c[1] - kd * y[0] * y[1];
+                m[2] += k * c[2] - kd * y[0] * y[2];
+                m[3] += k * c[3] - kd * y[1] * y[1];
+                m[4] += k * c[4] - kd * y[1] * y[2];
+                m[5] += k * c[5] - kd * y[2] * y[2];
+                y_sum += k * y;
             }
         }
         if used && derivatives {
-            let y_sum = Vector3::new(ys[0], ys[1], ys[2]);
             acc.add_gradient(&x, &y_sum, 1.0);
             acc.add_hessian(&x, &m, 1.0);
             // x̃ᵀ C ∂²x/∂ωᵢ∂ωⱼ summed: ½(Yⱼxᵢ + Yᵢxⱼ) − δᵢⱼ Y·x.
             let yx = y_sum.dot(&x);
-            let s = |i: usize, j: usize| 0.5 * (ys[j] * x[i] + ys[i] * x[j]);
+            let s = |i: usize, j: usize| 0.5 * (y_sum[j] * x[i] + y_sum[i] * x[j]);
             acc.add_rotation_block(&[s(0, 0) - yx, s(0, 1), s(0, 2), s(1, 1) - yx, s(1, 2), s(2, 2) - yx]);
         }
         acc.inliers += used as usize;

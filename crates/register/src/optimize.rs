@@ -2,6 +2,7 @@
 //! sum of per-point terms, reduced in parallel (or serially: the reference).
 
 use crate::se3::retract;
+use crate::sym::{self, Sym3};
 use nalgebra::{Isometry3, Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
 
@@ -74,11 +75,11 @@ pub struct Linearized {
 #[derive(Clone, Copy, Debug)]
 pub struct Terms {
     /// Rotation block, upper triangle: (0,0), (0,1), (0,2), (1,1), (1,2), (2,2).
-    rr: [f64; 6],
+    rr: Sym3,
     /// Rotation × translation block, row-major (row: rotation axis).
     rt: [f64; 9],
     /// Translation block, upper triangle as `rr`.
-    tt: [f64; 6],
+    tt: Sym3,
     /// Gradient.
     b: [f64; 6],
     /// Cost.
@@ -97,7 +98,7 @@ impl Terms {
     /// given by its upper triangle in the order of `rr`): one residual's (Gauss-)Newton
     /// Hessian in the target frame.
     #[inline]
-    pub fn add_hessian(&mut self, x: &Vector3<f64>, m: &[f64; 6], w: f64) {
+    pub fn add_hessian(&mut self, x: &Vector3<f64>, m: &Sym3, w: f64) {
         let (px, py, pz) = (x.x, x.y, x.z);
         let [m00, m01, m02, m11, m12, m22] = m.map(|v| v * w);
         // A = [x]× M, rows of [x]× = (0,-z,y), (z,0,-x), (-y,x,0).
@@ -143,7 +144,7 @@ impl Terms {
 
     /// Adds a symmetric term (upper triangle, as `rr`) to the rotation block only.
     #[inline]
-    pub fn add_rotation_block(&mut self, r: &[f64; 6]) {
+    pub fn add_rotation_block(&mut self, r: &Sym3) {
         for (s, v) in self.rr.iter_mut().zip(r) {
             *s += v;
         }
@@ -162,13 +163,12 @@ impl Terms {
 
     /// The full 6x6 system.
     pub fn linearized(&self) -> Linearized {
-        let sym = |u: &[f64; 6]| Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5]);
         let rt = Matrix3::from_row_slice(&self.rt);
         let mut h = Matrix6::zeros();
-        h.fixed_view_mut::<3, 3>(0, 0).copy_from(&sym(&self.rr));
+        h.fixed_view_mut::<3, 3>(0, 0).copy_from(&sym::full(&self.rr));
         h.fixed_view_mut::<3, 3>(0, 3).copy_from(&rt);
         h.fixed_view_mut::<3, 3>(3, 0).copy_from(&rt.transpose());
-        h.fixed_view_mut::<3, 3>(3, 3).copy_from(&sym(&self.tt));
+        h.fixed_view_mut::<3, 3>(3, 3).copy_from(&sym::full(&self.tt));
         Linearized { h, b: Vector6::from_column_slice(&self.b), error: self.error, inliers: self.inliers }
     }
 }

@@ -48,7 +48,7 @@ mod tests {
         };
         let x = (t * nalgebra::Point3::from(p)).coords;
         let mut acc = crate::optimize::Terms::zero();
-        acc.add_hessian(&x, &[m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 1)], m[(1, 2)], m[(2, 2)]], 1.0);
+        acc.add_hessian(&x, &crate::sym::upper(&m), 1.0);
         acc.add_gradient(&x, &(m * r), 1.0);
         let lin = acc.linearized();
         let (h, aty) = (lin.h, lin.b);

@@ -3,10 +3,11 @@
 //! covariances), so a correspondence is a hash lookup instead of a tree search.
 
 use crate::error::{Error, Result};
-use crate::gicp::{GaussianCloud, add_upper, inverse_upper, mahalanobis_terms, rotated, to_v, upper};
+use crate::gicp::{GaussianCloud, mahalanobis_terms, to_v};
 use crate::kernel::RobustKernel;
 use crate::optimize::{Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
+use crate::sym::{self, Sym3};
 use crate::voxelmap::{VoxelIndex, VoxelNeighbors, assign};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use storey_cloud::KdTree;
@@ -17,8 +18,7 @@ use storey_cloud::KdTree;
 pub struct GaussianVoxelMap {
     index: VoxelIndex,
     means: Vec<Vector3<f64>>,
-    /// Upper triangles (xx, xy, xz, yy, yz, zz).
-    covariances: Vec<[f64; 6]>,
+    covariances: Vec<Sym3>,
     tree: KdTree,
 }
 
@@ -50,7 +50,7 @@ impl GaussianVoxelMap {
             means[k] /= counts[k] as f64;
             covariances[k] /= counts[k] as f64;
         }
-        let covariances = covariances.iter().map(upper).collect();
+        let covariances = covariances.iter().map(sym::upper).collect();
         Ok(GaussianVoxelMap { index, means, covariances, tree: cloud.tree })
     }
 
@@ -106,11 +106,11 @@ impl Objective for VgicpObjective<'_> {
     fn accumulate(&self, i: usize, t: &Pose, derivatives: bool, acc: &mut Terms) {
         let x = t.apply(&to_v(&self.source.points[i]));
         let c = self.map.index.coord(&x);
-        let rcr = rotated(&t.rot, &self.source.covariances[i]);
+        let rcr = sym::rotated(&t.rot, &self.source.covariances[i]);
         for o in self.neighbors.offsets() {
             let Some(v) = self.map.index.get([c[0] + o[0], c[1] + o[1], c[2] + o[2]]) else { continue };
             let v = v as usize;
-            let Some(m) = inverse_upper(&add_upper(&self.map.covariances[v], &rcr)) else { continue };
+            let Some(m) = sym::inverse(&sym::add(&self.map.covariances[v], &rcr)) else { continue };
             let r = self.map.means[v] - x;
             mahalanobis_terms(&x, &m, &r, &self.kernel, derivatives, acc);
         }
