@@ -157,8 +157,8 @@ pub fn run(a: ReplayArgs) -> Result<()> {
 /// NDT odometry frame to frame with a constant-velocity prediction.
 fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>> {
     let mut pose = Isometry3::identity();
-    // The localizer's odometry grid (1 m and one coarse layer, seven cells), with the
-    // fitness tree: the rows report the fitness.
+    // The localizer's odometry grid (1 m and one coarse layer, a point scored in its own
+    // cell), with the fitness tree: the rows report the fitness.
     let grid = NdtMapOptions { fitness_tree: true, ..storey_localize::odometry_map_options(1.0) };
     let mut odometry = NdtOdometry::new(grid, storey_localize::odometry_options());
     let mut rows = Vec::new();
