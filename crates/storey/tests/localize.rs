@@ -27,14 +27,19 @@ fn surveyed(name: &str, cell: &'static OnceLock<PathBuf>) -> &'static Path {
 static SURVEY_A: OnceLock<PathBuf> = OnceLock::new();
 static SURVEY_B: OnceLock<PathBuf> = OnceLock::new();
 
-fn drive_in(name: &str, people: bool) -> Drive {
+/// A drive in built-in building `name` (people walking or not) with the test's lidar
+/// (OS1-64 at 512 columns) and `options` otherwise.
+fn drive_with(name: &str, people: bool, options: DriveOptions) -> Drive {
     let map = surveyed(name, if name == "A" { &SURVEY_A } else { &SURVEY_B });
     let mut sim = Sim::new(BuildingSpec::builtin(name).expect("built-in"));
     if !people {
         sim.people.clear();
     }
-    let options = DriveOptions { lidar: LidarModel::os1_64(512), ..DriveOptions::default() };
-    Drive::new(sim, map, options).expect("drive")
+    Drive::new(sim, map, DriveOptions { lidar: LidarModel::os1_64(512), ..options }).expect("drive")
+}
+
+fn drive_in(name: &str, people: bool) -> Drive {
+    drive_with(name, people, DriveOptions::default())
 }
 
 fn drive(people: bool) -> Drive {
@@ -153,16 +158,11 @@ fn unusable_scans_are_events_not_panics() {
 
 #[test]
 fn gicp_instead_of_vgicp_localizes_as_well() {
-    static A: OnceLock<PathBuf> = OnceLock::new();
-    let map = surveyed("A", &A);
-    let mut sim = Sim::new(BuildingSpec::builtin("A").expect("A"));
-    sim.people.clear();
     let localizer = storey_localize::LocalizerOptions {
         method: storey_localize::MapMethod::Gicp,
         ..storey_localize::LocalizerOptions::default()
     };
-    let options = DriveOptions { lidar: LidarModel::os1_64(512), localizer, ..DriveOptions::default() };
-    let mut d = Drive::new(sim, map, options).expect("drive");
+    let mut d = drive_with("A", false, DriveOptions { localizer, ..DriveOptions::default() });
     d.start_at("101", 0.0).expect("start");
     d.go_to("107").expect("107");
     let s = stats(d.samples.iter());
@@ -206,16 +206,8 @@ fn stacking_building_b_recovers_the_true_floor_frames() {
 /// (odometry registers the scans as swept, so the error is not fed back).
 #[test]
 fn lidar_only_a_robot_that_stops_keeps_its_pose() {
-    let map = surveyed("A", &SURVEY_A);
-    let mut sim = Sim::new(BuildingSpec::builtin("A").expect("A"));
-    sim.people.clear();
-    let options = DriveOptions {
-        lidar: LidarModel::os1_64(512),
-        wheel_odometry: false,
-        use_imu: false,
-        ..DriveOptions::default()
-    };
-    let mut d = Drive::new(sim, map, options).expect("drive");
+    let mut d =
+        drive_with("A", false, DriveOptions { wheel_odometry: false, use_imu: false, ..DriveOptions::default() });
     d.start_at("101", 0.0).expect("start");
     for _ in 0..20 {
         d.cycle(0.8, 0.0).expect("drive");
