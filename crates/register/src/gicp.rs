@@ -3,7 +3,7 @@
 //! `d = q - T p` is weighted by `(C_t + R C_s Rᵀ)⁻¹` (eq. 4).
 
 use crate::error::{Error, Result};
-use crate::kernel::RobustKernel;
+use crate::kernel::{RobustKernel, Weigher};
 use crate::optimize::{Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
 use crate::sym::{self, Sym3};
@@ -85,7 +85,7 @@ pub(crate) fn mahalanobis_terms(
     x: &Vector3<f64>,
     m: &Sym3,
     r: &Vector3<f64>,
-    kernel: &RobustKernel,
+    kernel: &Weigher,
     derivatives: bool,
     acc: &mut Terms,
 ) {
@@ -104,7 +104,7 @@ struct GicpObjective<'a> {
     target: &'a GaussianCloud,
     source: &'a GaussianCloud,
     max_sq: f32,
-    kernel: RobustKernel,
+    kernel: Weigher,
 }
 
 impl Objective for GicpObjective<'_> {
@@ -134,7 +134,7 @@ pub fn align_gicp(
 ) -> Result<Registration> {
     crate::result::check_guess(guess)?;
     let max = options.max_correspondence_m;
-    let obj = GicpObjective { target, source, max_sq: (max * max) as f32, kernel: options.kernel };
+    let obj = GicpObjective { target, source, max_sq: (max * max) as f32, kernel: options.kernel.weigher() };
     let out = optimize(&obj, guess, &options.optimizer);
     finish(out, options.fit_measures.then_some(&target.tree), &source.points, max, None)
 }

@@ -22,14 +22,54 @@ pub enum RobustKernel {
 impl RobustKernel {
     /// `(weight, cost)` for a squared residual `e2`.
     pub fn weigh(&self, e2: f64) -> (f64, f64) {
+        self.weigher().weigh(e2)
+    }
+
+    /// The kernel as the per-point loops evaluate it.
+    pub(crate) fn weigher(&self) -> Weigher {
         match *self {
-            RobustKernel::None => (1.0, 0.5 * e2),
-            RobustKernel::Huber { delta } => {
+            RobustKernel::None => Weigher { kind: Kind::None, p: 0.0 },
+            RobustKernel::Huber { delta } => Weigher { kind: Kind::Huber, p: delta },
+            RobustKernel::GemanMcClure { c } => Weigher { kind: Kind::GemanMcClure, p: c },
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    None,
+    Huber,
+    GemanMcClure,
+}
+
+/// A [`RobustKernel`] with its parameter in a plain field (zero for least squares).
+///
+/// Not an optimisation of the arithmetic but of what it reads: inlined into a per-point
+/// loop, `RobustKernel::weigh`'s match had its parameter arithmetic (`c * c`,
+/// `0.5 * delta`) hoisted above the branch, which is legal, and for `None` that read
+/// the enum's uninitialised payload bytes. When they happened to hold a subnormal
+/// number every point paid a floating-point assist: the same VGICP align (the same
+/// instructions) took 3.0-3.8 ms in one build and 1.6-1.9 ms in another. Here the
+/// parameter is always a defined number.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Weigher {
+    kind: Kind,
+    p: f64,
+}
+
+impl Weigher {
+    /// `(weight, cost)` for a squared residual `e2`.
+    #[inline]
+    pub fn weigh(&self, e2: f64) -> (f64, f64) {
+        match self.kind {
+            Kind::None => (1.0, 0.5 * e2),
+            Kind::Huber => {
+                let delta = self.p;
                 let e = e2.sqrt();
                 if e <= delta { (1.0, 0.5 * e2) } else { (delta / e, delta * (e - 0.5 * delta)) }
             }
-            RobustKernel::GemanMcClure { c } => {
-                let c2 = c * c;
+            Kind::GemanMcClure => {
+                let c2 = self.p * self.p;
                 let d = c2 + e2;
                 ((c2 / d) * (c2 / d), 0.5 * c2 * e2 / d)
             }

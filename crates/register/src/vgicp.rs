@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::gicp::{GaussianCloud, mahalanobis_terms, to_v};
-use crate::kernel::RobustKernel;
+use crate::kernel::{RobustKernel, Weigher};
 use crate::optimize::{Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
 use crate::sym::{self, Sym3};
@@ -95,7 +95,7 @@ struct VgicpObjective<'a> {
     map: &'a GaussianVoxelMap,
     source: &'a GaussianCloud,
     neighbors: VoxelNeighbors,
-    kernel: RobustKernel,
+    kernel: Weigher,
 }
 
 impl Objective for VgicpObjective<'_> {
@@ -125,7 +125,7 @@ pub fn align_vgicp(
     options: &VgicpOptions,
 ) -> Result<Registration> {
     crate::result::check_guess(guess)?;
-    let obj = VgicpObjective { map: target, source, neighbors: options.neighbors, kernel: options.kernel };
+    let obj = VgicpObjective { map: target, source, neighbors: options.neighbors, kernel: options.kernel.weigher() };
     let out = optimize(&obj, guess, &options.optimizer);
     finish(out, options.fit_measures.then_some(&target.tree), &source.points, target.index.resolution, None)
 }
