@@ -82,36 +82,34 @@ pub(crate) fn assign<'a>(
     (ids, count as usize)
 }
 
-/// For every voxel near an occupied one, the occupied voxels within `offsets` of it: one
-/// hash lookup per query instead of one per offset (most neighbours are empty).
+/// Items grouped by voxel, each voxel's items one contiguous run (in the order given):
+/// the voxel of a query is one hash lookup away from all of them.
 #[derive(Clone, Debug)]
-pub(crate) struct Neighborhoods {
+pub(crate) struct Buckets {
     slots: VoxelIndex,
     ranges: Vec<(u32, u32)>,
-    cells: Vec<u32>,
+    /// The items, voxel by voxel.
+    pub items: Vec<u32>,
 }
 
-impl Neighborhoods {
-    /// `coords[i]` is the voxel of cell `i`.
-    pub fn new(resolution: f64, coords: &[[i64; 3]], offsets: &[[i64; 3]]) -> Self {
+impl Buckets {
+    /// Buckets the `(voxel, item)` pairs (about `capacity` of them, in about
+    /// `voxels` voxels).
+    pub fn new(resolution: f64, pairs: impl Iterator<Item = ([i64; 3], u32)>, capacity: usize, voxels: usize) -> Self {
         let mut slots = VoxelIndex::new(resolution);
-        slots.map.reserve(coords.len() * 2);
-        // (slot, cell) for every cell and offset, then bucketed by slot (counting sort):
-        // within a slot the cells stay in increasing order.
-        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(coords.len() * offsets.len());
+        slots.map.reserve(voxels);
+        // (slot, item) for every pair, then bucketed by slot (counting sort): within a
+        // slot the items keep their order.
+        let mut tagged: Vec<(u32, u32)> = Vec::with_capacity(capacity);
         let mut n_slots = 0u32;
-        for (cell, c) in coords.iter().enumerate() {
-            for o in offsets {
-                // The query voxel q sees cell when cell = q + o, i.e. q = cell - o.
-                let q = [c[0] - o[0], c[1] - o[1], c[2] - o[2]];
-                if let Some(slot) = slots.entry(q, n_slots) {
-                    n_slots += (slot == n_slots) as u32;
-                    pairs.push((slot, cell as u32));
-                }
+        for (c, item) in pairs {
+            if let Some(slot) = slots.entry(c, n_slots) {
+                n_slots += (slot == n_slots) as u32;
+                tagged.push((slot, item));
             }
         }
         let mut ranges = vec![(0u32, 0u32); n_slots as usize];
-        for &(slot, _) in &pairs {
+        for &(slot, _) in &tagged {
             ranges[slot as usize].1 += 1;
         }
         let mut start = 0;
@@ -120,23 +118,50 @@ impl Neighborhoods {
             *r = (start, start);
             start += n;
         }
-        let mut cells = vec![0u32; pairs.len()];
-        for &(slot, cell) in &pairs {
+        let mut items = vec![0u32; tagged.len()];
+        for &(slot, item) in &tagged {
             let r = &mut ranges[slot as usize];
-            cells[r.1 as usize] = cell;
+            items[r.1 as usize] = item;
             r.1 += 1;
         }
-        Neighborhoods { slots, ranges, cells }
+        Buckets { slots, ranges, items }
+    }
+
+    /// The voxel coordinates of `p`.
+    pub fn coord(&self, p: &Vector3<f64>) -> [i64; 3] {
+        self.slots.coord(p)
+    }
+
+    /// The run of `items` in voxel `c` (empty when it has none).
+    pub fn range(&self, c: [i64; 3]) -> std::ops::Range<usize> {
+        match self.slots.get(c) {
+            Some(s) => {
+                let (a, b) = self.ranges[s as usize];
+                a as usize..b as usize
+            }
+            None => 0..0,
+        }
+    }
+}
+
+/// For every voxel near an occupied one, the occupied voxels within `offsets` of it: one
+/// hash lookup per query instead of one per offset (most neighbours are empty).
+#[derive(Clone, Debug)]
+pub(crate) struct Neighborhoods(Buckets);
+
+impl Neighborhoods {
+    /// `coords[i]` is the voxel of cell `i`.
+    pub fn new(resolution: f64, coords: &[[i64; 3]], offsets: &[[i64; 3]]) -> Self {
+        // The query voxel q sees cell when cell = q + o, i.e. q = cell - o.
+        let pairs = coords
+            .iter()
+            .enumerate()
+            .flat_map(|(cell, c)| offsets.iter().map(move |o| ([c[0] - o[0], c[1] - o[1], c[2] - o[2]], cell as u32)));
+        Neighborhoods(Buckets::new(resolution, pairs, coords.len() * offsets.len(), coords.len() * 2))
     }
 
     /// The cells near the voxel holding `p`.
     pub fn near(&self, p: &Vector3<f64>) -> &[u32] {
-        match self.slots.get(self.slots.coord(p)) {
-            Some(s) => {
-                let (a, b) = self.ranges[s as usize];
-                &self.cells[a as usize..b as usize]
-            }
-            None => &[],
-        }
+        &self.0.items[self.0.range(self.0.coord(p))]
     }
 }
