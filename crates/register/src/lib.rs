@@ -20,6 +20,7 @@ mod error;
 mod gicp;
 mod kernel;
 mod ndt;
+mod near;
 mod optimize;
 mod pipeline;
 mod result;

@@ -55,7 +55,12 @@ pub fn fitness(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_corres
 }
 
 /// Fitness, overlap and inlier RMSE (m) in one pass.
-fn fit_measures(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_correspondence_m: f64) -> (f64, f64, f64) {
+fn fit_measures(
+    target: &impl NearestNeighbors,
+    source: &[Point],
+    t: &Isometry3<f64>,
+    max_correspondence_m: f64,
+) -> (f64, f64, f64) {
     let max_sq = max_correspondence_m * max_correspondence_m;
     // Nearest neighbours in parallel, summed per fixed chunk in order: the same figures on
     // any number of threads.
@@ -90,7 +95,7 @@ fn fit_measures(target: &KdTree, source: &[Point], t: &Isometry3<f64>, max_corre
 /// The registration of `out`; the fit measures are NaN without a `target` tree.
 pub(crate) fn finish(
     out: Outcome,
-    target: Option<&KdTree>,
+    target: Option<&impl NearestNeighbors>,
     source: &[Point],
     max_correspondence_m: f64,
     transformation_probability: Option<f64>,

@@ -5,21 +5,21 @@
 use crate::error::{Error, Result};
 use crate::gicp::{GaussianCloud, mahalanobis_terms, to_v};
 use crate::kernel::{RobustKernel, Weigher};
+use crate::near::FitIndex;
 use crate::optimize::{Objective, OptimizerOptions, Pose, Terms, optimize};
 use crate::result::{Registration, finish};
 use crate::sym::{self, Sym3};
 use crate::voxelmap::{VoxelIndex, VoxelNeighbors, assign};
 use nalgebra::{Isometry3, Matrix3, Vector3};
-use storey_cloud::KdTree;
 
-/// The VGICP target: Gaussian voxels over a [`GaussianCloud`] (whose tree it keeps for the
-/// fitness score).
+/// The VGICP target: Gaussian voxels over a [`GaussianCloud`], whose points it keeps
+/// (with their tree and a bucket grid in front of it) for the fit measures.
 #[derive(Clone, Debug)]
 pub struct GaussianVoxelMap {
     index: VoxelIndex,
     means: Vec<Vector3<f64>>,
     covariances: Vec<Sym3>,
-    tree: KdTree,
+    fit: FitIndex,
 }
 
 impl GaussianVoxelMap {
@@ -51,7 +51,8 @@ impl GaussianVoxelMap {
             covariances[k] /= counts[k] as f64;
         }
         let covariances = covariances.iter().map(sym::upper).collect();
-        Ok(GaussianVoxelMap { index, means, covariances, tree: cloud.tree })
+        let fit = FitIndex::new(&cloud.points, cloud.tree);
+        Ok(GaussianVoxelMap { index, means, covariances, fit })
     }
 
     /// Number of voxels.
@@ -75,8 +76,9 @@ pub struct VgicpOptions {
     /// Iteration settings.
     pub optimizer: OptimizerOptions,
     /// Measure [`Registration::fitness`], `overlap` and `inlier_rmse_m` after the align
-    /// (one nearest-neighbour query per source point: on the real pair 40 % of the align
-    /// time; small_gicp's align has no such pass); off, they are NaN.
+    /// (one exact nearest-neighbour query per source point, mostly answered by the map's
+    /// bucket grid: on the real pair a quarter of the align's instructions; small_gicp's
+    /// align has no such pass); off, they are NaN.
     pub fit_measures: bool,
 }
 
@@ -127,5 +129,5 @@ pub fn align_vgicp(
     crate::result::check_guess(guess)?;
     let obj = VgicpObjective { map: target, source, neighbors: options.neighbors, kernel: options.kernel.weigher() };
     let out = optimize(&obj, guess, &options.optimizer);
-    finish(out, options.fit_measures.then_some(&target.tree), &source.points, target.index.resolution, None)
+    finish(out, options.fit_measures.then_some(&target.fit), &source.points, target.index.resolution, None)
 }
