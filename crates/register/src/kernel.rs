@@ -47,10 +47,11 @@ enum Kind {
 /// Not an optimisation of the arithmetic but of what it reads: inlined into a per-point
 /// loop, `RobustKernel::weigh`'s match had its parameter arithmetic (`c * c`,
 /// `0.5 * delta`) hoisted above the branch, which is legal, and for `None` that read
-/// the enum's uninitialised payload bytes. When they happened to hold a subnormal
-/// number every point paid a floating-point assist: the same VGICP align (the same
-/// instructions) took 3.0-3.8 ms in one build and 1.6-1.9 ms in another. Here the
-/// parameter is always a defined number.
+/// the enum's uninitialised payload bytes. In one build every point then stalled on
+/// that multiplication (a third of the align's samples under `perf record` fell on it;
+/// most likely the bytes held a subnormal, which costs a floating-point assist): the
+/// same VGICP align, with the same instruction count, took 3.0-3.8 ms there and
+/// 1.6-1.9 ms in another build. Here the parameter is always a defined number.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Weigher {
     kind: Kind,
