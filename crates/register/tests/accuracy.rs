@@ -183,11 +183,28 @@ fn fit_measures_off_change_only_the_fit() {
     let without = align_gicp(&t, &s, &id, &GicpOptions { fit_measures: false, ..Default::default() }).unwrap();
     assert_eq!(with.transform, without.transform);
     assert!(with.fitness.is_finite() && without.fitness.is_nan() && without.overlap.is_nan());
+    let tree = t.tree.clone();
     let map = GaussianVoxelMap::new(t, 1.0).unwrap();
     let with = align_vgicp(&map, &s, &id, &VgicpOptions::default()).unwrap();
     let without = align_vgicp(&map, &s, &id, &VgicpOptions { fit_measures: false, ..Default::default() }).unwrap();
     assert_eq!(with.transform, without.transform);
     assert!(with.overlap > 0.5 && without.inlier_rmse_m.is_nan());
+    // The voxel map answers the fit's nearest neighbours from its bucket grid: the same
+    // figures as the plain KD-tree, to the bit.
+    let (f, o) = storey_register::fitness(&tree, &s.points, &with.transform, 1.0);
+    assert_eq!((with.fitness, with.overlap), (f, o));
+    // ... also where many points are far from the target (a wrong pose, 3 m off).
+    let off = Isometry3::translation(3.0, 0.0, 0.0) * with.transform;
+    let far = align_vgicp(
+        &map,
+        &s,
+        &off,
+        &VgicpOptions { optimizer: OptimizerOptions { max_iterations: 1, ..Default::default() }, ..Default::default() },
+    )
+    .unwrap();
+    let (f, o) = storey_register::fitness(&tree, &s.points, &far.transform, 1.0);
+    assert!(far.overlap < with.overlap);
+    assert_eq!((far.fitness, far.overlap), (f, o));
 }
 
 /// NDT's basin beyond the 20 starts above: 150 more seeded starts perturbed up to 0.5 m /
