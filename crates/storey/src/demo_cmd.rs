@@ -202,6 +202,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
     let collisions = d.sim.robot.as_ref().map_or(0, |r| r.collisions);
     let with_people = d.sim.robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
+    let contacts: Vec<_> = d.sim.robot.as_ref().map_or(Vec::new(), |r| {
+        r.contacts
+            .iter()
+            .map(|c| {
+                let floor = d.sim.world.spec.floors.get(c.floor).map_or(String::new(), |f| f.name.clone());
+                json!({"time_s": c.time, "floor": floor, "position": c.position, "person": c.person})
+            })
+            .collect()
+    });
     let distance: f64 = d.distance_m.iter().sum();
     if a.json {
         let fl: Vec<_> = floors
@@ -217,7 +226,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
                    "yaw_mean_err_deg": all.yaw_mean_deg, "lost": lost, "distance_m": distance,
                    "elevator_rides": d.rides,
                    "paper": paper_day(a.day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
-                   "collisions": collisions, "collisions_with_people": with_people,
+                   "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
                    "localization_median_ms": median,
                    "seconds": start.elapsed().as_secs_f64()})
         );
