@@ -254,6 +254,22 @@ impl Sim {
         self.people.len() - 1
     }
 
+    /// Sends person `i` walking to the graph node `node` (a name as the route planner
+    /// takes it, e.g. a room number) along the building's routes, as their own trips go;
+    /// on arrival they pause, then carry on with ordinary trips.
+    pub fn send_person(&mut self, i: usize, node: &str) -> Result<()> {
+        if i >= self.people.len() {
+            return Err(Error::Request(format!("no person {i} (there are {})", self.people.len())));
+        }
+        let goal = self.planner.find(node).map_err(|e| Error::Request(format!("node `{node}`: {e}")))?;
+        self.route_person(i, goal);
+        if matches!(self.people[i].activity, Activity::Walking) {
+            Ok(())
+        } else {
+            Err(Error::Request(format!("person {i} has no route to `{node}`")))
+        }
+    }
+
     /// The landing-door leaves of floor `k` now (none where a car stands with open doors).
     pub fn doors(&self, k: usize) -> impl Iterator<Item = Segment> + '_ {
         let f = &self.world.floors[k];

@@ -350,3 +350,30 @@ fn people_keep_to_the_schedule() {
     let err = BuildingSpec::parse(&bad, "bad.toml").expect_err("bad window").to_string();
     assert!(err.contains("people.schedule[0]"), "{err}");
 }
+
+#[test]
+fn a_person_sent_to_a_room_walks_there_and_bad_requests_are_errors() {
+    let mut s = Sim::new(BuildingSpec::builtin("B").expect("built-in"));
+    s.people.clear();
+    let node = |s: &Sim, name: &str| {
+        let n = &s.graph.nodes[s.planner.find(name).expect("node")];
+        (n.floor.0 as usize, n.position)
+    };
+    let (floor, start) = node(&s, "305");
+    let (_, goal) = node(&s, "313");
+    let i = s.add_person(floor, start);
+    assert!(s.send_person(i + 1, "313").is_err(), "no such person");
+    assert!(s.send_person(i, "no-such-room").is_err(), "no such node");
+    s.send_person(i, "313").expect("route");
+    let dist =
+        |s: &Sim| ((s.people[i].position[0] - goal[0]).powi(2) + (s.people[i].position[1] - goal[1]).powi(2)).sqrt();
+    let d0 = dist(&s);
+    let mut closest = d0;
+    for _ in 0..600 {
+        s.step(0.1);
+        closest = closest.min(dist(&s));
+    }
+    // The route runs through the node (at the room's door) into the room.
+    assert!(d0 > 5.0 && closest < 1.5, "from {d0:.1} m to {closest:.1} m of 313");
+    assert_eq!(s.people[i].floor, floor);
+}
