@@ -1,8 +1,9 @@
 //! Simulated drives for `storey demo` and `storey localize`: a [`Drive`] couples the
 //! simulator (truth, sensors) with a [`Localizer`] on a surveyed map bundle and a simple
-//! pure-pursuit follower that steers by the **estimate**, stops for anything its front
-//! laser sees in its way, and rides elevators by being moved between floors at the car
-//! (the task-planning issue replaces that with the real boarding).
+//! pure-pursuit follower that steers by the **estimate**, slows where its front laser sees
+//! something near the way ahead, stops for anything in its way, and rides elevators by
+//! being moved between floors at the car (the task-planning issue replaces that with the
+//! real boarding).
 
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -29,7 +30,14 @@ pub struct DriveOptions {
     pub patience_cycles_per_m: f64,
     /// Feed the gyro to the localizer (the rotation of its deskew).
     pub use_imu: bool,
+    /// Speed cap (m/s) while the front laser sees something within [`SLOW_ZONE`] of the
+    /// way ahead.
+    pub slow_mps: f64,
 }
+
+/// The slowdown zone, base frame: up to `.0` m ahead and `.1` m either side of the centre
+/// line (the base is 0.6 m wide; people crossing a corridor come within it first).
+pub const SLOW_ZONE: [f64; 2] = [2.5, 0.75];
 
 impl Default for DriveOptions {
     fn default() -> Self {
@@ -41,6 +49,7 @@ impl Default for DriveOptions {
             wheel_odometry: true,
             patience_cycles_per_m: 60.0,
             use_imu: true,
+            slow_mps: 0.35,
         }
     }
 }
@@ -268,19 +277,20 @@ impl Drive {
         Ok(s)
     }
 
-    /// Something within the front laser's stopping box (people in the way), up to `reach`
-    /// metres ahead of the base centre (the goal may lie just before a wall or a door).
-    fn blocked_ahead(&mut self, reach: f64) -> Result<bool> {
+    /// What the front laser sees ahead of the base, `to_goal` metres from the goal (which
+    /// may lie just before a wall or a door: nothing beyond it counts): `.0`, something
+    /// within its stopping box (people in the way), up to 1.1 m ahead of the base centre;
+    /// `.1`, something within [`SLOW_ZONE`] of the way ahead (someone about to cross it or
+    /// coming the other way, a door jamb).
+    fn ahead(&mut self, to_goal: f64) -> Result<(bool, bool)> {
+        let reach = (to_goal + 0.35).min(1.1);
         let scan = self.sim.laser_scan(&self.front)?;
         let mount = self.front.mount[0];
-        let hit: Vec<[f64; 2]> = scan
-            .points()
-            .into_iter()
-            .filter(|p| {
-                let x = p[0] + mount;
-                x > 0.3 && x < reach && p[1].abs() < 0.38
-            })
-            .collect();
+        let pts: Vec<[f64; 2]> = scan.points().into_iter().map(|p| [p[0] + mount, p[1]]).collect();
+        let hit: Vec<[f64; 2]> =
+            pts.iter().copied().filter(|p| p[0] > 0.3 && p[0] < reach && p[1].abs() < 0.38).collect();
+        let near =
+            pts.iter().any(|p| p[0] > 0.0 && p[0] < SLOW_ZONE[0].min(to_goal + 0.35) && p[1].abs() < SLOW_ZONE[1]);
         if self.trace && !hit.is_empty() {
             let r = self.sim.robot.as_ref().map(|r| (r.floor, r.pose));
             let near: Vec<_> = self
@@ -292,7 +302,7 @@ impl Drive {
                 .collect();
             eprintln!("blocked: robot {r:?} sees {:?}; people {near:?}", &hit[..hit.len().min(3)]);
         }
-        Ok(!hit.is_empty())
+        Ok((!hit.is_empty(), near))
     }
 
     /// Nothing within 0.7 m behind the base (rear laser), in its width.
@@ -346,12 +356,22 @@ impl Drive {
                 // front, if the rear laser sees the way back clear.
                 backing -= 1;
                 (v, w) = if self.clear_behind()? { (-0.2, 0.0) } else { (0.0, 0.0) };
-            } else if v > 0.0 && self.blocked_ahead((d(goal) + 0.35).min(1.1))? {
-                (v, w) = (0.0, 0.0);
-                waited += 1;
-                if waited >= 30 {
+            } else if v > 0.0 {
+                let (blocked, near) = self.ahead(d(goal))?;
+                if blocked {
+                    (v, w) = (0.0, 0.0);
+                    waited += 1;
+                    if waited >= 30 {
+                        waited = 0;
+                        backing = 10;
+                    }
+                } else {
                     waited = 0;
-                    backing = 10;
+                    if near && v > self.options.slow_mps {
+                        // As Nav2's collision monitor slows in its slowdown zone: at this
+                        // speed the base stops within a few centimetres.
+                        (v, w) = (self.options.slow_mps, w * self.options.slow_mps / v);
+                    }
                 }
             } else {
                 waited = 0;

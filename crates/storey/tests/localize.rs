@@ -233,3 +233,32 @@ fn lidar_only_a_robot_that_stops_keeps_its_pose() {
     eprintln!("jitter {jitter:.4} m");
     assert!(jitter <= 0.03, "standing still, the estimate jumps {jitter:.3} m between scans");
 }
+
+/// Building B's 3rd-floor corridor with one person walking it the other way: the robot
+/// and the person each head for the other's start. Returns the robot's contacts with
+/// people (the simulator's record) after it arrives.
+fn head_on(from: &str, to: &str, options: DriveOptions) -> usize {
+    let mut d = drive_with("B", false, options);
+    let n = d.sim.planner.find(to).expect("node");
+    let (floor, at) = (d.sim.graph.nodes[n].floor.0 as usize, d.sim.graph.nodes[n].position);
+    let person = d.sim.add_person(floor, at);
+    d.start_at(from, 0.0).expect("start");
+    d.sim.send_person(person, from).expect("route for the person");
+    d.go_to(to).expect("arrives");
+    d.sim.robot.as_ref().expect("robot").contacts.iter().filter(|c| c.person).count()
+}
+
+/// The follower slows to `slow_mps` where its front laser sees something near the way
+/// ahead (Nav2's collision-monitor slowdown zone): it passes a person coming down the
+/// corridor without touching them, both ways. Without the slowdown (`slow_mps` at cruise
+/// speed) the same scenes end in contact (3 in the two when this was written): the scene
+/// is one the follower has to handle.
+#[test]
+fn the_follower_passes_people_coming_the_other_way() {
+    for (from, to) in [("305", "313"), ("313", "305")] {
+        assert_eq!(head_on(from, to, DriveOptions::default()), 0, "{from} -> {to}: touched the person");
+    }
+    let fast = DriveOptions { slow_mps: DriveOptions::default().speed_mps, ..DriveOptions::default() };
+    let touched: usize = [("305", "313"), ("313", "305")].iter().map(|(f, t)| head_on(f, t, fast.clone())).sum();
+    assert!(touched > 0, "without the slowdown nobody was touched: the scene no longer tests it");
+}
