@@ -31,7 +31,7 @@ pub struct DriveOptions {
     /// Feed the gyro to the localizer (the rotation of its deskew).
     pub use_imu: bool,
     /// Speed cap (m/s) while the front laser sees something within [`SLOW_ZONE`] of the
-    /// way ahead.
+    /// way ahead (0: stop there; the cruise speed or more: no slowdown).
     pub slow_mps: f64,
 }
 
@@ -367,10 +367,11 @@ impl Drive {
                     }
                 } else {
                     waited = 0;
-                    if near && v > self.options.slow_mps {
+                    let slow = self.options.slow_mps.max(0.0);
+                    if near && v > slow {
                         // As Nav2's collision monitor slows in its slowdown zone: at this
                         // speed the base stops within a few centimetres.
-                        (v, w) = (self.options.slow_mps, w * self.options.slow_mps / v);
+                        (v, w) = (slow, w * slow / v);
                     }
                 }
             } else {
