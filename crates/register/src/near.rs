@@ -31,8 +31,8 @@ pub(crate) struct FitIndex {
 #[derive(Clone, Debug)]
 struct Grid {
     buckets: Buckets,
+    /// Cube side (m); a bucket holds the points within half of it of its cube.
     side: f64,
-    margin: f64,
     /// The bucketed points' coordinates, bucket by bucket.
     xyz: [Vec<f32>; 3],
 }
@@ -74,11 +74,10 @@ impl FitIndex {
 
 impl Grid {
     fn new(points: &[Point], side: f64) -> Self {
-        let margin = side / 2.0;
         let inv = 1.0 / side;
-        // A hair wider than the margin, so rounding can only add points to a bucket
+        // A hair wider than the half side, so rounding can only add points to a bucket
         // (harmless), never leave one out.
-        let wide = margin * (1.0 + 1e-6);
+        let wide = 0.5 * side * (1.0 + 1e-6);
         let mut pairs = Vec::with_capacity(points.len() * 8);
         for (i, p) in points.iter().enumerate().filter(|(_, p)| finite(p)) {
             let lo = p.map(|v| floor_i64((v as f64 - wide) * inv));
@@ -100,7 +99,7 @@ impl Grid {
                 xyz[a].push(p[a]);
             }
         }
-        Grid { buckets, side, margin, xyz }
+        Grid { buckets, side, xyz }
     }
 
     /// The nearest point in the query's bucket and whether it is certainly the nearest
@@ -125,8 +124,8 @@ impl Grid {
         // allowance (f32 coordinates).
         let mut room = f64::INFINITY;
         for a in 0..3 {
-            let lo = c[a] as f64 * self.side - self.margin;
-            let hi = lo + self.side + 2.0 * self.margin;
+            let lo = (c[a] as f64 - 0.5) * self.side;
+            let hi = lo + 2.0 * self.side;
             room = room.min(v[a] - lo).min(hi - v[a]);
         }
         let room = room - 1e-5 * (1.0 + v.abs().max());
