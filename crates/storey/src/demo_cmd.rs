@@ -202,17 +202,17 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
     let collisions = d.sim.robot.as_ref().map_or(0, |r| r.collisions);
     let with_people = d.sim.robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
-    let contacts: Vec<_> = d.sim.robot.as_ref().map_or(Vec::new(), |r| {
-        r.contacts
-            .iter()
-            .map(|c| {
-                let floor = d.sim.world.spec.floors.get(c.floor).map_or(String::new(), |f| f.name.clone());
-                json!({"time_s": c.time, "floor": floor, "position": c.position, "person": c.person})
-            })
-            .collect()
-    });
     let distance: f64 = d.distance_m.iter().sum();
     if a.json {
+        let contacts: Vec<_> = d.sim.robot.as_ref().map_or(Vec::new(), |r| {
+            r.contacts
+                .iter()
+                .map(|c| {
+                    let floor = d.sim.world.spec.floors.get(c.floor).map_or(String::new(), |f| f.name.clone());
+                    json!({"time_s": c.time, "floor": floor, "position": c.position, "person": c.person})
+                })
+                .collect()
+        });
         let fl: Vec<_> = floors
             .iter()
             .map(|(name, dist, s, _)| {

@@ -284,14 +284,16 @@ impl Drive {
     /// coming the other way, a door jamb).
     fn ahead(&mut self, to_goal: f64) -> Result<(bool, bool)> {
         let reach = (to_goal + 0.35).min(1.1);
+        let slow_reach = SLOW_ZONE[0].min(to_goal + 0.35);
         let scan = self.sim.laser_scan(&self.front)?;
         let mount = self.front.mount[0];
+        // Base frame: the laser's points moved by its mount.
         let pts: Vec<[f64; 2]> = scan.points().into_iter().map(|p| [p[0] + mount, p[1]]).collect();
-        let hit: Vec<[f64; 2]> =
-            pts.iter().copied().filter(|p| p[0] > 0.3 && p[0] < reach && p[1].abs() < 0.38).collect();
-        let near =
-            pts.iter().any(|p| p[0] > 0.0 && p[0] < SLOW_ZONE[0].min(to_goal + 0.35) && p[1].abs() < SLOW_ZONE[1]);
-        if self.trace && !hit.is_empty() {
+        let in_box = |p: &&[f64; 2]| p[0] > 0.3 && p[0] < reach && p[1].abs() < 0.38;
+        let blocked = pts.iter().any(|p| in_box(&p));
+        let near = pts.iter().any(|p| p[0] > 0.0 && p[0] < slow_reach && p[1].abs() < SLOW_ZONE[1]);
+        if self.trace && blocked {
+            let hit: Vec<_> = pts.iter().filter(in_box).take(3).collect();
             let r = self.sim.robot.as_ref().map(|r| (r.floor, r.pose));
             let near: Vec<_> = self
                 .sim
@@ -300,9 +302,9 @@ impl Drive {
                 .filter(|p| Some(p.floor) == r.map(|r| r.0))
                 .map(|p| (p.position, p.activity.clone()))
                 .collect();
-            eprintln!("blocked: robot {r:?} sees {:?}; people {near:?}", &hit[..hit.len().min(3)]);
+            eprintln!("blocked: robot {r:?} sees {hit:?}; people {near:?}");
         }
-        Ok((!hit.is_empty(), near))
+        Ok((blocked, near))
     }
 
     /// Nothing within 0.7 m behind the base (rear laser), in its width.

@@ -255,10 +255,11 @@ fn head_on(from: &str, to: &str, options: DriveOptions) -> usize {
 /// is one the follower has to handle.
 #[test]
 fn the_follower_passes_people_coming_the_other_way() {
-    for (from, to) in [("305", "313"), ("313", "305")] {
+    const SCENES: [(&str, &str); 2] = [("305", "313"), ("313", "305")];
+    for (from, to) in SCENES {
         assert_eq!(head_on(from, to, DriveOptions::default()), 0, "{from} -> {to}: touched the person");
     }
     let fast = DriveOptions { slow_mps: DriveOptions::default().speed_mps, ..DriveOptions::default() };
-    let touched: usize = [("305", "313"), ("313", "305")].iter().map(|(f, t)| head_on(f, t, fast.clone())).sum();
+    let touched: usize = SCENES.iter().map(|(f, t)| head_on(f, t, fast.clone())).sum();
     assert!(touched > 0, "without the slowdown nobody was touched: the scene no longer tests it");
 }
