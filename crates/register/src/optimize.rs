@@ -220,8 +220,12 @@ pub fn linearize(obj: &impl Objective, t: &Isometry3<f64>, derivatives: bool, pa
         acc
     };
     let chunks = n.div_ceil(CHUNK);
+    // The chunks are summed in order whatever the thread count: rayon's `reduce` pairs
+    // them as the work was split (which depends on stealing), so its sums differed in the
+    // last bits from run to run, and a simulated day with them.
     let sum = if parallel {
-        (0..chunks).into_par_iter().map(chunk).reduce(Terms::zero, Terms::add)
+        let parts: Vec<Terms> = (0..chunks).into_par_iter().map(chunk).collect();
+        parts.into_iter().fold(Terms::zero(), Terms::add)
     } else {
         (0..chunks).map(chunk).fold(Terms::zero(), Terms::add)
     };
