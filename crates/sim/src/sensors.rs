@@ -32,6 +32,11 @@ pub struct LidarModel {
     pub bounces: usize,
     /// Height of the sensor above the floor (m).
     pub mount_z: f64,
+    /// Sensor position on the base, ahead of the axle (m, base frame x forward); the
+    /// sensor's axes are the base's. [`crate::Sim::lidar_scan`] casts from there.
+    pub mount_x: f64,
+    /// ... and to the left of it (m, base frame y).
+    pub mount_y: f64,
 }
 
 impl LidarModel {
@@ -49,6 +54,8 @@ impl LidarModel {
             mirror_scatter: 0.15,
             bounces: 3,
             mount_z: 0.65,
+            mount_x: 0.0,
+            mount_y: 0.0,
         }
     }
 
@@ -77,7 +84,8 @@ pub struct LidarScan {
     pub stamp: f64,
 }
 
-/// Casts one revolution. `pose_at(dt)` gives the sensor's `[x, y, yaw]` in the building
+/// Casts one revolution. `pose_at(dt)` gives the sensor's `[x, y, yaw]` (not the base's:
+/// see [`LidarModel::mount_x`]) in the building
 /// frame `dt` seconds after the sweep starts; `floor_z` is the floor's elevation; `key`
 /// seeds the noise (use a different one per scan).
 pub fn cast_lidar(

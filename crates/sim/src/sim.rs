@@ -59,6 +59,12 @@ pub struct Person {
     waypoints: VecDeque<[f64; 2]>,
     goal: Option<usize>,
     next_ride: Option<(usize, usize)>,
+    /// Time (s) the person has been walking without getting anywhere (held in a balance of
+    /// social forces, e.g. face to face with the robot in a corridor); negative while
+    /// stepping aside (the time left of it).
+    stuck_s: f64,
+    /// Where the person was when `stuck_s` started counting.
+    stuck_at: [f64; 2],
 }
 
 /// Limits of the differential-drive base.
@@ -177,6 +183,8 @@ impl Sim {
                     waypoints: VecDeque::new(),
                     goal: None,
                     next_ride: None,
+                    stuck_s: 0.0,
+                    stuck_at: n.position,
                 });
             }
         }
@@ -250,6 +258,8 @@ impl Sim {
             waypoints: VecDeque::new(),
             goal: None,
             next_ride: None,
+            stuck_s: 0.0,
+            stuck_at: position,
         });
         self.people.len() - 1
     }
@@ -304,7 +314,13 @@ impl Sim {
         let sweep = model.sweep_s();
         let t0 = self.time - sweep;
         let hist: Vec<(f64, [f64; 3])> = r.history.iter().copied().collect();
-        let pose_at = move |dt: f64| interpolate(&hist, t0 + dt);
+        let (mx, my) = (model.mount_x, model.mount_y);
+        // The base's pose at the firing time, moved to the sensor by its mount.
+        let pose_at = move |dt: f64| {
+            let [x, y, yaw] = interpolate(&hist, t0 + dt);
+            let (s, c) = yaw.sin_cos();
+            [x + c * mx - s * my, y + s * mx + c * my, yaw]
+        };
         self.scans += 1;
         let key = crate::rng::mix(self.world.spec.seed ^ (self.scans << 32));
         let z = self.world.floors[r.floor].z0;
@@ -680,13 +696,18 @@ impl Sim {
         let step = sp.speed_mps * h;
         let side = [here[0] + right[0] * step, here[1] + right[1] * step];
         let left = [here[0] - right[0] * step, here[1] - right[1] * step];
-        let moved = [
+        let mut candidates = [
             (next, f),
             (side, [right[0] * sp.speed_mps, right[1] * sp.speed_mps]),
             (left, [-right[0] * sp.speed_mps, -right[1] * sp.speed_mps]),
-        ]
-        .into_iter()
-        .find(|(q, _)| free(*q));
+        ];
+        // Held in place by the forces (face to face with the robot, which waits for them):
+        // a person steps aside, to the right first, as people do.
+        let aside = p.stuck_s < 0.0 || p.stuck_s > STUCK_S;
+        if aside {
+            candidates.rotate_left(1);
+        }
+        let moved = candidates.into_iter().find(|(q, _)| free(*q));
         let (moved, v) = match moved {
             Some((q, v)) => (Some(q), v),
             None => (None, [0.0, 0.0]),
@@ -696,8 +717,26 @@ impl Sim {
             p.position = q;
         }
         p.velocity = v;
+        let away = (p.position[0] - p.stuck_at[0]).hypot(p.position[1] - p.stuck_at[1]);
+        p.stuck_s = match (aside, p.stuck_s) {
+            // Stepping aside for `ASIDE_S` (counted up from -ASIDE_S to 0).
+            (true, t) if t > 0.0 => -ASIDE_S,
+            (true, t) => (t + h).min(0.0),
+            (false, t) if away < STUCK_RADIUS_M => t + h,
+            (false, _) => 0.0,
+        };
+        if p.stuck_s == 0.0 {
+            p.stuck_at = p.position;
+        }
     }
 }
+
+/// A walking person who stays within this distance (m) of one spot ...
+const STUCK_RADIUS_M: f64 = 0.3;
+/// ... for this long (s) steps aside ...
+const STUCK_S: f64 = 2.0;
+/// ... for this long (s).
+const ASIDE_S: f64 = 1.0;
 
 /// A room's door front (in the corridor) and a spot 1.5 m inside it.
 fn room_spots(r: &crate::world::Room) -> ([f64; 2], [f64; 2]) {
