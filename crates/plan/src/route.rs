@@ -11,7 +11,8 @@ use std::collections::{BTreeMap, BinaryHeap};
 use storey_map::{DenseGraph, FloorId, Graph, NodeKind, interpolate};
 
 /// Elevator timing (eq. 6's `cost`), per bank.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ElevatorModel {
     /// Expected wait for a car after the call (s).
     pub expected_wait_s: f64,
@@ -49,8 +50,9 @@ impl ElevatorModel {
     }
 }
 
-/// Planner settings.
-#[derive(Clone, Debug, PartialEq)]
+/// Planner settings (deserialisable: a robot's TOML names only what it changes).
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PlannerOptions {
     /// Driving speed where an edge has no limit (m/s).
     pub speed_mps: f64,
