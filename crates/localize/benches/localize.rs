@@ -69,6 +69,7 @@ fn simulated(threads: usize) {
                 t: Some(&scan.t),
                 odometry: None,
                 gyro_z: None,
+                twist: None,
             })
         });
         times.push(est.times);
@@ -123,6 +124,7 @@ fn real(threads: usize) {
                     t: f.field_f32("t"),
                     odometry: None,
                     gyro_z: None,
+                    twist: None,
                 })
             });
             if k > 0 {

@@ -12,7 +12,8 @@ use storey_register::{
 };
 
 /// Scan-to-map method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum MapMethod {
     /// Voxelised GICP (the paper's FAST-GICP).
     Vgicp,
@@ -20,8 +21,10 @@ pub enum MapMethod {
     Gicp,
 }
 
-/// Localizer settings.
-#[derive(Clone, Debug, PartialEq)]
+/// Localizer settings (a `[localizer]` table of a robot's TOML file names only what it
+/// changes; the rest keep these defaults).
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct LocalizerOptions {
     /// Scan voxel for scan-to-map registration (m).
     pub scan_voxel_m: f32,
@@ -58,6 +61,11 @@ pub struct LocalizerOptions {
     pub weak_jump_m: f64,
     /// See `min_weak_overlap` (rad).
     pub weak_jump_rad: f64,
+    /// A weak match (overlap below `min_overlap`) is believed only if its overlap is at
+    /// most this below the last accepted one: a crowd or an opened door lowers the overlap
+    /// over several scans, a kidnapping (or a wrong floor) in one. After a floor change or
+    /// an initialisation the first match has no such reference.
+    pub max_overlap_drop: f64,
     /// Accept: RMS distance (m) of the overlapping scan points to the map at most.
     pub max_rmse_m: f64,
     /// Accept: the correction from the prediction at most (m).
@@ -95,6 +103,7 @@ impl Default for LocalizerOptions {
             min_weak_overlap: 0.55,
             weak_jump_m: 0.15,
             weak_jump_rad: 2f64.to_radians(),
+            max_overlap_drop: 0.15,
             max_rmse_m: 0.2,
             max_jump_m: 0.5,
             max_jump_rad: 8f64.to_radians(),
@@ -127,8 +136,14 @@ pub struct ScanInput<'a> {
     pub points: &'a [Point],
     /// Per-point time from the sweep's start (s), for deskewing.
     pub t: Option<&'a [f32]>,
-    /// Wheel-odometry motion since the previous scan, `T_prev←cur` of the sensor.
+    /// Wheel-odometry motion since the previous scan, `T_prev←cur` of the sensor (between
+    /// the two sweeps' start times): the prediction's seed.
     pub odometry: Option<Isometry3<f64>>,
+    /// The sensor's twist **during** this sweep (wheel odometry measured over it), for the
+    /// deskew. Kept apart from `odometry`, the motion between sweeps: a robot braking at
+    /// the end of a gap moved less during the sweep than the gap's mean says. `None`: the
+    /// mean twist of `odometry` (or of the motion model) over the gap.
+    pub twist: Option<Twist>,
     /// Mean yaw rate from the IMU's gyro over the sweep (rad/s, sensor z up): used for
     /// the rotation of the deskew.
     pub gyro_z: Option<f64>,
@@ -224,10 +239,57 @@ pub struct Localizer {
     last_stamp: Option<f64>,
     odometry: NdtOdometry,
     window: Option<Window>,
+    pending: Option<Pending>,
     failures: usize,
     lost: bool,
     odometry_step: Option<Isometry3<f64>>,
     prepared: Vec<Option<std::sync::Arc<GaussianCloud>>>,
+    /// Overlap of the last accepted registration since the last floor change or
+    /// initialisation (see `max_overlap_drop`).
+    last_overlap: Option<f64>,
+}
+
+/// A window is prefetched once the robot is this share of `window_rebuild_m` from the
+/// current one's centre.
+const PREFETCH_SHARE: f64 = 0.5;
+
+/// A window being built on its own thread.
+struct Pending {
+    floor: usize,
+    center: Vector3<f64>,
+    handle: std::thread::JoinHandle<Result<Window>>,
+}
+
+/// The points of a prepared floor map within `window_radius_m` of `center`, ready for
+/// registration.
+fn make_window(all: &GaussianCloud, name: &str, center: Vector3<f64>, o: &LocalizerOptions) -> Result<Window> {
+    let r2 = o.window_radius_m * o.window_radius_m;
+    let keep: Vec<usize> = (0..all.points.len())
+        .filter(|&i| {
+            let p = all.points[i];
+            (p[0] as f64 - center.x).powi(2) + (p[1] as f64 - center.y).powi(2) <= r2
+        })
+        .collect();
+    if keep.len() < 50 {
+        return Err(Error::Map(format!(
+            "floor {name}: the window at ({:.1}, {:.1}) holds {} points",
+            center.x,
+            center.y,
+            keep.len()
+        )));
+    }
+    let pts: Vec<Point> = keep.iter().map(|&i| all.points[i]).collect();
+    let covariances = keep.iter().map(|&i| all.covariances[i]).collect();
+    let occupied = pts.iter().map(|p| cell(&to_v(p), o.resolution_m)).collect();
+    let tree = storey_cloud::KdTree::build(&pts);
+    let cloud = GaussianCloud { points: pts, covariances, tree };
+    let (vgicp, gicp) = match o.method {
+        MapMethod::Vgicp => {
+            (Some(GaussianVoxelMap::new(cloud, o.resolution_m).map_err(|e| Error::Map(e.to_string()))?), None)
+        }
+        MapMethod::Gicp => (None, Some(cloud)),
+    };
+    Ok(Window { center, vgicp, gicp, occupied })
 }
 
 fn to_v(p: &Point) -> Vector3<f64> {
@@ -282,10 +344,12 @@ impl Localizer {
             velocity: Isometry3::identity(),
             last_stamp: None,
             window: None,
+            pending: None,
             failures: 0,
             lost: false,
             odometry_step: None,
             prepared: vec![None; n_floors],
+            last_overlap: None,
         })
     }
 
@@ -343,6 +407,7 @@ impl Localizer {
         self.velocity = Isometry3::identity();
         self.failures = 0;
         self.lost = false;
+        self.last_overlap = None;
         Ok(())
     }
 
@@ -388,9 +453,10 @@ impl Localizer {
         };
         match scan.t {
             Some(_) if !pts.is_empty() => {
-                let dt = scan.last_stamp_gap(self.last_stamp);
-                let motion = scan.odometry.unwrap_or(self.velocity);
-                let mut twist = Twist::from_motion(&motion, dt);
+                let mut twist = scan.twist.unwrap_or_else(|| {
+                    let dt = scan.last_stamp_gap(self.last_stamp);
+                    Twist::from_motion(&scan.odometry.unwrap_or(self.velocity), dt)
+                });
                 // The gyro measures the turn during the sweep directly.
                 if let Some(w) = scan.gyro_z {
                     twist.w = Vector3::new(0.0, 0.0, w);
@@ -419,67 +485,87 @@ impl Localizer {
         }
     }
 
-    /// The current floor's map voxelised at `window_voxel_m` with per-point covariances,
-    /// made once per floor (the window is then a selection: no covariances per rebuild).
+    /// Prepares floor `k`'s map for registration (voxelised at `window_voxel_m` with
+    /// per-point covariances), if not done yet: call it before the robot arrives on a
+    /// floor (during the elevator ride, or for every floor at start-up) so the first scan
+    /// there only selects its window. Done on demand otherwise.
+    pub fn prepare_floor(&mut self, k: usize) -> Result<()> {
+        if k >= self.floors.len() {
+            return Err(Error::UnknownFloor(k.to_string()));
+        }
+        self.prepared_floor(k).map(|_| ())
+    }
+
+    /// The current floor's prepared map (see [`Localizer::prepare_floor`]): the window is
+    /// then a selection, no covariances per rebuild.
     fn prepared(&mut self) -> Result<std::sync::Arc<GaussianCloud>> {
-        if let Some(p) = &self.prepared[self.floor] {
+        self.prepared_floor(self.floor)
+    }
+
+    fn prepared_floor(&mut self, k: usize) -> Result<std::sync::Arc<GaussianCloud>> {
+        if let Some(p) = &self.prepared[k] {
             return Ok(p.clone());
         }
-        let f = &self.floors[self.floor];
+        let f = &self.floors[k];
         let pts = voxel_downsample(&f.points, self.o.window_voxel_m).map_err(|e| Error::Map(e.to_string()))?;
         let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
         let cloud =
             GaussianCloud::new(pts, &cov, "floor map").map_err(|e| Error::Map(format!("floor {}: {e}", f.name)))?;
         let cloud = std::sync::Arc::new(cloud);
-        self.prepared[self.floor] = Some(cloud.clone());
+        self.prepared[k] = Some(cloud.clone());
         Ok(cloud)
     }
 
+    /// Builds the window around `center` now.
     fn build_window(&mut self, center: Vector3<f64>) -> Result<()> {
         let all = self.prepared()?;
-        let f = &self.floors[self.floor];
-        let r2 = self.o.window_radius_m * self.o.window_radius_m;
-        let keep: Vec<usize> = (0..all.points.len())
-            .filter(|&i| {
-                let p = all.points[i];
-                (p[0] as f64 - center.x).powi(2) + (p[1] as f64 - center.y).powi(2) <= r2
-            })
-            .collect();
-        if keep.len() < 50 {
-            return Err(Error::Map(format!(
-                "floor {}: the window at ({:.1}, {:.1}) holds {} points",
-                f.name,
-                center.x,
-                center.y,
-                keep.len()
-            )));
-        }
-        let pts: Vec<Point> = keep.iter().map(|&i| all.points[i]).collect();
-        let covariances = keep.iter().map(|&i| all.covariances[i]).collect();
-        let occupied = pts.iter().map(|p| cell(&to_v(p), self.o.resolution_m)).collect();
-        let tree = storey_cloud::KdTree::build(&pts);
-        let cloud = GaussianCloud { points: pts, covariances, tree };
-        let (vgicp, gicp) = match self.o.method {
-            MapMethod::Vgicp => {
-                (Some(GaussianVoxelMap::new(cloud, self.o.resolution_m).map_err(|e| Error::Map(e.to_string()))?), None)
-            }
-            MapMethod::Gicp => (None, Some(cloud)),
-        };
-        self.window = Some(Window { center, vgicp, gicp, occupied });
+        let name = self.floors[self.floor].name.clone();
+        self.window = Some(make_window(&all, &name, center, &self.o)?);
         Ok(())
+    }
+
+    /// Starts building floor `k`'s window around `pose` on a thread of its own, to be
+    /// taken by the first update that needs a window near there: before a floor change
+    /// (the ride's carried pose) or as the robot nears the rebuild distance, so no update
+    /// waits for a rebuild. The window is the same as one built on demand (only when it is
+    /// ready differs), so results do not depend on the thread's timing.
+    pub fn prefetch_window(&mut self, k: usize, pose: &Isometry3<f64>) -> Result<()> {
+        if k >= self.floors.len() {
+            return Err(Error::UnknownFloor(k.to_string()));
+        }
+        let all = self.prepared_floor(k)?;
+        let (name, o, center) = (self.floors[k].name.clone(), self.o.clone(), pose.translation.vector);
+        let handle = std::thread::spawn(move || make_window(&all, &name, center, &o));
+        self.pending = Some(Pending { floor: k, center, handle });
+        Ok(())
+    }
+
+    /// The prefetched window, if it is for the current floor within the rebuild distance
+    /// of `c` (waiting for its thread if it is not done).
+    fn take_pending(&mut self, c: &Vector3<f64>) -> Option<Result<Window>> {
+        let p = self.pending.take()?;
+        let near = ((p.center.x - c.x).powi(2) + (p.center.y - c.y).powi(2)).sqrt() <= self.o.window_rebuild_m;
+        if p.floor != self.floor || !near {
+            return None;
+        }
+        Some(p.handle.join().unwrap_or_else(|_| Err(Error::Map("the window thread panicked".into()))))
     }
 
     fn ensure_window(&mut self, at: &Isometry3<f64>) -> Result<f64> {
         let c = at.translation.vector;
-        let stale = self
-            .window
-            .as_ref()
-            .is_none_or(|w| ((w.center.x - c.x).powi(2) + (w.center.y - c.y).powi(2)).sqrt() > self.o.window_rebuild_m);
-        if !stale {
+        let d = self.window.as_ref().map(|w| ((w.center.x - c.x).powi(2) + (w.center.y - c.y).powi(2)).sqrt());
+        if let Some(d) = d.filter(|&d| d <= self.o.window_rebuild_m) {
+            // Halfway to the rebuild distance, the next window is started in the background.
+            if d > PREFETCH_SHARE * self.o.window_rebuild_m && self.pending.is_none() {
+                self.prefetch_window(self.floor, at)?;
+            }
             return Ok(0.0);
         }
         let t = Instant::now();
-        self.build_window(c)?;
+        match self.take_pending(&c) {
+            Some(w) => self.window = Some(w?),
+            None => self.build_window(c)?,
+        }
         Ok(t.elapsed().as_secs_f64() * 1e3)
     }
 
@@ -512,6 +598,12 @@ impl Localizer {
         }
         // A partial match (a crowd, doors changed) is believed only where it confirms the
         // prediction; a jump on weak evidence is how a kidnapping or aliasing looks.
+        if let Some(last) = self.last_overlap
+            && r.overlap < self.o.min_overlap
+            && r.overlap < last - self.o.max_overlap_drop
+        {
+            return Err(format!("overlap fell from {last:.2} to {:.2} in one scan", r.overlap));
+        }
         if r.overlap < self.o.min_overlap && (dt > self.o.weak_jump_m || dr > self.o.weak_jump_rad) {
             return Err(format!(
                 "overlap {:.2} < {:.2} with a {dt:.2} m / {:.1}° correction",
@@ -617,6 +709,7 @@ impl Localizer {
         let Ok(source) = GaussianCloud::new(loc, &cov, "scan") else { return Ok(false) };
         match self.search(&source, xy, z, yaw, radius) {
             Some(r) => {
+                self.last_overlap = Some(r.overlap);
                 self.pose = r.transform;
                 self.last_good = r.transform;
                 self.failures = 0;
@@ -697,6 +790,7 @@ impl Localizer {
                 self.pose = r.transform;
                 self.last_good = r.transform;
                 self.failures = 0;
+                self.last_overlap = Some(r.overlap);
             }
             (Err(why), _) => {
                 self.pose = prediction;
@@ -716,6 +810,7 @@ impl Localizer {
             let t = Instant::now();
             let lg = self.last_good.translation.vector;
             if let Some(r) = self.search(src, [lg.x, lg.y], lg.z, None, self.o.recover_radius_m) {
+                self.last_overlap = Some(r.overlap);
                 self.pose = r.transform;
                 self.last_good = r.transform;
                 self.failures = 0;

@@ -120,8 +120,14 @@ fn the_localizer_tracks_the_real_frames_on_a_map_of_the_first() {
         let t = times(c);
         // The platform's own odometry (as wheel odometry would give it): 2.49 m/s.
         let odometry = Some(Isometry3::translation(0.249, 0.0, 0.0));
-        let e =
-            loc.update(&ScanInput { stamp: k as f64 * 0.1, points: c.points(), t: Some(t), odometry, gyro_z: None });
+        let e = loc.update(&ScanInput {
+            stamp: k as f64 * 0.1,
+            points: c.points(),
+            t: Some(t),
+            odometry,
+            gyro_z: None,
+            twist: None,
+        });
         assert!(e.accepted, "frame {k}: {:?}", e.events);
         x.push(e.pose.translation.vector.x);
     }

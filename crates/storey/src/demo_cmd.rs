@@ -5,11 +5,12 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde_json::json;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
-use storey::drive::{Drive, DriveOptions, stats};
-use storey_map::{Bundle, StackOptions, png_bytes, render_floor_tracks};
-use storey_sim::{BuildingSpec, Sim, SurveyOptions, survey};
+use storey::cache::survey_cached;
+use storey::harness::{Harness, HarnessOptions, quantile, stats};
+use storey_map::{Bundle, png_bytes, render_floor_tracks};
+use storey_sim::{BuildingSpec, Sim};
 
 /// The paper's measured figures of one day.
 pub struct PaperDay {
@@ -85,18 +86,6 @@ pub struct DemoArgs {
     pub json: bool,
 }
 
-/// Version of the cached survey: bump when the simulator or survey changes its output
-/// (a change of the built-in spec changes the key by itself).
-const CACHE_VERSION: &str = "building-B survey v2 (os1-64x512, 0.75 m steps, 0.1 m voxels, seed 1)";
-
-fn cache_key() -> String {
-    // FNV-1a of the spec text.
-    let h = storey_sim::BUILDING_B
-        .bytes()
-        .fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
-    format!("{CACHE_VERSION} spec {h:016x}")
-}
-
 fn cache_dir(a: &DemoArgs) -> Result<PathBuf> {
     if let Some(d) = &a.data {
         return Ok(d.clone());
@@ -108,32 +97,6 @@ fn cache_dir(a: &DemoArgs) -> Result<PathBuf> {
         Some(h) => Ok(PathBuf::from(h).join(".cache").join("storey")),
         None => bail!("no --data folder given and neither STOREY_CACHE nor HOME is set"),
     }
-}
-
-/// The stacked survey of building B under `root`, made if missing or stale.
-pub fn survey_cached(root: &Path, fresh: bool, say: &mut dyn FnMut(&str)) -> Result<PathBuf> {
-    let dir = root.join("building-B");
-    let key = dir.join("cache-key.txt");
-    let valid =
-        !fresh && std::fs::read_to_string(&key).is_ok_and(|k| k == cache_key()) && dir.join("building.pcd").is_file();
-    if valid {
-        say(&format!("using the cached survey in {}", dir.display()));
-        return Ok(dir);
-    }
-    let _ = std::fs::remove_file(&key);
-    say(&format!("surveying building B into {} (once; cached after)", dir.display()));
-    let spec = BuildingSpec::builtin("B").context("built-in building B")?;
-    survey(spec, &dir, &SurveyOptions::default(), say)?;
-    say("stacking the floors (NDT on the stairwell, eq. 1)");
-    let mut bundle = Bundle::load(&dir)?;
-    let stacks = bundle.build(&StackOptions::default(), 0.2)?;
-    for s in &stacks {
-        if let Some(w) = &s.warning {
-            bail!("stacking: {w}");
-        }
-    }
-    std::fs::write(&key, cache_key()).with_context(|| format!("writing {}", key.display()))?;
-    Ok(dir)
 }
 
 /// The rooms of a day: one per stop, on its floor, spread over the floor.
@@ -167,7 +130,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     };
     let map = survey_cached(&cache_dir(&a)?, a.fresh, &mut say)?;
     let sim = Sim::new(BuildingSpec::builtin("B").context("built-in building B")?);
-    let mut d = Drive::new(sim, &map, DriveOptions::default())?;
+    let mut d = Harness::new(sim, &map, HarnessOptions::default())?;
     let dock_yaw = d.sim.world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
     d.start_at("dock", dock_yaw)?;
     say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));
@@ -197,9 +160,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let all = stats(d.samples.iter());
     let lost = d.samples.iter().any(|s| s.lost);
     let loc_ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
-    let mut sorted = loc_ms.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+    let median = quantile(&loc_ms, 0.5);
+    let (step_median, step_p99) = (quantile(&d.step_ms, 0.5), quantile(&d.step_ms, 0.99));
     let collisions = d.sim.robot.as_ref().map_or(0, |r| r.collisions);
     let with_people = d.sim.robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
     let distance: f64 = d.distance_m.iter().sum();
@@ -227,8 +189,9 @@ pub fn run(a: DemoArgs) -> Result<()> {
                    "elevator_rides": d.rides,
                    "paper": paper_day(a.day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
                    "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
-                   "localization_median_ms": median,
-                   "seconds": start.elapsed().as_secs_f64()})
+                   "simulated_s": d.sim.time,
+                   "timing": {"localization_median_ms": median, "step_median_ms": step_median,
+                              "step_p99_ms": step_p99, "seconds": start.elapsed().as_secs_f64()}})
         );
         return Ok(());
     }
@@ -261,7 +224,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
         );
     }
     println!(
-        "localization median {median:.1} ms per scan; trajectories (green truth, red estimate) in {}; {:.0} s",
+        "Robot::step median {step_median:.1} ms, p99 {step_p99:.1} ms (localization median {median:.1} ms); trajectories (green truth, red estimate) in {}; {:.0} s",
         a.out.display(),
         start.elapsed().as_secs_f64()
     );

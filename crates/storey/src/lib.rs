@@ -1,7 +1,9 @@
 //! The `storey` binary's library side: the pieces its commands share and its tests use.
 //!
-//! [`drive`] runs simulated drives: the simulator's robot, steered by a pure-pursuit
-//! follower on the localizer's estimate, with every estimate measured against the
-//! simulator's truth.
+//! [`harness`] couples a robot ([`storey_task::Robot`], which never sees the simulator)
+//! to the building simulator from outside: it owns the clock, feeds the robot sensor
+//! frames, applies its commands, serves its elevator requests and measures every
+//! estimate against the simulator's truth.
 
-pub mod drive;
+pub mod cache;
+pub mod harness;

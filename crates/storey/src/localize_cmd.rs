@@ -4,7 +4,7 @@ use anyhow::{Result, bail};
 use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
-use storey::drive::{Drive, DriveOptions, stats};
+use storey::harness::{Harness, HarnessOptions, quantile, stats};
 use storey_sim::{BuildingSpec, Sim};
 
 /// `storey localize` arguments.
@@ -45,17 +45,15 @@ pub fn run(a: LocalizeArgs) -> Result<()> {
     if a.no_people {
         sim.people.clear();
     }
-    let options = DriveOptions { lidar: crate::sim_cmd::lidar(&a.lidar, a.columns)?, ..DriveOptions::default() };
-    let mut d = Drive::new(sim, &a.map, options)?;
+    let options = HarnessOptions { lidar: crate::sim_cmd::lidar(&a.lidar, a.columns)?, ..HarnessOptions::default() };
+    let mut d = Harness::new(sim, &a.map, options)?;
     d.start_at(&a.from, 0.0)?;
     for goal in &a.to {
         d.go_to(goal)?;
     }
     let all = stats(d.samples.iter());
     let ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
-    let mut sorted = ms.clone();
-    sorted.sort_by(f64::total_cmp);
-    let pct = |q: f64| sorted.get(((sorted.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0);
+    let pct = |q: f64| quantile(&ms, q);
     if a.json {
         println!(
             "{}",

@@ -71,8 +71,10 @@ fn main() -> ExitCode {
             eprintln!("error: --threads must be at least 1");
             return ExitCode::from(2);
         }
-        // Only fails if a pool was built already, which nothing has done yet.
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: --threads {n}: {e}");
+            return ExitCode::from(1);
+        }
     }
     let result = match cli.command {
         Command::Cloud(c) => cloud_cmd::run(c),

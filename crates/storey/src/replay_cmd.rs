@@ -78,6 +78,7 @@ impl Decoded<'_> {
             t: c.field_f32("t"),
             odometry,
             gyro_z: None,
+            twist: None,
         }
     }
 }

@@ -3,12 +3,12 @@
 //! building B; the mirror-walled car, kidnapping and unusable scans in the small building A.
 //! Truth comes from the simulator.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use storey::drive::{Drive, DriveOptions, stats};
-use storey_localize::{Confidence, Event, ScanInput};
-use storey_map::{Bundle, StackOptions};
+use storey::harness::{Harness, HarnessOptions, stats};
+use storey_localize::Event;
+use storey_map::{Bundle, FloorId, StackOptions};
 use storey_sim::{BuildingSpec, LidarModel, Sim, SurveyOptions, survey};
 
 /// A built-in building surveyed and stacked, once per test binary.
@@ -28,21 +28,23 @@ static SURVEY_A: OnceLock<PathBuf> = OnceLock::new();
 static SURVEY_B: OnceLock<PathBuf> = OnceLock::new();
 
 /// A drive in built-in building `name` (people walking or not) with the test's lidar
-/// (OS1-64 at 512 columns) and `options` otherwise.
-fn drive_with(name: &str, people: bool, options: DriveOptions) -> Drive {
+/// (OS1-64 at 512 columns, at its `mount_x`/`mount_y`) and `options` otherwise.
+fn drive_with(name: &str, people: bool, options: HarnessOptions) -> Harness {
     let map = surveyed(name, if name == "A" { &SURVEY_A } else { &SURVEY_B });
     let mut sim = Sim::new(BuildingSpec::builtin(name).expect("built-in"));
     if !people {
         sim.people.clear();
     }
-    Drive::new(sim, map, DriveOptions { lidar: LidarModel::os1_64(512), ..options }).expect("drive")
+    let lidar =
+        LidarModel { mount_x: options.lidar.mount_x, mount_y: options.lidar.mount_y, ..LidarModel::os1_64(512) };
+    Harness::new(sim, map, HarnessOptions { lidar, ..options }).expect("drive")
 }
 
-fn drive_in(name: &str, people: bool) -> Drive {
-    drive_with(name, people, DriveOptions::default())
+fn drive_in(name: &str, people: bool) -> Harness {
+    drive_with(name, people, HarnessOptions::default())
 }
 
-fn drive(people: bool) -> Drive {
+fn drive(people: bool) -> Harness {
     drive_in("A", people)
 }
 
@@ -75,12 +77,8 @@ fn after_a_floor_switch_the_robot_localizes_on_the_new_floor() {
         let s = stats(on.iter().copied());
         assert!(s.max_m <= 0.25 && s.mean_m <= 0.05, "floor {k}: {s:?}");
     }
-    assert_eq!(d.loc.floor(), 1);
+    assert_eq!(d.robot.floor(), Some(FloorId(1)));
     assert_eq!(d.sim.robot.as_ref().map(|r| r.floor), Some(1));
-}
-
-fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
 }
 
 #[test]
@@ -92,11 +90,11 @@ fn inside_the_mirror_car_registration_is_flagged_not_trusted() {
     let (cx, cy) = (4.4, 3.5);
     d.sim.teleport_robot(0, [cx, cy, 0.3]);
     let (_, truth) = d.truth_in_map().expect("truth");
-    let z = d.options.lidar.mount_z;
-    d.loc.set_floor(0, planar(truth[0], truth[1], z, truth[2])).expect("floor");
+    let now = d.sim.time;
+    d.robot.set_pose(FloorId(0), truth, now).expect("floor");
     let mut low = 0;
     for _ in 0..20 {
-        let s = d.cycle(0.0, 0.0).expect("cycle").clone();
+        let s = d.cycle().expect("cycle").expect("localized").clone();
         if !s.high_confidence {
             low += 1;
         } else {
@@ -111,7 +109,7 @@ fn a_kidnapped_robot_is_declared_lost_and_recovers() {
     let mut d = drive(false);
     d.start_at("101", 0.0).expect("start");
     for _ in 0..5 {
-        d.cycle(0.0, 0.0).expect("settle");
+        d.cycle().expect("settle");
     }
     // Carried 3 m along the corridor without the localizer knowing.
     let p = d.sim.robot.as_ref().expect("robot").pose;
@@ -119,7 +117,7 @@ fn a_kidnapped_robot_is_declared_lost_and_recovers() {
     let t0 = d.sim.time;
     let (mut lost_at, mut found_at) = (None, None);
     for _ in 0..150 {
-        let s = d.cycle(0.0, 0.0).expect("cycle").clone();
+        let s = d.cycle().expect("cycle").expect("localized").clone();
         if lost_at.is_none() && s.events.contains(&Event::Lost) {
             lost_at = Some(d.sim.time - t0);
         }
@@ -134,26 +132,8 @@ fn a_kidnapped_robot_is_declared_lost_and_recovers() {
     assert!(lost_at <= 2.0, "declared lost after {lost_at:.1} s");
     let found_at = found_at.expect("never recovered");
     assert!(found_at <= 10.0, "recovered after {found_at:.1} s");
-    let s = d.cycle(0.0, 0.0).expect("cycle");
+    let s = d.cycle().expect("cycle").expect("localized");
     assert!(s.err_m < 0.1, "after recovery {:.3} m off", s.err_m);
-}
-
-#[test]
-fn unusable_scans_are_events_not_panics() {
-    let mut d = drive(false);
-    d.start_at("101", 0.0).expect("start");
-    let before = d.loc.pose();
-    let empty = d.loc.update(&ScanInput { stamp: 100.0, points: &[], t: None, odometry: None, gyro_z: None });
-    assert!(matches!(empty.events.first(), Some(Event::BadScan(_))), "{:?}", empty.events);
-    assert_eq!(empty.confidence, Confidence::Low);
-    let far = vec![[500.0f32, 0.0, 0.0]; 1000];
-    let out = d.loc.update(&ScanInput { stamp: 100.1, points: &far, t: None, odometry: None, gyro_z: None });
-    assert!(matches!(out.events.first(), Some(Event::BadScan(_))), "{:?}", out.events);
-    let nan = vec![[f32::NAN, 0.0, 1.0]; 1000];
-    let out = d.loc.update(&ScanInput { stamp: 100.2, points: &nan, t: None, odometry: None, gyro_z: None });
-    assert!(!out.accepted);
-    // Dead reckoning with no motion keeps the pose.
-    assert!((d.loc.pose().translation.vector - before.translation.vector).norm() < 1e-9);
 }
 
 #[test]
@@ -162,7 +142,8 @@ fn gicp_instead_of_vgicp_localizes_as_well() {
         method: storey_localize::MapMethod::Gicp,
         ..storey_localize::LocalizerOptions::default()
     };
-    let mut d = drive_with("A", false, DriveOptions { localizer, ..DriveOptions::default() });
+    let robot = storey_task::RobotConfig { localizer, ..storey_task::RobotConfig::default() };
+    let mut d = drive_with("A", false, HarnessOptions { robot, ..HarnessOptions::default() });
     d.start_at("101", 0.0).expect("start");
     d.go_to("107").expect("107");
     let s = stats(d.samples.iter());
@@ -207,14 +188,14 @@ fn stacking_building_b_recovers_the_true_floor_frames() {
 #[test]
 fn lidar_only_a_robot_that_stops_keeps_its_pose() {
     let mut d =
-        drive_with("A", false, DriveOptions { wheel_odometry: false, use_imu: false, ..DriveOptions::default() });
+        drive_with("A", false, HarnessOptions { wheel_odometry: false, use_imu: false, ..HarnessOptions::default() });
     d.start_at("101", 0.0).expect("start");
     for _ in 0..20 {
-        d.cycle(0.8, 0.0).expect("drive");
+        d.cycle_with(Some((0.8, 0.0))).expect("drive");
     }
     let moved = d.samples.len();
     for _ in 0..40 {
-        d.cycle(0.0, 0.0).expect("stand");
+        d.cycle_with(Some((0.0, 0.0))).expect("stand");
     }
     let still = &d.samples[moved..];
     let s = stats(still.iter());
@@ -224,7 +205,7 @@ fn lidar_only_a_robot_that_stops_keeps_its_pose() {
     assert!(s.max_m <= 0.05, "standing still, the estimate is {:.3} m off", s.max_m);
     // How far the estimate moves between scans beyond the true motion, once at rest (the
     // first two scans still see the robot brake).
-    let off = |s: &storey::drive::Sample| [s.estimate[0] - s.truth[0], s.estimate[1] - s.truth[1]];
+    let off = |s: &storey::harness::Sample| [s.estimate[0] - s.truth[0], s.estimate[1] - s.truth[1]];
     let jitter = still[2..].windows(2).map(|w| {
         let (a, b) = (off(&w[0]), off(&w[1]));
         (b[0] - a[0]).hypot(b[1] - a[1])
@@ -237,7 +218,7 @@ fn lidar_only_a_robot_that_stops_keeps_its_pose() {
 /// Building B's 3rd-floor corridor with one person walking it the other way: the robot
 /// and the person each head for the other's start. Returns the robot's contacts with
 /// people (the simulator's record) after it arrives.
-fn head_on(from: &str, to: &str, options: DriveOptions) -> usize {
+fn head_on(from: &str, to: &str, options: HarnessOptions) -> usize {
     let mut d = drive_with("B", false, options);
     let n = d.sim.planner.find(to).expect("node");
     let (floor, at) = (d.sim.graph.nodes[n].floor.0 as usize, d.sim.graph.nodes[n].position);
@@ -257,9 +238,83 @@ fn head_on(from: &str, to: &str, options: DriveOptions) -> usize {
 fn the_follower_passes_people_coming_the_other_way() {
     const SCENES: [(&str, &str); 2] = [("305", "313"), ("313", "305")];
     for (from, to) in SCENES {
-        assert_eq!(head_on(from, to, DriveOptions::default()), 0, "{from} -> {to}: touched the person");
+        assert_eq!(head_on(from, to, HarnessOptions::default()), 0, "{from} -> {to}: touched the person");
     }
-    let fast = DriveOptions { slow_mps: DriveOptions::default().speed_mps, ..DriveOptions::default() };
+    let mut fast = HarnessOptions::default();
+    fast.robot.follower.slow_mps = fast.robot.follower.cruise_mps;
     let touched: usize = SCENES.iter().map(|(f, t)| head_on(f, t, fast.clone())).sum();
     assert!(touched > 0, "without the slowdown nobody was touched: the scene no longer tests it");
+}
+
+/// A robot whose LiDAR sits 0.3 m ahead of the axle (the simulator casts from there, the
+/// robot's config says so): it localizes its base and steers within the same bounds.
+#[test]
+fn a_lidar_ahead_of_the_axle_localizes_and_steers_within_the_bounds() {
+    let mut options = HarnessOptions::default();
+    options.lidar.mount_x = 0.3;
+    let mut d = drive_with("B", true, options);
+    assert_eq!(d.options.robot.lidar.x_m, 0.3);
+    d.start_at("305", 0.0).expect("start");
+    d.go_to("313").expect("313");
+    let s = stats(d.samples.iter());
+    eprintln!("{s:?}");
+    assert!(s.scans > 100 && s.lost_scans == 0, "{s:?}");
+    assert!(s.mean_m <= 0.05 && s.max_m <= 0.25 && s.yaw_mean_deg <= 0.5, "{s:?}");
+}
+
+/// The robot steers by its estimate propagated to the step's time (wheel odometry since
+/// the sweep's start), not by the pose at the start of a 0.1 s old sweep: driving at 1 m/s
+/// the propagated pose is within 5 cm of the truth at that time, where the sweep's pose
+/// is 10 cm behind it; and where the robot stops, its pose is within 5 cm of the truth.
+#[test]
+fn steering_uses_the_pose_propagated_to_now() {
+    let mut d = drive(false);
+    d.start_at("101", 0.0).expect("start");
+    d.go_to("107").expect("107");
+    let mut at_speed = 0;
+    for w in d.samples.windows(2) {
+        let moved = (w[1].truth[0] - w[0].truth[0]).hypot(w[1].truth[1] - w[0].truth[1]);
+        if moved < 0.095 {
+            continue;
+        }
+        at_speed += 1;
+        // The step after sweep 0 is at sweep 1's start: the sweep's own estimate is about a
+        // sweep's travel behind the truth then.
+        let stale = (w[0].estimate[0] - w[1].truth[0]).hypot(w[0].estimate[1] - w[1].truth[1]);
+        assert!(w[0].now_err_m <= 0.05, "at {:.1} s: the pose now is {:.3} m off", w[0].time, w[0].now_err_m);
+        assert!(stale > 0.08, "the stale pose would be as good: {stale:.3}");
+    }
+    assert!(at_speed >= 50, "only {at_speed} sweeps at 1 m/s");
+    // Stand until the base is at rest: the stop is where the estimate says.
+    for _ in 0..10 {
+        d.cycle().expect("stand");
+    }
+    let p = d.last_output().and_then(|o| o.diagnostics.pose).expect("pose");
+    let (_, truth) = d.truth_in_map().expect("truth");
+    let off = (p.pose[0] - truth[0]).hypot(p.pose[1] - truth[1]);
+    assert!(off <= 0.05, "stopped {off:.3} m from where the robot believes");
+    assert!(d.sim.robot.as_ref().is_some_and(|r| r.v.abs() < 1e-3), "still moving");
+}
+
+/// The same day is the same to the bit on one thread and on two, and run twice: a drive
+/// in building A with an elevator ride, every estimate and every contact compared.
+#[test]
+fn a_drive_is_the_same_on_one_and_two_threads() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+        pool.install(|| {
+            let mut d = drive(true);
+            d.start_at("102", 0.0).expect("start");
+            d.go_to("205").expect("205");
+            assert_eq!(d.rides, 1);
+            let est: Vec<[u64; 3]> = d.samples.iter().map(|s| s.estimate.map(f64::to_bits)).collect();
+            let contacts = d.sim.robot.as_ref().map(|r| format!("{:?}", r.contacts)).unwrap_or_default();
+            (est, contacts, d.sim.time.to_bits(), format!("{:?}", d.transitions))
+        })
+    };
+    let one = run(1);
+    let two = run(2);
+    assert!(one.0.len() > 100, "{} sweeps", one.0.len());
+    assert!(one == two, "one and two threads differ");
+    assert!(two == run(2), "two runs on two threads differ");
 }

@@ -1,0 +1,435 @@
+//! The simulator harness: couples a [`Robot`] (storey-task, which never sees the
+//! simulator) to a [`Sim`] from outside, as a real robot is coupled to its drivers. The
+//! harness owns the simulated clock; each cycle it applies the robot's last command to the
+//! simulated base for one LiDAR sweep, turns the simulator's sensor output into a
+//! [`SensorFrame`], steps the robot, fulfils its elevator requests (by moving the base to
+//! the same place on the target floor once it stands still at the hall, and telling the
+//! robot so by an event: the elevator-task issue replaces this with real boarding), and
+//! measures every estimate against the simulator's truth.
+
+use anyhow::{Context, Result, anyhow, bail};
+use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3};
+use std::path::Path;
+use std::time::Instant;
+use storey_localize::{Confidence, Event, StageTimes};
+use storey_map::{Bundle, FloorId};
+use storey_sim::{LaserModel, LidarModel, Sim};
+use storey_task::pose::{Pose2, flatten, planar, wrap};
+use storey_task::{
+    ElevatorRequest, ImuSample, InEvent, LaserMount, LaserScan, LidarSweep, Output, Request, Robot, RobotConfig,
+    RobotEvent, SensorFrame, TaskState, Velocity, WheelOdometry,
+};
+
+/// Harness settings: the simulated sensors and what the robot gets of them.
+#[derive(Clone, Debug)]
+pub struct HarnessOptions {
+    /// The 3D LiDAR (its mount goes into the robot's config).
+    pub lidar: LidarModel,
+    /// The robot's configuration; the harness sets its sensor mounts from the simulated
+    /// sensors, as a calibration would.
+    pub robot: RobotConfig,
+    /// Give the robot wheel odometry.
+    pub wheel_odometry: bool,
+    /// Give the robot the gyro.
+    pub use_imu: bool,
+    /// Standing cycles allowed at an elevator hall for the base to come to rest before the
+    /// car takes it anyway.
+    pub ride_stop_cycles: usize,
+}
+
+impl Default for HarnessOptions {
+    fn default() -> Self {
+        HarnessOptions {
+            lidar: LidarModel::os1_64(1024),
+            robot: RobotConfig::default(),
+            wheel_odometry: true,
+            use_imu: true,
+            ride_stop_cycles: 30,
+        }
+    }
+}
+
+/// One localized sweep, measured against the truth.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    /// Simulation time of the sweep's start (s).
+    pub time: f64,
+    /// Floor index.
+    pub floor: usize,
+    /// True base pose `[x, y, yaw]` at the sweep's start in the floor's map frame.
+    pub truth: [f64; 3],
+    /// The robot's estimate of it.
+    pub estimate: [f64; 3],
+    /// Position error (m).
+    pub err_m: f64,
+    /// Yaw error (degrees, absolute).
+    pub yaw_err_deg: f64,
+    /// The estimate propagated to the step's time against the truth then (m): what the
+    /// robot steered by.
+    pub now_err_m: f64,
+    /// Registration accepted.
+    pub accepted: bool,
+    /// High confidence.
+    pub high_confidence: bool,
+    /// Lost at this sweep.
+    pub lost: bool,
+    /// The localizer's events.
+    pub events: Vec<Event>,
+    /// Its stage times (ms).
+    pub times: StageTimes,
+    /// Wall time of the whole `Robot::step` (ms).
+    pub step_ms: f64,
+    /// Sensor cast time (ms; the simulator's cost, not the robot's).
+    pub sim_ms: f64,
+}
+
+/// A robot driven in a simulated building.
+pub struct Harness {
+    /// The simulator (truth).
+    pub sim: Sim,
+    /// The robot.
+    pub robot: Robot,
+    /// Settings.
+    pub options: HarnessOptions,
+    /// Every localized sweep.
+    pub samples: Vec<Sample>,
+    /// True distance driven per floor (m).
+    pub distance_m: Vec<f64>,
+    /// Elevator rides so far.
+    pub rides: usize,
+    /// Wall time of every `Robot::step` (ms).
+    pub step_ms: Vec<f64>,
+    /// Every task-state transition with its simulation time.
+    pub transitions: Vec<(f64, RobotEvent)>,
+    /// Print every sweep on stderr (`STOREY_TRACE` set).
+    pub trace: bool,
+    truth_t_b_m: Vec<Isometry3<f64>>,
+    front: LaserModel,
+    rear: LaserModel,
+    command: Velocity,
+    events: Vec<InEvent>,
+    ride: Option<(ElevatorRequest, usize)>,
+    last: Option<Output>,
+}
+
+/// The true `T_B←M_k` of each floor from a survey's `truth.json`.
+pub fn read_truth(dir: &Path) -> Result<Vec<(String, Isometry3<f64>)>> {
+    let path = dir.join("truth.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let floors = v["floors"].as_array().ok_or_else(|| anyhow!("{}: no `floors` array", path.display()))?;
+    floors
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let name = f["name"].as_str().ok_or_else(|| anyhow!("{}: floors[{i}] has no name", path.display()))?;
+            let m: [[f64; 4]; 4] = serde_json::from_value(f["T_B_M"].clone())
+                .with_context(|| format!("{}: floors[{i}].T_B_M is not a 4x4 array", path.display()))?;
+            let h = Matrix4::from_fn(|r, c| m[r][c]);
+            let rot = Rotation3::from_matrix(&h.fixed_view::<3, 3>(0, 0).into_owned());
+            Ok((name.to_owned(), Isometry3::from_parts(Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]), rot.into())))
+        })
+        .collect()
+}
+
+fn laser_mount(m: &LaserModel) -> LaserMount {
+    LaserMount { x_m: m.mount[0], y_m: m.mount[1], yaw_rad: m.mount[3] }
+}
+
+fn laser(stamp: f64, s: storey_sim::LaserScan) -> LaserScan {
+    LaserScan { stamp, angle_min: s.angle_min, angle_increment: s.angle_increment, ranges: s.ranges }
+}
+
+impl Harness {
+    /// A robot in `sim` on the surveyed, stacked bundle `map` (with its `truth.json`).
+    pub fn new(sim: Sim, map: &Path, mut options: HarnessOptions) -> Result<Harness> {
+        let bundle = Bundle::load(map).with_context(|| format!("loading the map {}", map.display()))?;
+        let (front, rear) = (LaserModel::front(), LaserModel::rear());
+        let c = &mut options.robot;
+        let l = &options.lidar;
+        (c.lidar.x_m, c.lidar.y_m, c.lidar.z_m, c.lidar.yaw_rad, c.lidar.rate_hz) =
+            (l.mount_x, l.mount_y, l.mount_z, 0.0, l.rate_hz);
+        (c.front_laser, c.rear_laser) = (laser_mount(&front), laser_mount(&rear));
+        let robot = Robot::new(&bundle, c.clone())?;
+        let truth = read_truth(map)?;
+        let mut truth_t_b_m = Vec::new();
+        for (k, f) in sim.world.floors.iter().enumerate() {
+            let t = truth
+                .iter()
+                .find(|(n, _)| n == &f.name)
+                .ok_or_else(|| anyhow!("truth.json has no floor {}", f.name))?;
+            if bundle.graph.floor(&f.name) != Some(FloorId(k as u16)) {
+                bail!("the map's floors do not match the building's (floor {} is not number {k} in both)", f.name);
+            }
+            truth_t_b_m.push(t.1);
+        }
+        let n = sim.world.floors.len();
+        Ok(Harness {
+            sim,
+            robot,
+            options,
+            samples: Vec::new(),
+            distance_m: vec![0.0; n],
+            rides: 0,
+            step_ms: Vec::new(),
+            transitions: Vec::new(),
+            trace: std::env::var_os("STOREY_TRACE").is_some(),
+            truth_t_b_m,
+            front,
+            rear,
+            command: Velocity::default(),
+            events: Vec::new(),
+            ride: None,
+            last: None,
+        })
+    }
+
+    /// The robot's true base pose in its floor's map frame (floor index, `[x, y, yaw]`).
+    pub fn truth_in_map(&self) -> Result<(usize, Pose2)> {
+        let r = self.sim.robot.as_ref().ok_or_else(|| anyhow!("no robot placed"))?;
+        let z = self.sim.world.floors[r.floor].z0;
+        Ok((r.floor, flatten(&(self.truth_t_b_m[r.floor].inverse() * planar(r.pose, z)))))
+    }
+
+    /// The last step's output.
+    pub fn last_output(&self) -> Option<&Output> {
+        self.last.as_ref()
+    }
+
+    /// Places the robot at base node `name` (true pose from the simulator's own graph,
+    /// facing `yaw`) and gives the robot the map node of that name as its initial guess,
+    /// with no yaw (a search over yaw); steps until it has initialised.
+    pub fn start_at(&mut self, name: &str, yaw: f64) -> Result<()> {
+        let truth_node = self.sim.planner.find(name).with_context(|| format!("node {name} in the building"))?;
+        let n = &self.sim.graph.nodes[truth_node];
+        let (floor, pos) = (n.floor.0 as usize, n.position);
+        let fname = self.sim.world.floors[floor].name.clone();
+        self.sim.place_robot(&fname, [pos[0], pos[1], yaw])?;
+        let map_node = self.robot.planner().find(name).with_context(|| format!("node {name} in the map"))?;
+        let prior = self.robot.graph().nodes[map_node].position;
+        self.robot.set_initial_guess(FloorId(floor as u16), prior, None)?;
+        self.cycle()?;
+        if self.robot.floor().is_none() {
+            bail!("could not initialise the robot at {name} (no pose within 1.5 m of the map node fits the scan)");
+        }
+        Ok(())
+    }
+
+    /// One sweep with the robot's own command.
+    pub fn cycle(&mut self) -> Result<Option<&Sample>> {
+        self.cycle_with(None)
+    }
+
+    /// One sweep: the base moves by the robot's last command (or by `teleop`, a test's
+    /// override: the robot still steps and localizes), the sensors are cast, the robot
+    /// steps, its requests are served, and its estimate is measured.
+    pub fn cycle_with(&mut self, teleop: Option<(f64, f64)>) -> Result<Option<&Sample>> {
+        let (floor, truth) = self.truth_in_map()?;
+        let (v, w) = teleop.unwrap_or((self.command.v_mps, self.command.w_rps));
+        let before = self.sim.robot.as_ref().map(|r| r.pose).unwrap_or_default();
+        self.sim.command(v, w);
+        self.sim.step(self.options.lidar.sweep_s());
+        let after = self.sim.robot.as_ref().map(|r| r.pose).unwrap_or_default();
+        self.distance_m[floor] += (after[0] - before[0]).hypot(after[1] - before[1]);
+        let frame = self.frame()?;
+        let t = Instant::now();
+        let out = self.robot.step(&frame.0, self.sim.time);
+        let step_ms = t.elapsed().as_secs_f64() * 1e3;
+        self.step_ms.push(step_ms);
+        self.command = out.command;
+        for e in &out.diagnostics.events {
+            if let RobotEvent::Transition { .. } = e {
+                self.transitions.push((self.sim.time, e.clone()));
+            }
+        }
+        for r in &out.requests {
+            match r {
+                Request::Elevator(e) => self.ride = Some((e.clone(), 0)),
+            }
+        }
+        let (_, truth_now) = self.truth_in_map()?;
+        let now_err_m =
+            out.diagnostics.pose.map_or(f64::INFINITY, |p| (p.pose[0] - truth_now[0]).hypot(p.pose[1] - truth_now[1]));
+        let sample = out.diagnostics.localization.as_ref().map(|l| {
+            let e = l.at_sweep.pose;
+            Sample {
+                time: l.at_sweep.stamp,
+                floor,
+                truth,
+                estimate: e,
+                err_m: (e[0] - truth[0]).hypot(e[1] - truth[1]),
+                yaw_err_deg: wrap(e[2] - truth[2]).abs().to_degrees(),
+                now_err_m,
+                accepted: l.accepted,
+                high_confidence: l.confidence == Confidence::High,
+                lost: l.lost,
+                events: l.events.clone(),
+                times: l.times,
+                step_ms,
+                sim_ms: frame.1,
+            }
+        });
+        if self.trace
+            && let Some(s) = &sample
+        {
+            eprintln!(
+                "t {:7.1} f {} v {v:4.2} w {w:5.2} truth ({:7.2},{:7.2},{:6.1}) est ({:7.2},{:7.2},{:6.1}) err {:.3} now {:.3} acc {} lost {} {:.0} ms {:?} {:?}",
+                s.time,
+                s.floor,
+                s.truth[0],
+                s.truth[1],
+                s.truth[2].to_degrees(),
+                s.estimate[0],
+                s.estimate[1],
+                s.estimate[2].to_degrees(),
+                s.err_m,
+                s.now_err_m,
+                s.accepted,
+                s.lost,
+                s.step_ms,
+                s.events,
+                out.diagnostics.events
+            );
+        }
+        if self.trace && out.diagnostics.events.contains(&RobotEvent::ObstacleAhead) {
+            let r = self.sim.robot.as_ref().map(|r| (r.floor, r.pose));
+            let near: Vec<_> = self
+                .sim
+                .people
+                .iter()
+                .filter(|p| Some(p.floor) == r.map(|r| r.0))
+                .filter(|p| r.is_some_and(|r| (p.position[0] - r.1[0]).hypot(p.position[1] - r.1[1]) < 3.0))
+                .map(|p| (p.position, p.activity.clone()))
+                .collect();
+            eprintln!("blocked: robot {r:?}; people within 3 m {near:?}");
+        }
+        self.serve_ride()?;
+        self.last = Some(out);
+        Ok(match sample {
+            Some(s) => {
+                self.samples.push(s);
+                self.samples.last()
+            }
+            None => None,
+        })
+    }
+
+    /// The sensor output of the sweep that just ended, as a frame (and the cast time, ms).
+    fn frame(&mut self) -> Result<(SensorFrame, f64)> {
+        let t = Instant::now();
+        let scan = self.sim.lidar_scan(&self.options.lidar)?;
+        let now = self.sim.time;
+        let front = laser(now, self.sim.laser_scan(&self.front)?);
+        let rear = laser(now, self.sim.laser_scan(&self.rear)?);
+        let sim_ms = t.elapsed().as_secs_f64() * 1e3;
+        let odometry: Vec<WheelOdometry> = self
+            .sim
+            .take_odometry()
+            .into_iter()
+            .map(|o| WheelOdometry { stamp: o.stamp, pose: o.pose, v: o.v, w: o.w })
+            .collect();
+        let imu: Vec<ImuSample> =
+            self.sim.take_imu().into_iter().map(|m| ImuSample { stamp: m.stamp, gyro_z: m.gyro_z }).collect();
+        let frame = SensorFrame {
+            lidar: Some(LidarSweep { stamp: scan.stamp, points: scan.points, t: scan.t }),
+            front_laser: Some(front),
+            rear_laser: Some(rear),
+            odometry: if self.options.wheel_odometry { odometry } else { Vec::new() },
+            imu: if self.options.use_imu { imu } else { Vec::new() },
+            events: std::mem::take(&mut self.events),
+        };
+        Ok((frame, sim_ms))
+    }
+
+    /// An open elevator request: once the base stands still at the hall (or after
+    /// `ride_stop_cycles`), the car takes it to the same place on the target floor.
+    fn serve_ride(&mut self) -> Result<()> {
+        let Some((request, waited)) = self.ride.take() else { return Ok(()) };
+        let r = self.sim.robot.as_ref().ok_or_else(|| anyhow!("no robot"))?;
+        let still = r.v.abs() < 1e-3 && r.w.abs() < 1e-3;
+        if !still && waited < self.options.ride_stop_cycles {
+            self.ride = Some((request, waited + 1));
+            return Ok(());
+        }
+        let to = request.to.0 as usize;
+        if to >= self.sim.world.floors.len() {
+            self.events.push(InEvent::ElevatorFailed { id: request.id, reason: format!("no floor {to}") });
+            return Ok(());
+        }
+        let pose = r.pose;
+        self.sim.teleport_robot(to, pose);
+        self.rides += 1;
+        self.events.push(InEvent::ElevatorArrived { id: request.id, floor: request.to });
+        Ok(())
+    }
+
+    /// Drives to base node `to` (a room number, `dock`, a node name) on any floor: steps
+    /// until the robot has arrived; an error when it is blocked or takes over `max_s`.
+    pub fn go_to(&mut self, to: &str) -> Result<()> {
+        self.go_to_within(to, 3600.0)
+    }
+
+    /// [`Harness::go_to`] with a time limit (s of simulated time).
+    pub fn go_to_within(&mut self, to: &str, max_s: f64) -> Result<()> {
+        self.robot.go_to(to).with_context(|| format!("destination {to}"))?;
+        let t0 = self.sim.time;
+        while self.sim.time - t0 < max_s {
+            self.cycle()?;
+            match self.robot.state() {
+                TaskState::Arrived { goal } if goal == to => return Ok(()),
+                TaskState::Blocked { reason, .. } => bail!("blocked on the way to {to}: {reason:?}"),
+                _ => {}
+            }
+        }
+        bail!("did not reach {to} in {max_s} s (state {:?})", self.robot.state())
+    }
+}
+
+/// Error statistics of a set of samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ErrorStats {
+    /// Scans.
+    pub scans: usize,
+    /// Mean position error (m).
+    pub mean_m: f64,
+    /// Largest (m).
+    pub max_m: f64,
+    /// Root mean square (m).
+    pub rms_m: f64,
+    /// Mean yaw error (degrees).
+    pub yaw_mean_deg: f64,
+    /// Rejected registrations.
+    pub failures: usize,
+    /// Recoveries from lost.
+    pub recoveries: usize,
+    /// Scans while lost.
+    pub lost_scans: usize,
+}
+
+/// Statistics over `samples`.
+pub fn stats<'a>(samples: impl Iterator<Item = &'a Sample>) -> ErrorStats {
+    let mut s = ErrorStats::default();
+    let (mut sum, mut sq, mut yaw) = (0.0, 0.0, 0.0);
+    for x in samples {
+        s.scans += 1;
+        sum += x.err_m;
+        sq += x.err_m * x.err_m;
+        yaw += x.yaw_err_deg;
+        s.max_m = s.max_m.max(x.err_m);
+        s.failures += x.events.iter().filter(|e| matches!(e, Event::Rejected(_) | Event::BadScan(_))).count();
+        s.recoveries += x.events.iter().filter(|e| matches!(e, Event::Recovered)).count();
+        s.lost_scans += x.lost as usize;
+    }
+    if s.scans > 0 {
+        let n = s.scans as f64;
+        (s.mean_m, s.rms_m, s.yaw_mean_deg) = (sum / n, (sq / n).sqrt(), yaw / n);
+    }
+    s
+}
+
+/// The `q`-quantile (0-1) of `values` (nearest rank; 0 when empty).
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    sorted.get(((sorted.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0)
+}

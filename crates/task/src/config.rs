@@ -1,0 +1,422 @@
+//! The robot's configuration: its base, where each sensor sits on it, and every stage's
+//! settings. A TOML file names only what differs from the defaults (the values the paper
+//! gives, else those measured in the simulator); [`RobotConfig::from_toml`] parses and
+//! validates once, naming the field of any bad value.
+//!
+//! ```toml
+//! [base]
+//! v_max_mps = 1.0
+//! [lidar]
+//! x_m = 0.3        # 0.3 m ahead of the axle
+//! [follower]
+//! cruise_mps = 0.8
+//! [localizer]
+//! window_radius_m = 20.0
+//! ```
+
+use crate::error::{Error, Result};
+use serde::Deserialize;
+use std::path::Path;
+use storey_localize::LocalizerOptions;
+use storey_plan::PlannerOptions;
+
+/// Everything a [`crate::Robot`] is built from besides its map.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// The differential-drive base.
+    pub base: BaseConfig,
+    /// The 3D LiDAR's mount and sweep.
+    pub lidar: LidarMount,
+    /// The front 2D laser's mount.
+    pub front_laser: LaserMount,
+    /// The rear 2D laser's mount.
+    pub rear_laser: LaserMount,
+    /// The path follower (the first [`crate::Controller`]).
+    pub follower: PursuitOptions,
+    /// The task level: goals, patience, elevator rides.
+    pub task: TaskOptions,
+    /// Scan-to-map localization (seed paper IV.A.3).
+    pub localizer: LocalizerOptions,
+    /// Global routes (seed paper IV.B.1). Its `speed_mps` is the follower's cruise speed
+    /// unless the file sets it.
+    pub planner: PlannerOptions,
+}
+
+/// The base: its outline and limits.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BaseConfig {
+    /// Footprint polygon in the base frame (m; x forward, y left, the axle centre at the
+    /// origin), counter-clockwise. Default: a 0.6 m square.
+    pub footprint: Vec<[f64; 2]>,
+    /// Top speed (m/s).
+    pub v_max_mps: f64,
+    /// Top turn rate (rad/s).
+    pub w_max_rps: f64,
+    /// Linear acceleration (m/s²).
+    pub a_max_mps2: f64,
+    /// Angular acceleration (rad/s²).
+    pub alpha_max_rps2: f64,
+}
+
+impl Default for BaseConfig {
+    fn default() -> Self {
+        BaseConfig {
+            footprint: vec![[0.3, 0.3], [-0.3, 0.3], [-0.3, -0.3], [0.3, -0.3]],
+            v_max_mps: 1.2,
+            w_max_rps: 1.5,
+            a_max_mps2: 0.8,
+            alpha_max_rps2: 2.0,
+        }
+    }
+}
+
+impl BaseConfig {
+    /// How far the footprint reaches ahead of the axle (m).
+    pub fn front_m(&self) -> f64 {
+        self.footprint.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// How far it reaches behind it (m, positive).
+    pub fn rear_m(&self) -> f64 {
+        -self.footprint.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min)
+    }
+
+    /// Half its width (m).
+    pub fn half_width_m(&self) -> f64 {
+        self.footprint.iter().map(|p| p[1].abs()).fold(0.0, f64::max)
+    }
+}
+
+/// Where the 3D LiDAR sits on the base and how fast it spins.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LidarMount {
+    /// Ahead of the axle centre (m).
+    pub x_m: f64,
+    /// To its left (m).
+    pub y_m: f64,
+    /// Above the floor (m). Default: an Ouster OS1 on the paper's robot, 0.65 m.
+    pub z_m: f64,
+    /// Yaw of the sensor's x axis from the base's (rad).
+    pub yaw_rad: f64,
+    /// Revolutions per second (Hz): the sweep lasts `1 / rate_hz`. Default 10 (OS1).
+    pub rate_hz: f64,
+}
+
+impl Default for LidarMount {
+    fn default() -> Self {
+        LidarMount { x_m: 0.0, y_m: 0.0, z_m: 0.65, yaw_rad: 0.0, rate_hz: 10.0 }
+    }
+}
+
+impl LidarMount {
+    /// The duration of one sweep (s).
+    pub fn sweep_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
+
+/// Where a 2D laser sits on the base (its scan plane is horizontal). A file that gives a
+/// laser's table gives all three fields.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaserMount {
+    /// Ahead of the axle centre (m).
+    pub x_m: f64,
+    /// To its left (m).
+    pub y_m: f64,
+    /// Yaw of its zero beam from the base's x axis (rad): π for one facing back.
+    pub yaw_rad: f64,
+}
+
+impl LaserMount {
+    /// The front RPLIDAR A2 of the paper's robot, 0.25 m ahead of the axle.
+    pub fn front() -> LaserMount {
+        LaserMount { x_m: 0.25, y_m: 0.0, yaw_rad: 0.0 }
+    }
+
+    /// The rear laser: 0.25 m behind the axle, facing back.
+    pub fn rear() -> LaserMount {
+        LaserMount { x_m: -0.25, y_m: 0.0, yaw_rad: std::f64::consts::PI }
+    }
+}
+
+/// Pure pursuit with a slowdown zone and a stopping box (Nav2's collision monitor).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PursuitOptions {
+    /// Cruise speed (m/s).
+    pub cruise_mps: f64,
+    /// Look-ahead distance along the path (m).
+    pub lookahead_m: f64,
+    /// Speed cap (m/s) while the front laser sees something in the slowdown zone (0:
+    /// stop there; the cruise speed or more: no slowdown).
+    pub slow_mps: f64,
+    /// The slowdown zone, base frame: up to this far ahead of the axle (m) ...
+    pub slow_zone_ahead_m: f64,
+    /// ... and this far either side of the centre line (m).
+    pub slow_zone_half_width_m: f64,
+    /// The stopping box reaches this far ahead of the axle (m), and never past the goal.
+    pub stop_reach_m: f64,
+    /// ... and is the footprint's width plus this on each side (m).
+    pub stop_margin_m: f64,
+    /// Heading error (rad) above which the robot turns on the spot.
+    pub turn_in_place_rad: f64,
+    /// Waiting this long (s) in front of something in the stopping box, the robot backs
+    /// up (Nav2's back-up recovery) ...
+    pub wait_before_backing_s: f64,
+    /// ... for this long (s) ...
+    pub backing_s: f64,
+    /// ... at this speed (m/s), if the rear laser sees this far behind the base clear.
+    pub backing_mps: f64,
+    /// The rear check reaches this far behind the footprint (m).
+    pub rear_clear_m: f64,
+}
+
+impl Default for PursuitOptions {
+    fn default() -> Self {
+        PursuitOptions {
+            cruise_mps: 1.0,
+            lookahead_m: 0.9,
+            slow_mps: 0.35,
+            slow_zone_ahead_m: 2.5,
+            slow_zone_half_width_m: 0.75,
+            stop_reach_m: 1.1,
+            stop_margin_m: 0.08,
+            turn_in_place_rad: 0.9,
+            wait_before_backing_s: 3.0,
+            backing_s: 1.0,
+            backing_mps: 0.2,
+            rear_clear_m: 0.4,
+        }
+    }
+}
+
+/// The task level.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskOptions {
+    /// A goal is reached within this distance (m).
+    pub goal_tolerance_m: f64,
+    /// A start or goal pose is snapped onto the graph within this distance (m).
+    pub max_snap_m: f64,
+    /// Standing scans after an elevator ride before driving on: the localizer converges
+    /// on the new floor first.
+    pub settle_scans: usize,
+    /// A leg counts as stuck (state `Blocked`) after this many seconds per metre of its
+    /// path ...
+    pub patience_s_per_m: f64,
+    /// ... plus this many (s).
+    pub patience_extra_s: f64,
+    /// Position search radius (m) of an initialisation from a coarse guess.
+    pub init_radius_m: f64,
+    /// Odometry and IMU samples older than this (s) are dropped from the robot's buffer.
+    pub odometry_history_s: f64,
+}
+
+impl Default for TaskOptions {
+    fn default() -> Self {
+        TaskOptions {
+            goal_tolerance_m: 0.2,
+            max_snap_m: 3.0,
+            settle_scans: 10,
+            patience_s_per_m: 6.0,
+            patience_extra_s: 60.0,
+            init_radius_m: 1.5,
+            odometry_history_s: 2.0,
+        }
+    }
+}
+
+impl Default for RobotConfig {
+    /// The paper's robot: a 0.6 m base, an OS1 on the axle at 0.65 m, RPLIDARs front and
+    /// back, the planner at the follower's cruise speed.
+    fn default() -> Self {
+        let follower = PursuitOptions::default();
+        RobotConfig {
+            base: BaseConfig::default(),
+            lidar: LidarMount::default(),
+            front_laser: LaserMount::front(),
+            rear_laser: LaserMount::rear(),
+            planner: PlannerOptions { speed_mps: follower.cruise_mps, ..PlannerOptions::default() },
+            follower,
+            task: TaskOptions::default(),
+            localizer: LocalizerOptions::default(),
+        }
+    }
+}
+
+impl RobotConfig {
+    /// Parses and validates a TOML text (`origin` names it in errors).
+    pub fn from_toml(text: &str, origin: &str) -> Result<RobotConfig> {
+        let parse = |e: toml::de::Error| Error::Parse { path: origin.to_owned(), message: e.to_string() };
+        let mut c: RobotConfig = toml::from_str(text).map_err(parse)?;
+        let table: toml::Table = toml::from_str(text).map_err(parse)?;
+        if table.get("planner").and_then(|p| p.get("speed_mps")).is_none() {
+            c.planner.speed_mps = c.follower.cruise_mps;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads, parses and validates a TOML file.
+    pub fn load(path: &Path) -> Result<RobotConfig> {
+        let text =
+            std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.display().to_string(), source })?;
+        RobotConfig::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Checks every value; the error names the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, value: f64, expected: &'static str| {
+            Err(Error::Config { field: field.to_owned(), value: value.to_string(), expected })
+        };
+        let positive = [
+            ("base.v_max_mps", self.base.v_max_mps),
+            ("base.w_max_rps", self.base.w_max_rps),
+            ("base.a_max_mps2", self.base.a_max_mps2),
+            ("base.alpha_max_rps2", self.base.alpha_max_rps2),
+            ("lidar.rate_hz", self.lidar.rate_hz),
+            ("follower.cruise_mps", self.follower.cruise_mps),
+            ("follower.lookahead_m", self.follower.lookahead_m),
+            ("follower.stop_reach_m", self.follower.stop_reach_m),
+            ("task.goal_tolerance_m", self.task.goal_tolerance_m),
+            ("task.max_snap_m", self.task.max_snap_m),
+            ("task.patience_s_per_m", self.task.patience_s_per_m),
+            ("task.init_radius_m", self.task.init_radius_m),
+            ("task.odometry_history_s", self.task.odometry_history_s),
+            ("planner.speed_mps", self.planner.speed_mps),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, v, "a positive, finite number");
+            }
+        }
+        let non_negative = [
+            ("follower.slow_mps", self.follower.slow_mps),
+            ("follower.slow_zone_ahead_m", self.follower.slow_zone_ahead_m),
+            ("follower.slow_zone_half_width_m", self.follower.slow_zone_half_width_m),
+            ("follower.stop_margin_m", self.follower.stop_margin_m),
+            ("follower.turn_in_place_rad", self.follower.turn_in_place_rad),
+            ("follower.wait_before_backing_s", self.follower.wait_before_backing_s),
+            ("follower.backing_s", self.follower.backing_s),
+            ("follower.backing_mps", self.follower.backing_mps),
+            ("follower.rear_clear_m", self.follower.rear_clear_m),
+            ("task.patience_extra_s", self.task.patience_extra_s),
+        ];
+        for (field, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, v, "a finite number, 0 or more");
+            }
+        }
+        let finite = [
+            ("lidar.x_m", self.lidar.x_m),
+            ("lidar.y_m", self.lidar.y_m),
+            ("lidar.z_m", self.lidar.z_m),
+            ("lidar.yaw_rad", self.lidar.yaw_rad),
+            ("front_laser.x_m", self.front_laser.x_m),
+            ("front_laser.y_m", self.front_laser.y_m),
+            ("front_laser.yaw_rad", self.front_laser.yaw_rad),
+            ("rear_laser.x_m", self.rear_laser.x_m),
+            ("rear_laser.y_m", self.rear_laser.y_m),
+            ("rear_laser.yaw_rad", self.rear_laser.yaw_rad),
+        ];
+        for (field, v) in finite {
+            if !v.is_finite() {
+                return bad(field, v, "a finite number");
+            }
+        }
+        let fp = &self.base.footprint;
+        if fp.len() < 3 {
+            return bad("base.footprint", fp.len() as f64, "a polygon of 3 or more [x, y] vertices");
+        }
+        if let Some(p) = fp.iter().find(|p| !(p[0].is_finite() && p[1].is_finite())) {
+            return bad("base.footprint", if p[0].is_finite() { p[1] } else { p[0] }, "finite vertices");
+        }
+        // Signed area: counter-clockwise, not degenerate, and around the axle.
+        let area: f64 = (0..fp.len())
+            .map(|i| {
+                let (a, b) = (fp[i], fp[(i + 1) % fp.len()]);
+                a[0] * b[1] - b[0] * a[1]
+            })
+            .sum::<f64>()
+            / 2.0;
+        if area <= 1e-4 {
+            return bad("base.footprint", area, "a counter-clockwise polygon with an area (m²)");
+        }
+        if !(self.base.front_m() > 0.0 && self.base.rear_m() > 0.0 && self.base.half_width_m() > 0.0) {
+            return bad("base.footprint", self.base.front_m(), "a polygon around the axle centre (the origin)");
+        }
+        if self.follower.stop_reach_m <= self.base.front_m() {
+            return bad("follower.stop_reach_m", self.follower.stop_reach_m, "beyond the footprint's front");
+        }
+        if self.task.settle_scans > 1000 {
+            return bad("task.settle_scans", self.task.settle_scans as f64, "at most 1000 scans");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_file_is_the_defaults() {
+        let c = RobotConfig::from_toml("", "empty").expect("defaults");
+        assert_eq!(c.base, BaseConfig::default());
+        assert_eq!(c.lidar.sweep_s(), 0.1);
+        assert_eq!(c.planner.speed_mps, c.follower.cruise_mps);
+        RobotConfig::default().validate().expect("the paper's robot");
+        assert_eq!(c.rear_laser, LaserMount::rear());
+    }
+
+    #[test]
+    fn a_file_changes_only_what_it_names() {
+        let c = RobotConfig::from_toml(
+            "[lidar]\nx_m = 0.3\n[localizer]\nwindow_radius_m = 20.0\nmethod = \"gicp\"\n[follower]\ncruise_mps = 0.8\n",
+            "t.toml",
+        )
+        .expect("parses");
+        assert_eq!(c.lidar.x_m, 0.3);
+        assert_eq!(c.lidar.z_m, 0.65);
+        assert_eq!(c.localizer.window_radius_m, 20.0);
+        assert_eq!(c.localizer.method, storey_localize::MapMethod::Gicp);
+        assert_eq!(c.localizer.scan_voxel_m, LocalizerOptions::default().scan_voxel_m);
+        assert_eq!(c.planner.speed_mps, 0.8);
+    }
+
+    #[test]
+    fn a_file_loads_and_a_missing_one_is_named() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("robot.toml");
+        std::fs::write(&path, "[task]\ngoal_tolerance_m = 0.1\n").expect("write");
+        assert_eq!(RobotConfig::load(&path).expect("loads").task.goal_tolerance_m, 0.1);
+        let missing = dir.path().join("nope.toml");
+        let e = RobotConfig::load(&missing).unwrap_err().to_string();
+        assert!(e.contains("nope.toml"), "{e}");
+        std::fs::write(&path, "[task]\ngoal_tolerance_m = 0.0\n").expect("write");
+        assert!(RobotConfig::load(&path).unwrap_err().to_string().contains("task.goal_tolerance_m"));
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        let err = |t: &str| RobotConfig::from_toml(t, "robot.toml").unwrap_err().to_string();
+        assert!(err("[base]\nv_max_mps = -1.0\n").contains("base.v_max_mps"), "{}", err("[base]\nv_max_mps = -1.0\n"));
+        assert!(err("[lidar]\nrate_hz = 0.0\n").contains("lidar.rate_hz"));
+        assert!(err("[base]\nfootprint = [[0.3, 0.3], [-0.3, 0.3]]\n").contains("base.footprint"));
+        // Clockwise.
+        assert!(err("[base]\nfootprint = [[0.3, 0.3], [0.3, -0.3], [-0.3, -0.3], [-0.3, 0.3]]\n").contains("counter"));
+        assert!(err("[follower]\nstop_reach_m = 0.2\n").contains("follower.stop_reach_m"));
+        // Unknown fields and wrong types come from toml with the key and line.
+        let e = err("[base]\nvmax = 1.0\n");
+        assert!(e.contains("robot.toml") && e.contains("vmax"), "{e}");
+        let e = err("[lidar]\nx_m = \"ahead\"\n");
+        assert!(e.contains("robot.toml") && e.contains("line 2"), "{e}");
+        assert!(err("[localizer]\nscan_voxel = 1\n").contains("scan_voxel"));
+        // A laser's table gives every field.
+        assert!(err("[rear_laser]\nx_m = -0.3\n").contains("y_m"));
+    }
+}

@@ -1,0 +1,115 @@
+//! What one step returns: the velocity command, requests to the outside world, the task
+//! state and diagnostics.
+
+use crate::pose::Pose2;
+use crate::state::{Reason, StateKind, TaskState};
+use storey_localize::{Confidence, StageTimes};
+use storey_map::FloorId;
+
+/// A velocity command for a differential-drive base.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Velocity {
+    /// Linear (m/s, forward positive).
+    pub v_mps: f64,
+    /// Angular (rad/s, counter-clockwise positive).
+    pub w_rps: f64,
+}
+
+/// A ride the robot asks an elevator system for: from the hall of `from` to `to`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ElevatorRequest {
+    /// Unique per robot; the answer names it.
+    pub id: u64,
+    /// The bank (the route's choice).
+    pub bank: String,
+    /// The boarding floor.
+    pub from: FloorId,
+    /// The destination floor.
+    pub to: FloorId,
+    /// The elevator node boarded at (graph node index).
+    pub entry: usize,
+    /// The elevator node left at.
+    pub exit: usize,
+}
+
+/// A request to the outside world (sent once, when first made).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Request {
+    /// Call a car and ride it.
+    Elevator(ElevatorRequest),
+}
+
+/// The robot's base pose on a floor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FloorPose {
+    /// The floor.
+    pub floor: FloorId,
+    /// `[x, y, yaw]` of the base in the floor's map frame `M_k` (m, rad).
+    pub pose: Pose2,
+    /// The time it holds for (s).
+    pub stamp: f64,
+}
+
+/// The outcome of localizing one sweep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Localization {
+    /// The base's pose at the sweep's start, as registered.
+    pub at_sweep: FloorPose,
+    /// The scan-to-map registration was accepted.
+    pub accepted: bool,
+    /// How far to trust it.
+    pub confidence: Confidence,
+    /// The localizer is lost.
+    pub lost: bool,
+    /// Share of scan points near the map.
+    pub overlap: f64,
+    /// The localizer's events.
+    pub events: Vec<storey_localize::Event>,
+    /// Its stage times (ms; diagnostics only, nothing decides on them).
+    pub times: StageTimes,
+}
+
+/// Something that happened in a step.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RobotEvent {
+    /// The task state changed.
+    Transition {
+        /// From ...
+        from: StateKind,
+        /// ... to ...
+        to: StateKind,
+        /// ... because.
+        reason: Reason,
+    },
+    /// An initialisation from the given guess found no pose that fits the sweep (tried
+    /// again on the next).
+    InitialisationFailed,
+    /// The controller stopped the base: something is in its stopping box.
+    ObstacleAhead,
+    /// An event from outside that did not fit the state (an answer to no open request).
+    Unexpected(crate::InEvent),
+}
+
+/// Diagnostics of one step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Diagnostics {
+    /// The base's pose now (the estimate propagated to the step's time), once localized.
+    pub pose: Option<FloorPose>,
+    /// The localization of this step's sweep, if one came.
+    pub localization: Option<Localization>,
+    /// What happened.
+    pub events: Vec<RobotEvent>,
+}
+
+/// The result of one step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Output {
+    /// The command for the base until the next step.
+    pub command: Velocity,
+    /// Requests made in this step.
+    pub requests: Vec<Request>,
+    /// The state after this step.
+    pub state: TaskState,
+    /// Diagnostics.
+    pub diagnostics: Diagnostics,
+}

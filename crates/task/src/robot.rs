@@ -1,0 +1,563 @@
+//! The robot as a value (DESIGN.md): [`Robot::step`] takes what arrived since the last
+//! step and returns a command; it never blocks, sleeps or reads a clock, so the same
+//! frames give the same outputs to the bit, behind a simulator or a real driver.
+
+use crate::config::RobotConfig;
+use crate::controller::{Controller, LocalContext, PurePursuit, Stop};
+use crate::error::{Error, Result};
+use crate::frame::{InEvent, LidarSweep, SensorFrame};
+use crate::output::{Diagnostics, ElevatorRequest, FloorPose, Localization, Output, Request, RobotEvent, Velocity};
+use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
+use crate::state::{BlockReason, Reason, TaskState};
+use nalgebra::Isometry3;
+use storey_localize::{Confidence, Estimate, Event, FloorMap, Localizer, ScanInput, Twist};
+use storey_map::{Bundle, FloorId, Graph};
+use storey_plan::{Leg, Planner};
+
+/// Where the robot believes it is: the base's pose at a sweep's start.
+#[derive(Clone, Copy, Debug)]
+struct Anchor {
+    floor: FloorId,
+    stamp: f64,
+    base: Pose2,
+    /// The base's velocity `(v, w)` from the previous anchor (for propagation without
+    /// wheel odometry).
+    velocity: (f64, f64),
+}
+
+/// A pending initialisation.
+#[derive(Clone, Copy, Debug)]
+struct Guess {
+    floor: FloorId,
+    xy: [f64; 2],
+    yaw: Option<f64>,
+}
+
+/// The route being driven.
+#[derive(Clone, Debug)]
+struct Active {
+    goal: String,
+    goal_node: usize,
+    legs: Vec<Leg>,
+    leg: usize,
+    /// When the current floor leg started (s) and its length (m).
+    leg_start: Option<f64>,
+    leg_length_m: f64,
+    /// Standing sweeps left before driving (after a ride).
+    settle: usize,
+    /// The legs were cleared by a ride: the next plan continues the same drive.
+    after_ride: bool,
+}
+
+/// The delivery robot's mind (seed paper Fig. 2): localization on the current floor,
+/// routes across floors, a local controller, and the task state.
+pub struct Robot {
+    config: RobotConfig,
+    graph: Graph,
+    planner: Planner,
+    localizer: Localizer,
+    /// Localizer floor index of each graph floor (`None`: the floor has no cloud).
+    loc_index: Vec<Option<usize>>,
+    /// Graph floor of each localizer floor.
+    loc_floor: Vec<FloorId>,
+    controller: Box<dyn Controller + Send>,
+    /// `T_B←S`: the LiDAR on the base.
+    t_base_lidar: Isometry3<f64>,
+    motion: MotionTrack,
+    state: TaskState,
+    /// The state to go back to when the localizer recovers.
+    before_lost: Option<TaskState>,
+    guess: Option<Guess>,
+    anchor: Option<Anchor>,
+    active: Option<Active>,
+    last_step: Option<f64>,
+    next_request: u64,
+    /// Events for the next output.
+    events: Vec<RobotEvent>,
+}
+
+impl Robot {
+    /// A robot on `bundle` (its stacked floors and graph) with `config` (validated here).
+    /// Every floor's map is prepared for registration now, as a robot loads its map at
+    /// start-up; the window of the floor a ride goes to is built while the robot waits at
+    /// the hall, so the first sweep there does not wait for it.
+    pub fn new(bundle: &Bundle, config: RobotConfig) -> Result<Robot> {
+        config.validate()?;
+        let localizer = Localizer::from_bundle(bundle, config.localizer.clone())?;
+        Robot::with_localizer(bundle.graph.clone(), localizer, config)
+    }
+
+    /// A robot on maps held in memory: the graph and the floors' clouds (each named as a
+    /// floor of the graph), as an integration that builds its map itself gives them.
+    pub fn from_maps(graph: Graph, floors: Vec<FloorMap>, config: RobotConfig) -> Result<Robot> {
+        config.validate()?;
+        let localizer = Localizer::new(floors, config.localizer.clone())?;
+        Robot::with_localizer(graph, localizer, config)
+    }
+
+    fn with_localizer(graph: Graph, mut localizer: Localizer, config: RobotConfig) -> Result<Robot> {
+        let mut loc_index = vec![None; graph.floors.len()];
+        let mut loc_floor = Vec::new();
+        for (k, f) in localizer.floors().iter().enumerate() {
+            let id = graph.floor(&f.name).ok_or_else(|| {
+                Error::Map(format!("floor {} has a cloud but the graph has no floor of that name", f.name))
+            })?;
+            loc_index[id.0 as usize] = Some(k);
+            loc_floor.push(id);
+        }
+        for k in 0..loc_floor.len() {
+            localizer.prepare_floor(k)?;
+        }
+        let planner = Planner::new(graph.clone(), &config.planner);
+        let controller = Box::new(PurePursuit::new(config.follower.clone(), config.base.clone()));
+        let l = &config.lidar;
+        let t_base_lidar = planar([l.x_m, l.y_m, l.yaw_rad], l.z_m);
+        Ok(Robot {
+            graph,
+            planner,
+            localizer,
+            loc_index,
+            loc_floor,
+            controller,
+            t_base_lidar,
+            motion: MotionTrack::default(),
+            state: TaskState::Lost,
+            before_lost: None,
+            guess: None,
+            anchor: None,
+            active: None,
+            last_step: None,
+            next_request: 1,
+            events: Vec::new(),
+            config,
+        })
+    }
+
+    /// Replaces the local controller (the timed elastic band goes in here).
+    pub fn set_controller(&mut self, controller: Box<dyn Controller + Send>) {
+        self.controller = controller;
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &RobotConfig {
+        &self.config
+    }
+
+    /// The map's graph.
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    /// The route planner.
+    pub fn planner(&self) -> &Planner {
+        &self.planner
+    }
+
+    /// The localizer (read only: the robot owns its state).
+    pub fn localizer(&self) -> &Localizer {
+        &self.localizer
+    }
+
+    /// The task state.
+    pub fn state(&self) -> &TaskState {
+        &self.state
+    }
+
+    /// The floor the robot is on, once localized.
+    pub fn floor(&self) -> Option<FloorId> {
+        self.anchor.map(|a| a.floor)
+    }
+
+    /// The route being driven (its legs), if any.
+    pub fn route(&self) -> Option<&[Leg]> {
+        self.active.as_ref().map(|a| a.legs.as_slice())
+    }
+
+    fn loc_index(&self, floor: FloorId) -> Result<usize> {
+        self.loc_index
+            .get(floor.0 as usize)
+            .copied()
+            .flatten()
+            .ok_or_else(|| Error::UnknownFloor(format!("{} (no map cloud for it)", floor.0)))
+    }
+
+    /// Initialises from a coarse guess (an operator's click, a known start node): the
+    /// next sweep is matched around `xy` on `floor` within `task.init_radius_m`, at
+    /// `yaw` or searching every heading. The robot is [`TaskState::Lost`] until it fits.
+    pub fn set_initial_guess(&mut self, floor: FloorId, xy: [f64; 2], yaw: Option<f64>) -> Result<()> {
+        self.loc_index(floor)?;
+        if !(xy[0].is_finite() && xy[1].is_finite() && yaw.is_none_or(f64::is_finite)) {
+            return Err(Error::Config {
+                field: "initial guess".into(),
+                value: format!("{xy:?} {yaw:?}"),
+                expected: "finite coordinates",
+            });
+        }
+        self.guess = Some(Guess { floor, xy, yaw });
+        Ok(())
+    }
+
+    /// Sets the base's pose outright (`[x, y, yaw]` in `floor`'s map frame, at `stamp`):
+    /// the next sweeps converge from it.
+    pub fn set_pose(&mut self, floor: FloorId, pose: Pose2, stamp: f64) -> Result<()> {
+        let k = self.loc_index(floor)?;
+        self.localizer.set_floor(k, planar(pose, 0.0) * self.t_base_lidar)?;
+        self.anchor = Some(Anchor { floor, stamp, base: pose, velocity: (0.0, 0.0) });
+        self.guess = None;
+        if self.state == TaskState::Lost {
+            let back = self.before_lost.take().unwrap_or(TaskState::Idle);
+            self.transition(back, Reason::Localized);
+        }
+        Ok(())
+    }
+
+    /// Drives to `goal` (a room number, a node name, `dock`, `FLOOR:ID`) on any floor.
+    /// An unknown goal is an error and changes nothing; a goal given before the robot is
+    /// localized is planned once it is.
+    pub fn go_to(&mut self, goal: &str) -> Result<()> {
+        let goal_node = self.planner.find(goal)?;
+        self.active = Some(Active {
+            goal: goal.to_owned(),
+            goal_node,
+            legs: Vec::new(),
+            leg: 0,
+            leg_start: None,
+            leg_length_m: 0.0,
+            settle: 0,
+            after_ride: false,
+        });
+        Ok(())
+    }
+
+    /// Drops the goal: the robot stops and is idle.
+    pub fn cancel(&mut self) {
+        self.active = None;
+        if !matches!(self.state, TaskState::Lost) {
+            self.transition(TaskState::Idle, Reason::Cancelled);
+        }
+    }
+
+    /// Changes the state; the transition goes into the next output's events (a change made
+    /// between steps, by [`Robot::cancel`] or [`Robot::set_pose`], into the next step's).
+    fn transition(&mut self, to: TaskState, reason: Reason) {
+        let from = self.state.kind();
+        tracing::info!(?from, to = ?to.kind(), ?reason, "task state");
+        self.events.push(RobotEvent::Transition { from, to: to.kind(), reason });
+        self.state = to;
+    }
+
+    /// One step: reads `frame` (what arrived since the last step), returns the command
+    /// until the next. `now` is the time the command is for (s, the sensors' clock).
+    pub fn step(&mut self, frame: &SensorFrame, now: f64) -> Output {
+        let dt = self.last_step.map_or(self.config.lidar.sweep_s(), |t| (now - t).max(0.0));
+        self.last_step = Some(now);
+        self.motion.push(&frame.odometry, &frame.imu, self.config.task.odometry_history_s);
+        let mut requests = Vec::new();
+        for e in &frame.events {
+            self.on_event(e);
+        }
+        let localization = frame.lidar.as_ref().and_then(|s| self.localize(s));
+        let pose = self.pose_at(now);
+        let command = match pose {
+            Some(p) => self.drive(p, frame, now, dt, &mut requests),
+            None => Velocity::default(),
+        };
+        let b = &self.config.base;
+        let command = Velocity {
+            v_mps: command.v_mps.clamp(-b.v_max_mps, b.v_max_mps),
+            w_rps: command.w_rps.clamp(-b.w_max_rps, b.w_max_rps),
+        };
+        Output {
+            command,
+            requests,
+            state: self.state.clone(),
+            diagnostics: Diagnostics { pose, localization, events: std::mem::take(&mut self.events) },
+        }
+    }
+
+    fn on_event(&mut self, e: &InEvent) {
+        let TaskState::WaitingForElevator { request, goal } = &self.state else {
+            self.events.push(RobotEvent::Unexpected(e.clone()));
+            return;
+        };
+        match e {
+            InEvent::ElevatorArrived { id, floor } if *id == request.id && *floor == request.to => {
+                let goal = goal.clone();
+                if let Err(err) = self.carry_to(request.from, request.to) {
+                    tracing::warn!(%err, "elevator ride: the map cannot take the robot to the next floor");
+                    let reason = BlockReason::Elevator(err.to_string());
+                    self.transition(TaskState::Blocked { goal, reason }, Reason::ElevatorFailed);
+                    return;
+                }
+                let settle = self.config.task.settle_scans;
+                if let Some(a) = &mut self.active {
+                    // The rest of the route is planned from where the car left the robot.
+                    a.legs.clear();
+                    a.settle = settle;
+                    a.after_ride = true;
+                }
+                self.transition(TaskState::Driving { goal, leg: 0, legs: 0 }, Reason::Carried);
+            }
+            InEvent::ElevatorFailed { id, reason } if *id == request.id => {
+                let goal = goal.clone();
+                let reason = BlockReason::Elevator(reason.clone());
+                self.active = None;
+                self.transition(TaskState::Blocked { goal, reason }, Reason::ElevatorFailed);
+            }
+            _ => self.events.push(RobotEvent::Unexpected(e.clone())),
+        }
+    }
+
+    /// Starts building floor `to`'s window where the ride will leave the robot, so the
+    /// first sweep there does not wait for it.
+    fn prefetch_floor(&mut self, from: FloorId, to: FloorId) {
+        let (Ok(a), Ok(b)) = (self.loc_index(from), self.loc_index(to)) else { return };
+        let carried = self.localizer.carry(a, b, &self.localizer.pose());
+        if let Err(err) = carried.and_then(|p| self.localizer.prefetch_window(b, &p)) {
+            tracing::warn!(%err, "could not prepare the next floor's window");
+        }
+    }
+
+    /// Puts the localizer on floor `to` at the estimate carried through the building frame
+    /// (an elevator does not turn the robot).
+    fn carry_to(&mut self, from: FloorId, to: FloorId) -> Result<()> {
+        let (a, b) = (self.loc_index(from)?, self.loc_index(to)?);
+        let carried = self.localizer.carry(a, b, &self.localizer.pose())?;
+        self.localizer.set_floor(b, carried)?;
+        if let Some(anchor) = &mut self.anchor {
+            anchor.floor = to;
+            anchor.base = flatten(&(carried * self.t_base_lidar.inverse()));
+            anchor.velocity = (0.0, 0.0);
+        }
+        Ok(())
+    }
+
+    /// Localizes one sweep (or initialises on it); updates the anchor and the Lost state.
+    fn localize(&mut self, sweep: &LidarSweep) -> Option<Localization> {
+        let sweep_s = self.config.lidar.sweep_s();
+        let mount = self.t_base_lidar;
+        let in_sensor = |m: Pose2| mount.inverse() * planar(m, 0.0) * mount;
+        let previous = self.anchor.map(|a| a.stamp);
+        let odometry = previous.and_then(|p| self.motion.motion(p, sweep.stamp)).map(in_sensor);
+        let twist =
+            self.motion.motion(sweep.stamp, sweep.stamp + sweep_s).map(|m| Twist::from_motion(&in_sensor(m), sweep_s));
+        let gyro_z = self.motion.gyro(sweep.stamp, sweep.stamp + sweep_s);
+        // The gyro measures the base's yaw rate, the sensor's too (the mount is planar).
+        let input = ScanInput { stamp: sweep.stamp, points: &sweep.points, t: Some(&sweep.t), odometry, gyro_z, twist };
+        if let Some(g) = self.guess {
+            return self.initialise(g, &input);
+        }
+        let anchor = self.anchor?;
+        let est = self.localizer.update(&input);
+        let floor = self.loc_floor.get(est.floor).copied().unwrap_or(anchor.floor);
+        let base = flatten(&(est.pose * mount.inverse()));
+        let gap = sweep.stamp - anchor.stamp;
+        let velocity = if gap > 1e-6 {
+            let d = between(anchor.base, base);
+            (d[0] / gap, d[2] / gap)
+        } else {
+            anchor.velocity
+        };
+        self.anchor = Some(Anchor { floor, stamp: sweep.stamp, base, velocity });
+        if est.events.contains(&Event::Lost) && self.state != TaskState::Lost {
+            self.before_lost = Some(self.state.clone());
+            self.transition(TaskState::Lost, Reason::LocalizationLost);
+        }
+        if est.events.contains(&Event::Recovered) && self.state == TaskState::Lost {
+            let back = self.before_lost.take().unwrap_or(TaskState::Idle);
+            self.transition(back, Reason::Localized);
+        }
+        if let Some(a) = &mut self.active {
+            a.settle = a.settle.saturating_sub(1);
+        }
+        Some(self.report(&est, floor, base))
+    }
+
+    fn initialise(&mut self, g: Guess, input: &ScanInput) -> Option<Localization> {
+        let k = self.loc_index(g.floor).ok()?;
+        let z = self.config.lidar.z_m;
+        // The guess is the base's; the search's position grid covers the sensor's offset.
+        let xy = match g.yaw {
+            Some(y) => {
+                let s = compose([g.xy[0], g.xy[1], y], [self.config.lidar.x_m, self.config.lidar.y_m, 0.0]);
+                [s[0], s[1]]
+            }
+            None => g.xy,
+        };
+        let yaw = g.yaw.map(|y| y + self.config.lidar.yaw_rad);
+        match self.localizer.initialize(k, input, xy, z, yaw, self.config.task.init_radius_m) {
+            Ok(true) => {
+                let pose = self.localizer.pose();
+                let base = flatten(&(pose * self.t_base_lidar.inverse()));
+                self.anchor = Some(Anchor { floor: g.floor, stamp: input.stamp, base, velocity: (0.0, 0.0) });
+                self.guess = None;
+                let back = self.before_lost.take().unwrap_or(TaskState::Idle);
+                self.transition(back, Reason::Localized);
+                Some(Localization {
+                    at_sweep: FloorPose { floor: g.floor, pose: base, stamp: input.stamp },
+                    accepted: true,
+                    confidence: Confidence::High,
+                    lost: false,
+                    overlap: 1.0,
+                    events: Vec::new(),
+                    times: Default::default(),
+                })
+            }
+            Ok(false) | Err(_) => {
+                self.events.push(RobotEvent::InitialisationFailed);
+                None
+            }
+        }
+    }
+
+    fn report(&self, est: &Estimate, floor: FloorId, base: Pose2) -> Localization {
+        Localization {
+            at_sweep: FloorPose { floor, pose: base, stamp: est.stamp },
+            accepted: est.accepted,
+            confidence: est.confidence,
+            lost: est.lost,
+            overlap: est.overlap,
+            events: est.events.clone(),
+            times: est.times,
+        }
+    }
+
+    /// The base's pose at `t`: the last sweep's estimate moved on by wheel odometry (or,
+    /// without it, at the velocity between the last two estimates).
+    fn pose_at(&self, t: f64) -> Option<FloorPose> {
+        let a = self.anchor?;
+        let moved = match self.motion.motion(a.stamp, t) {
+            Some(m) => m,
+            None => arc(a.velocity.0, a.velocity.1, (t - a.stamp).clamp(0.0, 0.5)),
+        };
+        Some(FloorPose { floor: a.floor, pose: compose(a.base, moved), stamp: t })
+    }
+
+    /// The task level: the command for this step in the current state.
+    fn drive(
+        &mut self,
+        pose: FloorPose,
+        frame: &SensorFrame,
+        now: f64,
+        dt: f64,
+        requests: &mut Vec<Request>,
+    ) -> Velocity {
+        if matches!(self.state, TaskState::Lost | TaskState::WaitingForElevator { .. }) {
+            return Velocity::default();
+        }
+        let Some(mut a) = self.active.take() else { return Velocity::default() };
+        if a.settle > 0 {
+            self.active = Some(a);
+            return Velocity::default();
+        }
+        if a.legs.is_empty() {
+            // A new goal, or the rest of the route after a ride.
+            match self.planner.route_from_pose(
+                pose.floor,
+                [pose.pose[0], pose.pose[1]],
+                self.config.task.max_snap_m,
+                a.goal_node,
+            ) {
+                Ok(route) => {
+                    a.legs = route.legs;
+                    a.leg = 0;
+                    a.leg_start = None;
+                    let state = TaskState::Driving { goal: a.goal.clone(), leg: 0, legs: a.legs.len() };
+                    if std::mem::take(&mut a.after_ride) {
+                        // The rest of a route after a ride: the same state, a new plan.
+                        self.state = state;
+                    } else {
+                        self.transition(state, Reason::GoalSet);
+                    }
+                }
+                Err(e) => {
+                    let goal = a.goal.clone();
+                    self.transition(TaskState::Blocked { goal, reason: BlockReason::NoRoute(e) }, Reason::NoRoute);
+                    return Velocity::default();
+                }
+            }
+        }
+        let path = match a.legs.get(a.leg) {
+            Some(Leg::Floor { path, base_nodes, .. }) => {
+                let hall = match a.legs.get(a.leg + 1) {
+                    Some(Leg::Elevator { .. }) => base_nodes.len().checked_sub(2).map(|i| base_nodes[i]),
+                    _ => None,
+                };
+                cut_at(path, hall.map(|h| self.graph.nodes[h].position))
+            }
+            _ => Vec::new(),
+        };
+        if a.leg_start.is_none() {
+            self.controller.set_path(&path);
+            a.leg_start = Some(now);
+            a.leg_length_m = path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+        }
+        let front = frame.front_laser.as_ref().map(|s| s.points_in_base(&self.config.front_laser)).unwrap_or_default();
+        let rear = frame.rear_laser.as_ref().map(|s| s.points_in_base(&self.config.rear_laser)).unwrap_or_default();
+        let ctx = LocalContext {
+            pose: pose.pose,
+            front: &front,
+            rear: &rear,
+            dt,
+            goal_tolerance_m: self.config.task.goal_tolerance_m,
+        };
+        let result = self.controller.compute(&ctx);
+        let command = match result {
+            Ok(v) => v,
+            Err(Stop::Obstacle) => {
+                self.events.push(RobotEvent::ObstacleAhead);
+                Velocity::default()
+            }
+            Err(Stop::GoalReached | Stop::NoPath) => {
+                match a.legs.get(a.leg + 1) {
+                    Some(Leg::Elevator { bank, from, to, entry, exit, .. }) => {
+                        let request = ElevatorRequest {
+                            id: self.next_request,
+                            bank: bank.clone(),
+                            from: *from,
+                            to: *to,
+                            entry: *entry,
+                            exit: *exit,
+                        };
+                        self.next_request += 1;
+                        self.prefetch_floor(*from, *to);
+                        requests.push(Request::Elevator(request.clone()));
+                        let goal = a.goal.clone();
+                        self.transition(TaskState::WaitingForElevator { request, goal }, Reason::ElevatorReached);
+                        a.leg += 1;
+                        self.active = Some(a);
+                    }
+                    Some(Leg::Floor { .. }) => {
+                        a.leg += 1;
+                        a.leg_start = None;
+                        self.active = Some(a);
+                    }
+                    None => {
+                        let goal = a.goal.clone();
+                        self.transition(TaskState::Arrived { goal }, Reason::GoalReached);
+                    }
+                }
+                return Velocity::default();
+            }
+        };
+        let patience = a.leg_length_m * self.config.task.patience_s_per_m + self.config.task.patience_extra_s;
+        if a.leg_start.is_some_and(|t| now - t > patience) {
+            let end = path.last().copied().unwrap_or([pose.pose[0], pose.pose[1]]);
+            let left_m = (end[0] - pose.pose[0]).hypot(end[1] - pose.pose[1]);
+            let reason = BlockReason::Stuck { left_m, path_m: a.leg_length_m };
+            let goal = a.goal.clone();
+            self.transition(TaskState::Blocked { goal, reason }, Reason::Stuck);
+            return Velocity::default();
+        }
+        self.active = Some(a);
+        command
+    }
+}
+
+/// `path` up to its point nearest `at` (the whole path without `at`).
+fn cut_at(path: &[[f64; 2]], at: Option<[f64; 2]>) -> Vec<[f64; 2]> {
+    let Some(h) = at.filter(|_| !path.is_empty()) else { return path.to_vec() };
+    let d = |p: &[f64; 2]| (p[0] - h[0]).powi(2) + (p[1] - h[1]).powi(2);
+    let cut = (0..path.len()).min_by(|&a, &b| d(&path[a]).total_cmp(&d(&path[b]))).unwrap_or(0);
+    path[..=cut].to_vec()
+}
