@@ -1,0 +1,20 @@
+//! The one error type of `storey-perceive`.
+
+/// Why a perception stage could not run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A setting out of range.
+    #[error("setting {name} = {value}: {expected}")]
+    Setting {
+        /// The field.
+        name: &'static str,
+        /// Its value.
+        value: String,
+        /// What it must be.
+        expected: &'static str,
+    },
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
