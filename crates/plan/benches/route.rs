@@ -58,7 +58,7 @@ fn median_p90(mut t: Vec<f64>) -> (f64, f64) {
 /// Times `queries` cross-floor queries with ours, the first `baseline` of them with petgraph.
 fn measure(name: &str, g: Graph, queries: usize, baseline: usize) {
     let t0 = Instant::now();
-    let planner = Planner::new(g, &PlannerOptions::default());
+    let planner = Planner::new(g, &PlannerOptions::default()).unwrap();
     let build_ms = t0.elapsed().as_secs_f64() * 1e3;
     let (n, dense) = (planner.graph().nodes.len(), planner.dense().nodes.len());
     let mut s = 7u64;

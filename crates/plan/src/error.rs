@@ -26,6 +26,20 @@ pub enum PlanError {
         /// Goal node id.
         to: i64,
     },
+    /// The graph names what it does not have (an edge to a missing node, a node on a
+    /// floor it lacks) or has an edge the planner cannot cost.
+    #[error("graph: {0}")]
+    InvalidGraph(String),
+    /// A setting out of range.
+    #[error("setting {name} = {value}: {expected}")]
+    Setting {
+        /// The field.
+        name: String,
+        /// Its value.
+        value: String,
+        /// What it must be.
+        expected: &'static str,
+    },
 }
 
 /// Shorthand for results of this crate.

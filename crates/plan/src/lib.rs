@@ -11,7 +11,7 @@
 //! let node = |id, x: f64| Node { id, floor: FloorId(0), position: [x, 0.0], kind: NodeKind::EndPoint, name: None };
 //! let g = Graph { floors: vec![Floor { name: "1".into(), elevation_m: 0.0 }], nodes: vec![node(1, 0.0), node(2, 3.0)],
 //!     edges: vec![Edge { from: 0, to: 1, bidirectional: true, speed_limit: None }], banks: Default::default() };
-//! let r = Planner::new(g, &PlannerOptions::default()).route(0, 1).unwrap();
+//! let r = Planner::new(g, &PlannerOptions::default()).unwrap().route(0, 1).unwrap();
 //! assert!((r.length_m - 3.0).abs() < 1e-9);
 //! ```
 

@@ -101,7 +101,15 @@ fn heuristic(t: &[Vec<f64>], n: usize) -> Vec<usize> {
 
 impl Planner {
     /// Plans the order of visiting `stops` (graph node indices) from `start` and back.
+    /// No stops is the empty tour; a node index the graph does not have is an error.
     pub fn order(&self, start: usize, stops: &[usize]) -> Result<Tour> {
+        let nodes = self.graph().nodes.len();
+        if let Some(&bad) = std::iter::once(&start).chain(stops).find(|&&i| i >= nodes) {
+            return Err(PlanError::UnknownNode(format!("index {bad} (the graph has {nodes} nodes)")));
+        }
+        if stops.is_empty() {
+            return Ok(Tour { order: Vec::new(), time_s: 0.0, descending_floor_time_s: 0.0 });
+        }
         let pts: Vec<usize> = std::iter::once(start).chain(stops.iter().copied()).collect();
         let mut t = Vec::with_capacity(pts.len());
         for &p in &pts {

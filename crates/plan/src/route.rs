@@ -46,7 +46,7 @@ impl ElevatorModel {
     pub fn time_s(&self, height_m: f64) -> f64 {
         let (v, a, h) = (self.speed_mps, self.accel_mps2, height_m.abs());
         let ride = if h >= v * v / a { h / v + v / a } else { 2.0 * (h / a).sqrt() };
-        self.weight * (self.expected_wait_s + self.doors_s + self.boarding_s + ride)
+        self.weight * (self.expected_wait_s + self.doors_s + self.boarding_s + ride) // eq. (6): w_elevator · cost(n_i, n_j)
     }
 }
 
@@ -216,8 +216,11 @@ pub struct Planner {
 }
 
 impl Planner {
-    /// Prepares `graph` for routing.
-    pub fn new(graph: Graph, o: &PlannerOptions) -> Planner {
+    /// Prepares `graph` for routing. A graph whose edges or nodes name what it does not
+    /// have, a speed limit that is not positive, or settings out of range are errors here
+    /// (before, they panicked at the first route or turned into 1 mm/s or NaN costs).
+    pub fn new(graph: Graph, o: &PlannerOptions) -> Result<Planner> {
+        check(&graph, o)?;
         let dense = interpolate(&graph, o.spacing_m);
         let n = graph.nodes.len();
         let mut edge_dense = vec![Vec::new(); graph.edges.len()];
@@ -237,9 +240,9 @@ impl Planner {
         for (ei, e) in graph.edges.iter().enumerate() {
             let (a, b) = (graph.nodes[e.from].position, graph.nodes[e.to].position);
             let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-            let speed = e.speed_limit.unwrap_or(o.speed_mps).max(1e-3);
+            let speed = e.speed_limit.unwrap_or(o.speed_mps);
             edge_length.push(len);
-            edge_time.push(len / speed);
+            edge_time.push(len / speed); // eq. (8): the floor part f^{N_k} of the cost, summed along edges
             if e.from == e.to {
                 continue;
             }
@@ -308,7 +311,7 @@ impl Planner {
         for q in 0..p.portals.len() {
             p.tables[q] = p.table(q);
         }
-        p
+        Ok(p)
     }
 
     /// The graph routed on.
@@ -595,6 +598,8 @@ impl Planner {
             }
             let at_goal = bwd.dist[self.portals[q] as usize];
             if at_goal.is_finite() {
+                // eq. (5): f_{a,i} + g_elevator + f_{b,j}, minimised over the elevator
+                // nodes i, j (here exactly, by Dijkstra over the overlay, not by DFS: eq. (7)).
                 relax(p, d + at_goal, false);
             }
             self.for_each_ride(q, |v, t| relax(self.portal_of[v] as usize, d + t, true));
@@ -749,6 +754,56 @@ impl Planner {
             .or_else(|| (what == "dock").then(|| g.nodes.iter().position(|n| n.kind == NodeKind::Dock)).flatten())
             .ok_or_else(|| PlanError::UnknownNode(what.into()))
     }
+}
+
+/// The checks of [`Planner::new`].
+fn check(g: &Graph, o: &PlannerOptions) -> Result<()> {
+    let setting = |name: String, value: f64, expected: &'static str| {
+        Err(PlanError::Setting { name, value: value.to_string(), expected })
+    };
+    for (name, v) in [("speed_mps", o.speed_mps), ("spacing_m", o.spacing_m)] {
+        if !(v.is_finite() && v > 0.0) {
+            return setting(name.into(), v, "a positive, finite number");
+        }
+    }
+    for (bank, m) in std::iter::once(("elevator", &o.elevator)).chain(o.banks.iter().map(|(b, m)| (b.as_str(), m))) {
+        for (field, v) in [("speed_mps", m.speed_mps), ("accel_mps2", m.accel_mps2)] {
+            if !(v.is_finite() && v > 0.0) {
+                return setting(format!("{bank}.{field}"), v, "a positive, finite number");
+            }
+        }
+        let times = [("expected_wait_s", m.expected_wait_s), ("doors_s", m.doors_s), ("boarding_s", m.boarding_s)];
+        for (field, v) in times.into_iter().chain([("weight", m.weight)]) {
+            if !(v.is_finite() && v >= 0.0) {
+                return setting(format!("{bank}.{field}"), v, "a finite number, 0 or more");
+            }
+        }
+    }
+    let bad = |m: String| Err(PlanError::InvalidGraph(m));
+    for (i, n) in g.nodes.iter().enumerate() {
+        if n.floor.0 as usize >= g.floors.len() {
+            return bad(format!(
+                "node {} (index {i}) is on floor {}; the graph has {}",
+                n.id,
+                n.floor.0,
+                g.floors.len()
+            ));
+        }
+        if !(n.position[0].is_finite() && n.position[1].is_finite()) {
+            return bad(format!("node {} (index {i}) has position {:?}", n.id, n.position));
+        }
+    }
+    for (i, e) in g.edges.iter().enumerate() {
+        if e.from >= g.nodes.len() || e.to >= g.nodes.len() {
+            return bad(format!("edge {i} joins nodes {} and {}; the graph has {}", e.from, e.to, g.nodes.len()));
+        }
+        if let Some(v) = e.speed_limit
+            && !(v.is_finite() && v > 0.0)
+        {
+            return setting(format!("edge {i} speed_limit"), v, "a positive speed (m/s)");
+        }
+    }
+    Ok(())
 }
 
 /// Appends the drive steps of `s`'s tree from its seed to `node`; returns the seed.

@@ -19,7 +19,7 @@ fn floors_of(r: &Route) -> Vec<String> {
 fn hotel_route_takes_the_faster_lift() {
     let Some(p) = storey_testdata::file("buildings/rmf", "hotel.building.yaml") else { return };
     let g = import_rmf_file(&p).unwrap();
-    let mut planner = Planner::new(g, &PlannerOptions::default());
+    let mut planner = Planner::new(g, &PlannerOptions::default()).unwrap();
     let (from, to) = (planner.find("lobby").unwrap(), planner.find("L3_room15").unwrap());
     let r = planner.route(from, to).unwrap();
     let legs = floors_of(&r);
@@ -70,7 +70,7 @@ fn ropod_route_between_levels_rides_the_elevator() {
         .iter()
         .find(|&&i| g.nodes[i].floor == FloorId(1) && !matches!(g.nodes[i].kind, NodeKind::Elevator { .. }))
         .unwrap();
-    let planner = Planner::new(g, &PlannerOptions::default());
+    let planner = Planner::new(g, &PlannerOptions::default()).unwrap();
     let legs = floors_of(&planner.route(a, b).unwrap());
     assert_eq!(legs.iter().filter(|l| l.contains("->")).count(), 1, "{legs:?}");
     assert!(legs.iter().any(|l| l.starts_with("BRSU_A_E1:0->1")), "{legs:?}");
@@ -89,7 +89,7 @@ fn beats_dfs_first_path() {
         edges: vec![e(0, 1), e(1, 2), e(2, 3), e(0, 3)],
         banks: Default::default(),
     };
-    let mut planner = Planner::new(g, &PlannerOptions::default());
+    let mut planner = Planner::new(g, &PlannerOptions::default()).unwrap();
     let r = planner.route(0, 3).unwrap();
     assert!((r.length_m - 10.0).abs() < 1e-9, "{}", r.length_m);
     // The direct corridor blocked at run time: the route is recomputed around it.
@@ -145,7 +145,7 @@ proptest! {
             }
         }
         let g = Graph { floors: vec![Floor { name: "1".into(), elevation_m: 0.0 }], nodes, edges, banks: Default::default() };
-        let planner = Planner::new(g, &PlannerOptions { speed_mps: 1.0, ..PlannerOptions::default() });
+        let planner = Planner::new(g, &PlannerOptions { speed_mps: 1.0, ..PlannerOptions::default() }).unwrap();
         let want = brute_force(n, &list, 0, n - 1);
         match planner.route(0, n - 1) {
             Ok(r) => prop_assert!((r.time_s - want).abs() < 1e-6, "{} vs {}", r.time_s, want),
@@ -271,7 +271,7 @@ proptest! {
         let n_edges = g.edges.len();
         // Short rides, so that changing banks on the way (drive between two banks' nodes) pays.
         let elevator = ElevatorModel { expected_wait_s: 2.0, doors_s: 1.0, boarding_s: 1.0, ..ElevatorModel::default() };
-        let mut planner = Planner::new(g, &PlannerOptions { elevator, ..PlannerOptions::default() });
+        let mut planner = Planner::new(g, &PlannerOptions { elevator, ..PlannerOptions::default() }).unwrap();
         for &e in &closed {
             // (A building without edges has none to close.)
             let _ = planner.set_edge_closed(e % n_edges.max(1), true);
@@ -392,7 +392,7 @@ proptest! {
         let g = transfer_building(floors, &pts, &extra, &lifts, split);
         let mut banks = std::collections::BTreeMap::new();
         banks.insert("slow".to_string(), ElevatorModel { expected_wait_s: slow_wait, ..ElevatorModel::default() });
-        let planner = Planner::new(g, &PlannerOptions { banks, ..PlannerOptions::default() });
+        let planner = Planner::new(g, &PlannerOptions { banks, ..PlannerOptions::default() }).unwrap();
         let floor0: Vec<usize> = (0..planner.dense().nodes.len()).filter(|&i| planner.dense().nodes[i].floor == FloorId(0)).collect();
         let picked = &planner.dense().nodes[floor0[start % floor0.len()]];
         let from = planner.snap(picked.floor, picked.position, 1e-9).unwrap();
@@ -415,7 +415,8 @@ proptest! {
 fn table2_tours_on_the_simulated_building_b() {
     let Some(csv) = storey_testdata::file("field-test", "table2.csv") else { return };
     let spec = storey_sim::BuildingSpec::builtin("B").unwrap();
-    let planner = Planner::new(storey_sim::building_graph(&storey_sim::World::new(spec)), &PlannerOptions::default());
+    let planner =
+        Planner::new(storey_sim::building_graph(&storey_sim::World::new(spec)), &PlannerOptions::default()).unwrap();
     assert!(validate(planner.graph()).errors.is_empty());
     let dock = planner.find("dock").unwrap();
     let (mut ours, mut sorted, mut better) = (0.0, 0.0, 0);
@@ -482,7 +483,7 @@ fn table2_tours_on_the_simulated_building_b() {
 fn a_car_out_of_service_is_avoided() {
     let spec = storey_sim::BuildingSpec::builtin("B").unwrap();
     let mut planner =
-        Planner::new(storey_sim::building_graph(&storey_sim::World::new(spec)), &PlannerOptions::default());
+        Planner::new(storey_sim::building_graph(&storey_sim::World::new(spec)), &PlannerOptions::default()).unwrap();
     let (dock, room) = (planner.find("dock").unwrap(), planner.find("412").unwrap());
     let car_of = |p: &Planner, r: &Route| {
         r.legs

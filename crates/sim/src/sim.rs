@@ -164,7 +164,9 @@ impl Sim {
     pub fn new(spec: BuildingSpec) -> Sim {
         let world = World::new(spec);
         let graph = building_graph(&world);
-        let planner = Planner::new(graph.clone(), &PlannerOptions::default());
+        // The graph is generated from a validated spec (every edge joins nodes it made, on
+        // one floor; default speeds): the planner's checks cannot fail on it.
+        let planner = Planner::new(graph.clone(), &PlannerOptions::default()).expect("a generated building graph");
         let elevators = Elevators::new(&world);
         let mut rng = Rng::new(world.spec.seed);
         let mut people = Vec::new();
@@ -219,16 +221,25 @@ impl Sim {
         Ok(())
     }
 
-    /// Moves the robot instantly (kidnapping, or a ride done by teleport).
-    pub fn teleport_robot(&mut self, floor: usize, pose: [f64; 3]) {
-        let t = self.time;
-        if let Some(r) = &mut self.robot {
-            r.floor = floor;
-            r.pose = pose;
-            r.riding = None;
-            r.history.clear();
-            r.history.push_back((t, pose));
+    /// Moves the robot instantly (kidnapping, or a ride done by teleport) to `pose` on
+    /// floor index `floor`; an error for a floor the building does not have, a non-finite
+    /// pose or no robot placed (a bad floor index used to panic at the next sensor cast).
+    pub fn teleport_robot(&mut self, floor: usize, pose: [f64; 3]) -> Result<()> {
+        let floors = self.world.floors.len();
+        if floor >= floors {
+            return Err(Error::Request(format!("no floor index {floor} (the building has {floors})")));
         }
+        if pose.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Request(format!("pose {pose:?} is not finite")));
+        }
+        let t = self.time;
+        let r = self.robot.as_mut().ok_or_else(|| Error::Request("no robot placed".into()))?;
+        r.floor = floor;
+        r.pose = pose;
+        r.riding = None;
+        r.history.clear();
+        r.history.push_back((t, pose));
+        Ok(())
     }
 
     /// Sets the robot's velocity command `(v, w)`.
@@ -545,7 +556,12 @@ impl Sim {
             waypoints.push_back(room_spots(r).1);
         }
         if let Some(Leg::Elevator { bank, to, .. }) = route.legs.iter().find(|l| matches!(l, Leg::Elevator { .. })) {
-            let bi = self.world.banks.iter().position(|b| &b.name == bank).unwrap_or(0);
+            // The graph's banks are the world's (both from the spec); were one missing, the
+            // person would wait for another bank's cars: they stay instead.
+            let Some(bi) = self.world.banks.iter().position(|b| &b.name == bank) else {
+                self.people[i].activity = Activity::Pausing { until: self.time + 5.0 };
+                return;
+            };
             ride = Some((bi, to.0 as usize));
             // Stop at the hall, not inside the shaft.
             while waypoints.back().is_some_and(|w| self.world.cars.iter().any(|c| inside(&c.rect, *w))) {

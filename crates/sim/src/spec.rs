@@ -381,7 +381,7 @@ impl BuildingSpec {
     pub fn room_number(&self, k: usize, n: u32) -> String {
         let f = &self.floors[k];
         let base = f.number.or_else(|| f.name.parse().ok()).unwrap_or(k as u32 + 1);
-        (base * 100 + n).to_string()
+        (base as u64 * 100 + n as u64).to_string()
     }
 
     /// The layout of floor `k`.
@@ -404,10 +404,91 @@ impl BuildingSpec {
         self.floors.iter().position(|f| f.name == name)
     }
 
+    /// Every plan coordinate of the spec with the item it belongs to.
+    fn coordinates(&self) -> Vec<(String, [f64; 2])> {
+        let mut out = Vec::new();
+        let rect = |r: &[f64; 4]| [[r[0], r[1]], [r[2], r[3]]];
+        for l in &self.layouts {
+            let at = |what: String| format!("layouts ({}) {what}", l.name);
+            for (j, w) in l.walls.iter().enumerate() {
+                out.extend(w.points.iter().map(|p| (at(format!("walls[{j}]")), *p)));
+            }
+            for (j, c) in l.corridors.iter().enumerate() {
+                out.extend(c.iter().map(|p| (at(format!("corridors[{j}]")), *p)));
+            }
+            for r in &l.rooms {
+                out.extend(rect(&r.rect).map(|p| (at(format!("room n={}", r.n)), p)));
+            }
+            for (j, b) in l.furniture.iter().enumerate() {
+                out.extend(rect(&b.rect).map(|p| (at(format!("furniture[{j}]")), p)));
+            }
+            for (j, b) in l.stairs.iter().enumerate() {
+                out.extend(rect(&b.rect).map(|p| (at(format!("stairs[{j}]")), p)));
+            }
+        }
+        for (i, w) in self.walls.iter().enumerate() {
+            out.extend(w.points.iter().map(|p| (format!("walls[{i}]"), *p)));
+        }
+        for b in &self.elevators {
+            for c in &b.cars {
+                out.extend(rect(&c.rect).map(|p| (format!("elevators (bank {}) car {}", b.name, c.name), p)));
+            }
+        }
+        if let Some(d) = &self.dock {
+            out.extend(rect(&d.rect).map(|p| ("dock".to_owned(), p)));
+            out.push(("dock.dock_pose".into(), [d.dock_pose[0], d.dock_pose[1]]));
+        }
+        out
+    }
+
     fn validate(&self, src: &str) -> Result<()> {
         let err = |item: String, message: String| Error::Spec { file: src.into(), item, message };
         if self.floors.is_empty() {
             return Err(err("floors".into(), "a building needs at least one floor".into()));
+        }
+        // The world is rasterised into CELL_M cells per floor: a plan must fit in a
+        // MAX_PLAN_M square (a coordinate of 1e6 m asked for a 10^13-cell grid).
+        let coords = self.coordinates();
+        if let Some((item, p)) = coords.iter().find(|(_, p)| !(p[0].is_finite() && p[1].is_finite())) {
+            return Err(err(item.clone(), format!("coordinate {p:?} is not finite")));
+        }
+        for axis in 0..2 {
+            let lo = coords.iter().min_by(|a, b| a.1[axis].total_cmp(&b.1[axis]));
+            let hi = coords.iter().max_by(|a, b| a.1[axis].total_cmp(&b.1[axis]));
+            if let (Some(lo), Some(hi)) = (lo, hi)
+                && hi.1[axis] - lo.1[axis] > MAX_PLAN_M
+            {
+                let far = if hi.1[axis].abs() >= lo.1[axis].abs() { hi } else { lo };
+                return Err(err(
+                    far.0.clone(),
+                    format!(
+                        "coordinate {:?} makes the plan {:.0} m across in {}; at most {MAX_PLAN_M} m",
+                        far.1,
+                        hi.1[axis] - lo.1[axis],
+                        ["x", "y"][axis]
+                    ),
+                ));
+            }
+        }
+        if self.people.per_floor > MAX_PEOPLE_PER_FLOOR {
+            return Err(err(
+                "people.per_floor".into(),
+                format!("{} people per floor; at most {MAX_PEOPLE_PER_FLOOR}", self.people.per_floor),
+            ));
+        }
+        let p = &self.people;
+        let positive = [("speed_mps", p.speed_mps), ("radius_m", p.radius_m), ("height_m", p.height_m)];
+        if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(err(format!("people.{name}"), format!("{v} must be positive")));
+        }
+        if !(p.pause_s.is_finite() && p.pause_s >= 0.0) {
+            return Err(err("people.pause_s".into(), format!("{} must be 0 or more", p.pause_s)));
+        }
+        if !(0.0..=1.0).contains(&p.elevator_trip_chance) {
+            return Err(err(
+                "people.elevator_trip_chance".into(),
+                format!("{} is not a chance (0-1)", p.elevator_trip_chance),
+            ));
         }
         let mut names = BTreeSet::new();
         for (i, f) in self.floors.iter().enumerate() {
@@ -426,6 +507,14 @@ impl BuildingSpec {
             }
             if !self.layouts.iter().any(|l| l.name == f.layout) {
                 return Err(err(item, format!("layout `{}` is not defined", f.layout)));
+            }
+            if let Some(n) = f.number.or_else(|| f.name.parse().ok())
+                && n > MAX_FLOOR_NUMBER
+            {
+                return Err(err(
+                    item,
+                    format!("floor number {n}: room numbers (floor × 100 + n) need it at most {MAX_FLOOR_NUMBER}"),
+                ));
             }
         }
         for (i, l) in self.layouts.iter().enumerate() {
@@ -550,6 +639,13 @@ impl BuildingSpec {
         Ok(())
     }
 }
+
+/// Largest extent of a building's plan in x or in y (m).
+pub const MAX_PLAN_M: f64 = 500.0;
+/// Most people walking on one floor.
+pub const MAX_PEOPLE_PER_FLOOR: usize = 1000;
+/// Largest floor number: room numbers `floor × 100 + n` stay within a u32.
+pub const MAX_FLOOR_NUMBER: u32 = u32::MAX / 100 - 1;
 
 #[cfg(test)]
 mod tests {

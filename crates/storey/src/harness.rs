@@ -351,13 +351,11 @@ impl Harness {
             self.ride = Some((request, waited + 1));
             return Ok(());
         }
-        let to = request.to.0 as usize;
-        if to >= self.sim.world.floors.len() {
-            self.events.push(InEvent::ElevatorFailed { id: request.id, reason: format!("no floor {to}") });
+        let pose = r.pose;
+        if let Err(e) = self.sim.teleport_robot(request.to.0 as usize, pose) {
+            self.events.push(InEvent::ElevatorFailed { id: request.id, reason: e.to_string() });
             return Ok(());
         }
-        let pose = r.pose;
-        self.sim.teleport_robot(to, pose);
         self.rides += 1;
         self.events.push(InEvent::ElevatorArrived { id: request.id, floor: request.to });
         Ok(())

@@ -52,12 +52,15 @@ pub enum RouteCommand {
 }
 
 fn planner(map: &std::path::Path) -> Result<Planner> {
-    Ok(Planner::new(Bundle::load(map)?.graph, &PlannerOptions::default()))
+    Ok(Planner::new(Bundle::load(map)?.graph, &PlannerOptions::default())?)
 }
 
 /// Runs `storey route`.
 pub fn run(a: RouteArgs) -> Result<()> {
     if let Some(RouteCommand::Order { map, start, rooms, json }) = a.order {
+        if rooms.is_empty() {
+            anyhow::bail!("route order needs --rooms (one or more, comma-separated)");
+        }
         let p = planner(&map)?;
         let s = p.find(&start)?;
         let stops: Vec<usize> = rooms.iter().map(|r| p.find(r)).collect::<Result<_, _>>()?;

@@ -34,6 +34,10 @@ fn route_and_order_on_the_hotel() {
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["order"].as_array().unwrap().len(), 4);
     assert!(j["time_s"].as_f64().unwrap() <= j["descending_floor_time_s"].as_f64().unwrap() + 1e-9);
+    // Issue 17.1: no rooms was a panic in the delivery order.
+    let none = storey(&["route", "order", "--map", m, "--start", "deliverybot_charger"]);
+    assert_eq!(none.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&none.stderr).contains("--rooms"), "{}", String::from_utf8_lossy(&none.stderr));
     let bad = storey(&["route", "--map", m, "--from", "lobby", "--to", "nowhere"]);
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("nowhere"));

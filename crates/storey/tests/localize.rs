@@ -88,7 +88,7 @@ fn inside_the_mirror_car_registration_is_flagged_not_trusted() {
     // Into car L1 (interior [3.4, 2.5, 5.4, 4.5] on floor 1) with its doors shut: only the
     // car's mirror walls and their reflections are in view.
     let (cx, cy) = (4.4, 3.5);
-    d.sim.teleport_robot(0, [cx, cy, 0.3]);
+    d.sim.teleport_robot(0, [cx, cy, 0.3]).expect("into the car");
     let (_, truth) = d.truth_in_map().expect("truth");
     let now = d.sim.time;
     d.robot.set_pose(FloorId(0), truth, now).expect("floor");
@@ -113,7 +113,7 @@ fn a_kidnapped_robot_is_declared_lost_and_recovers() {
     }
     // Carried 3 m along the corridor without the localizer knowing.
     let p = d.sim.robot.as_ref().expect("robot").pose;
-    d.sim.teleport_robot(0, [p[0] + 3.0, p[1], p[2]]);
+    d.sim.teleport_robot(0, [p[0] + 3.0, p[1], p[2]]).expect("kidnapped");
     let t0 = d.sim.time;
     let (mut lost_at, mut found_at) = (None, None);
     for _ in 0..150 {

@@ -108,7 +108,7 @@ impl Robot {
         for k in 0..loc_floor.len() {
             localizer.prepare_floor(k)?;
         }
-        let planner = Planner::new(graph.clone(), &config.planner);
+        let planner = Planner::new(graph.clone(), &config.planner)?;
         let controller = Box::new(PurePursuit::new(config.follower.clone(), config.base.clone()));
         let l = &config.lidar;
         let t_base_lidar = planar([l.x_m, l.y_m, l.yaw_rad], l.z_m);

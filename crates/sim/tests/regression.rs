@@ -1,0 +1,45 @@
+//! One test per defect found in storey-sim (issue numbers of the project's tracker).
+
+use storey_sim::{BUILDING_A, BuildingSpec};
+
+fn err(text: &str) -> String {
+    BuildingSpec::parse(text, "spec.toml").expect_err("must be rejected").to_string()
+}
+
+/// Issue 17.6: a wall at 1e6 m asked for a ~10^13-cell grid; a floor named above
+/// 42,949,672 overflowed `floor × 100 + n`; a huge `people.per_floor` allocated that many
+/// people. Each is rejected, naming the item.
+#[test]
+fn specs_that_ask_for_huge_worlds_are_rejected_with_the_item() {
+    BuildingSpec::parse(BUILDING_A, "a.toml").expect("A itself is fine");
+    let far =
+        BUILDING_A.replacen("{ points = [[3.0, 4.5], [3.4, 4.5]] }", "{ points = [[3.0, 4.5], [1000000.0, 4.5]] }", 1);
+    assert_ne!(far, BUILDING_A, "the test edits a wall of A");
+    let e = err(&far);
+    assert!(e.contains("spec.toml") && e.contains("walls[1]") && e.contains("at most 500"), "{e}");
+    let nan = BUILDING_A.replacen("[3.4, 4.5]", "[nan, 4.5]", 1);
+    assert!(err(&nan).contains("not finite"));
+    let floor = BUILDING_A.replacen("name = \"3\"", "name = \"99999999\"", 1);
+    let e = err(&floor);
+    assert!(e.contains("floors[2] (99999999)") && e.contains("floor number 99999999"), "{e}");
+    let crowd = BUILDING_A.replacen("per_floor = 2", "per_floor = 1000000000000", 1);
+    let e = err(&crowd);
+    assert!(e.contains("people.per_floor") && e.contains("at most 1000"), "{e}");
+    let slow = BUILDING_A.replacen("pause_s = 10.0", "pause_s = 10.0\nspeed_mps = 0.0", 1);
+    assert!(err(&slow).contains("people.speed_mps"));
+}
+
+/// Issue 17.7: `teleport_robot` to a floor index the building does not have was taken, and
+/// the next sensor cast indexed past the floors (a panic). It is an error now.
+#[test]
+fn teleporting_to_an_unknown_floor_is_an_error() {
+    let mut sim = storey_sim::Sim::new(BuildingSpec::builtin("A").expect("A"));
+    assert!(sim.teleport_robot(0, [5.0, 6.0, 0.0]).is_err(), "no robot placed yet");
+    sim.place_robot("1", [5.0, 6.0, 0.0]).expect("placed");
+    let e = sim.teleport_robot(3, [5.0, 6.0, 0.0]).unwrap_err().to_string();
+    assert!(e.contains("no floor index 3"), "{e}");
+    assert!(sim.teleport_robot(1, [f64::NAN, 6.0, 0.0]).is_err());
+    sim.teleport_robot(2, [5.0, 6.0, 0.0]).expect("floor 3 exists");
+    assert_eq!(sim.robot.as_ref().map(|r| r.floor), Some(2));
+    assert!(sim.laser_scan(&storey_sim::LaserModel::front()).is_ok());
+}
