@@ -247,7 +247,9 @@ struct Decoder {
 }
 
 impl Decoder {
-    fn new(h: &Header, capacity: usize) -> Self {
+    /// A decoder reserving room for `capacity` points and, per field, at most `max_values`
+    /// values (what the file's bytes can hold: a header's COUNT is not trusted).
+    fn new(h: &Header, capacity: usize, max_values: usize) -> Self {
         let mut fields = Vec::new();
         let sinks = h
             .fields
@@ -261,7 +263,7 @@ impl Decoder {
                     fields.push(Field {
                         name: name.to_owned(),
                         count: f.count,
-                        data: FieldData::with_capacity(f.ty, capacity * f.count),
+                        data: FieldData::with_capacity(f.ty, capacity.saturating_mul(f.count).min(max_values)),
                     });
                     Sink::Field(fields.len() - 1)
                 }
@@ -296,7 +298,7 @@ pub fn read_pcd(bytes: &[u8], src: &str) -> Result<PointCloud> {
                     ),
                 ));
             }
-            let mut dec = Decoder::new(&h, h.points);
+            let mut dec = Decoder::new(&h, h.points, data.len());
             for rec in data.chunks_exact(rs.max(1)).take(h.points) {
                 decode_record(&h, &mut dec, |f, c| &rec[f.offset + c * f.ty.size()..]);
             }
@@ -351,7 +353,7 @@ fn read_compressed(h: &Header, data: &[u8], src: &str) -> Result<PointCloud> {
     let soa =
         lzf::decompress(block, raw).map_err(|e| Error::data(src, off + 8 + e.at, format!("LZF: {}", e.message)))?;
     let n = h.points;
-    let mut dec = Decoder::new(h, n);
+    let mut dec = Decoder::new(h, n, soa.len());
     for p in 0..n {
         decode_record(h, &mut dec, |f, c| &soa[n * f.offset + (p * f.count + c) * f.ty.size()..]);
     }
@@ -362,7 +364,7 @@ fn read_ascii(h: &Header, data: &[u8], src: &str) -> Result<PointCloud> {
     let text = std::str::from_utf8(data)
         .map_err(|e| Error::data(src, h.data_offset + e.valid_up_to(), "ascii data is not text"))?;
     // Each value takes at least two bytes ("0 "): never reserve more than the file holds.
-    let mut dec = Decoder::new(h, h.points.min(data.len() / 2));
+    let mut dec = Decoder::new(h, h.points.min(data.len() / 2), data.len() / 2);
     let per_point: usize = h.fields.iter().map(|f| f.count).sum();
     let mut line_no = h.data_line;
     let mut lines = text.lines();

@@ -83,6 +83,15 @@ fn huge_declared_sizes_fail_before_allocating() {
         let m = err(&pcd(&format!("{big}DATA {kind}\n"), b"1 2 3\n"));
         assert!(m.contains("truncated"), "{kind}: {m}");
     }
+    // Issue 17.2: a huge COUNT on one point: the reader reserved COUNT values per point
+    // (400 GB here) before reading a byte. Now an error for the missing values.
+    let counted = "VERSION 0.7\nFIELDS x y z f\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 100000000000\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3 4\n";
+    let m = err(counted.as_bytes());
+    assert!(m.contains("t.pcd"), "{m}");
+    for kind in ["binary", "binary_compressed"] {
+        let m = err(counted.replace("ascii", kind).as_bytes());
+        assert!(m.contains("t.pcd"), "{kind}: {m}");
+    }
     let mut data = 12u32.to_le_bytes().to_vec();
     data.extend_from_slice(&4_294_967_292u32.to_le_bytes());
     data.extend_from_slice(&[0; 12]);
