@@ -120,8 +120,7 @@ impl FrameAssembler {
         }
         // A frame with every column of the window is finished now, not when the next
         // frame's first packet arrives (lower latency live, no wait at the end of a stream).
-        let (a, b) = info.column_window;
-        if done.is_none() && self.columns_seen == b - a + 1 {
+        if done.is_none() && self.columns_seen == info.window_columns() {
             done = self.current.take().map(|f| self.finish(f));
             self.columns_seen = 0;
         }
@@ -132,8 +131,7 @@ impl FrameAssembler {
     }
 
     fn finish(&self, mut f: Frame) -> Frame {
-        let (a, b) = self.info.column_window;
-        f.complete = self.columns_seen == b - a + 1;
+        f.complete = self.columns_seen == self.info.window_columns();
         f
     }
 

@@ -71,7 +71,20 @@ fn count(src: &str, v: &Value, name: &str) -> Result<usize> {
     })
 }
 
+/// Most columns per frame accepted (real sensors: 512, 1024, 2048, 4096).
+pub const MAX_COLUMNS_PER_FRAME: usize = 4096;
+/// Most pixels per column (real sensors: 16 to 128).
+pub const MAX_PIXELS_PER_COLUMN: usize = 256;
+/// Most columns per packet (real sensors: 8 or 16).
+pub const MAX_COLUMNS_PER_PACKET: usize = 64;
+
 impl SensorInfo {
+    /// Columns in the column window (which may wrap around column 0).
+    pub fn window_columns(&self) -> usize {
+        let (a, b) = self.column_window;
+        if a <= b { b - a + 1 } else { self.columns_per_frame - a + b + 1 }
+    }
+
     /// Parses the metadata JSON text; `src` names it in errors.
     pub fn parse(text: &str, src: &str) -> Result<Self> {
         let v: Value = serde_json::from_str(text).map_err(|e| Error::Metadata {
@@ -84,9 +97,27 @@ impl SensorInfo {
         let columns_per_frame = count(src, field(src, df, &[&["columns_per_frame"]])?, "columns_per_frame")?;
         let columns_per_packet = count(src, field(src, df, &[&["columns_per_packet"]])?, "columns_per_packet")?;
         let pixels_per_column = count(src, field(src, df, &[&["pixels_per_column"]])?, "pixels_per_column")?;
+        // Bounds of real sensors, with room: an absurd header allocated frames of
+        // columns x pixels before the first packet was read.
+        for (name, n, max) in [
+            ("columns_per_frame", columns_per_frame, MAX_COLUMNS_PER_FRAME),
+            ("pixels_per_column", pixels_per_column, MAX_PIXELS_PER_COLUMN),
+            ("columns_per_packet", columns_per_packet, columns_per_frame.min(MAX_COLUMNS_PER_PACKET)),
+        ] {
+            if n > max {
+                return Err(Error::Metadata {
+                    file: src.to_owned(),
+                    field: name.into(),
+                    message: format!("{n} is more than a sensor has (at most {max})"),
+                });
+            }
+        }
         let window = numbers(src, field(src, df, &[&["column_window"]])?, "column_window")?;
+        // A window may wrap around column 0 (start > end): [1000, 100] of 1024 columns is
+        // 1000..1023 then 0..100, as sensors mounted facing backwards are set up.
+        let whole = |v: f64| v >= 0.0 && v.fract() == 0.0 && (v as usize) < columns_per_frame;
         let column_window = match window[..] {
-            [a, b] if a >= 0.0 && b >= a && (b as usize) < columns_per_frame => (a as usize, b as usize),
+            [a, b] if whole(a) && whole(b) => (a as usize, b as usize),
             _ => {
                 return Err(Error::Metadata {
                     file: src.into(),

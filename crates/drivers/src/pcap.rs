@@ -191,7 +191,8 @@ pub fn datagrams<'a>(bytes: &'a [u8], src: &str) -> Result<(Vec<Datagram<'a>>, V
         [0x0A, 0x0D, 0x0D, 0x0A] => {
             let mut at = 0;
             let mut be = false;
-            let mut links: Vec<u32> = Vec::new();
+            // Each interface's link type and timestamp resolution.
+            let mut links: Vec<(u32, TsResolution)> = Vec::new();
             while at + 12 <= bytes.len() {
                 let ty = rd32(bytes, at, be).unwrap_or(0);
                 if ty == 0x0A0D_0D0A {
@@ -204,9 +205,10 @@ pub fn datagrams<'a>(bytes: &'a [u8], src: &str) -> Result<(Vec<Datagram<'a>>, V
                 }
                 let block = &bytes[at..at + len];
                 match ty {
-                    1 => {
+                    1 if len >= 20 => {
                         let b = [block[8], block[9]];
-                        links.push(if be { u16::from_be_bytes(b) } else { u16::from_le_bytes(b) } as u32);
+                        let link = if be { u16::from_be_bytes(b) } else { u16::from_le_bytes(b) } as u32;
+                        links.push((link, ts_resolution(&block[16..len - 4], be)));
                     }
                     6 if len >= 28 => {
                         let iface = rd32(block, 8, be).unwrap_or(0) as usize;
@@ -214,8 +216,8 @@ pub fn datagrams<'a>(bytes: &'a [u8], src: &str) -> Result<(Vec<Datagram<'a>>, V
                         let lo = rd32(block, 16, be).unwrap_or(0) as u64;
                         let cap = rd32(block, 20, be).unwrap_or(0) as usize;
                         let frame = block.get(28..28 + cap).ok_or_else(|| bad(at, "packet block data cut short"))?;
-                        // Default interface resolution is microseconds.
-                        push(links.get(iface).copied().unwrap_or(1), ((hi << 32) | lo) * 1000, frame);
+                        let (link, res) = links.get(iface).copied().unwrap_or((1, TsResolution::Decimal(6)));
+                        push(link, res.to_ns((hi << 32) | lo), frame);
                     }
                     _ => {}
                 }
@@ -229,9 +231,108 @@ pub fn datagrams<'a>(bytes: &'a [u8], src: &str) -> Result<(Vec<Datagram<'a>>, V
     Ok((out, errors))
 }
 
+/// A pcapng interface's timestamp unit (`if_tsresol`): 10^-n or 2^-n seconds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum TsResolution {
+    Decimal(u8),
+    Binary(u8),
+}
+
+impl TsResolution {
+    /// `ts` units in nanoseconds (saturating at `u64::MAX`, rounding down).
+    fn to_ns(self, ts: u64) -> u64 {
+        let ns = match self {
+            TsResolution::Decimal(n) if n <= 9 => (ts as u128).saturating_mul(10u128.pow(9 - n as u32)),
+            TsResolution::Decimal(n) => 10u128.checked_pow(n as u32 - 9).map_or(0, |d| ts as u128 / d),
+            TsResolution::Binary(n) => ((ts as u128) * 1_000_000_000).checked_shr(n as u32).unwrap_or(0),
+        };
+        u64::try_from(ns).unwrap_or(u64::MAX)
+    }
+}
+
+/// The `if_tsresol` option (code 9) among an interface block's options (microseconds,
+/// the format's default, when absent).
+fn ts_resolution(mut options: &[u8], be: bool) -> TsResolution {
+    let rd16 = |b: &[u8]| if be { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) };
+    while options.len() >= 4 {
+        let (code, len) = (rd16(&options[0..2]), rd16(&options[2..4]) as usize);
+        if code == 0 {
+            break;
+        }
+        if code == 9 && len == 1 && options.len() > 4 {
+            let v = options[4];
+            return if v & 0x80 == 0 { TsResolution::Decimal(v) } else { TsResolution::Binary(v & 0x7F) };
+        }
+        let next = 4 + len.div_ceil(4) * 4;
+        options = options.get(next..).unwrap_or(&[]);
+    }
+    TsResolution::Decimal(6)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A pcapng of one raw-IPv4 interface with `if_tsresol` = `tsresol` (none if `None`)
+    /// and one UDP datagram to port 7502 stamped `ts` units.
+    fn pcapng(tsresol: Option<u8>, ts: u64) -> Vec<u8> {
+        let block = |ty: u32, body: &[u8]| {
+            let len = (12 + body.len().div_ceil(4) * 4) as u32;
+            let mut b = ty.to_le_bytes().to_vec();
+            b.extend_from_slice(&len.to_le_bytes());
+            b.extend_from_slice(body);
+            b.resize(len as usize - 4, 0);
+            b.extend_from_slice(&len.to_le_bytes());
+            b
+        };
+        let mut shb = 0x1A2B_3C4Du32.to_le_bytes().to_vec();
+        shb.extend_from_slice(&[1, 0, 0, 0]);
+        shb.extend_from_slice(&u64::MAX.to_le_bytes());
+        let mut idb = vec![101, 0, 0, 0, 0xFF, 0xFF, 0, 0];
+        if let Some(r) = tsresol {
+            idb.extend_from_slice(&[9, 0, 1, 0, r, 0, 0, 0]);
+        }
+        idb.extend_from_slice(&[0, 0, 0, 0]);
+        let udp = udp_bytes(12);
+        let mut ip = vec![0x45, 0];
+        ip.extend_from_slice(&((udp.len() + 20) as u16).to_be_bytes());
+        ip.extend_from_slice(&[0, 1, 0, 0, 64, 17, 0, 0, 10, 0, 0, 1, 10, 0, 0, 2]);
+        ip.extend_from_slice(&udp);
+        let mut epb = 0u32.to_le_bytes().to_vec();
+        epb.extend_from_slice(&((ts >> 32) as u32).to_le_bytes());
+        epb.extend_from_slice(&(ts as u32).to_le_bytes());
+        epb.extend_from_slice(&(ip.len() as u32).to_le_bytes());
+        epb.extend_from_slice(&(ip.len() as u32).to_le_bytes());
+        epb.extend_from_slice(&ip);
+        [block(0x0A0D_0D0A, &shb), block(1, &idb), block(6, &epb)].concat()
+    }
+
+    /// Issue 17.3: pcapng timestamps were read as microseconds whatever `if_tsresol` said
+    /// (an overflow in debug builds for a nanosecond capture of today).
+    #[test]
+    fn pcapng_timestamps_honour_if_tsresol() {
+        let now_ns = 1_765_800_000_123_456_789u64;
+        for (res, ts, want) in [
+            (None, now_ns / 1000, now_ns / 1000 * 1000),
+            (Some(6), now_ns / 1000, now_ns / 1000 * 1000),
+            (Some(9), now_ns, now_ns),
+            (Some(3), now_ns / 1_000_000, now_ns / 1_000_000 * 1_000_000),
+            (Some(12), 5_000_123_456_789_000, 5_000_123_456_789),
+            (Some(0x80 | 20), 3 << 20, 3_000_000_000),
+            (Some(0x80 | 30), 1 << 29, 500_000_000),
+        ] {
+            let capture = pcapng(res, ts);
+            let (g, e) = datagrams(&capture, "t.pcapng").unwrap();
+            assert!(e.is_empty(), "{res:?}: {e:?}");
+            assert_eq!(g.len(), 1, "{res:?}");
+            assert_eq!(g[0].time_ns, want, "if_tsresol {res:?}");
+            assert_eq!(g[0].dst_port, 7502);
+        }
+        // Absurd resolutions saturate or vanish instead of overflowing.
+        assert_eq!(TsResolution::Decimal(0).to_ns(u64::MAX), u64::MAX);
+        assert_eq!(TsResolution::Decimal(127).to_ns(u64::MAX), 0);
+        assert_eq!(TsResolution::Binary(127).to_ns(u64::MAX), 0);
+    }
 
     /// A raw-IPv4 pcap of fragments `(id, byte offset, more, data)`.
     fn capture(pieces: &[(u16, usize, bool, &[u8])]) -> Vec<u8> {

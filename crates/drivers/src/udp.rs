@@ -99,7 +99,16 @@ pub fn replay_pcap_to(capture: &[u8], src: &str, to: SocketAddr, speed: Option<f
     for g in grams.iter().filter(|g| g.payload.len() != IMU_PACKET_SIZE) {
         match speed {
             Some(s) if s > 0.0 => {
-                let due = Duration::from_secs_f64((g.time_ns - t0) as f64 * 1e-9 / s);
+                // A packet stamped before the first (a capture whose clock stepped back)
+                // is due at once: its offset saturates at 0 instead of wrapping to centuries.
+                let offset_s = g.time_ns.saturating_sub(t0) as f64 * 1e-9 / s;
+                let due = Duration::try_from_secs_f64(offset_s).map_err(|_| Error::Io {
+                    path: src.to_owned().into(),
+                    source: std::io::Error::new(
+                        std::io::ErrorKind::InvalidInput,
+                        format!("replay speed {s}: a packet {offset_s:.3e} s into the capture cannot be scheduled"),
+                    ),
+                })?;
                 if let Some(wait) = due.checked_sub(start.elapsed()) {
                     std::thread::sleep(wait);
                 }
