@@ -32,6 +32,11 @@ pub struct FloorEntry {
     /// in `M_k` (what `storey map build` registers on).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shared: Vec<[f64; 6]>,
+    /// Why stacking did not accept this floor's `T_B_M` (kept only when the stack was
+    /// written with failed floors allowed): the transform is then the best guess, not a
+    /// converged registration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stack_warning: Option<String>,
 }
 
 /// The projection entry of the manifest.
@@ -116,6 +121,7 @@ impl Bundle {
                     cloud: None,
                     t_b_m: IDENTITY,
                     shared: Vec::new(),
+                    stack_warning: None,
                 })
                 .collect(),
         };
@@ -184,7 +190,9 @@ impl Bundle {
     }
 
     /// Stacks the floors that have clouds (eq. 1), stores each `T_B←M_k` in the manifest
-    /// and writes the merged building cloud `building.pcd` (voxel `merge_voxel_m`).
+    /// and writes the merged building cloud `building.pcd` (voxel `merge_voxel_m`). A floor
+    /// whose registration failed or missed the score is an error and nothing is written,
+    /// unless `options.allow_failed_floors`: then its entry keeps the warning.
     pub fn build(&mut self, options: &StackOptions, merge_voxel_m: f32) -> Result<Vec<FloorStack>> {
         let mut inputs = Vec::new();
         for f in self.manifest.floors.iter().filter(|f| f.cloud.is_some()) {
@@ -204,10 +212,20 @@ impl Bundle {
             });
         }
         let stacks = stack_floors(&inputs, options)?;
+        if !options.allow_failed_floors
+            && let Some(s) = stacks.iter().find(|s| s.warning.is_some())
+        {
+            return Err(Error::Element {
+                file: self.dir.join(MANIFEST).display().to_string(),
+                element: format!("floor {}", s.name),
+                message: format!("stacking failed, nothing written: {}", s.warning.as_deref().unwrap_or_default()),
+            });
+        }
         for s in &stacks {
             if let Some(f) = self.manifest.floors.iter_mut().find(|f| f.name == s.name) {
                 let m = s.t_b_m.to_homogeneous();
                 f.t_b_m = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+                f.stack_warning = s.warning.clone();
             }
         }
         if !inputs.is_empty() {
@@ -255,6 +273,13 @@ impl Bundle {
             });
         }
         for f in &manifest.floors {
+            if let Err(why) = rigid(&f.t_b_m) {
+                return Err(Error::Element {
+                    file: src.clone(),
+                    element: format!("floor {} T_B_M", f.name),
+                    message: why,
+                });
+            }
             if let Some(c) = &f.cloud
                 && !dir.join(c).is_file()
             {
@@ -284,4 +309,34 @@ impl Bundle {
         }
         Ok(Bundle { dir: dir.to_owned(), manifest, graph })
     }
+}
+
+/// Largest deviation from a rigid transform accepted in a manifest's `T_B_M` (rotation
+/// rows orthonormal, determinant 1, last row 0 0 0 1): six decimals survive a text file.
+pub const RIGID_TOLERANCE: f64 = 1e-6;
+
+/// Checks that a row-major 4×4 is a rigid transform (within [`RIGID_TOLERANCE`]).
+fn rigid(m: &[[f64; 4]; 4]) -> std::result::Result<(), String> {
+    if m.iter().flatten().any(|v| !v.is_finite()) {
+        return Err("has a value that is not finite".into());
+    }
+    let bottom = [0.0, 0.0, 0.0, 1.0];
+    if m[3].iter().zip(bottom).any(|(a, b)| (a - b).abs() > RIGID_TOLERANCE) {
+        return Err(format!("last row {:?} is not [0, 0, 0, 1]", m[3]));
+    }
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| m[i][k] * m[j][k]).sum();
+            let want = if i == j { 1.0 } else { 0.0 };
+            if (dot - want).abs() > RIGID_TOLERANCE {
+                return Err(format!("rotation rows {i} and {j} are not orthonormal (dot product {dot:.9})"));
+            }
+        }
+    }
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    if (det - 1.0).abs() > RIGID_TOLERANCE {
+        return Err(format!("rotation has determinant {det:.9}, not 1 (a reflection)"));
+    }
+    Ok(())
 }

@@ -73,6 +73,9 @@ pub struct StackOptions {
     pub ndt_map: NdtMapOptions,
     /// NDT settings.
     pub ndt: NdtOptions,
+    /// [`crate::Bundle::build`] writes a stack in which a floor failed (its transform
+    /// flagged in the manifest) instead of refusing it.
+    pub allow_failed_floors: bool,
 }
 
 impl Default for StackOptions {
@@ -82,6 +85,7 @@ impl Default for StackOptions {
             voxel_m: 0.25,
             ndt_map: NdtMapOptions::default(),
             ndt: NdtOptions::default(),
+            allow_failed_floors: false,
         }
     }
 }
@@ -126,7 +130,7 @@ pub fn stack_floors(floors: &[FloorInput], o: &StackOptions) -> Result<Vec<Floor
     for (k, f) in floors.iter().enumerate() {
         let lift = |t: Isometry3<f64>| {
             let v = t.translation.vector;
-            Isometry3::from_parts(Translation3::from(Vector3::new(v.x, v.y, f.z_bias_m)), t.rotation)
+            Isometry3::from_parts(Translation3::from(Vector3::new(v.x, v.y, f.z_bias_m)), t.rotation) // t_new = t_k + z_bias (after eq. 1)
         };
         let from_anchors = || {
             let below = k.checked_sub(1)?;
@@ -166,6 +170,7 @@ pub fn stack_floors(floors: &[FloorInput], o: &StackOptions) -> Result<Vec<Floor
             Err(format!("no points in the shared area (floor {}: {}, below: {})", f.name, source.len(), target.len()))
         } else {
             let (t, s) = (down(&target)?, down(&source)?);
+            // eq. (1): R_k, t_k minimise the distances between the shared areas' points.
             NdtMap::new(&t, &o.ndt_map)
                 .and_then(|map| align_ndt(&map, &s, &guess, &o.ndt))
                 .map_err(|e| format!("registration failed: {e}"))

@@ -97,6 +97,9 @@ pub fn read_osm(text: &str, src: &str) -> Result<OsmDoc> {
     let mut reader = Reader::from_str(text);
     let mut doc = OsmDoc::default();
     let mut stack: Vec<Open> = Vec::new();
+    // The root <osm> element: (opened, closed). It is not on the stack (its children are
+    // read at depth 0), so its end is tracked apart.
+    let mut root = (false, false);
     loop {
         let pos = reader.buffer_position() as usize;
         let err = |message: String| Error::Parse {
@@ -118,7 +121,11 @@ pub fn read_osm(text: &str, src: &str) -> Result<OsmDoc> {
                 };
                 let open = match e.name().as_ref() {
                     "osm" => {
+                        if root.0 {
+                            return Err(err("a second <osm> element (a file has one root)".into()));
+                        }
                         doc.root = attrs.clone();
+                        root = (true, empty);
                         None
                     }
                     "bounds" => {
@@ -192,14 +199,20 @@ pub fn read_osm(text: &str, src: &str) -> Result<OsmDoc> {
                 }
             }
             Event::End(ref e) if e.name().as_ref() != "osm" => close(&mut stack, &mut doc),
+            Event::End(_) => root.1 = true,
             Event::Eof => break,
             _ => {}
         }
     }
+    let eof = |message: &str| Error::Parse { file: src.into(), message: message.into() };
     if !stack.is_empty() {
-        return Err(Error::Parse { file: src.into(), message: "unexpected end of file inside an element".into() });
+        return Err(eof("unexpected end of file inside an element"));
     }
-    Ok(doc)
+    match root {
+        (false, _) => Err(eof("no <osm> root element")),
+        (true, false) => Err(eof("unexpected end of file: the <osm> root element is never closed")),
+        (true, true) => Ok(doc),
+    }
 }
 
 fn pairs(e: &BytesStart) -> Result<Pairs, String> {

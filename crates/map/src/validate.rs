@@ -17,6 +17,9 @@ pub struct Report {
 /// edges across floors.
 pub fn validate(g: &Graph) -> Report {
     let mut r = Report::default();
+    if g.nodes.is_empty() {
+        r.errors.push(format!("the graph has no nodes ({} floors): nothing to route on", g.floors.len()));
+    }
     let inc = g.incidence();
     let id = |i: usize| g.nodes[i].id;
     let comps = g.components();

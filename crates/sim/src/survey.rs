@@ -210,6 +210,7 @@ pub fn survey(
             cloud: Some(file),
             t_b_m: [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
             shared,
+            stack_warning: None,
         });
         for n in graph.nodes.iter_mut().filter(|n| n.floor.0 as usize == k) {
             let m = t_m_b * Point3::new(n.position[0], n.position[1], f.z0);

@@ -30,6 +30,10 @@ pub enum MapCommand {
         /// Voxel leaf of the merged building cloud (m).
         #[arg(long, default_value_t = 0.1)]
         voxel: f32,
+        /// Write the stack even if a floor's registration failed (its T_B_M is then the
+        /// guess, flagged in the manifest); otherwise that is an error and nothing is written.
+        #[arg(long)]
+        allow_failed_floors: bool,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -71,6 +75,12 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             let text = std::fs::read_to_string(&file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             let src = file.display().to_string();
             let (g, proj) = graph_from_osm(&read_osm(&text, &src)?, &src, None)?;
+            if g.nodes.is_empty() {
+                anyhow::bail!(
+                    "{src}: no routable nodes ({} floors): nothing to import (see docs/osm-tagging.md for the tags storey reads)",
+                    g.floors.len()
+                );
+            }
             summary(&out, &Bundle::create(&out, &g, proj, Some(&text))?);
             Ok(())
         }
@@ -81,9 +91,9 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             }
             Ok(())
         }
-        MapCommand::Build { dir, voxel, json } => {
+        MapCommand::Build { dir, voxel, allow_failed_floors, json } => {
             let mut b = Bundle::load(&dir)?;
-            let stacks = b.build(&StackOptions::default(), voxel)?;
+            let stacks = b.build(&StackOptions { allow_failed_floors, ..StackOptions::default() }, voxel)?;
             let rows: Vec<_> = stacks
                 .iter()
                 .map(|s| {

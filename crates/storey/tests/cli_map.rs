@@ -57,6 +57,18 @@ fn osm_import_keeps_the_file_and_errors_exit_1() {
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stdout).contains("node 1: intersection with 3 branches has 1 edges"));
     assert_eq!(storey(&["map", "check", dir.path().join("nothing").to_str().unwrap()]).status.code(), Some(1));
+    // Issue 17.8: a root never closed, and a file with nothing routable, were imported.
+    for (name, text, says) in [
+        ("cut.osm", "<osm><node id='1' lat='50' lon='7'/>", "never closed"),
+        ("empty.osm", "<osm version='0.6'></osm>", "no routable nodes"),
+    ] {
+        let f = dir.path().join(name);
+        std::fs::write(&f, text).unwrap();
+        let r = storey(&["map", "import-osm", f.to_str().unwrap(), dir.path().join("x").to_str().unwrap()]);
+        assert_eq!(r.status.code(), Some(1), "{name}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(err.contains(name) && err.contains(says), "{name}: {err}");
+    }
 }
 
 /// `storey map build` on a bundle whose floors carry clouds made from a real scan moved by
@@ -102,7 +114,7 @@ fn map_build_stacks_the_floor_clouds() {
             1,
         );
     }
-    std::fs::write(out.join("storey-map.toml"), manifest).unwrap();
+    std::fs::write(out.join("storey-map.toml"), &manifest).unwrap();
     let r = storey(&["map", "build", out.to_str().unwrap(), "--json"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
@@ -116,6 +128,26 @@ fn map_build_stacks_the_floor_clouds() {
     }
     assert!(out.join("building.pcd").is_file());
     assert!(storey(&["map", "check", out.to_str().unwrap()]).status.success(), "the bundle still loads");
+    // Issue 17: a floor that does not register (its shared area moved where it has no
+    // points) was written into the manifest with exit 0. Now exit 1 and nothing written,
+    // unless --allow-failed-floors, which writes it flagged.
+    let path = out.join("storey-map.toml");
+    let good = std::fs::read_to_string(&path).unwrap();
+    let area = "[-15.0, -15.0, -3.0, 15.0, 15.0, 3.0]";
+    let last = manifest.rfind(area).expect("L3's shared area");
+    let broken =
+        format!("{}[500.0, 500.0, -3.0, 501.0, 501.0, 3.0]{}", &manifest[..last], &manifest[last + area.len()..]);
+    std::fs::write(&path, &broken).unwrap();
+    let r = storey(&["map", "build", out.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("floor L3") && err.contains("nothing written"), "{err}");
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), broken, "the manifest was rewritten");
+    let r = storey(&["map", "build", out.to_str().unwrap(), "--allow-failed-floors"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let written = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(written.matches("stack_warning").count(), 1, "{written}");
+    std::fs::write(&path, good).unwrap();
     let png = dir.path().join("png");
     let r = storey(&["map", "render", out.to_str().unwrap(), "--out", png.to_str().unwrap()]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
