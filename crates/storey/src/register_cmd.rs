@@ -31,10 +31,11 @@ pub struct RegisterArgs {
     /// Method.
     #[arg(long, value_enum, default_value = "vgicp")]
     method: Method,
-    /// Voxel-grid leaf for both clouds (m); 0 keeps every point.
-    #[arg(long, default_value_t = 0.25)]
-    voxel: f32,
-    /// Voxel-grid leaf for the target only (m); default: --voxel.
+    /// Voxel-grid leaf for both clouds (m); 0 keeps every point. Default 0.25, for NDT 0.5.
+    #[arg(long)]
+    voxel: Option<f32>,
+    /// Voxel-grid leaf for the target only (m). Default --voxel, for NDT 0.25 (NDT works
+    /// best with a finer target).
     #[arg(long)]
     target_voxel: Option<f32>,
     /// VGICP voxel / finest NDT cell (m).
@@ -50,6 +51,13 @@ pub struct RegisterArgs {
     #[arg(long)]
     json: bool,
 }
+
+/// Default voxel leaf for GICP and VGICP (m).
+const VOXEL_M: f32 = 0.25;
+/// NDT's default source leaf (m) ...
+const NDT_VOXEL_M: f32 = 0.5;
+/// ... and target leaf (m).
+const NDT_TARGET_VOXEL_M: f32 = 0.25;
 
 fn parse_guess(s: &str) -> Result<Isometry3<f64>> {
     let v = crate::args::numbers(s, "--guess", "6 numbers: x,y,z,roll,pitch,yaw", 6, 6)?;
@@ -78,10 +86,15 @@ pub fn run(a: RegisterArgs) -> Result<()> {
         Method::Vgicp => MethodKind::Vgicp,
         Method::Ndt => MethodKind::Ndt,
     };
+    // The recommended settings per method (NDT: a coarse source on a finer target).
+    let (voxel, target_voxel) = match method {
+        MethodKind::Ndt => (a.voxel.unwrap_or(NDT_VOXEL_M), a.target_voxel.or(Some(NDT_TARGET_VOXEL_M))),
+        _ => (a.voxel.unwrap_or(VOXEL_M), a.target_voxel),
+    };
     let settings = Settings {
         method,
-        downsample_m: a.voxel,
-        target_downsample_m: a.target_voxel,
+        downsample_m: voxel,
+        target_downsample_m: target_voxel,
         resolution_m: a.resolution,
         ..Settings::default()
     };
@@ -106,6 +119,8 @@ pub fn run(a: RegisterArgs) -> Result<()> {
     }
     if a.json {
         let out = json!({
+            "voxel_m": voxel,
+            "target_voxel_m": target_voxel.unwrap_or(voxel),
             "transform": rows,
             "converged": r.converged,
             "iterations": r.iterations,

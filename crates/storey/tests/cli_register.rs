@@ -33,6 +33,10 @@ fn register_json_matches_the_reference_transform() {
             assert!((got - want).abs() < 0.05, "{method}: t[{i}] = {got}, reference {want}");
         }
         assert_eq!(j["transform"][3][3], 1.0);
+        // Issue 17: NDT's defaults are the README's recommendation, a coarser source on a
+        // finer target.
+        let leaves = (j["voxel_m"].as_f64().unwrap(), j["target_voxel_m"].as_f64().unwrap());
+        assert_eq!(leaves, if method == "ndt" { (0.5, 0.25) } else { (0.25, 0.25) }, "{method}");
         for stage in ["load", "filter", "downsample", "prepare", "align", "total"] {
             let t = &j["times_ms"][stage];
             assert!(t["median"].as_f64().unwrap() >= t["min"].as_f64().unwrap(), "{method} {stage}");
