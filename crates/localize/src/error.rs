@@ -1,7 +1,7 @@
 //! The one error type of `storey-localize`.
 
 /// Why the localizer could not be set up or asked.
-#[derive(Debug, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
     /// The map is unusable.

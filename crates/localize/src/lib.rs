@@ -11,12 +11,15 @@
 
 mod deskew;
 mod error;
+mod event;
 mod localizer;
 mod odometry;
+mod options;
+mod window;
 
 pub use deskew::{Twist, deskew};
 pub use error::{Error, Result};
-pub use localizer::{
-    Confidence, Estimate, Event, FloorMap, Localizer, LocalizerOptions, MapMethod, ScanInput, StageTimes,
-};
+pub use event::{BadScan, Confidence, Estimate, Event, Rejection, StageTimes};
+pub use localizer::{FloorMap, Localizer, ScanInput};
 pub use odometry::{NdtOdometry, ndt_odometry, odometry_map_options, odometry_options};
+pub use options::{LocalizerOptions, MapMethod};

@@ -2,119 +2,16 @@
 
 use crate::deskew::{Twist, deskew};
 use crate::error::{Error, Result};
+use crate::event::{BadScan, Confidence, Estimate, Event, Rejection, StageTimes};
 use crate::odometry::{NdtOdometry, odometry_map_options, odometry_options};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use std::collections::HashSet;
+use crate::options::LocalizerOptions;
+use crate::window::{PREFETCH_SHARE, Pending, Window, cell, make_window, planar, to_v};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use std::time::Instant;
 use storey_cloud::{CovarianceOptions, Point, voxel_downsample};
 use storey_register::{
-    GaussianCloud, GaussianVoxelMap, GicpOptions, OptimizerOptions, Registration, VgicpOptions, align_gicp, align_vgicp,
+    GaussianCloud, GicpOptions, OptimizerOptions, Registration, VgicpOptions, align_gicp, align_vgicp,
 };
-
-/// Scan-to-map method.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum MapMethod {
-    /// Voxelised GICP (the paper's FAST-GICP).
-    Vgicp,
-    /// GICP with a KD-tree.
-    Gicp,
-}
-
-/// Localizer settings (a `[localizer]` table of a robot's TOML file names only what it
-/// changes; the rest keep these defaults).
-#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct LocalizerOptions {
-    /// Scan voxel for scan-to-map registration (m).
-    pub scan_voxel_m: f32,
-    /// Scan voxel for NDT odometry (m).
-    pub odometry_voxel_m: f32,
-    /// Most scan points kept for scan-to-map registration: beyond it the voxel grows.
-    pub max_scan_points: usize,
-    /// Most scan points kept for odometry.
-    pub max_odometry_points: usize,
-    /// Points nearer than this to the sensor are dropped (the robot's own body) (m).
-    pub min_range_m: f32,
-    /// Points farther than this are dropped (m).
-    pub max_range_m: f32,
-    /// Sliding-window radius `r` around the robot (m). The paper gives no value; 25 m
-    /// covers an office corridor's useful structure at a fraction of the floor.
-    pub window_radius_m: f64,
-    /// The window is rebuilt when the robot is this far from its centre (m).
-    pub window_rebuild_m: f64,
-    /// Voxel of the map points taken into the window (m).
-    pub window_voxel_m: f32,
-    /// Scan-to-map method.
-    pub method: MapMethod,
-    /// VGICP voxel (m) / GICP correspondence distance (m).
-    pub resolution_m: f64,
-    /// NDT odometry grid (m).
-    pub odometry_resolution_m: f64,
-    /// Accept: overlap (share of scan points within `resolution_m` of the map) at least
-    /// this, or ...
-    pub min_overlap: f64,
-    /// ... at least this when the correction from the prediction is within `weak_jump_m`
-    /// and `weak_jump_rad`.
-    pub min_weak_overlap: f64,
-    /// See `min_weak_overlap` (m).
-    pub weak_jump_m: f64,
-    /// See `min_weak_overlap` (rad).
-    pub weak_jump_rad: f64,
-    /// A weak match (overlap below `min_overlap`) is believed only if its overlap is at
-    /// most this below the last accepted one: a crowd or an opened door lowers the overlap
-    /// over several scans, a kidnapping (or a wrong floor) in one. After a floor change or
-    /// an initialisation the first match has no such reference.
-    pub max_overlap_drop: f64,
-    /// Accept: RMS distance (m) of the overlapping scan points to the map at most.
-    pub max_rmse_m: f64,
-    /// Accept: the correction from the prediction at most (m).
-    pub max_jump_m: f64,
-    /// Accept: ... and at most (rad).
-    pub max_jump_rad: f64,
-    /// Confidence is high when accepted with at least this overlap.
-    pub high_overlap: f64,
-    /// Consecutive rejections that make the localizer lost.
-    pub lost_after: usize,
-    /// Re-initialisation search radius around the last good pose (m).
-    pub recover_radius_m: f64,
-    /// Fastest the base can move (m/s): faster odometry steps are not believed.
-    pub max_speed_mps: f64,
-    /// Fastest it can turn (rad/s).
-    pub max_turn_rps: f64,
-}
-
-impl Default for LocalizerOptions {
-    fn default() -> Self {
-        LocalizerOptions {
-            scan_voxel_m: 0.25,
-            odometry_voxel_m: 0.5,
-            max_scan_points: 12_000,
-            max_odometry_points: 5_000,
-            min_range_m: 0.5,
-            max_range_m: 60.0,
-            window_radius_m: 25.0,
-            window_rebuild_m: 3.0,
-            window_voxel_m: 0.15,
-            method: MapMethod::Vgicp,
-            resolution_m: 0.5,
-            odometry_resolution_m: 1.0,
-            min_overlap: 0.8,
-            min_weak_overlap: 0.55,
-            weak_jump_m: 0.15,
-            weak_jump_rad: 2f64.to_radians(),
-            max_overlap_drop: 0.15,
-            max_rmse_m: 0.2,
-            max_jump_m: 0.5,
-            max_jump_rad: 8f64.to_radians(),
-            high_overlap: 0.9,
-            lost_after: 10,
-            recover_radius_m: 5.0,
-            max_speed_mps: 3.0,
-            max_turn_rps: 2.5,
-        }
-    }
-}
 
 /// One floor of the map.
 #[derive(Clone, Debug)]
@@ -149,85 +46,6 @@ pub struct ScanInput<'a> {
     pub gyro_z: Option<f64>,
 }
 
-/// How far to trust an estimate.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Confidence {
-    /// Registered, with a high overlap.
-    High,
-    /// Registration rejected or weak (a mirror-walled car, a crowd): the pose is the
-    /// prediction or barely supported.
-    Low,
-}
-
-/// Something the task planner should hear about.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Event {
-    /// The registration was rejected; the pose is the prediction.
-    Rejected(String),
-    /// `lost_after` rejections in a row.
-    Lost,
-    /// Re-initialisation found the robot again.
-    Recovered,
-    /// The scan could not be used at all.
-    BadScan(String),
-}
-
-/// Time spent per stage (ms).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct StageTimes {
-    /// Range filter, deskew and voxel grids.
-    pub preprocess: f64,
-    /// NDT odometry (and its next target).
-    pub odometry: f64,
-    /// Sliding-window rebuild (0 when cached).
-    pub window: f64,
-    /// Scan-to-map registration (with the source covariances).
-    pub registration: f64,
-    /// Re-initialisation search.
-    pub recovery: f64,
-}
-
-impl StageTimes {
-    /// All stages.
-    pub fn total(&self) -> f64 {
-        self.preprocess + self.odometry + self.window + self.registration + self.recovery
-    }
-}
-
-/// The result of one update.
-#[derive(Clone, Debug)]
-pub struct Estimate {
-    /// Stamp of the scan.
-    pub stamp: f64,
-    /// Floor index.
-    pub floor: usize,
-    /// Sensor pose in the floor's frame, `T_M_k←S`.
-    pub pose: Isometry3<f64>,
-    /// The scan-to-map registration was accepted.
-    pub accepted: bool,
-    /// Confidence.
-    pub confidence: Confidence,
-    /// Fitness of the scan-to-map registration (m²; infinite when none ran).
-    pub fitness: f64,
-    /// Its overlap.
-    pub overlap: f64,
-    /// Its inlier RMSE (m).
-    pub rmse_m: f64,
-    /// The localizer is lost.
-    pub lost: bool,
-    /// Events of this update.
-    pub events: Vec<Event>,
-    /// Stage times.
-    pub times: StageTimes,
-}
-
-struct Window {
-    center: Vector3<f64>,
-    vgicp: Option<GaussianVoxelMap>,
-    gicp: Option<GaussianCloud>,
-    occupied: HashSet<[i32; 3]>,
-}
-
 /// The localizer.
 pub struct Localizer {
     o: LocalizerOptions,
@@ -247,61 +65,6 @@ pub struct Localizer {
     /// Overlap of the last accepted registration since the last floor change or
     /// initialisation (see `max_overlap_drop`).
     last_overlap: Option<f64>,
-}
-
-/// A window is prefetched once the robot is this share of `window_rebuild_m` from the
-/// current one's centre.
-const PREFETCH_SHARE: f64 = 0.5;
-
-/// A window being built on its own thread.
-struct Pending {
-    floor: usize,
-    center: Vector3<f64>,
-    handle: std::thread::JoinHandle<Result<Window>>,
-}
-
-/// The points of a prepared floor map within `window_radius_m` of `center`, ready for
-/// registration.
-fn make_window(all: &GaussianCloud, name: &str, center: Vector3<f64>, o: &LocalizerOptions) -> Result<Window> {
-    let r2 = o.window_radius_m * o.window_radius_m;
-    let keep: Vec<usize> = (0..all.points.len())
-        .filter(|&i| {
-            let p = all.points[i];
-            (p[0] as f64 - center.x).powi(2) + (p[1] as f64 - center.y).powi(2) <= r2
-        })
-        .collect();
-    if keep.len() < 50 {
-        return Err(Error::Map(format!(
-            "floor {name}: the window at ({:.1}, {:.1}) holds {} points",
-            center.x,
-            center.y,
-            keep.len()
-        )));
-    }
-    let pts: Vec<Point> = keep.iter().map(|&i| all.points[i]).collect();
-    let covariances = keep.iter().map(|&i| all.covariances[i]).collect();
-    let occupied = pts.iter().map(|p| cell(&to_v(p), o.resolution_m)).collect();
-    let tree = storey_cloud::KdTree::build(&pts);
-    let cloud = GaussianCloud { points: pts, covariances, tree };
-    let (vgicp, gicp) = match o.method {
-        MapMethod::Vgicp => {
-            (Some(GaussianVoxelMap::new(cloud, o.resolution_m).map_err(|e| Error::Map(e.to_string()))?), None)
-        }
-        MapMethod::Gicp => (None, Some(cloud)),
-    };
-    Ok(Window { center, vgicp, gicp, occupied })
-}
-
-fn to_v(p: &Point) -> Vector3<f64> {
-    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
-}
-
-fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
-}
-
-fn cell(p: &Vector3<f64>, r: f64) -> [i32; 3] {
-    [(p.x / r).floor() as i32, (p.y / r).floor() as i32, (p.z / r).floor() as i32]
 }
 
 impl Localizer {
@@ -423,35 +186,41 @@ impl Localizer {
         Ok(p)
     }
 
-    /// The scan filtered and deskewed, as (odometry points, scan-to-map points).
-    fn preprocess(&self, scan: &ScanInput) -> (Vec<Point>, Vec<Point>) {
+    /// The scan filtered and deskewed, as (odometry points, scan-to-map points), and
+    /// whether it could be deskewed (`false`: the per-point times do not match).
+    fn preprocess(&self, scan: &ScanInput) -> std::result::Result<(Vec<Point>, Vec<Point>, bool), BadScan> {
         // Points beyond the window (less the rebuild distance) have no map to match.
         let reach = (self.o.max_range_m as f64).min(self.o.window_radius_m - self.o.window_rebuild_m).max(1.0) as f32;
         let (lo, hi) = (self.o.min_range_m * self.o.min_range_m, reach * reach);
+        // Per-point times that do not match the points are not used (a deskew by made-up
+        // times would bend the scan): the scan is registered as swept, and said so.
+        let times = scan.t.filter(|t| t.len() == scan.points.len());
         let mut pts = Vec::with_capacity(scan.points.len());
         let mut ts = Vec::with_capacity(scan.points.len());
         for (i, p) in scan.points.iter().enumerate() {
             let d = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
             if p.iter().all(|c| c.is_finite()) && d >= lo && d <= hi {
                 pts.push(*p);
-                if let Some(t) = scan.t {
-                    ts.push(t.get(i).copied().unwrap_or(0.0));
+                if let Some(t) = times {
+                    ts.push(t[i]);
                 }
             }
         }
         // Voxel grids grow with the scene (as KISS-ICP adapts its voxel to the range): a
         // big outdoor or atrium scan keeps ten times the voxels of a corridor at the same
         // leaf, so the leaf is enlarged (x1.5 steps) until the cloud fits the budget.
-        let fit = |input: &[Point], leaf: f32, budget: usize| {
+        let fit = |input: &[Point], leaf: f32, budget: usize| -> std::result::Result<Vec<Point>, BadScan> {
+            let voxel = |p: &[Point], leaf| voxel_downsample(p, leaf).map_err(|e| BadScan::Voxel(e.to_string()));
             let mut leaf = leaf;
-            let mut out = voxel_downsample(input, leaf).unwrap_or_default();
+            let mut out = voxel(input, leaf)?;
             while out.len() > budget && leaf < 2.0 {
                 leaf *= 1.5;
-                out = voxel_downsample(&out, leaf).unwrap_or_default();
+                out = voxel(&out, leaf)?;
             }
-            out
+            Ok(out)
         };
-        match scan.t {
+        let deskewed = times.is_some() || scan.t.is_none();
+        match times {
             Some(_) if !pts.is_empty() => {
                 let mut twist = scan.twist.unwrap_or_else(|| {
                     let dt = scan.last_stamp_gap(self.last_stamp);
@@ -467,20 +236,21 @@ impl Localizer {
                 // stops sees its steps alternate +-0.1 m and grow until it is lost).
                 // Swept at a steady motion, two scans are distorted alike and their step
                 // is the motion.
-                rayon::join(
+                let (odo, loc) = rayon::join(
                     || fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points),
                     || fit(&deskew(&pts, &ts, &twist, 0.0).0, self.o.scan_voxel_m, self.o.max_scan_points),
-                )
+                );
+                Ok((odo?, loc?, deskewed))
             }
             _ => {
-                let loc = fit(&pts, self.o.scan_voxel_m, self.o.max_scan_points);
+                let loc = fit(&pts, self.o.scan_voxel_m, self.o.max_scan_points)?;
                 // The coarser odometry grid from the finer one (a tenth of the points to sort).
                 let odo = if self.o.odometry_voxel_m >= self.o.scan_voxel_m {
-                    fit(&loc, self.o.odometry_voxel_m, self.o.max_odometry_points)
+                    fit(&loc, self.o.odometry_voxel_m, self.o.max_odometry_points)?
                 } else {
-                    fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points)
+                    fit(&pts, self.o.odometry_voxel_m, self.o.max_odometry_points)?
                 };
-                (odo, loc)
+                Ok((odo, loc, deskewed))
             }
         }
     }
@@ -587,14 +357,14 @@ impl Localizer {
         }
     }
 
-    fn acceptable(&self, r: &Registration, prediction: &Isometry3<f64>) -> std::result::Result<(), String> {
+    fn acceptable(&self, r: &Registration, prediction: &Isometry3<f64>) -> std::result::Result<(), Rejection> {
         let jump = prediction.inverse() * r.transform;
         let (dt, dr) = (jump.translation.vector.norm(), jump.rotation.angle());
         if !r.converged {
-            return Err(format!("did not converge in {} iterations", r.iterations));
+            return Err(Rejection::NotConverged { iterations: r.iterations });
         }
         if r.overlap < self.o.min_weak_overlap {
-            return Err(format!("overlap {:.2} < {:.2}", r.overlap, self.o.min_weak_overlap));
+            return Err(Rejection::LowOverlap { overlap: r.overlap, min: self.o.min_weak_overlap });
         }
         // A partial match (a crowd, doors changed) is believed only where it confirms the
         // prediction; a jump on weak evidence is how a kidnapping or aliasing looks.
@@ -602,21 +372,21 @@ impl Localizer {
             && r.overlap < self.o.min_overlap
             && r.overlap < last - self.o.max_overlap_drop
         {
-            return Err(format!("overlap fell from {last:.2} to {:.2} in one scan", r.overlap));
+            return Err(Rejection::OverlapFell { from: last, to: r.overlap });
         }
         if r.overlap < self.o.min_overlap && (dt > self.o.weak_jump_m || dr > self.o.weak_jump_rad) {
-            return Err(format!(
-                "overlap {:.2} < {:.2} with a {dt:.2} m / {:.1}° correction",
-                r.overlap,
-                self.o.min_overlap,
-                dr.to_degrees()
-            ));
+            return Err(Rejection::WeakCorrection {
+                overlap: r.overlap,
+                min: self.o.min_overlap,
+                jump_m: dt,
+                jump_rad: dr,
+            });
         }
         if r.inlier_rmse_m > self.o.max_rmse_m {
-            return Err(format!("inlier RMSE {:.3} m > {:.3}", r.inlier_rmse_m, self.o.max_rmse_m));
+            return Err(Rejection::Rmse { rmse_m: r.inlier_rmse_m, max_m: self.o.max_rmse_m });
         }
         if dt > self.o.max_jump_m || dr > self.o.max_jump_rad {
-            return Err(format!("jumps {dt:.2} m / {:.1}° from the prediction", dr.to_degrees()));
+            return Err(Rejection::Jump { jump_m: dt, jump_rad: dr });
         }
         Ok(())
     }
@@ -704,7 +474,7 @@ impl Localizer {
             self.window = None;
         }
         self.floor = k;
-        let (odo, loc) = self.preprocess(scan);
+        let Ok((odo, loc, _)) = self.preprocess(scan) else { return Ok(false) };
         let cov = CovarianceOptions { k: 10, ..CovarianceOptions::default() };
         let Ok(source) = GaussianCloud::new(loc, &cov, "scan") else { return Ok(false) };
         match self.search(&source, xy, z, yaw, radius) {
@@ -729,16 +499,30 @@ impl Localizer {
         let mut events = Vec::new();
         let before = self.pose;
         let t0 = Instant::now();
-        let (odo, loc) = self.preprocess(scan);
+        let pre = self.preprocess(scan);
         times.preprocess = t0.elapsed().as_secs_f64() * 1e3;
         let guess = scan.odometry.unwrap_or(self.velocity);
-        if loc.len() < 20 || odo.is_empty() {
-            // Nothing usable: dead-reckon and say so.
-            self.pose *= guess;
-            self.failures += 1;
-            events.push(Event::BadScan(format!("{} points in range (of {})", loc.len(), scan.points.len())));
-            return self.finish(scan, None, false, events, times, Some(before));
-        }
+        let usable = match pre {
+            Ok((odo, loc, deskewed)) if loc.len() >= 20 && !odo.is_empty() => {
+                if !deskewed {
+                    let times = scan.t.map_or(0, <[f32]>::len);
+                    events.push(Event::NotDeskewed { times, points: scan.points.len() });
+                }
+                Ok((odo, loc))
+            }
+            Ok((_, loc, _)) => Err(BadScan::TooFewPoints { in_range: loc.len(), total: scan.points.len() }),
+            Err(e) => Err(e),
+        };
+        let (odo, loc) = match usable {
+            Ok(clouds) => clouds,
+            Err(bad) => {
+                // Nothing usable: dead-reckon and say so.
+                self.pose *= guess;
+                self.failures += 1;
+                events.push(Event::BadScan(bad));
+                return self.finish(scan, None, false, events, times, Some(before));
+            }
+        };
         // 1. NDT odometry against the previous scan: the prediction (this scan's grid, the
         // next one's target, is built meanwhile). A failed step falls back to the guess.
         let t = Instant::now();
@@ -771,7 +555,7 @@ impl Localizer {
             Err(e) => {
                 self.pose = prediction;
                 self.failures += 1;
-                events.push(Event::Rejected(e.to_string()));
+                events.push(Event::Rejected(Rejection::NoWindow(e)));
                 return self.finish(scan, None, false, events, times, Some(before));
             }
         }
@@ -782,7 +566,7 @@ impl Localizer {
         times.registration = t.elapsed().as_secs_f64() * 1e3;
         let verdict = match &reg {
             Some(r) => self.acceptable(r, &prediction),
-            None => Err("registration failed".into()),
+            None => Err(Rejection::Failed),
         };
         let accepted = verdict.is_ok();
         match (&verdict, &reg) {

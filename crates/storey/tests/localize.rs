@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use storey::harness::{Harness, HarnessOptions, stats};
-use storey_localize::Event;
+use storey_localize::{Event, Rejection};
 use storey_map::{Bundle, FloorId, StackOptions};
 use storey_sim::{BuildingSpec, LidarModel, Sim, SurveyOptions, survey};
 
@@ -116,8 +116,10 @@ fn a_kidnapped_robot_is_declared_lost_and_recovers() {
     d.sim.teleport_robot(0, [p[0] + 3.0, p[1], p[2]]).expect("kidnapped");
     let t0 = d.sim.time;
     let (mut lost_at, mut found_at) = (None, None);
+    let mut fell = 0;
     for _ in 0..150 {
         let s = d.cycle().expect("cycle").expect("localized").clone();
+        fell += s.events.iter().filter(|e| matches!(e, Event::Rejected(Rejection::OverlapFell { .. }))).count();
         if lost_at.is_none() && s.events.contains(&Event::Lost) {
             lost_at = Some(d.sim.time - t0);
         }
@@ -129,6 +131,8 @@ fn a_kidnapped_robot_is_declared_lost_and_recovers() {
         }
     }
     let lost_at = lost_at.expect("never declared lost");
+    // The wrong pose still overlaps the corridor's walls; what rejects it is the fall.
+    assert!(fell > 0, "no rejection said the overlap fell");
     assert!(lost_at <= 2.0, "declared lost after {lost_at:.1} s");
     let found_at = found_at.expect("never recovered");
     assert!(found_at <= 10.0, "recovered after {found_at:.1} s");
