@@ -1,0 +1,45 @@
+//! `storey demo` end to end on Table 2's shortest day (Nov 24: 8-2-8, one parcel, two
+//! boardings): the figures it prints against bounds from the simulator's truth and the
+//! paper, the per-floor pictures, and the same JSON on two threads and on one (apart from
+//! the wall-clock figures under `timing`).
+
+mod common;
+use common::storey;
+
+fn demo(data: &std::path::Path, out: &std::path::Path, threads: &str) -> serde_json::Value {
+    let (d, o) = (data.to_str().expect("utf-8"), out.to_str().expect("utf-8"));
+    let r = storey(&["--threads", threads, "demo", "--day", "15", "--data", d, "--out", o, "--json"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    serde_json::from_slice(&r.stdout).expect("one JSON object")
+}
+
+#[test]
+fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (data, out) = (dir.path().join("cache"), dir.path().join("png"));
+    let mut two = demo(&data, &out, "2");
+    assert_eq!(two["day"], "2023-11-24");
+    // The robot rode as often as the paper's robot that day, and back to the dock.
+    assert_eq!(two["elevator_rides"], two["paper"]["boardings"]);
+    assert_eq!(two["elevator_rides"], 2);
+    assert_eq!(two["lost"], false);
+    let (mean, max) = (two["mean_err_m"].as_f64().unwrap(), two["max_err_m"].as_f64().unwrap());
+    assert!(mean <= 0.05 && max <= 0.25, "localization mean {mean} m, max {max} m against the truth");
+    let floors: Vec<&str> = two["floors"].as_array().unwrap().iter().map(|f| f["name"].as_str().unwrap()).collect();
+    assert_eq!(floors, ["2", "8"]);
+    let per_floor: f64 = two["floors"].as_array().unwrap().iter().map(|f| f["distance_m"].as_f64().unwrap()).sum();
+    let distance = two["distance_m"].as_f64().unwrap();
+    assert!((per_floor - distance).abs() < 1e-6 && distance > 50.0, "{distance} m, floors sum to {per_floor}");
+    assert_eq!(two["contacts"].as_array().unwrap().len() as u64, two["collisions"].as_u64().unwrap());
+    for f in floors {
+        let png = std::fs::read(out.join(format!("floor_{f}.png"))).expect("a picture per floor");
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    }
+    let step = two["timing"]["step_median_ms"].as_f64().unwrap();
+    assert!(step > 0.0, "the step times are measured");
+    // One thread: the same day to the bit, apart from the wall clock.
+    let mut one = demo(&data, &out, "1");
+    two.as_object_mut().unwrap().remove("timing");
+    one.as_object_mut().unwrap().remove("timing");
+    assert_eq!(one, two, "one thread and two differ");
+}
