@@ -103,34 +103,43 @@ fn deskewing_real_frames_runs_and_keeps_the_step() {
     assert!(change < 0.02, "deskewing moved the step by {change:.4} m");
 }
 
+/// The localizer on the three frames, against a map of the first: with wheel odometry
+/// 20 % short and with none at all it still follows small_gicp's motion, so it registered
+/// the frames (odometry that sums to the expected motion, as this test used to feed, would
+/// pass a localizer that never registered).
 #[test]
 fn the_localizer_tracks_the_real_frames_on_a_map_of_the_first() {
     let Some(f) = frames() else { return };
     // The map: frame 1795 deskewed to its sweep start (2.49 m/s, README), as a survey's
-    // SLAM would have it; the localizer deskews each new frame the same way itself.
+    // SLAM would have it.
     let twist = Twist { v: Vector3::new(2.49, 0.0, 0.0), w: Vector3::zeros() };
     let (first, _) = deskew(f[0].points(), times(&f[0]), &twist, 0.0);
     let map = storey_cloud::voxel_downsample(&first, 0.1).expect("map");
     let floors = vec![FloorMap { name: "scene".into(), points: map, t_b_m: Isometry3::identity() }];
     let o = LocalizerOptions { window_radius_m: 60.0, max_range_m: 60.0, ..LocalizerOptions::default() };
-    let mut loc = Localizer::new(floors, o).expect("localizer");
-    loc.set_floor(0, Isometry3::identity()).expect("floor");
-    let mut x = Vec::new();
-    for (k, c) in f.iter().enumerate() {
-        let t = times(c);
-        // The platform's own odometry (as wheel odometry would give it): 2.49 m/s.
-        let odometry = Some(Isometry3::translation(0.249, 0.0, 0.0));
-        let e = loc.update(&ScanInput {
-            stamp: k as f64 * 0.1,
-            points: c.points(),
-            t: Some(t),
-            odometry,
-            gyro_z: None,
-            twist: None,
-        });
-        assert!(e.accepted, "frame {k}: {:?}", e.events);
-        x.push(e.pose.translation.vector.x);
+    for odometry_m in [Some(0.2), None] {
+        let mut loc = Localizer::new(floors.clone(), o.clone()).expect("localizer");
+        loc.set_floor(0, Isometry3::identity()).expect("floor");
+        let mut x = Vec::new();
+        for (k, c) in f.iter().enumerate() {
+            let odometry = odometry_m.map(|m| Isometry3::translation(m, 0.0, 0.0));
+            let e = loc.update(&ScanInput {
+                stamp: k as f64 * 0.1,
+                points: c.points(),
+                t: Some(times(c)),
+                odometry,
+                gyro_z: None,
+                twist: None,
+            });
+            assert!(e.accepted, "odometry {odometry_m:?}, frame {k}: {:?}", e.events);
+            x.push(e.pose.translation.vector.x);
+        }
+        eprintln!("odometry {odometry_m:?}: x {x:?}");
+        // The last step is small_gicp's (README: 0.2688 m), whatever the wheels said.
+        assert!((x[2] - x[1] - REFERENCE[1].0).abs() < 0.03, "odometry {odometry_m:?}: step {:.3}", x[2] - x[1]);
+        if odometry_m.is_some() {
+            // Both steps (README: 0.497 m in all), not the wheels' 0.4 m.
+            assert!((x[2] - x[0] - 0.497).abs() < 0.05, "travelled {:.3} m", x[2] - x[0]);
+        }
     }
-    // Two steps of 0.23-0.27 m (the README's total: 0.497 m).
-    assert!((x[2] - x[0] - 0.497).abs() < 0.05, "travelled {:.3} m", x[2] - x[0]);
 }
