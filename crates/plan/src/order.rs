@@ -179,4 +179,38 @@ mod tests {
             assert!(tour_time(&t, &heuristic(&t, n)) >= best - 1e-9);
         }
     }
+
+    /// Euclidean times between `n + 1` random points of a 60 m × 20 m floor, at 1 m/s.
+    fn plane(n: usize, seed: &mut u64) -> Vec<Vec<f64>> {
+        let mut next = || {
+            *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (*seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let pts: Vec<[f64; 2]> = (0..=n).map(|_| [60.0 * next(), 20.0 * next()]).collect();
+        pts.iter().map(|a| pts.iter().map(|b| (a[0] - b[0]).hypot(a[1] - b[1])).collect()).collect()
+    }
+
+    /// The heuristic used above 12 stops, alone (no fallback to the floor sort), against the
+    /// optimum at 9-12 stops on 40 random floors each. Measured when written: mean 0.83 %
+    /// above the optimum, worst 10.46 %; bound at 15 % worst and 2 % mean.
+    #[test]
+    fn nearest_neighbour_with_2_opt_is_near_held_karp() {
+        let mut seed = 17u64;
+        let (mut worst, mut sum, mut count) = (0.0f64, 0.0, 0);
+        for n in 9..=12 {
+            for _ in 0..40 {
+                let t = plane(n, &mut seed);
+                let best = tour_time(&t, &held_karp(&t, n));
+                let h = tour_time(&t, &heuristic(&t, n));
+                assert!(h >= best - 1e-9, "the heuristic beat the optimum");
+                let gap = h / best - 1.0;
+                worst = worst.max(gap);
+                sum += gap;
+                count += 1;
+            }
+        }
+        let mean = sum / count as f64;
+        eprintln!("2-opt above Held-Karp: mean {:.2} %, worst {:.2} %", 100.0 * mean, 100.0 * worst);
+        assert!(worst <= 0.15 && mean <= 0.02, "mean {:.3}, worst {:.3}", mean, worst);
+    }
 }
