@@ -74,6 +74,32 @@ pub struct Bundle {
     pub graph: Graph,
 }
 
+impl Manifest {
+    /// Parses and checks a manifest's text (`src` names it in errors): the projection, and
+    /// every floor's `T_B_M` a rigid transform.
+    pub fn parse(text: &str, src: &str) -> Result<Manifest> {
+        let manifest: Manifest =
+            toml::from_str(text).map_err(|e| Error::Parse { file: src.to_owned(), message: e.to_string() })?;
+        if manifest.projection.method != "equirectangular" {
+            return Err(Error::Element {
+                file: src.to_owned(),
+                element: "projection.method".into(),
+                message: format!("`{}` is not supported (equirectangular)", manifest.projection.method),
+            });
+        }
+        for f in &manifest.floors {
+            if let Err(why) = rigid(&f.t_b_m) {
+                return Err(Error::Element {
+                    file: src.to_owned(),
+                    element: format!("floor {} T_B_M", f.name),
+                    message: why,
+                });
+            }
+        }
+        Ok(manifest)
+    }
+}
+
 fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<()> {
     let toml =
         toml::to_string_pretty(manifest).map_err(|e| Error::Parse { file: MANIFEST.into(), message: e.to_string() })?;
@@ -263,23 +289,8 @@ impl Bundle {
         let path = dir.join(MANIFEST);
         let src = path.display().to_string();
         let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-        let manifest: Manifest =
-            toml::from_str(&text).map_err(|e| Error::Parse { file: src.clone(), message: e.to_string() })?;
-        if manifest.projection.method != "equirectangular" {
-            return Err(Error::Element {
-                file: src,
-                element: "projection.method".into(),
-                message: format!("`{}` is not supported (equirectangular)", manifest.projection.method),
-            });
-        }
+        let manifest = Manifest::parse(&text, &src)?;
         for f in &manifest.floors {
-            if let Err(why) = rigid(&f.t_b_m) {
-                return Err(Error::Element {
-                    file: src.clone(),
-                    element: format!("floor {} T_B_M", f.name),
-                    message: why,
-                });
-            }
             if let Some(c) = &f.cloud
                 && !dir.join(c).is_file()
             {

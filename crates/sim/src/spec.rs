@@ -446,6 +446,9 @@ impl BuildingSpec {
         if self.floors.is_empty() {
             return Err(err("floors".into(), "a building needs at least one floor".into()));
         }
+        if self.floors.len() > MAX_FLOORS {
+            return Err(err("floors".into(), format!("{} floors; at most {MAX_FLOORS}", self.floors.len())));
+        }
         // The world is rasterised into CELL_M cells per floor: a plan must fit in a
         // MAX_PLAN_M square (a coordinate of 1e6 m asked for a 10^13-cell grid).
         let coords = self.coordinates();
@@ -642,6 +645,8 @@ impl BuildingSpec {
 
 /// Largest extent of a building's plan in x or in y (m).
 pub const MAX_PLAN_M: f64 = 500.0;
+/// Most floors in a building (each is a grid of up to (MAX_PLAN_M / CELL_M)² cells).
+pub const MAX_FLOORS: usize = 200;
 /// Most people walking on one floor.
 pub const MAX_PEOPLE_PER_FLOOR: usize = 1000;
 /// Largest floor number: room numbers `floor × 100 + n` stay within a u32.
