@@ -18,6 +18,14 @@ pub fn numbers(text: &str, what: &str, form: &str, min: usize, max: usize) -> Re
     Ok(v)
 }
 
+/// The robot configuration of `--robot FILE`, or the paper's robot.
+pub fn robot_config(file: Option<&std::path::Path>) -> Result<storey_task::RobotConfig> {
+    Ok(match file {
+        Some(f) => storey_task::RobotConfig::load(f)?,
+        None => storey_task::RobotConfig::default(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -81,6 +81,10 @@ pub struct DemoArgs {
     /// Survey again even if the cache is valid.
     #[arg(long)]
     pub fresh: bool,
+    /// The robot's configuration (TOML, `storey_task::RobotConfig`: only what differs from
+    /// the paper's robot; the sensor mounts come from the simulated sensors).
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<std::path::PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -122,6 +126,7 @@ pub fn day_rooms(day: usize) -> Result<Vec<Vec<String>>> {
 pub fn run(a: DemoArgs) -> Result<()> {
     let start = Instant::now();
     let trips = day_rooms(a.day)?;
+    let robot = crate::args::robot_config(a.robot.as_deref())?;
     let json_out = a.json;
     let mut say = |m: &str| {
         if !json_out {
@@ -130,7 +135,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     };
     let map = survey_cached(&cache_dir(&a)?, a.fresh, &mut say)?;
     let sim = Sim::new(BuildingSpec::builtin("B").context("built-in building B")?);
-    let mut d = Harness::new(sim, &map, HarnessOptions::default())?;
+    let mut d = Harness::new(sim, &map, HarnessOptions { robot, ..HarnessOptions::default() })?;
     let dock_yaw = d.sim.world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
     d.start_at("dock", dock_yaw)?;
     say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));

@@ -31,6 +31,10 @@ pub struct LocalizeArgs {
     /// People walking (the building's default count); `--no-people` for an empty building.
     #[arg(long)]
     pub no_people: bool,
+    /// The robot's configuration (TOML, `storey_task::RobotConfig`: only what differs from
+    /// the paper's robot; the sensor mounts come from the simulated sensors).
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<std::path::PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -45,7 +49,11 @@ pub fn run(a: LocalizeArgs) -> Result<()> {
     if a.no_people {
         sim.people.clear();
     }
-    let options = HarnessOptions { lidar: crate::sim_cmd::lidar(&a.lidar, a.columns)?, ..HarnessOptions::default() };
+    let options = HarnessOptions {
+        lidar: crate::sim_cmd::lidar(&a.lidar, a.columns)?,
+        robot: crate::args::robot_config(a.robot.as_deref())?,
+        ..HarnessOptions::default()
+    };
     let mut d = Harness::new(sim, &a.map, options)?;
     d.start_at(&a.from, 0.0)?;
     for goal in &a.to {

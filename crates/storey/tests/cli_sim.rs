@@ -53,6 +53,13 @@ fn bad_buildings_and_options_are_clear_errors() {
     let o = storey(&["localize", "--map", dir.path().to_str().expect("utf-8"), "--from", "101", "--to", "107"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("storey-map.toml"), "{}", String::from_utf8_lossy(&o.stderr));
+    // A robot configuration with a bad value: the field named, before anything is surveyed.
+    let robot = dir.path().join("robot.toml");
+    std::fs::write(&robot, "[base]\nv_max_mps = -1.0\n").expect("write");
+    let o = storey(&["demo", "--robot", robot.to_str().expect("utf-8"), "--data", dir.path().to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("base.v_max_mps") && !dir.path().join("building-B").exists(), "{err}");
     let o = storey(&["demo", "--day", "16", "--data", dir.path().to_str().expect("utf-8")]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--day must be 1-15"));
