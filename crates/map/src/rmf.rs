@@ -16,8 +16,32 @@ fn param<'a>(params: Option<&'a Value>, key: &str) -> Option<&'a Value> {
     params?.get(key)?.as_array()?.get(1)
 }
 
-/// Reads a building map; `src` names it in errors.
+/// Import settings.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RmfOptions {
+    /// Metres per pixel for levels drawn on a reference image that carry no measurement
+    /// (`None`: such a level is an error; the traffic editor's measurement tool adds one).
+    pub scale_m_per_px: Option<f64>,
+}
+
+/// Reads a building map; `src` names it in errors. A level in image coordinates with lanes
+/// but no measurement is an error (its pixels would be read as metres): see
+/// [`import_rmf_with`] to give the scale.
 pub fn import_rmf(text: &str, src: &str) -> Result<Graph> {
+    import_rmf_with(text, src, &RmfOptions::default())
+}
+
+/// [`import_rmf`] with settings.
+pub fn import_rmf_with(text: &str, src: &str, o: &RmfOptions) -> Result<Graph> {
+    if let Some(s) = o.scale_m_per_px
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(Error::Element {
+            file: src.into(),
+            element: "scale".into(),
+            message: format!("{s} m/px is not a positive scale"),
+        });
+    }
     let doc: Value =
         serde_saphyr::from_str(text).map_err(|e| Error::Parse { file: src.into(), message: e.to_string() })?;
     let bad = |element: String, message: &str| Error::Element { file: src.into(), element, message: message.into() };
@@ -69,7 +93,18 @@ pub fn import_rmf(text: &str, src: &str) -> Result<Graph> {
                 scales.push(metres / px);
             }
         }
-        let scale = if image && !scales.is_empty() { scales.iter().sum::<f64>() / scales.len() as f64 } else { 1.0 };
+        let scale = match (image, scales.is_empty(), o.scale_m_per_px) {
+            (false, _, _) => 1.0,
+            (true, false, _) => scales.iter().sum::<f64>() / scales.len() as f64,
+            (true, true, Some(s)) => s,
+            (true, true, None) if lanes.is_empty() => 1.0,
+            (true, true, None) => {
+                return Err(bad(
+                    el("measurements".into()),
+                    "none: the level's pixels cannot be scaled to metres (add a measurement, or give the scale: --scale M_PER_PX)",
+                ));
+            }
+        };
         let flip = if image { -1.0 } else { 1.0 };
         let mut index: BTreeMap<usize, usize> = BTreeMap::new();
         let mut degree: BTreeMap<usize, usize> = BTreeMap::new();
@@ -143,6 +178,11 @@ pub fn import_rmf(text: &str, src: &str) -> Result<Graph> {
 
 /// Reads a building map file.
 pub fn import_rmf_file(path: &std::path::Path) -> Result<Graph> {
+    import_rmf_file_with(path, &RmfOptions::default())
+}
+
+/// [`import_rmf_file`] with settings.
+pub fn import_rmf_file_with(path: &std::path::Path, o: &RmfOptions) -> Result<Graph> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_owned(), reason: e })?;
-    import_rmf(&text, &path.display().to_string())
+    import_rmf_with(&text, &path.display().to_string(), o)
 }

@@ -67,3 +67,28 @@ fn a_manifest_transform_that_is_not_rigid_is_an_error() {
         }
     }
 }
+
+/// Issue 17: an RMF level drawn on an image with no `measurements` was scaled 1.0 (pixels
+/// read as metres). It is an error naming the level, unless the scale is given.
+#[test]
+fn an_rmf_level_without_measurements_needs_a_scale() {
+    let level = |measured: bool| {
+        let m = if measured { "    measurements:\n      - [0, 1, {distance: [3, 5.0]}]\n" } else { "" };
+        format!(
+            "coordinate_system: reference_image\nlevels:\n  L1:\n    elevation: 0\n    vertices:\n      - [0, 0, 0, \"a\"]\n      - [100, 0, 0, \"b\"]\n    lanes:\n      - [0, 1, {{bidirectional: [4, true]}}]\n{m}"
+        )
+    };
+    let length = |g: &storey_map::Graph| {
+        let (a, b) = (g.nodes[g.edges[0].from].position, g.nodes[g.edges[0].to].position);
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    };
+    let g = storey_map::import_rmf(&level(true), "measured.yaml").expect("a measured level");
+    assert!((length(&g) - 5.0).abs() < 1e-9, "{}", length(&g));
+    let e = storey_map::import_rmf(&level(false), "bare.yaml").unwrap_err().to_string();
+    assert!(e.contains("bare.yaml") && e.contains("level L1") && e.contains("--scale"), "{e}");
+    let o = storey_map::RmfOptions { scale_m_per_px: Some(0.02) };
+    let g = storey_map::import_rmf_with(&level(false), "bare.yaml", &o).expect("with a scale");
+    assert!((length(&g) - 2.0).abs() < 1e-9, "{}", length(&g));
+    let bad = storey_map::RmfOptions { scale_m_per_px: Some(0.0) };
+    assert!(storey_map::import_rmf_with(&level(false), "bare.yaml", &bad).is_err());
+}

@@ -4,7 +4,7 @@ use anyhow::{Result, bail};
 use clap::Subcommand;
 use serde_json::json;
 use std::path::PathBuf;
-use storey_map::{Bundle, NodeKind, Projection, StackOptions, graph_from_osm, import_rmf_file, read_osm, validate};
+use storey_map::{Bundle, NodeKind, Projection, StackOptions, graph_from_osm, read_osm, validate};
 
 /// The `map` subcommands.
 #[derive(Subcommand)]
@@ -15,6 +15,10 @@ pub enum MapCommand {
         file: PathBuf,
         /// The bundle folder to write.
         out: PathBuf,
+        /// Metres per pixel for levels drawn on an image without a measurement (otherwise
+        /// such a level is an error).
+        #[arg(long, value_name = "M_PER_PX")]
+        scale: Option<f64>,
     },
     /// Imports an OpenStreetMap (JOSM) file into a new bundle folder, keeping the file as is.
     ImportOsm {
@@ -66,8 +70,8 @@ fn summary(out: &std::path::Path, b: &Bundle) {
 /// Runs one `map` subcommand.
 pub fn run(cmd: MapCommand) -> Result<()> {
     match cmd {
-        MapCommand::ImportRmf { file, out } => {
-            let g = import_rmf_file(&file)?;
+        MapCommand::ImportRmf { file, out, scale } => {
+            let g = storey_map::import_rmf_file_with(&file, &storey_map::RmfOptions { scale_m_per_px: scale })?;
             summary(&out, &Bundle::create(&out, &g, Projection { lat0: 0.0, lon0: 0.0 }, None)?);
             Ok(())
         }
