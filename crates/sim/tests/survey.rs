@@ -13,9 +13,13 @@ fn iso(m: &[[f64; 4]; 4]) -> Isometry3<f64> {
 }
 
 fn check(building: &str) {
+    check_spec(BuildingSpec::builtin(building).expect("built-in"), building, &SurveyOptions::default(), 0.05);
+}
+
+/// Surveys `spec`, stacks it, and holds every floor within `max_m` and 0.5° of the truth.
+fn check_spec(spec: BuildingSpec, building: &str, options: &SurveyOptions, max_m: f64) {
     let dir = tempfile::tempdir().expect("temp dir");
-    let spec = BuildingSpec::builtin(building).expect("built-in");
-    let report = survey(spec, dir.path(), &SurveyOptions::default(), &mut |_| {}).expect("survey");
+    let report = survey(spec, dir.path(), options, &mut |_| {}).expect("survey");
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("truth.json")).expect("truth")).expect("json");
     let floors = truth["floors"].as_array().expect("floors");
@@ -38,7 +42,7 @@ fn check(building: &str) {
         let d = (gauge * t).inverse() * s.t_b_m;
         let (dt, dr) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
         eprintln!("{building} floor {}: {dt:.4} m {dr:.3}° score {:.4}", s.name, s.score);
-        assert!(dt < 0.05 && dr < 0.5, "{building} floor {}: off by {dt:.3} m / {dr:.3}°", s.name);
+        assert!(dt < max_m && dr < 0.5, "{building} floor {}: off by {dt:.3} m / {dr:.3}°", s.name);
     }
 }
 
@@ -50,4 +54,24 @@ fn survey_of_building_a_stacks_back_to_the_truth() {
 #[test]
 fn survey_of_building_b_stacks_back_to_the_truth() {
     check("B");
+}
+
+/// Issue 17: stacking was tested on the built-in buildings only. Building C (a test spec:
+/// a basement, floors named B1/G/M, a 4 m x 4 m stairwell in a corner as the only shared
+/// structure, car doors facing east), surveyed with three seeds (other random floor frames
+/// and drifts each time), stacks with no warning and every floor within 0.5°, but NOT
+/// within the 5 cm the built-ins reach: measured when written, G 1.7-7.9 cm and M 7.5-13.2
+/// cm off with yaw errors of 0.1-0.3° and confident scores (0.007-0.12 m²). The small
+/// stairwell pins the yaw only to a few tenths of a degree, which is centimetres at the
+/// frame origins 25 m away, and M is worse than G on every seed (each floor registers on
+/// the floor below, so errors chain). The bound here, 15 cm, guards what holds today; the
+/// 5 cm target is open in issue 17.
+#[test]
+fn survey_of_a_third_building_with_a_basement_stacks_back_to_the_truth_on_several_seeds() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/c.toml");
+    let text = std::fs::read_to_string(path).expect("c.toml");
+    for seed in [1, 2, 3] {
+        let spec = BuildingSpec::parse(&text, path).expect("spec");
+        check_spec(spec, &format!("C (seed {seed})"), &SurveyOptions { seed, ..SurveyOptions::default() }, 0.15);
+    }
 }
