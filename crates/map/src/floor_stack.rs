@@ -1,10 +1,15 @@
-//! Multi-floor stacking (paper section IV.A.1, eq. 1): floor k is registered onto the
-//! accumulated map `U_{1:k-1}` by NDT using only the points of the areas the floors share
-//! (a stairwell, an atrium), then lifted by its declared height `z_bias` and merged.
+//! Multi-floor stacking (paper section IV.A.1, eq. 1): floor k is registered by NDT onto
+//! the shared areas (a stairwell, an atrium) of floor k-1 as already stacked, then lifted
+//! by its declared height `z_bias`; the merged map `U_{1:n}` is built from all of them.
 //!
-//! Both sides of a registration are brought to floor level first (the accumulated shared
-//! points are lowered by the previous floor's height), so NDT solves the in-plane pose of
-//! the shared structure; `T_B←M_k` is that pose raised by `z_bias` (`t_new = t_k + z_bias`).
+//! The paper registers onto the accumulated `U_{1:k-1}`. Measured on the simulator's
+//! surveys, the shared areas of every floor below as the target did worse: building B's
+//! worst floor 2.9 -> 5.0 cm, building C's (a test spec with a small corner stairwell)
+//! top floor 9.9 cm / 0.30 -> 3.9 cm / 0.90 deg; so floor k-1 it is, and errors chain.
+//!
+//! Both sides of a registration are brought to floor level first (the shared points below
+//! are lowered by that floor's height), so NDT solves the in-plane pose of the shared
+//! structure; `T_B←M_k` is that pose raised by `z_bias` (`t_new = t_k + z_bias`).
 
 use crate::error::{Error, Result};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
