@@ -97,13 +97,8 @@ pub fn import_rmf_with(text: &str, src: &str, o: &RmfOptions) -> Result<Graph> {
             (false, _, _) => 1.0,
             (true, false, _) => scales.iter().sum::<f64>() / scales.len() as f64,
             (true, true, Some(s)) => s,
-            (true, true, None) if lanes.is_empty() => 1.0,
-            (true, true, None) => {
-                return Err(bad(
-                    el("measurements".into()),
-                    "none: the level's pixels cannot be scaled to metres (add a measurement, or give the scale: --scale M_PER_PX)",
-                ));
-            }
+            // Known after the lanes are checked (a lane's own error comes first).
+            (true, true, None) => f64::NAN,
         };
         let flip = if image { -1.0 } else { 1.0 };
         let mut index: BTreeMap<usize, usize> = BTreeMap::new();
@@ -127,6 +122,12 @@ pub fn import_rmf_with(text: &str, src: &str, o: &RmfOptions) -> Result<Graph> {
             let bidirectional = param(params, "bidirectional").and_then(Value::as_bool).unwrap_or(false);
             let speed = param(params, "speed_limit").and_then(Value::as_f64).filter(|&s| s > 0.0);
             edges.push((a, b, bidirectional, speed));
+        }
+        if scale.is_nan() && !edges.is_empty() {
+            return Err(bad(
+                el("measurements".into()),
+                "none: the level's pixels cannot be scaled to metres (add a measurement, or give the scale: --scale M_PER_PX)",
+            ));
         }
         for &v in degree.keys() {
             let p = xy(v)?;

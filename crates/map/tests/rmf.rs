@@ -70,9 +70,10 @@ fn bad_maps_name_the_element() {
     assert!(e.contains("level L1") && e.contains("elevation"), "{e}");
     let e = import_rmf("levels: [unclosed", "z.yaml").unwrap_err().to_string();
     assert!(e.starts_with("z.yaml"), "{e}");
-    // Four-element vertices (no parameters) parse.
+    // Four-element vertices (no parameters) parse (in image pixels without a measurement:
+    // the scale is given).
     let ok = "levels:\n  L1:\n    vertices:\n      - [0, 0, 0, a]\n      - [3, 4, 0, '']\n    lanes:\n      - [0, 1, {bidirectional: [4, true]}]\n";
-    let g = import_rmf(ok, "ok.yaml").unwrap();
+    let g = storey_map::import_rmf_with(ok, "ok.yaml", &storey_map::RmfOptions { scale_m_per_px: Some(0.05) }).unwrap();
     assert_eq!(g.nodes.len(), 2);
     assert_eq!(g.nodes[1].kind, NodeKind::EndPoint);
 }
