@@ -26,6 +26,7 @@ mod kdtree;
 pub mod lzf;
 mod pcd;
 mod ply;
+pub mod pose;
 mod voxel;
 
 pub use cloud::{Field, FieldData, Point, PointCloud, ScalarType, Viewpoint, is_valid};

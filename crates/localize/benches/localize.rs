@@ -6,7 +6,8 @@
 //!   localized against a map made of the first frame, one after the other.
 #![allow(missing_docs)]
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
+use storey_cloud::pose::planar;
 use storey_localize::{FloorMap, Localizer, LocalizerOptions, ScanInput, StageTimes};
 use storey_map::{Bundle, StackOptions};
 use storey_sim::{BuildingSpec, LidarModel, Sim, SurveyOptions, survey};
@@ -31,10 +32,6 @@ fn report(name: &str, times: &[StageTimes]) {
         mean(|t| t.registration),
         mean(|t| t.recovery)
     );
-}
-
-fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
 }
 
 fn simulated(threads: usize) {

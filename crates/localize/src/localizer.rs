@@ -6,7 +6,7 @@ use crate::event::{BadScan, Confidence, Estimate, Event, Rejection, StageTimes};
 use crate::odometry::{NdtOdometry, odometry_map_options, odometry_options};
 use crate::options::LocalizerOptions;
 use crate::window::{PREFETCH_SHARE, Pending, Window, cell, make_window, planar, to_v};
-use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use std::time::Instant;
 use storey_cloud::{CovarianceOptions, Point, voxel_downsample};
 use storey_register::{
@@ -123,9 +123,7 @@ impl Localizer {
             let Some(points) = bundle.floor_cloud(&f.name).map_err(|e| Error::Map(e.to_string()))? else {
                 continue;
             };
-            let m = nalgebra::Matrix4::from_fn(|r, c| f.t_b_m[r][c]);
-            let rot = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
-            let t_b_m = Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rot.into());
+            let t_b_m = storey_cloud::pose::from_rows(&f.t_b_m);
             floors.push(FloorMap { name: f.name.clone(), points, t_b_m });
         }
         Localizer::new(floors, o)

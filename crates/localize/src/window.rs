@@ -4,7 +4,7 @@
 
 use crate::error::{Error, Result};
 use crate::options::{LocalizerOptions, MapMethod};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use std::collections::HashSet;
 use storey_cloud::Point;
 use storey_register::{GaussianCloud, GaussianVoxelMap};
@@ -68,9 +68,7 @@ pub(crate) fn to_v(p: &Point) -> Vector3<f64> {
     Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
 }
 
-pub(crate) fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
-}
+pub(crate) use storey_cloud::pose::planar;
 
 pub(crate) fn cell(p: &Vector3<f64>, r: f64) -> [i32; 3] {
     [(p.x / r).floor() as i32, (p.y / r).floor() as i32, (p.z / r).floor() as i32]

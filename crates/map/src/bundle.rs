@@ -249,8 +249,7 @@ impl Bundle {
         }
         for s in &stacks {
             if let Some(f) = self.manifest.floors.iter_mut().find(|f| f.name == s.name) {
-                let m = s.t_b_m.to_homogeneous();
-                f.t_b_m = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+                f.t_b_m = storey_cloud::pose::to_rows(&s.t_b_m);
                 f.stack_warning = s.warning.clone();
             }
         }

@@ -155,9 +155,7 @@ pub struct Sim {
     scans: u64,
 }
 
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-}
+use storey_cloud::pose::wrap;
 
 impl Sim {
     /// A simulation of `spec` with its people placed at random destinations.

@@ -12,8 +12,9 @@ use crate::sensors::{LidarModel, cast_lidar};
 use crate::sim::Sim;
 use crate::spec::BuildingSpec;
 use crate::world::doorway;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3};
 use std::path::{Path, PathBuf};
+use storey_cloud::pose::planar;
 use storey_map::{
     FloorEntry, Graph, MANIFEST, Manifest, NodeKind, Projection, ProjectionEntry, osm_from_graph, write_osm,
 };
@@ -62,10 +63,6 @@ pub struct SurveyReport {
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
     move |e| Error::Io { path: path.to_owned(), message: e.to_string() }
-}
-
-fn planar(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
 }
 
 /// The poses `[x, y, yaw]` of a drive over floor `k`'s graph (every edge, depth first,
@@ -201,8 +198,7 @@ pub fn survey(
                 b
             })
             .collect();
-        let h = t_b_m.to_homogeneous();
-        let rows: [[f64; 4]; 4] = std::array::from_fn(|r| std::array::from_fn(|c| h[(r, c)]));
+        let rows = storey_cloud::pose::to_rows(&t_b_m);
         truth.push(serde_json::json!({"name": name, "T_B_M": rows}));
         entries.push(FloorEntry {
             name: name.clone(),

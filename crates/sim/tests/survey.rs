@@ -2,15 +2,9 @@
 //! floor's true transform (relative to the first floor, which defines the map's building
 //! frame) within 5 cm / 0.5°, and the graph checks clean.
 
-use nalgebra::{Isometry3, Matrix4, Rotation3};
+use nalgebra::Isometry3;
 use storey_map::{Bundle, StackOptions, validate};
 use storey_sim::{BuildingSpec, SurveyOptions, survey};
-
-fn iso(m: &[[f64; 4]; 4]) -> Isometry3<f64> {
-    let h = Matrix4::from_fn(|r, c| m[r][c]);
-    let rot = Rotation3::from_matrix_unchecked(h.fixed_view::<3, 3>(0, 0).into_owned());
-    Isometry3::from_parts(nalgebra::Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]), rot.into())
-}
 
 fn check(building: &str) {
     check_spec(BuildingSpec::builtin(building).expect("built-in"), building, &SurveyOptions::default(), 0.05);
@@ -32,7 +26,7 @@ fn check_spec(spec: BuildingSpec, building: &str, options: &SurveyOptions, max_m
         .iter()
         .map(|f| {
             let m: [[f64; 4]; 4] = serde_json::from_value(f["T_B_M"].clone()).expect("4x4");
-            iso(&m)
+            storey_cloud::pose::from_rows(&m)
         })
         .collect();
     // Map frame B' is floor 1's frame lifted; B' <- B from the first floor.

@@ -8,7 +8,7 @@
 //! measures every estimate against the simulator's truth.
 
 use anyhow::{Context, Result, anyhow, bail};
-use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3};
+use nalgebra::Isometry3;
 use std::path::Path;
 use std::time::Instant;
 use storey_localize::{Confidence, Event, StageTimes};
@@ -125,9 +125,7 @@ pub fn read_truth(dir: &Path) -> Result<Vec<(String, Isometry3<f64>)>> {
             let name = f["name"].as_str().ok_or_else(|| anyhow!("{}: floors[{i}] has no name", path.display()))?;
             let m: [[f64; 4]; 4] = serde_json::from_value(f["T_B_M"].clone())
                 .with_context(|| format!("{}: floors[{i}].T_B_M is not a 4x4 array", path.display()))?;
-            let h = Matrix4::from_fn(|r, c| m[r][c]);
-            let rot = Rotation3::from_matrix(&h.fixed_view::<3, 3>(0, 0).into_owned());
-            Ok((name.to_owned(), Isometry3::from_parts(Translation3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]), rot.into())))
+            Ok((name.to_owned(), storey_cloud::pose::from_rows(&m)))
         })
         .collect()
 }

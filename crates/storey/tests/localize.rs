@@ -3,7 +3,6 @@
 //! building B; the mirror-walled car, kidnapping and unusable scans in the small building A.
 //! Truth comes from the simulator.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use storey::harness::{Harness, HarnessOptions, stats};
@@ -164,14 +163,7 @@ fn stacking_building_b_recovers_the_true_floor_frames() {
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).expect("truth")).expect("json");
     let iso = |m: &serde_json::Value| {
-        let v: Vec<f64> =
-            (0..4).flat_map(|r| (0..4).map(move |c| (r, c))).map(|(r, c)| m[r][c].as_f64().unwrap()).collect();
-        let m = nalgebra::Matrix4::from_row_slice(&v);
-        let r = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
-        Isometry3::from_parts(
-            Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-            UnitQuaternion::from_rotation_matrix(&r),
-        )
+        storey_cloud::pose::from_rows(&serde_json::from_value::<[[f64; 4]; 4]>(m.clone()).expect("a 4x4"))
     };
     let floors = truth["floors"].as_array().expect("floors");
     assert_eq!(floors.len(), stacks.len());

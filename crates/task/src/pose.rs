@@ -4,26 +4,17 @@
 //! (the deskew).
 
 use crate::frame::{ImuSample, WheelOdometry};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use std::collections::VecDeque;
 
 /// A pose `[x, y, yaw]` (m, rad) in a plane.
 pub type Pose2 = [f64; 3];
 
-/// Angle wrapped into `[-π, π)`.
-pub fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-}
+pub use storey_cloud::pose::{wrap, xy_yaw as flatten};
 
 /// The 3D isometry of a planar pose at height `z`.
 pub fn planar(p: Pose2, z: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(p[0], p[1], z), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), p[2]))
-}
-
-/// The planar part of an isometry (its yaw about z).
-pub fn flatten(t: &Isometry3<f64>) -> Pose2 {
-    let (_, _, yaw) = t.rotation.euler_angles();
-    [t.translation.vector.x, t.translation.vector.y, yaw]
+    storey_cloud::pose::planar(p[0], p[1], z, p[2])
 }
 
 /// `a · b`: `b` (in `a`'s frame) moved into `a`'s parent frame.
