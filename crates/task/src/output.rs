@@ -88,6 +88,9 @@ pub enum RobotEvent {
     ObstacleAhead,
     /// An event from outside that did not fit the state (an answer to no open request).
     Unexpected(crate::InEvent),
+    /// `step` was called with a time that is not finite: the frame was not used and the
+    /// base told to stand.
+    NonFiniteTime,
 }
 
 /// Diagnostics of one step.

@@ -249,6 +249,18 @@ impl Robot {
     /// One step: reads `frame` (what arrived since the last step), returns the command
     /// until the next. `now` is the time the command is for (s, the sensors' clock).
     pub fn step(&mut self, frame: &SensorFrame, now: f64) -> Output {
+        if !now.is_finite() {
+            // Nothing can be timed against it: stand, and say why.
+            self.events.push(RobotEvent::NonFiniteTime);
+            let events = std::mem::take(&mut self.events);
+            let diagnostics = Diagnostics { pose: None, localization: None, events };
+            return Output {
+                command: Velocity::default(),
+                requests: Vec::new(),
+                state: self.state.clone(),
+                diagnostics,
+            };
+        }
         let dt = self.last_step.map_or(self.config.lidar.sweep_s(), |t| (now - t).max(0.0));
         self.last_step = Some(now);
         self.motion.push(&frame.odometry, &frame.imu, self.config.task.odometry_history_s);

@@ -179,4 +179,8 @@ fn bad_frames_are_reported_not_fatal() {
     assert_eq!(out.command.v_mps, 0.0, "idle: no command");
     // A floor the map does not have.
     assert!(r.set_pose(FloorId(3), [0.0; 3], 0.5).is_err());
+    // A clock that is not finite: the frame is not used, the base stands.
+    let out = r.step(&SensorFrame { lidar: Some(sweep(&f[1], 0.5)), ..SensorFrame::default() }, f64::NAN);
+    assert_eq!(out.command.v_mps, 0.0);
+    assert!(out.diagnostics.events.contains(&RobotEvent::NonFiniteTime) && out.diagnostics.localization.is_none());
 }
