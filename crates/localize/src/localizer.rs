@@ -323,9 +323,15 @@ impl Localizer {
         let c = at.translation.vector;
         let d = self.window.as_ref().map(|w| ((w.center.x - c.x).powi(2) + (w.center.y - c.y).powi(2)).sqrt());
         if let Some(d) = d.filter(|&d| d <= self.o.window_rebuild_m) {
-            // Halfway to the rebuild distance, the next window is started in the background.
-            if d > PREFETCH_SHARE * self.o.window_rebuild_m && self.pending.is_none() {
-                self.prefetch_window(self.floor, at)?;
+            // Halfway to the rebuild distance, the next window is started in the background,
+            // centred as far ahead again (where the robot will be when it is needed), so
+            // windows are still rebuilt every `window_rebuild_m`.
+            if d > PREFETCH_SHARE * self.o.window_rebuild_m
+                && self.pending.is_none()
+                && let Some(w) = &self.window
+            {
+                let ahead = Vector3::new(2.0 * c.x - w.center.x, 2.0 * c.y - w.center.y, c.z);
+                self.prefetch_window(self.floor, &Isometry3::from_parts(ahead.into(), at.rotation))?;
             }
             return Ok(0.0);
         }
