@@ -14,10 +14,7 @@ fn lobby_scans() -> Vec<[f64; 2]> {
     let mut pts = Vec::new();
     for m in [LaserModel::front(), LaserModel::rear()] {
         let scan = sim.laser_scan(&m).expect("scan");
-        let (s, c) = m.mount[3].sin_cos();
-        pts.extend(
-            scan.points().into_iter().map(|p| [m.mount[0] + c * p[0] - s * p[1], m.mount[1] + s * p[0] + c * p[1]]),
-        );
+        pts.extend(m.to_base(&scan));
     }
     pts
 }

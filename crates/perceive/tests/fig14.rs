@@ -49,15 +49,14 @@ impl Scene {
     fn returns(&mut self, drop: &[(f64, f64)]) -> Vec<[f64; 2]> {
         let mut pts = Vec::new();
         for m in [LaserModel::front(), LaserModel::rear()] {
-            let scan = self.sim.laser_scan(&m).expect("scan");
-            let (s, c) = m.mount[3].sin_cos();
-            for p in scan.points() {
-                let a = p[1].atan2(p[0]);
+            let mut scan = self.sim.laser_scan(&m).expect("scan");
+            for (i, r) in scan.ranges.iter_mut().enumerate() {
+                let a = scan.angle_min + i as f64 * scan.angle_increment;
                 if drop.iter().any(|&(lo, hi)| a >= lo && a <= hi) {
-                    continue;
+                    *r = f32::INFINITY;
                 }
-                pts.push([m.mount[0] + c * p[0] - s * p[1], m.mount[1] + s * p[0] + c * p[1]]);
             }
+            pts.extend(m.to_base(&scan));
         }
         pts
     }

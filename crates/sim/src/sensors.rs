@@ -166,6 +166,15 @@ pub struct LaserModel {
 }
 
 impl LaserModel {
+    /// `scan`'s returns moved by this scanner's mount into the base frame (m).
+    pub fn to_base(&self, scan: &LaserScan) -> Vec<[f64; 2]> {
+        let (s, c) = self.mount[3].sin_cos();
+        scan.points()
+            .into_iter()
+            .map(|p| [self.mount[0] + c * p[0] - s * p[1], self.mount[1] + s * p[0] + c * p[1]])
+            .collect()
+    }
+
     /// RPLIDAR A2 at the front, 0.2 m above the floor: 720 beams (0.5°), 0.15-12 m, 1σ 1 cm.
     pub fn front() -> LaserModel {
         LaserModel { beams: 720, range_min: 0.15, range_max: 12.0, range_sigma: 0.01, mount: [0.25, 0.0, 0.2, 0.0] }

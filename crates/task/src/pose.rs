@@ -102,9 +102,13 @@ impl MotionTrack {
     /// The mean gyro rate over `[t0, t1]` (the messages stamped in it; the nearest one
     /// when none is).
     pub fn gyro(&self, t0: f64, t1: f64) -> Option<f64> {
-        let inside: Vec<f64> = self.imu.iter().filter(|m| m.stamp >= t0 && m.stamp <= t1).map(|m| m.gyro_z).collect();
-        if !inside.is_empty() {
-            return Some(inside.iter().sum::<f64>() / inside.len() as f64);
+        let (sum, n) = self
+            .imu
+            .iter()
+            .filter(|m| m.stamp >= t0 && m.stamp <= t1)
+            .fold((0.0, 0usize), |(s, n), m| (s + m.gyro_z, n + 1));
+        if n > 0 {
+            return Some(sum / n as f64);
         }
         let mid = 0.5 * (t0 + t1);
         self.imu.iter().min_by(|a, b| (a.stamp - mid).abs().total_cmp(&(b.stamp - mid).abs())).map(|m| m.gyro_z)
