@@ -18,7 +18,9 @@
 mod error;
 mod order;
 mod route;
+pub mod teb;
 
 pub use error::{PlanError, Result};
 pub use order::{EXACT_MAX_STOPS, Tour};
 pub use route::{ElevatorModel, Leg, Planner, PlannerOptions, Route};
+pub use teb::{Teb, TebOptions};

@@ -1,0 +1,396 @@
+//! Algorithm 1 of the seed paper (Online TEB local planner): initialise or update the
+//! band, `I_teb` outer iterations each resizing it, re-associating obstacles and calling
+//! the optimiser, replanning from the global route when the band grew too long, checking
+//! the first poses against the footprint, and returning the first (v, ω).
+
+use storey_cloud::pose::wrap;
+
+use super::band::{Band, Pose};
+use super::edges::{Associations, Objective};
+use super::footprint::Footprint;
+use super::homotopy::{Side, detours};
+use super::options::TebOptions;
+use super::solve::{SolveReport, optimize};
+use crate::error::Result;
+
+/// A person (or any moving obstacle): a disc moving at constant velocity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DynamicObstacle {
+    /// Centre now (map frame, m).
+    pub position: [f64; 2],
+    /// Velocity (m/s).
+    pub velocity: [f64; 2],
+    /// Radius (m).
+    pub radius_m: f64,
+}
+
+/// One cycle's input.
+#[derive(Clone, Copy, Debug)]
+pub struct TebProblem<'a> {
+    /// The robot's pose (map frame of its floor).
+    pub start: Pose,
+    /// Its velocity now (v m/s, ω rad/s).
+    pub velocity: [f64; 2],
+    /// The global route ahead (map frame); its last point is the goal.
+    pub path: &'a [[f64; 2]],
+    /// Heading wanted at the route's last point (rad); `None`: along the last segment.
+    pub goal_heading: Option<f64>,
+    /// Drive backwards (leaving an elevator car, Fig. 15 f-h).
+    pub reverse: bool,
+    /// Static obstacle points (map frame, m).
+    pub obstacles: &'a [[f64; 2]],
+    /// People, with their velocities.
+    pub people: &'a [DynamicObstacle],
+}
+
+/// Why the band gives no command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TebStop {
+    /// No route, or a route or pose that is not finite.
+    NoPath,
+    /// The band's first poses meet an obstacle (Algorithm 1, line 9): the base waits.
+    Blocked,
+    /// The optimiser returned no finite band.
+    Infeasible,
+}
+
+/// One cycle's output: the command and what it took.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TebCommand {
+    /// Forward speed (m/s).
+    pub v_mps: f64,
+    /// Turn rate (rad/s).
+    pub w_rps: f64,
+    /// The band was rebuilt from the global route this cycle (Algorithm 1, line 8).
+    pub replanned: bool,
+    /// The optimiser's cost before and after, and its accepted steps, summed over the
+    /// outer iterations.
+    pub report: SolveReport,
+}
+
+/// The timed-elastic-band planner, warm-started from cycle to cycle, with up to three
+/// candidate bands in distinctive topologies (along the route, left and right of what
+/// blocks it); the cheapest feasible one drives.
+#[derive(Clone, Debug)]
+pub struct Teb {
+    o: TebOptions,
+    footprint: Footprint,
+    candidates: Vec<Candidate>,
+    reverse: bool,
+}
+
+#[derive(Clone, Debug)]
+struct Candidate {
+    band: Band,
+    lambda: f64,
+    side: Side,
+    cost: f64,
+}
+
+/// Initial Levenberg-Marquardt damping of a new band.
+const LAMBDA_0: f64 = 1e-3;
+/// A candidate replaces the one driving only when this much cheaper (teb
+/// `selection_cost_hysteresis` 1.0; a little hysteresis stops flip-flopping).
+const SWITCH_SHARE: f64 = 0.9;
+/// Extra clearance of a detour's initial path beyond the least obstacle distance (m).
+const DETOUR_MARGIN_M: f64 = 0.15;
+
+impl Teb {
+    /// A planner with these (validated) settings for this footprint.
+    pub fn new(o: TebOptions, footprint: Footprint) -> Result<Teb> {
+        o.validate()?;
+        Ok(Teb { o, footprint, candidates: Vec::new(), reverse: false })
+    }
+
+    /// The band that drove in the last cycle (empty before the first, and after a stop).
+    pub fn band(&self) -> &Band {
+        static EMPTY: Band = Band { poses: Vec::new(), dts: Vec::new() };
+        self.candidates.first().map_or(&EMPTY, |c| &c.band)
+    }
+
+    /// Every candidate band of the last cycle, the driving one first.
+    pub fn bands(&self) -> impl Iterator<Item = &Band> {
+        self.candidates.iter().map(|c| &c.band)
+    }
+
+    /// The settings.
+    pub fn options(&self) -> &TebOptions {
+        &self.o
+    }
+
+    /// The footprint.
+    pub fn footprint(&self) -> &Footprint {
+        &self.footprint
+    }
+
+    /// Forgets the bands: the next cycle starts new ones.
+    pub fn reset(&mut self) {
+        self.candidates.clear();
+    }
+
+    /// One control cycle (Algorithm 1).
+    pub fn plan(&mut self, p: &TebProblem) -> std::result::Result<TebCommand, TebStop> {
+        let finite =
+            p.start.iter().chain(&p.velocity).all(|v| v.is_finite()) && p.path.iter().flatten().all(|v| v.is_finite());
+        if p.path.is_empty() || !finite {
+            self.reset();
+            return Err(TebStop::NoPath);
+        }
+        let (local, goal, at_end) = self.local_goal(p);
+        // Line 2: update the bands of the last cycle, or initialise.
+        if self.reverse != p.reverse {
+            self.reset();
+            self.reverse = p.reverse;
+        }
+        let (reinit, min_poses) = (self.o.reinit_goal_m, self.o.min_poses);
+        self.candidates
+            .retain(|c| c.band.poses.last().is_some_and(|g| (g[0] - goal[0]).hypot(g[1] - goal[1]) <= reinit));
+        for c in &mut self.candidates {
+            c.band.prune_to(p.start, c.band.len(), min_poses);
+            if let Some(g) = c.band.poses.last_mut() {
+                *g = goal;
+            }
+        }
+        if !self.candidates.iter().any(|c| c.side == Side::Route) {
+            let band = self.initial(p, &local, goal);
+            self.candidates.push(Candidate { band, lambda: LAMBDA_0, side: Side::Route, cost: f64::INFINITY });
+        }
+        let clear = self.footprint.half_width_m() + self.o.min_obstacle_dist_m + DETOUR_MARGIN_M;
+        let v = if p.reverse { self.o.v_max_reverse_mps } else { self.o.v_max_mps };
+        for (side, path) in detours(p.start, &local, p.obstacles, p.people, clear, v.max(1e-3)) {
+            if !self.candidates.iter().any(|c| c.side == side) {
+                let band = self.initial(p, &path, goal);
+                self.candidates.push(Candidate { band, lambda: LAMBDA_0, side, cost: f64::INFINITY });
+            }
+        }
+        let reference_m = polyline_m(p.start, &local);
+        let mut replanned = false;
+        let mut report = SolveReport::default();
+        for i in 0..self.candidates.len() {
+            let mut r = self.iterate(i, p, &local, at_end);
+            // Lines 7-8: a band much longer than the route (a detour round many people)
+            // is rebuilt from the route and optimised again.
+            if self.candidates[i].side == Side::Route
+                && self.candidates[i].band.length_m() > self.o.replan_factor * reference_m + self.o.replan_margin_m
+            {
+                self.candidates[i].band = self.initial(p, &local, goal);
+                self.candidates[i].lambda = LAMBDA_0;
+                r = self.iterate(i, p, &local, at_end);
+                replanned = true;
+            }
+            if i == 0 {
+                report = r;
+            }
+        }
+        // Line 9: drop bands that are not finite or meet an obstacle in their first
+        // poses; the cheapest of the rest drives (the one driving keeps its place unless
+        // another is clearly cheaper).
+        let feasible: Vec<bool> = self
+            .candidates
+            .iter()
+            .map(|c| {
+                c.band.poses.iter().flatten().chain(&c.band.dts).all(|v| v.is_finite()) && self.feasible(&c.band, p)
+            })
+            .collect();
+        let any_finite = self.candidates.iter().any(|c| c.cost.is_finite());
+        let mut keep = feasible.iter();
+        self.candidates.retain(|_| *keep.next().unwrap_or(&false));
+        if self.candidates.is_empty() {
+            return Err(if any_finite { TebStop::Blocked } else { TebStop::Infeasible });
+        }
+        let best = (0..self.candidates.len())
+            .min_by(|&a, &b| self.candidates[a].cost.total_cmp(&self.candidates[b].cost))
+            .unwrap_or(0);
+        if best != 0 && self.candidates[best].cost < SWITCH_SHARE * self.candidates[0].cost {
+            self.candidates.swap(0, best);
+            report = SolveReport::default();
+        }
+        // Line 10: the first control input.
+        let band = &self.candidates[0].band;
+        let (a, b, dt) = (band.poses[0], band.poses[1], band.dts[0]);
+        let turn = wrap(b[2] - a[2]);
+        let m = a[2] + turn / 2.0;
+        let v = ((b[0] - a[0]) * m.cos() + (b[1] - a[1]) * m.sin()) / dt;
+        let w = turn / dt;
+        Ok(TebCommand {
+            v_mps: v.clamp(-self.o.v_max_reverse_mps, self.o.v_max_mps),
+            w_rps: w.clamp(-self.o.w_max_rps, self.o.w_max_rps),
+            replanned,
+            report,
+        })
+    }
+
+    /// The route's points from the one nearest the robot up to `lookahead_m` along it,
+    /// the local goal pose at their end, and whether that is the route's end.
+    fn local_goal(&self, p: &TebProblem) -> (Vec<[f64; 2]>, Pose, bool) {
+        let d2 = |q: &[f64; 2]| (q[0] - p.start[0]).powi(2) + (q[1] - p.start[1]).powi(2);
+        let near = (0..p.path.len()).min_by(|&a, &b| d2(&p.path[a]).total_cmp(&d2(&p.path[b]))).unwrap_or(0);
+        let mut end = near;
+        let mut along = d2(&p.path[near]).sqrt();
+        while end + 1 < p.path.len() {
+            let (a, b) = (p.path[end], p.path[end + 1]);
+            along += (b[0] - a[0]).hypot(b[1] - a[1]);
+            if along > self.o.lookahead_m {
+                break;
+            }
+            end += 1;
+        }
+        let local: Vec<[f64; 2]> = p.path[near..=end].to_vec();
+        let at_end = end + 1 == p.path.len();
+        let g = p.path[end];
+        let flip = if p.reverse { std::f64::consts::PI } else { 0.0 };
+        let along_route = if end > 0 {
+            let a = p.path[end - 1];
+            Some((g[1] - a[1]).atan2(g[0] - a[0]))
+        } else if end + 1 < p.path.len() {
+            let b = p.path[end + 1];
+            Some((b[1] - g[1]).atan2(b[0] - g[0]))
+        } else {
+            None
+        };
+        let heading = match (at_end, p.goal_heading, along_route) {
+            (true, Some(h), _) => h,
+            (_, _, Some(h)) => wrap(h + flip),
+            _ => {
+                // A one-point route: face it from here.
+                let h = (g[1] - p.start[1]).atan2(g[0] - p.start[0]);
+                if (g[0] - p.start[0]).hypot(g[1] - p.start[1]) > 1e-6 { wrap(h + flip) } else { p.start[2] }
+            }
+        };
+        (local, [g[0], g[1], heading], at_end)
+    }
+
+    /// A new band from the robot along `local` (its last point the local goal) to `goal`.
+    fn initial(&self, p: &TebProblem, local: &[[f64; 2]], goal: Pose) -> Band {
+        let way = local.get(..local.len().saturating_sub(1)).unwrap_or(&[]);
+        let v = if p.reverse { self.o.v_max_reverse_mps.max(1e-3) } else { self.o.v_max_mps };
+        Band::along(p.start, way, goal, v * self.o.dt_ref_s, [v, self.o.w_max_rps], p.reverse, self.o.min_poses)
+    }
+
+    /// Lines 3-6: resize, associate, optimise, `I_teb` times.
+    fn iterate(&mut self, i: usize, p: &TebProblem, local: &[[f64; 2]], at_end: bool) -> SolveReport {
+        let mut total = SolveReport::default();
+        let mut c = std::mem::replace(
+            &mut self.candidates[i],
+            Candidate { band: Band::default(), lambda: LAMBDA_0, side: Side::Route, cost: 0.0 },
+        );
+        for outer in 0..self.o.outer_iterations {
+            c.band.resize(self.o.dt_ref_s, self.o.dt_hysteresis_s, self.o.min_poses, self.o.max_poses);
+            let assoc = self.associate(&c.band, p, local);
+            let obj = Objective {
+                o: &self.o,
+                footprint: &self.footprint,
+                start_velocity: p.velocity,
+                goal_velocity: at_end.then_some([0.0, 0.0]),
+                reverse: p.reverse,
+                assoc: &assoc,
+            };
+            let r = optimize(&mut c.band, &obj, self.o.inner_iterations, &mut c.lambda);
+            if outer == 0 {
+                total.cost[0] = r.cost[0];
+            }
+            total.cost[1] = r.cost[1];
+            total.steps += r.steps;
+        }
+        c.cost = total.cost[1];
+        self.candidates[i] = c;
+        total
+    }
+
+    /// Line 5: obstacles for each pose (teb's association: everything nearer than
+    /// `obstacle_force_m`, plus the nearest on each side within `obstacle_cutoff_m`),
+    /// people at the pose's time, and via-points along the route to their nearest pose.
+    fn associate(&self, band: &Band, p: &TebProblem, local: &[[f64; 2]]) -> Associations {
+        let mut a = Associations::default();
+        let n = band.len();
+        let reach = self.o.obstacle_cutoff_m + self.footprint.radius_m();
+        let times = band.times();
+        for (k, (&pose, &t)) in band.poses.iter().zip(&times).enumerate().take(n.saturating_sub(1)).skip(1) {
+            let (mut left, mut right) = ((f64::INFINITY, None), (f64::INFINITY, None));
+            let (s, c) = pose[2].sin_cos();
+            for &o in p.obstacles {
+                let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
+                if dx.abs() > reach || dy.abs() > reach {
+                    continue;
+                }
+                let d = self.footprint.clearance(pose, o).distance_m;
+                if d > self.o.obstacle_cutoff_m {
+                    continue;
+                }
+                if d < self.o.obstacle_force_m {
+                    a.statics.push((k, o));
+                } else if -s * dx + c * dy >= 0.0 {
+                    if d < left.0 {
+                        left = (d, Some(o));
+                    }
+                } else if d < right.0 {
+                    right = (d, Some(o));
+                }
+            }
+            a.statics.extend([left.1, right.1].into_iter().flatten().map(|o| (k, o)));
+            for person in p.people {
+                let c = [person.position[0] + person.velocity[0] * t, person.position[1] + person.velocity[1] * t];
+                if self.footprint.clearance(pose, c).distance_m - person.radius_m < self.o.obstacle_cutoff_m {
+                    a.dynamics.push((k, c, person.radius_m));
+                }
+            }
+        }
+        if self.o.via_spacing_m > 0.0 && n > 2 {
+            let mut since = 0.0;
+            for w in local.windows(2) {
+                since += (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+                if since >= self.o.via_spacing_m {
+                    since = 0.0;
+                    let v = w[1];
+                    let d2 = |k: usize| (band.poses[k][0] - v[0]).powi(2) + (band.poses[k][1] - v[1]).powi(2);
+                    if let Some(k) = (1..n - 1).min_by(|&x, &y| d2(x).total_cmp(&d2(y))) {
+                        a.vias.push((k, v));
+                    }
+                }
+            }
+        }
+        a
+    }
+
+    /// Line 9: the footprint along the first `feasibility_poses` poses (interpolated
+    /// every 5 cm and 5°) touches no static point, and no person at that pose's time.
+    fn feasible(&self, band: &Band, p: &TebProblem) -> bool {
+        let times = band.times();
+        let last = self.o.feasibility_poses.min(band.len() - 1);
+        let reach = self.footprint.radius_m() + 0.01;
+        let hits = |pose: Pose, t: f64| {
+            p.obstacles.iter().any(|o| {
+                (o[0] - pose[0]).abs() < reach
+                    && (o[1] - pose[1]).abs() < reach
+                    && self.footprint.clearance(pose, *o).distance_m < 0.0
+            }) || p.people.iter().any(|q| {
+                let c = [q.position[0] + q.velocity[0] * t, q.position[1] + q.velocity[1] * t];
+                self.footprint.clearance(pose, c).distance_m < q.radius_m
+            })
+        };
+        for k in 1..=last {
+            let (a, b) = (band.poses[k - 1], band.poses[k]);
+            let turn = wrap(b[2] - a[2]);
+            let steps = (((b[0] - a[0]).hypot(b[1] - a[1]) / 0.05).max(turn.abs() / 5f64.to_radians())).ceil().max(1.0)
+                as usize;
+            for j in 1..=steps {
+                let f = j as f64 / steps as f64;
+                let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * turn];
+                if hits(q, times[k - 1] + f * band.dts[k - 1]) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+}
+
+fn polyline_m(start: Pose, pts: &[[f64; 2]]) -> f64 {
+    let mut prev = [start[0], start[1]];
+    let mut l = 0.0;
+    for p in pts {
+        l += (p[0] - prev[0]).hypot(p[1] - prev[1]);
+        prev = *p;
+    }
+    l
+}
