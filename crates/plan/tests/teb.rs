@@ -144,6 +144,8 @@ fn it_drives_round_a_box_on_the_route_keeping_its_clearance() {
     );
     assert!(run.arrived, "{:?}", run.poses.last());
     assert!(run.min_clearance_m >= 0.05, "came within {:.3} m of the box or walls", run.min_clearance_m);
+    let free = drive(&o, [0.0, 0.0, 0.0], &straight(8.0), false, &corridor(8.0, 3.0), &[], 40.0).time_s;
+    assert!(run.time_s <= 1.5 * free, "{:.1} s round the box, {free:.1} s without it", run.time_s);
 }
 
 #[test]
@@ -177,6 +179,8 @@ fn it_passes_a_person_walking_the_other_way() {
     );
     assert!(run.arrived);
     assert!(run.min_person_m > 0.05, "came within {:.3} m of the person", run.min_person_m);
+    let free = drive(&o, [0.0, 0.0, 0.0], &straight(8.0), false, &corridor(8.0, 2.4), &[], 30.0).time_s;
+    assert!(run.time_s <= 1.5 * free, "{:.1} s past the person, {free:.1} s without them", run.time_s);
     assert!(run.min_clearance_m > 0.0);
 }
 

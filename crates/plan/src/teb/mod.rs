@@ -10,6 +10,7 @@ mod footprint;
 mod homotopy;
 mod options;
 mod planner;
+mod points;
 mod solve;
 
 pub use band::{Band, Pose};

@@ -10,6 +10,7 @@ use super::edges::{Associations, Objective};
 use super::footprint::Footprint;
 use super::homotopy::{Side, detours};
 use super::options::TebOptions;
+use super::points::PointGrid;
 use super::solve::{SolveReport, optimize};
 use crate::error::Result;
 
@@ -92,6 +93,8 @@ const LAMBDA_0: f64 = 1e-3;
 /// A candidate replaces the one driving only when this much cheaper (teb
 /// `selection_cost_hysteresis` 1.0; a little hysteresis stops flip-flopping).
 const SWITCH_SHARE: f64 = 0.9;
+/// How far past the lookahead the local goal may be moved to clear an obstacle (m).
+const GOAL_SHIFT_M: f64 = 2.0;
 /// Extra clearance of a detour's initial path beyond the least obstacle distance (m).
 const DETOUR_MARGIN_M: f64 = 0.15;
 
@@ -136,7 +139,8 @@ impl Teb {
             self.reset();
             return Err(TebStop::NoPath);
         }
-        let (local, goal, at_end) = self.local_goal(p);
+        let grid = PointGrid::new(p.obstacles);
+        let (local, goal, at_end) = self.local_goal(p, &grid);
         // Line 2: update the bands of the last cycle, or initialise.
         if self.reverse != p.reverse {
             self.reset();
@@ -167,7 +171,7 @@ impl Teb {
         let mut replanned = false;
         let mut report = SolveReport::default();
         for i in 0..self.candidates.len() {
-            let mut r = self.iterate(i, p, &local, at_end);
+            let mut r = self.iterate(i, p, &grid, &local, at_end);
             // Lines 7-8: a band much longer than the route (a detour round many people)
             // is rebuilt from the route and optimised again.
             if self.candidates[i].side == Side::Route
@@ -175,7 +179,7 @@ impl Teb {
             {
                 self.candidates[i].band = self.initial(p, &local, goal);
                 self.candidates[i].lambda = LAMBDA_0;
-                r = self.iterate(i, p, &local, at_end);
+                r = self.iterate(i, p, &grid, &local, at_end);
                 replanned = true;
             }
             if i == 0 {
@@ -183,25 +187,29 @@ impl Teb {
             }
         }
         // Line 9: drop bands that are not finite or meet an obstacle in their first
-        // poses; the cheapest of the rest drives (the one driving keeps its place unless
-        // another is clearly cheaper).
-        let feasible: Vec<bool> = self
-            .candidates
-            .iter()
-            .map(|c| {
-                c.band.poses.iter().flatten().chain(&c.band.dts).all(|v| v.is_finite()) && self.feasible(&c.band, p)
-            })
-            .collect();
+        // poses. Of the rest, those whose whole sweep is clear come first (a band may hop
+        // over an obstacle between two poses), then the cheapest; the one driving keeps
+        // its place unless another is clearly better.
         let any_finite = self.candidates.iter().any(|c| c.cost.is_finite());
-        let mut keep = feasible.iter();
-        self.candidates.retain(|_| *keep.next().unwrap_or(&false));
+        let mut rank: Vec<(bool, f64)> = Vec::new();
+        let mut keep = Vec::new();
+        for c in &self.candidates {
+            let ok = c.band.poses.iter().flatten().chain(&c.band.dts).all(|v| v.is_finite())
+                && self.feasible(&c.band, p, &grid, self.o.feasibility_poses);
+            keep.push(ok);
+            if ok {
+                rank.push((!self.feasible(&c.band, p, &grid, usize::MAX), c.cost));
+            }
+        }
+        let mut keep = keep.into_iter();
+        self.candidates.retain(|_| keep.next().unwrap_or(false));
         if self.candidates.is_empty() {
             return Err(if any_finite { TebStop::Blocked } else { TebStop::Infeasible });
         }
-        let best = (0..self.candidates.len())
-            .min_by(|&a, &b| self.candidates[a].cost.total_cmp(&self.candidates[b].cost))
+        let best = (0..rank.len())
+            .min_by(|&a, &b| rank[a].0.cmp(&rank[b].0).then(rank[a].1.total_cmp(&rank[b].1)))
             .unwrap_or(0);
-        if best != 0 && self.candidates[best].cost < SWITCH_SHARE * self.candidates[0].cost {
+        if best != 0 && (rank[best].0 < rank[0].0 || rank[best].1 < SWITCH_SHARE * rank[0].1) {
             self.candidates.swap(0, best);
             report = SolveReport::default();
         }
@@ -222,7 +230,10 @@ impl Teb {
 
     /// The route's points from the one nearest the robot up to `lookahead_m` along it,
     /// the local goal pose at their end, and whether that is the route's end.
-    fn local_goal(&self, p: &TebProblem) -> (Vec<[f64; 2]>, Pose, bool) {
+    /// The local goal is moved on along the route past an obstacle that covers it (up to
+    /// [`GOAL_SHIFT_M`] further), else back before it: a goal the footprint cannot stand
+    /// on makes every band end in a collision.
+    fn local_goal(&self, p: &TebProblem, grid: &PointGrid) -> (Vec<[f64; 2]>, Pose, bool) {
         let d2 = |q: &[f64; 2]| (q[0] - p.start[0]).powi(2) + (q[1] - p.start[1]).powi(2);
         let near = (0..p.path.len()).min_by(|&a, &b| d2(&p.path[a]).total_cmp(&d2(&p.path[b]))).unwrap_or(0);
         let mut end = near;
@@ -234,6 +245,36 @@ impl Teb {
                 break;
             }
             end += 1;
+        }
+        let heading_at = |i: usize| {
+            let (a, b) = if i + 1 < p.path.len() {
+                (p.path[i], p.path[i + 1])
+            } else if i > 0 {
+                (p.path[i - 1], p.path[i])
+            } else {
+                return p.start[2];
+            };
+            (b[1] - a[1]).atan2(b[0] - a[0])
+        };
+        let reach = self.footprint.radius_m() + self.o.min_obstacle_dist_m;
+        let clear = |i: usize| {
+            let pose = [p.path[i][0], p.path[i][1], heading_at(i)];
+            grid.near(p.path[i], reach)
+                .all(|o| self.footprint.clearance(pose, o).distance_m >= self.o.min_obstacle_dist_m)
+                && p.people.iter().all(|q| self.footprint.clearance(pose, q.position).distance_m >= q.radius_m)
+        };
+        if !clear(end) {
+            let mut ahead = end;
+            let mut extra = 0.0;
+            while ahead + 1 < p.path.len() && extra < GOAL_SHIFT_M && !clear(ahead) {
+                extra += (p.path[ahead + 1][0] - p.path[ahead][0]).hypot(p.path[ahead + 1][1] - p.path[ahead][1]);
+                ahead += 1;
+            }
+            if clear(ahead) {
+                end = ahead;
+            } else if let Some(back) = (near + 1..end).rev().find(|&i| clear(i)) {
+                end = back;
+            }
         }
         let local: Vec<[f64; 2]> = p.path[near..=end].to_vec();
         let at_end = end + 1 == p.path.len();
@@ -268,7 +309,7 @@ impl Teb {
     }
 
     /// Lines 3-6: resize, associate, optimise, `I_teb` times.
-    fn iterate(&mut self, i: usize, p: &TebProblem, local: &[[f64; 2]], at_end: bool) -> SolveReport {
+    fn iterate(&mut self, i: usize, p: &TebProblem, grid: &PointGrid, local: &[[f64; 2]], at_end: bool) -> SolveReport {
         let mut total = SolveReport::default();
         let mut c = std::mem::replace(
             &mut self.candidates[i],
@@ -276,7 +317,7 @@ impl Teb {
         );
         for outer in 0..self.o.outer_iterations {
             c.band.resize(self.o.dt_ref_s, self.o.dt_hysteresis_s, self.o.min_poses, self.o.max_poses);
-            let assoc = self.associate(&c.band, p, local);
+            let assoc = self.associate(&c.band, p, grid, local);
             let obj = Objective {
                 o: &self.o,
                 footprint: &self.footprint,
@@ -300,7 +341,7 @@ impl Teb {
     /// Line 5: obstacles for each pose (teb's association: everything nearer than
     /// `obstacle_force_m`, plus the nearest on each side within `obstacle_cutoff_m`),
     /// people at the pose's time, and via-points along the route to their nearest pose.
-    fn associate(&self, band: &Band, p: &TebProblem, local: &[[f64; 2]]) -> Associations {
+    fn associate(&self, band: &Band, p: &TebProblem, grid: &PointGrid, local: &[[f64; 2]]) -> Associations {
         let mut a = Associations::default();
         let n = band.len();
         let reach = self.o.obstacle_cutoff_m + self.footprint.radius_m();
@@ -308,7 +349,7 @@ impl Teb {
         for (k, (&pose, &t)) in band.poses.iter().zip(&times).enumerate().take(n.saturating_sub(1)).skip(1) {
             let (mut left, mut right) = ((f64::INFINITY, None), (f64::INFINITY, None));
             let (s, c) = pose[2].sin_cos();
-            for &o in p.obstacles {
+            for o in grid.near([pose[0], pose[1]], reach) {
                 let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
                 if dx.abs() > reach || dy.abs() > reach {
                     continue;
@@ -352,21 +393,24 @@ impl Teb {
         a
     }
 
-    /// Line 9: the footprint along the first `feasibility_poses` poses (interpolated
-    /// every 5 cm and 5°) touches no static point, and no person at that pose's time.
-    fn feasible(&self, band: &Band, p: &TebProblem) -> bool {
+    /// Line 9: the footprint along the first `upto` poses (interpolated every 5 cm and
+    /// 5°) touches no static point, nor, within the first `feasibility_poses`, a person
+    /// at that pose's time.
+    fn feasible(&self, band: &Band, p: &TebProblem, grid: &PointGrid, upto: usize) -> bool {
         let times = band.times();
-        let last = self.o.feasibility_poses.min(band.len() - 1);
+        let last = upto.min(band.len() - 1);
         let reach = self.footprint.radius_m() + 0.01;
-        let hits = |pose: Pose, t: f64| {
-            p.obstacles.iter().any(|o| {
+        let people_upto = self.o.feasibility_poses;
+        let hits = |pose: Pose, t: f64, k: usize| {
+            grid.near([pose[0], pose[1]], reach).any(|o| {
                 (o[0] - pose[0]).abs() < reach
                     && (o[1] - pose[1]).abs() < reach
-                    && self.footprint.clearance(pose, *o).distance_m < 0.0
-            }) || p.people.iter().any(|q| {
-                let c = [q.position[0] + q.velocity[0] * t, q.position[1] + q.velocity[1] * t];
-                self.footprint.clearance(pose, c).distance_m < q.radius_m
-            })
+                    && self.footprint.clearance(pose, o).distance_m < 0.0
+            }) || k <= people_upto
+                && p.people.iter().any(|q| {
+                    let c = [q.position[0] + q.velocity[0] * t, q.position[1] + q.velocity[1] * t];
+                    self.footprint.clearance(pose, c).distance_m < q.radius_m
+                })
         };
         for k in 1..=last {
             let (a, b) = (band.poses[k - 1], band.poses[k]);
@@ -376,7 +420,7 @@ impl Teb {
             for j in 1..=steps {
                 let f = j as f64 / steps as f64;
                 let q = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * turn];
-                if hits(q, times[k - 1] + f * band.dts[k - 1]) {
+                if hits(q, times[k - 1] + f * band.dts[k - 1], k) {
                     return false;
                 }
             }
