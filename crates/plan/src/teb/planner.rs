@@ -209,7 +209,7 @@ impl Teb {
         let best = (0..rank.len())
             .min_by(|&a, &b| rank[a].0.cmp(&rank[b].0).then(rank[a].1.total_cmp(&rank[b].1)))
             .unwrap_or(0);
-        if best != 0 && (rank[best].0 < rank[0].0 || rank[best].1 < SWITCH_SHARE * rank[0].1) {
+        if best != 0 && ((!rank[best].0 && rank[0].0) || rank[best].1 < SWITCH_SHARE * rank[0].1) {
             self.candidates.swap(0, best);
             report = SolveReport::default();
         }
