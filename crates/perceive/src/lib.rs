@@ -1,5 +1,6 @@
 //! storey-perceive: what the robot's sensors say about the space around it (seed paper
-//! IV.C). Today: the drivable region of IV.C.2 (Fig. 8, Fig. 14) from the 2D laser scans.
+//! IV.C). Today: the drivable region of IV.C.2 (Fig. 8, Fig. 14) from the 2D laser scans,
+//! and a [`Tracker`] that follows people in them for the local planner.
 //!
 //! [`DrivableOptions`] (the paper's 5 m × 5 m grid of 0.05 m cells) → [`drivable_region`]
 //! registers the laser returns (base frame) as obstacle cells, expands each by eq. (11)
@@ -18,6 +19,8 @@
 
 mod drivable;
 mod error;
+mod track;
 
 pub use drivable::{CostGrid, DrivableOptions, DrivableRegion, drivable_region};
 pub use error::{Error, Result};
+pub use track::{Track, Tracker, TrackerOptions};

@@ -242,6 +242,17 @@ fn the_follower_passes_people_coming_the_other_way() {
     assert!(touched > 0, "without the slowdown nobody was touched: the scene no longer tests it");
 }
 
+/// The same scenes with the timed elastic band (`controller = "teb"`): the person is
+/// tracked from the lasers and passed without contact.
+#[test]
+fn the_band_passes_people_coming_the_other_way() {
+    let mut teb = HarnessOptions::default();
+    teb.robot.controller = storey_task::ControllerKind::Teb;
+    for (from, to) in [("305", "313"), ("313", "305")] {
+        assert_eq!(head_on(from, to, teb.clone()), 0, "{from} -> {to}: touched the person");
+    }
+}
+
 /// A robot whose LiDAR sits 0.3 m ahead of the axle (the simulator casts from there, the
 /// robot's config says so): it localizes its base and steers within the same bounds.
 #[test]

@@ -18,7 +18,9 @@ use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;
 use storey_localize::LocalizerOptions;
+use storey_perceive::TrackerOptions;
 use storey_plan::PlannerOptions;
+use storey_plan::teb::TebOptions;
 
 /// Everything a [`crate::Robot`] is built from besides its map.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -32,8 +34,15 @@ pub struct RobotConfig {
     pub front_laser: LaserMount,
     /// The rear 2D laser's mount.
     pub rear_laser: LaserMount,
-    /// The path follower (the first [`crate::Controller`]).
+    /// Which local controller drives: the timed elastic band (default) or pure pursuit.
+    pub controller: ControllerKind,
+    /// The pure-pursuit follower (the first [`crate::Controller`]).
     pub follower: PursuitOptions,
+    /// The timed-elastic-band local planner (seed paper IV.B.2, Algorithm 1). Its speed
+    /// and acceleration limits are the base's unless the file sets them here.
+    pub teb: TebOptions,
+    /// The people tracker that gives the band its moving obstacles.
+    pub tracker: TrackerOptions,
     /// The task level: goals, patience, elevator rides.
     pub task: TaskOptions,
     /// Scan-to-map localization (seed paper IV.A.3).
@@ -41,6 +50,21 @@ pub struct RobotConfig {
     /// Global routes (seed paper IV.B.1). Its `speed_mps` is the follower's cruise speed
     /// unless the file sets it.
     pub planner: PlannerOptions,
+}
+
+/// The local controller behind [`crate::Controller`] (`controller = "teb"` in the file).
+///
+/// Pure pursuit stays the default until the band passes the simulated delivery day: in
+/// building B's corridors the band still stands blocked when a person walks into its
+/// square footprint's corner (see the local-planner issue's note).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// [`crate::PurePursuit`] with Nav2's collision-monitor zones.
+    #[default]
+    PurePursuit,
+    /// [`crate::TebController`]: the timed elastic band with people tracked.
+    Teb,
 }
 
 /// The base: its outline and limits.
@@ -73,6 +97,17 @@ impl Default for BaseConfig {
 }
 
 impl BaseConfig {
+    /// `teb` with this base's speed and acceleration limits.
+    pub fn teb_limits(&self, teb: TebOptions) -> TebOptions {
+        TebOptions {
+            v_max_mps: self.v_max_mps,
+            w_max_rps: self.w_max_rps,
+            a_max_mps2: self.a_max_mps2,
+            alpha_max_rps2: self.alpha_max_rps2,
+            ..teb
+        }
+    }
+
     /// How far the footprint reaches ahead of the axle (m).
     pub fn front_m(&self) -> f64 {
         self.footprint.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max)
@@ -235,8 +270,12 @@ impl Default for RobotConfig {
     /// back, the planner at the follower's cruise speed.
     fn default() -> Self {
         let follower = PursuitOptions::default();
+        let base = BaseConfig::default();
         RobotConfig {
-            base: BaseConfig::default(),
+            controller: ControllerKind::default(),
+            teb: base.teb_limits(TebOptions::default()),
+            tracker: TrackerOptions::default(),
+            base,
             lidar: LidarMount::default(),
             front_laser: LaserMount::front(),
             rear_laser: LaserMount::rear(),
@@ -256,6 +295,22 @@ impl RobotConfig {
         let table: toml::Table = toml::from_str(text).map_err(parse)?;
         if table.get("planner").and_then(|p| p.get("speed_mps")).is_none() {
             c.planner.speed_mps = c.follower.cruise_mps;
+        }
+        // The band's limits are the base's unless [teb] sets them.
+        let teb = table.get("teb");
+        let limits = c.base.teb_limits(c.teb.clone());
+        let set = |k: &str| teb.and_then(|t| t.get(k)).is_some();
+        if !set("v_max_mps") {
+            c.teb.v_max_mps = limits.v_max_mps;
+        }
+        if !set("w_max_rps") {
+            c.teb.w_max_rps = limits.w_max_rps;
+        }
+        if !set("a_max_mps2") {
+            c.teb.a_max_mps2 = limits.a_max_mps2;
+        }
+        if !set("alpha_max_rps2") {
+            c.teb.alpha_max_rps2 = limits.alpha_max_rps2;
         }
         c.validate()?;
         Ok(c)
@@ -327,6 +382,9 @@ impl RobotConfig {
             if !v.is_finite() {
                 return bad(field, v, "a finite number");
             }
+        }
+        if let Err(storey_plan::PlanError::Setting { name, value, expected }) = self.teb.validate() {
+            return Err(Error::Config { field: name, value, expected });
         }
         let fp = &self.base.footprint;
         if fp.len() < 3 {

@@ -22,11 +22,13 @@ mod output;
 pub mod pose;
 mod robot;
 mod state;
+mod teb_controller;
 
-pub use config::{BaseConfig, LaserMount, LidarMount, PursuitOptions, RobotConfig, TaskOptions};
+pub use config::{BaseConfig, ControllerKind, LaserMount, LidarMount, PursuitOptions, RobotConfig, TaskOptions};
 pub use controller::{Controller, LocalContext, PurePursuit, Stop};
 pub use error::{Error, Result};
 pub use frame::{ImuSample, InEvent, LaserScan, LidarSweep, SensorFrame, WheelOdometry};
 pub use output::{Diagnostics, ElevatorRequest, FloorPose, Localization, Output, Request, RobotEvent, Velocity};
 pub use robot::Robot;
 pub use state::{BlockReason, Reason, StateKind, TaskState};
+pub use teb_controller::TebController;

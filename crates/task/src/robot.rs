@@ -2,6 +2,7 @@
 //! step and returns a command; it never blocks, sleeps or reads a clock, so the same
 //! frames give the same outputs to the bit, behind a simulator or a real driver.
 
+use crate::config::ControllerKind;
 use crate::config::RobotConfig;
 use crate::controller::{Controller, LocalContext, PurePursuit, Stop};
 use crate::error::{Error, Result};
@@ -9,6 +10,7 @@ use crate::frame::{InEvent, LidarSweep, SensorFrame};
 use crate::output::{Diagnostics, ElevatorRequest, FloorPose, Localization, Output, Request, RobotEvent, Velocity};
 use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
 use crate::state::{BlockReason, Reason, TaskState};
+use crate::teb_controller::TebController;
 use nalgebra::Isometry3;
 use storey_localize::{Confidence, Estimate, Event, FloorMap, Localizer, ScanInput, Twist};
 use storey_map::{Bundle, FloorId, Graph};
@@ -109,7 +111,12 @@ impl Robot {
             localizer.prepare_floor(k)?;
         }
         let planner = Planner::new(graph.clone(), &config.planner)?;
-        let controller = Box::new(PurePursuit::new(config.follower.clone(), config.base.clone()));
+        let controller: Box<dyn Controller + Send> = match config.controller {
+            ControllerKind::Teb => {
+                Box::new(TebController::new(config.teb.clone(), config.tracker.clone(), &config.base)?)
+            }
+            ControllerKind::PurePursuit => Box::new(PurePursuit::new(config.follower.clone(), config.base.clone())),
+        };
         let l = &config.lidar;
         let t_base_lidar = planar([l.x_m, l.y_m, l.yaw_rad], l.z_m);
         Ok(Robot {
