@@ -233,10 +233,12 @@ fn head_on(from: &str, to: &str, options: HarnessOptions) -> usize {
 #[test]
 fn the_follower_passes_people_coming_the_other_way() {
     const SCENES: [(&str, &str); 2] = [("305", "313"), ("313", "305")];
+    let mut pursuit = HarnessOptions::default();
+    pursuit.robot.controller = storey_task::ControllerKind::PurePursuit;
     for (from, to) in SCENES {
-        assert_eq!(head_on(from, to, HarnessOptions::default()), 0, "{from} -> {to}: touched the person");
+        assert_eq!(head_on(from, to, pursuit.clone()), 0, "{from} -> {to}: touched the person");
     }
-    let mut fast = HarnessOptions::default();
+    let mut fast = pursuit;
     fast.robot.follower.slow_mps = fast.robot.follower.cruise_mps;
     let touched: usize = SCENES.iter().map(|(f, t)| head_on(f, t, fast.clone())).sum();
     assert!(touched > 0, "without the slowdown nobody was touched: the scene no longer tests it");
