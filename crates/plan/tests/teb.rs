@@ -228,3 +228,41 @@ fn a_wall_across_the_way_blocks_and_bad_input_is_refused() {
     let e = Teb::new(bad, square()).unwrap_err().to_string();
     assert!(e.contains("teb.dt_hysteresis_s"), "{e}");
 }
+
+/// A person who walked into a corner of the footprint does not hold the base for ever:
+/// the band may back away from them, never deeper in.
+#[test]
+fn an_obstacle_inside_a_corner_lets_the_base_move_away() {
+    let o = TebOptions::default();
+    let mut teb = Teb::new(o, square()).unwrap();
+    // Points of a person's arc inside the front-left corner, and the route straight on.
+    let walls: Vec<[f64; 2]> = (0..6).map(|i| [0.25 + 0.02 * i as f64, 0.25 - 0.02 * i as f64]).collect();
+    let path: Vec<[f64; 2]> = (0..=30).map(|i| [-0.1 * i as f64, 0.0]).collect();
+    let p = TebProblem {
+        start: [0.0; 3],
+        velocity: [0.0; 2],
+        path: &path,
+        goal_heading: None,
+        reverse: true,
+        obstacles: &walls,
+        people: &[],
+    };
+    let c = teb.plan(&p).expect("backs away");
+    assert!(c.v_mps < 0.0, "{c:?}");
+    // Forward, into them: blocked.
+    let ahead: Vec<[f64; 2]> = (0..=30).map(|i| [0.1 * i as f64, 0.2]).collect();
+    let mut teb = Teb::new(TebOptions::default(), square()).unwrap();
+    let p = TebProblem { path: &ahead, reverse: false, ..p };
+    match teb.plan(&p) {
+        Err(TebStop::Blocked) => {}
+        Ok(c) => {
+            // Any motion it allows must not take the corner deeper into the person.
+            let fp = square();
+            let next = [c.v_mps * 0.1, 0.0, c.w_rps * 0.1];
+            let worst =
+                |x: [f64; 3]| walls.iter().map(|w| fp.clearance(x, *w).distance_m).fold(f64::INFINITY, f64::min);
+            assert!(worst(next) >= worst([0.0; 3]) - 0.011, "{c:?}");
+        }
+        Err(e) => panic!("{e:?}"),
+    }
+}

@@ -8,6 +8,7 @@
 
 use super::band::Pose;
 use super::planner::DynamicObstacle;
+use super::points::PointGrid;
 
 /// Which way a candidate band passes the blocking obstacle.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,7 +39,7 @@ const MAX_OFFSET_M: f64 = 2.0;
 pub(crate) fn detours(
     start: Pose,
     local: &[[f64; 2]],
-    obstacles: &[[f64; 2]],
+    grid: &PointGrid,
     people: &[DynamicObstacle],
     clear_m: f64,
     v_mps: f64,
@@ -65,11 +66,14 @@ pub(crate) fn detours(
     // they will be when the robot gets there.
     let mut blocker: Option<(usize, Vec<[f64; 2]>)> = None;
     'find: for (i, &(p, s, _)) in samples.iter().enumerate() {
-        for (j, o) in obstacles.iter().enumerate() {
-            if (o[0] - p[0]).hypot(o[1] - p[1]) < clear_m {
-                blocker = Some((i, cluster(obstacles, j)));
-                break 'find;
-            }
+        let hit = grid
+            .near_indexed(p, clear_m)
+            .filter(|(_, o)| (o[0] - p[0]).hypot(o[1] - p[1]) < clear_m)
+            .map(|(j, _)| j)
+            .min();
+        if let Some(j) = hit {
+            blocker = Some((i, cluster(grid, j)));
+            break 'find;
         }
         let t = s / v_mps;
         for q in people {
@@ -114,18 +118,23 @@ pub(crate) fn detours(
 }
 
 /// The obstacle point `seed` and every point linked to it within [`LINK_M`].
-fn cluster(points: &[[f64; 2]], seed: usize) -> Vec<[f64; 2]> {
+fn cluster(grid: &PointGrid, seed: usize) -> Vec<[f64; 2]> {
+    let points = grid.points();
     let mut taken = vec![false; points.len()];
     let mut stack = vec![seed];
     taken[seed] = true;
     let mut out = Vec::new();
     while let Some(i) = stack.pop() {
         out.push(points[i]);
-        for (j, q) in points.iter().enumerate() {
-            if !taken[j] && (q[0] - points[i][0]).hypot(q[1] - points[i][1]) < LINK_M {
-                taken[j] = true;
-                stack.push(j);
-            }
+        let mut near: Vec<usize> = grid
+            .near_indexed(points[i], LINK_M)
+            .filter(|&(j, q)| !taken[j] && (q[0] - points[i][0]).hypot(q[1] - points[i][1]) < LINK_M)
+            .map(|(j, _)| j)
+            .collect();
+        near.sort_unstable();
+        for j in near {
+            taken[j] = true;
+            stack.push(j);
         }
     }
     out

@@ -93,6 +93,11 @@ const LAMBDA_0: f64 = 1e-3;
 /// A candidate replaces the one driving only when this much cheaper (teb
 /// `selection_cost_hysteresis` 1.0; a little hysteresis stops flip-flopping).
 const SWITCH_SHARE: f64 = 0.9;
+/// A candidate costing more than this many times the driving one is dropped.
+const DROP_RATIO: f64 = 3.0;
+/// An obstacle already inside the footprint may come this much closer along the band
+/// before it blocks (m): the sweep's own interpolation error.
+const CONTACT_SLACK_M: f64 = 0.01;
 /// How far past the lookahead the local goal may be moved to clear an obstacle (m).
 const GOAL_SHIFT_M: f64 = 2.0;
 /// Extra clearance of a detour's initial path beyond the least obstacle distance (m).
@@ -161,7 +166,7 @@ impl Teb {
         }
         let clear = self.footprint.half_width_m() + self.o.min_obstacle_dist_m + DETOUR_MARGIN_M;
         let v = if p.reverse { self.o.v_max_reverse_mps } else { self.o.v_max_mps };
-        for (side, path) in detours(p.start, &local, p.obstacles, p.people, clear, v.max(1e-3)) {
+        for (side, path) in detours(p.start, &local, &grid, p.people, clear, v.max(1e-3)) {
             if !self.candidates.iter().any(|c| c.side == side) {
                 let band = self.initial(p, &path, goal);
                 self.candidates.push(Candidate { band, lambda: LAMBDA_0, side, cost: f64::INFINITY });
@@ -213,6 +218,11 @@ impl Teb {
             self.candidates.swap(0, best);
             report = SolveReport::default();
         }
+        // Candidates far costlier than the one driving are dropped (seeded afresh when
+        // still wanted) rather than optimised on as they grow.
+        let c0 = self.candidates[0].cost;
+        let mut first = true;
+        self.candidates.retain(|c| std::mem::take(&mut first) || c.cost <= DROP_RATIO * c0);
         // Line 10: the first control input.
         let band = &self.candidates[0].band;
         let (a, b, dt) = (band.poses[0], band.poses[1], band.dts[0]);
@@ -351,7 +361,7 @@ impl Teb {
             let (s, c) = pose[2].sin_cos();
             for o in grid.near([pose[0], pose[1]], reach) {
                 let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
-                if dx.abs() > reach || dy.abs() > reach {
+                if dx.abs() > reach || dy.abs() > reach || dx * dx + dy * dy > reach * reach {
                     continue;
                 }
                 let d = self.footprint.clearance(pose, o).distance_m;
@@ -401,15 +411,22 @@ impl Teb {
         let last = upto.min(band.len() - 1);
         let reach = self.footprint.radius_m() + 0.01;
         let people_upto = self.o.feasibility_poses;
+        // Something the footprint already overlaps (a person who walked into a corner)
+        // only blocks motion that goes deeper into it: the base may back away.
+        let start = band.poses[0];
+        let allowed = |d0: f64| if d0 < 0.0 { d0 - CONTACT_SLACK_M } else { 0.0 };
         let hits = |pose: Pose, t: f64, k: usize| {
             grid.near([pose[0], pose[1]], reach).any(|o| {
-                (o[0] - pose[0]).abs() < reach
-                    && (o[1] - pose[1]).abs() < reach
-                    && self.footprint.clearance(pose, o).distance_m < 0.0
+                if (o[0] - pose[0]).abs() >= reach || (o[1] - pose[1]).abs() >= reach {
+                    return false;
+                }
+                let d = self.footprint.clearance(pose, o).distance_m;
+                d < 0.0 && d < allowed(self.footprint.clearance(start, o).distance_m)
             }) || k <= people_upto
                 && p.people.iter().any(|q| {
                     let c = [q.position[0] + q.velocity[0] * t, q.position[1] + q.velocity[1] * t];
-                    self.footprint.clearance(pose, c).distance_m < q.radius_m
+                    let d0 = self.footprint.clearance(start, q.position).distance_m - q.radius_m;
+                    self.footprint.clearance(pose, c).distance_m - q.radius_m < allowed(d0)
                 })
         };
         for k in 1..=last {

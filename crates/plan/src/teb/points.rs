@@ -30,11 +30,21 @@ impl<'a> PointGrid<'a> {
 
     /// Every point in the cells that overlap the square of half-side `r` round `c`.
     pub(crate) fn near(&self, c: [f64; 2], r: f64) -> impl Iterator<Item = [f64; 2]> + '_ {
+        self.near_indexed(c, r).map(|(_, p)| p)
+    }
+
+    /// The same, with each point's index in the input.
+    pub(crate) fn near_indexed(&self, c: [f64; 2], r: f64) -> impl Iterator<Item = (usize, [f64; 2])> + '_ {
         let (lo, hi) = (key([c[0] - r, c[1] - r]), key([c[0] + r, c[1] + r]));
         (lo.0..=hi.0)
             .flat_map(move |i| (lo.1..=hi.1).map(move |j| (i, j)))
             .filter_map(|k| self.cells.get(&k))
             .flatten()
-            .map(|&i| self.points[i as usize])
+            .map(|&i| (i as usize, self.points[i as usize]))
+    }
+
+    /// The points as given.
+    pub(crate) fn points(&self) -> &'a [[f64; 2]] {
+        self.points
     }
 }
