@@ -68,6 +68,12 @@ impl Grad {
         }
         g
     }
+    /// `a·self`, in place.
+    fn scale(&mut self, a: f64) {
+        for e in &mut self.e[..self.n] {
+            e.1 *= a;
+        }
+    }
     pub(crate) fn entries(&self) -> &[(usize, f64)] {
         &self.e[..self.n]
     }
@@ -75,14 +81,19 @@ impl Grad {
 
 /// Where residuals go: the cost alone, or the cost with H = Σ w gᵀg and b = Σ w r g.
 pub(crate) trait Sink {
-    fn add(&mut self, weight: f64, r: f64, g: &Grad);
+    /// A residual `r` of weight `weight` whose gradient is `scale · g`.
+    fn add_scaled(&mut self, weight: f64, r: f64, g: &Grad, scale: f64);
+    /// A residual whose gradient is `g`.
+    fn add(&mut self, weight: f64, r: f64, g: &Grad) {
+        self.add_scaled(weight, r, g, 1.0);
+    }
 }
 
 /// Sums the cost only.
 pub(crate) struct Cost(pub f64);
 
 impl Sink for Cost {
-    fn add(&mut self, weight: f64, r: f64, _: &Grad) {
+    fn add_scaled(&mut self, weight: f64, r: f64, _: &Grad, _: f64) {
         self.0 += weight * r * r;
     }
 }
@@ -137,9 +148,11 @@ fn segment(band: &Band, i: usize) -> Segment {
     g_turn.pose(pa, [0.0, 0.0, -1.0]);
     g_turn.pose(pb, [0.0, 0.0, 1.0]);
     let (v, w) = (proj / dt, turn / dt);
-    let mut g_v = g_proj.combine(1.0 / dt, &Grad::new(), 0.0);
+    let mut g_v = g_proj;
+    g_v.scale(1.0 / dt);
     g_v.push(t, -v / dt);
-    let mut g_w = g_turn.combine(1.0 / dt, &Grad::new(), 0.0);
+    let mut g_w = g_turn;
+    g_w.scale(1.0 / dt);
     g_w.push(t, -w / dt);
     Segment { proj, g_proj, turn, g_turn, v, g_v, w, g_w, dx, dy }
 }
@@ -176,9 +189,9 @@ impl Objective<'_> {
         for (i, s) in segs.iter().enumerate() {
             // Velocity limits, forward and reverse (teb EdgeVelocity).
             let (r, d) = outside(s.v, -o.v_max_reverse_mps, o.v_max_mps, eps);
-            sink.add(w.velocity, r, &s.g_v.combine(d, &Grad::new(), 0.0));
+            sink.add_scaled(w.velocity, r, &s.g_v, d);
             let (r, d) = outside(s.w, -o.w_max_rps, o.w_max_rps, eps);
-            sink.add(w.angular_velocity, r, &s.g_w.combine(d, &Grad::new(), 0.0));
+            sink.add_scaled(w.angular_velocity, r, &s.g_w, d);
             // Time optimality (EdgeTimeOptimal) and shortest path (EdgeShortestPath).
             let mut g = Grad::new();
             g.push(Some(dt_var(i)), 1.0);
@@ -194,7 +207,7 @@ impl Objective<'_> {
         }
         // Accelerations between consecutive intervals, from the start velocity and to the
         // goal velocity (EdgeAcceleration, EdgeAccelerationStart, EdgeAccelerationGoal).
-        let acc = |sink: &mut dyn FnMut(f64, f64, &Grad),
+        let acc = |sink: &mut dyn FnMut(f64, f64, &Grad, f64),
                    v1: f64,
                    g1: &Grad,
                    v2: f64,
@@ -204,11 +217,13 @@ impl Objective<'_> {
                    lim: f64,
                    weight: f64| {
             let a = (v2 - v1) / span;
-            let g = g2.combine(1.0 / span, g1, -1.0 / span).combine(1.0, g_span, -a / span);
             let (r, d) = outside(a, -lim, lim, eps);
-            sink(weight, r, &g.combine(d, &Grad::new(), 0.0));
+            if r != 0.0 {
+                let g = g2.combine(1.0 / span, g1, -1.0 / span).combine(1.0, g_span, -a / span);
+                sink(weight, r, &g, d);
+            }
         };
-        let mut emit = |weight: f64, r: f64, g: &Grad| sink.add(weight, r, g);
+        let mut emit = |weight: f64, r: f64, g: &Grad, scale: f64| sink.add_scaled(weight, r, g, scale);
         for i in 0..segs.len().saturating_sub(1) {
             let (s1, s2) = (&segs[i], &segs[i + 1]);
             let span = 0.5 * (band.dts[i] + band.dts[i + 1]);
@@ -263,15 +278,17 @@ impl Objective<'_> {
         // Forward (or, asked to reverse, backward) driving.
         let (x, sign) = if self.reverse { (-s.proj, -1.0) } else { (s.proj, 1.0) };
         let (r, d) = below(x, 0.0, 0.0);
-        sink.add(w.direction, r, &s.g_proj.combine(d * sign, &Grad::new(), 0.0));
+        sink.add_scaled(w.direction, r, &s.g_proj, d * sign);
         if let Kinematics::CarLike { min_turning_radius_m: rmin } = o.kinematics
             && rmin > 0.0
         {
             // |progress| ≥ r_min·|turn|: no tighter than the turning circle.
             let x = s.proj.abs() - rmin * s.turn.abs();
-            let g_x = s.g_proj.combine(s.proj.signum(), &s.g_turn, -rmin * s.turn.signum());
             let (r, d) = below(x, 0.0, 0.0);
-            sink.add(w.turning_radius, r, &g_x.combine(d, &Grad::new(), 0.0));
+            if r != 0.0 {
+                let g_x = s.g_proj.combine(s.proj.signum(), &s.g_turn, -rmin * s.turn.signum());
+                sink.add_scaled(w.turning_radius, r, &g_x, d);
+            }
         }
     }
 

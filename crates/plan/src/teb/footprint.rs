@@ -9,6 +9,7 @@ use crate::error::{PlanError, Result};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Footprint {
     vertices: Vec<[f64; 2]>,
+    radius: f64,
 }
 
 /// Signed distance of a point to a footprint at a pose (m; negative inside) and its
@@ -31,7 +32,8 @@ impl Footprint {
                 expected: "at least 3 finite vertices",
             });
         }
-        Ok(Footprint { vertices: vertices.to_vec() })
+        let radius = vertices.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
+        Ok(Footprint { vertices: vertices.to_vec(), radius })
     }
 
     /// The vertices (base frame, m).
@@ -41,7 +43,7 @@ impl Footprint {
 
     /// Largest distance of a vertex from the origin (m): the circle that holds the outline.
     pub fn radius_m(&self) -> f64 {
-        self.vertices.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max)
+        self.radius
     }
 
     /// Largest |y| of a vertex (m): half the width across the direction of travel.
@@ -88,7 +90,8 @@ impl Footprint {
             }
         }
         let d = best.sqrt();
-        let sign = if self.contains_local(q) { -1.0 } else { 1.0 };
+        // A point inside is nearer the outline than the outline's circumradius.
+        let sign = if d <= self.radius && self.contains_local(q) { -1.0 } else { 1.0 };
         // Unit normal in the base frame, pointing from the outline to the point outside.
         let m = if d > 1e-12 { [sign * (q[0] - nearest[0]) / d, sign * (q[1] - nearest[1]) / d] } else { [0.0, 0.0] };
         // ∂q/∂t = −Rᵀ, ∂q/∂θ = (q_y, −q_x).

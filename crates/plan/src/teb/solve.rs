@@ -27,18 +27,19 @@ impl System {
 }
 
 impl Sink for System {
-    fn add(&mut self, weight: f64, r: f64, g: &Grad) {
+    fn add_scaled(&mut self, weight: f64, r: f64, g: &Grad, scale: f64) {
         self.cost += weight * r * r;
         if r == 0.0 {
             return;
         }
         let e = g.entries();
+        let ws = weight * scale * scale;
         for &(ia, ga) in e {
-            self.b[ia] += weight * ga * r;
+            self.b[ia] += weight * scale * ga * r;
             for &(ib, gb) in e {
                 debug_assert!(ia.abs_diff(ib) <= BANDWIDTH, "a term outside the band: {ia}, {ib}");
                 if ia >= ib && ia - ib <= BANDWIDTH {
-                    self.h[ia * W + (ia - ib)] += weight * ga * gb;
+                    self.h[ia * W + (ia - ib)] += ws * ga * gb;
                 }
             }
         }
