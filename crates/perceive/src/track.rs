@@ -21,11 +21,15 @@ pub struct TrackerOptions {
     pub moving_mps: f64,
     /// ... after this many scans ...
     pub min_hits: u32,
-    /// ... and this far from where it was first seen (m): the visible part of a wall
-    /// shifts as the robot drives past it, a person walks on.
+    /// ... and this far over the last one to two [`WINDOW_S`] (m): noise makes
+    /// the visible part of a wall jitter from scan to scan, a person walks on.
     pub min_travel_m: f64,
     /// A track not seen for this long is dropped (s).
     pub forget_s: f64,
+    /// A cluster is a person only if it bulges this far from the chord between its ends
+    /// (m): the visible arc of a 0.25 m body bulges about 6 cm, a piece of flat wall, a
+    /// door frame's face, by the laser's noise.
+    pub min_bulge_m: f64,
     /// Radius given to a person whatever of them the laser saw (m; the simulator's and a
     /// typical adult's 0.25).
     pub min_radius_m: f64,
@@ -40,9 +44,10 @@ impl Default for TrackerOptions {
             smoothing: 0.4,
             moving_mps: 0.2,
             min_hits: 3,
-            min_travel_m: 0.4,
+            min_travel_m: 0.25,
             forget_s: 0.5,
             min_radius_m: 0.25,
+            min_bulge_m: 0.03,
         }
     }
 }
@@ -62,16 +67,27 @@ pub struct Track {
     pub hits: u32,
     /// When it was last seen (s).
     pub seen_s: f64,
-    /// Where it was first seen.
-    pub first: [f64; 2],
+    /// Where it was at `anchor_s`, between one and two [`WINDOW_S`] ago.
+    pub anchor: [f64; 2],
+    /// When (s).
+    pub anchor_s: f64,
+    /// The next anchor: where it was at `mid_s`, less than [`WINDOW_S`] ago.
+    pub mid: [f64; 2],
+    /// When (s).
+    pub mid_s: f64,
 }
+
+/// The span over which a track's travel is measured (s).
+pub const WINDOW_S: f64 = 1.0;
 
 impl Track {
     /// Whether it is moving by the tracker's settings.
     pub fn moving(&self, o: &TrackerOptions) -> bool {
         self.hits >= o.min_hits
             && self.velocity[0].hypot(self.velocity[1]) >= o.moving_mps
-            && (self.position[0] - self.first[0]).hypot(self.position[1] - self.first[1]) >= o.min_travel_m
+            && self.seen_s - self.anchor_s >= WINDOW_S
+            && (self.position[0] - self.anchor[0]).hypot(self.position[1] - self.anchor[1])
+                >= o.min_travel_m.max(o.moving_mps * (self.seen_s - self.anchor_s))
     }
 }
 
@@ -116,7 +132,7 @@ impl Tracker {
                 ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
             });
             let extent = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
-            if extent > self.o.max_extent_m {
+            if extent > self.o.max_extent_m || bulge(points, &members) < self.o.min_bulge_m {
                 continue;
             }
             let c = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
@@ -146,6 +162,10 @@ impl Tracker {
                     tr.radius_m = radius;
                     tr.hits += 1;
                     tr.seen_s = t_s;
+                    if t_s - tr.mid_s >= WINDOW_S {
+                        (tr.anchor, tr.anchor_s) = (tr.mid, tr.mid_s);
+                        (tr.mid, tr.mid_s) = (c, t_s);
+                    }
                     tr.id
                 }
                 None => {
@@ -158,7 +178,10 @@ impl Tracker {
                         radius_m: radius,
                         hits: 1,
                         seen_s: t_s,
-                        first: c,
+                        anchor: c,
+                        anchor_s: t_s,
+                        mid: c,
+                        mid_s: t_s,
                     });
                     taken.push(true);
                     id
@@ -172,6 +195,28 @@ impl Tracker {
         self.tracks.retain(|tr| t_s - tr.seen_s <= forget);
         owner
     }
+}
+
+/// How far the cluster's points lie from the chord between its two farthest-apart ends
+/// (m; 0 for fewer than three points).
+fn bulge(points: &[[f64; 2]], members: &[usize]) -> f64 {
+    if members.len() < 3 {
+        return 0.0;
+    }
+    let d2 = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+    let far = |from: [f64; 2]| members.iter().map(|&i| points[i]).max_by(|x, y| d2(from, *x).total_cmp(&d2(from, *y)));
+    let (Some(a), Some(b)) = (far(points[members[0]]), far(far(points[members[0]]).unwrap_or(points[members[0]])))
+    else {
+        return 0.0;
+    };
+    let l = d2(a, b).sqrt();
+    if l < 1e-9 {
+        return 0.0;
+    }
+    members
+        .iter()
+        .map(|&i| ((b[0] - a[0]) * (points[i][1] - a[1]) - (b[1] - a[1]) * (points[i][0] - a[0])).abs() / l)
+        .fold(0.0, f64::max)
 }
 
 /// Single-linkage clusters of `points` within `link` (indices), in order of their first point.
@@ -233,9 +278,9 @@ mod tests {
         let mut t = Tracker::new(TrackerOptions::default());
         let wall: Vec<[f64; 2]> = (0..100).map(|i| [i as f64 * 0.05, 1.5]).collect();
         let mut id = None;
-        for k in 0..10 {
+        for k in 0..15 {
             let ts = k as f64 * 0.1;
-            let mut pts = person([4.0 - 0.8 * ts, 0.2]);
+            let mut pts = person([5.0 - 0.8 * ts, 0.2]);
             let n = pts.len();
             pts.extend(&wall);
             let owner = t.update(&pts, ts);

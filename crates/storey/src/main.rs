@@ -11,6 +11,7 @@ mod register_cmd;
 mod replay_cmd;
 mod route_cmd;
 mod sim_cmd;
+mod teb_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -50,6 +51,8 @@ enum Command {
     Sim(sim_cmd::SimCommand),
     /// Replays an Ouster capture: decoding, NDT LiDAR odometry (or, with --map, localization), per-frame timing and pose.
     Replay(replay_cmd::ReplayArgs),
+    /// One local-planner scene (boarding or leaving an elevator car, a corridor with people): outcome, clearance, cycle times, a PNG of the bands.
+    Teb(teb_cmd::TebArgs),
 }
 
 fn main() -> ExitCode {
@@ -85,6 +88,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => replay_cmd::run(a),
         Command::Route(a) => route_cmd::run(a),
         Command::Sim(c) => sim_cmd::run(c),
+        Command::Teb(a) => teb_cmd::run_cmd(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

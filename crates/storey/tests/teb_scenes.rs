@@ -1,0 +1,83 @@
+//! The timed elastic band in the simulator's scenes of the seed paper's Fig. 15 (building
+//! B's lobby, car A1 with its mirror walls held open at the first floor) and a corridor
+//! with three people, each over seeded jitters of the start and the people. The bounds
+//! are the issue's: inside/outside within 0.2 m of the goal, no contact with the car's
+//! walls or anyone, every command within the base's limits.
+
+use storey::scenes::{Outcome, Scene, SceneSetup, run};
+use storey_sim::BuildingSpec;
+use storey_task::RobotConfig;
+
+/// Seeds per scene.
+const SEEDS: u64 = 20;
+
+fn sweep(scene: Scene, person_inside: bool) -> Vec<Outcome> {
+    let spec = BuildingSpec::builtin("B").expect("B");
+    (0..SEEDS)
+        .map(|seed| {
+            let setup = SceneSetup { seed, person_inside, ..SceneSetup::default() };
+            run(&spec, scene, &setup).expect("scene")
+        })
+        .collect()
+}
+
+/// Every run succeeded without contact, and the commands the simulator received kept to
+/// the base's limits (speed, turn rate, and their changes per 0.1 s step).
+fn check(name: &str, runs: &[Outcome]) {
+    let base = RobotConfig::default().base;
+    for (seed, o) in runs.iter().enumerate() {
+        eprintln!(
+            "{name} seed {seed}: success {} in {:.1} s, goal {:.3} m, contacts {}, closest {:.3} m",
+            o.success, o.time_s, o.goal_err_m, o.collisions, o.min_clearance_m
+        );
+        assert_eq!(o.collisions, 0, "{name} seed {seed}: contacts");
+        assert!(o.success, "{name} seed {seed}: goal error {:.3} m after {:.1} s", o.goal_err_m, o.time_s);
+        let mut last = [0.0, 0.0];
+        for c in &o.commands {
+            assert!(
+                c[0].abs() <= base.v_max_mps + 1e-9 && c[1].abs() <= base.w_max_rps + 1e-9,
+                "{name} seed {seed}: {c:?}"
+            );
+            assert!((c[0] - last[0]).abs() <= base.a_max_mps2 * 0.1 + 1e-9, "{name} seed {seed}: {last:?} -> {c:?}");
+            assert!(
+                (c[1] - last[1]).abs() <= base.alpha_max_rps2 * 0.1 + 1e-9,
+                "{name} seed {seed}: {last:?} -> {c:?}"
+            );
+            last = *c;
+        }
+    }
+}
+
+#[test]
+fn fig15_a_boarding_from_the_front() {
+    check("board-front", &sweep(Scene::BoardFront, false));
+    check("board-front, person inside", &sweep(Scene::BoardFront, true));
+}
+
+#[test]
+fn fig15_b_c_boarding_from_45_degrees_left_and_right() {
+    check("board-left", &sweep(Scene::BoardLeft, false));
+    check("board-right", &sweep(Scene::BoardRight, false));
+    check("board-left, person inside", &sweep(Scene::BoardLeft, true));
+    check("board-right, person inside", &sweep(Scene::BoardRight, true));
+}
+
+#[test]
+fn fig15_f_h_leaving_in_reverse_alone_and_with_a_person() {
+    check("exit", &sweep(Scene::Exit, false));
+    check("exit with a person", &sweep(Scene::ExitWithPerson, false));
+}
+
+/// Three people in building B's 3rd-floor corridor: no contact, and the robot arrives
+/// within 1.5 times the time it takes with the corridor empty.
+#[test]
+fn a_corridor_with_three_people_costs_at_most_half_again_the_free_time() {
+    let spec = BuildingSpec::builtin("B").expect("B");
+    let free = run(&spec, Scene::Corridor, &SceneSetup { empty: true, ..SceneSetup::default() }).expect("free");
+    assert!(free.success, "the empty corridor: {free:?}");
+    let runs = sweep(Scene::Corridor, false);
+    check("corridor", &runs);
+    for (seed, o) in runs.iter().enumerate() {
+        assert!(o.time_s <= 1.5 * free.time_s, "seed {seed}: {:.1} s, free {:.1} s", o.time_s, free.time_s);
+    }
+}
