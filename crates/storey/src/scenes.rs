@@ -24,7 +24,8 @@ pub enum Scene {
     Exit,
     /// Fig. 15 (h): out in reverse while a person leaves too.
     ExitWithPerson,
-    /// A corridor (building B, 305 → 313) with three people walking it.
+    /// A corridor (building B, from outside 305 to the room of its floor farthest from
+    /// it) with three people walking it the other way.
     Corridor,
 }
 
@@ -60,8 +61,7 @@ pub struct SceneSetup {
 
 impl Default for SceneSetup {
     fn default() -> Self {
-        let robot = RobotConfig { controller: ControllerKind::Teb, ..RobotConfig::default() };
-        SceneSetup { seed: 0, person_inside: false, empty: false, robot, limit_s: 40.0 }
+        SceneSetup { seed: 0, person_inside: false, empty: false, robot: RobotConfig::default(), limit_s: 90.0 }
     }
 }
 
@@ -144,7 +144,21 @@ fn setup(spec: &BuildingSpec, scene: Scene, s: &SceneSetup) -> Result<Staged> {
     if scene == Scene::Corridor {
         let floor =
             sim.world.spec.floor_index("3").ok_or_else(|| anyhow!("the corridor scene needs a floor named 3"))?;
-        let (a, b) = (sim.planner.find("305")?, sim.planner.find("313")?);
+        // From 305 to the room on its floor farthest from it: the length of the corridor.
+        let a = sim.planner.find("305")?;
+        let from = sim.graph.nodes[a].position;
+        let b = sim
+            .graph
+            .nodes
+            .iter()
+            .enumerate()
+            .filter(|(_, q)| q.floor.0 as usize == floor && matches!(q.kind, storey_map::NodeKind::Destination { .. }))
+            .max_by(|x, y| {
+                let d = |q: &storey_map::Node| (q.position[0] - from[0]).hypot(q.position[1] - from[1]);
+                d(x.1).total_cmp(&d(y.1))
+            })
+            .map(|(i, _)| i)
+            .context("no rooms on floor 3")?;
         let route = sim.planner.route(a, b)?;
         let path: Vec<[f64; 2]> = route
             .legs
@@ -154,16 +168,49 @@ fn setup(spec: &BuildingSpec, scene: Scene, s: &SceneSetup) -> Result<Staged> {
                 _ => Vec::new(),
             })
             .collect();
+        // The robot starts out of 305's doorway, in the corridor: the route from where it
+        // has gone `OUT_OF_ROOM_M` along.
+        const OUT_OF_ROOM_M: f64 = 2.5;
+        let mut along = 0.0;
+        let cut = path
+            .windows(2)
+            .position(|w| {
+                along += (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+                along >= OUT_OF_ROOM_M
+            })
+            .map_or(0, |i| i + 1);
+        let path = path[cut..].to_vec();
         if path.len() < 2 {
-            bail!("no corridor route 305 -> 313 in this building");
+            bail!("no corridor route from 305 in this building");
         }
         let d = [path[1][0] - path[0][0], path[1][1] - path[0][1]];
         let start = [path[0][0], path[0][1], d[1].atan2(d[0])];
         if !s.empty {
-            // Two people coming the other way, one going the same way ahead.
-            let end = path[path.len() - 1];
-            let mid = path[path.len() / 2];
-            for (k, (at, to)) in [(end, "305"), (mid, "305"), (path[path.len() / 4], "313")].into_iter().enumerate() {
+            // Three people coming the other way, from the far end, three quarters and
+            // half way along, bound for the room just beyond the robot's start (farther
+            // from the goal than 305 is, nearest 305): nobody walks ahead of it setting
+            // the pace.
+            let n = path.len();
+            let (start_p, end) = (path[0], path[n - 1]);
+            let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+            let far = sim
+                .graph
+                .nodes
+                .iter()
+                .filter_map(|q| match &q.kind {
+                    storey_map::NodeKind::Destination { room }
+                        if q.floor.0 as usize == floor && d(q.position, end) > d(start_p, end) + 1.0 =>
+                    {
+                        Some((room.clone(), d(q.position, start_p)))
+                    }
+                    _ => None,
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(room, _)| room)
+                .context("no room beyond 305 on floor 3")?;
+            for (k, (at, to)) in
+                [(path[n - 1], &far), (path[3 * n / 4], &far), (path[n / 2], &far)].into_iter().enumerate()
+            {
                 let p = sim.add_person(floor, [at[0] + 0.1 * j(10 + k as u64), at[1] + 0.1 * j(20 + k as u64)]);
                 sim.send_person(p, to)?;
             }

@@ -8,7 +8,6 @@ use std::path::PathBuf;
 use storey::harness::quantile;
 use storey::scenes::{Outcome, Scene, SceneSetup, run};
 use storey_sim::BuildingSpec;
-use storey_task::ControllerKind;
 
 /// `storey teb` arguments.
 #[derive(Args, Debug)]
@@ -25,7 +24,7 @@ pub struct TebArgs {
     /// A person standing in the car's back corner (boarding scenes).
     #[arg(long)]
     person_inside: bool,
-    /// The robot's configuration (TOML); its `controller` is taken as given, else the band.
+    /// The robot's configuration (TOML); `controller = "pure-pursuit"` runs the old follower.
     #[arg(long)]
     robot: Option<PathBuf>,
     /// Where the PNG goes.
@@ -38,12 +37,7 @@ pub struct TebArgs {
 
 pub fn run_cmd(a: &TebArgs) -> Result<()> {
     let spec = BuildingSpec::resolve(&a.sim)?;
-    let mut robot = crate::args::robot_config(a.robot.as_deref())?;
-    let named =
-        a.robot.as_ref().and_then(|f| std::fs::read_to_string(f).ok()).is_some_and(|t| t.contains("controller"));
-    if !named {
-        robot.controller = ControllerKind::Teb;
-    }
+    let robot = crate::args::robot_config(a.robot.as_deref())?;
     let setup = SceneSetup { seed: a.seed, person_inside: a.person_inside, robot, ..SceneSetup::default() };
     let o = run(&spec, a.scene, &setup)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

@@ -267,7 +267,8 @@ fn a_lidar_ahead_of_the_axle_localizes_and_steers_within_the_bounds() {
     d.go_to("313").expect("313");
     let s = stats(d.samples.iter());
     eprintln!("{s:?}");
-    assert!(s.scans > 100 && s.lost_scans == 0, "{s:?}");
+    // 305 -> 313 is about 10 m: at least 6 s of driving, 60 sweeps at 10 Hz.
+    assert!(s.scans >= 60 && s.lost_scans == 0, "{s:?}");
     assert!(s.mean_m <= 0.05 && s.max_m <= 0.25 && s.yaw_mean_deg <= 0.5, "{s:?}");
 }
 

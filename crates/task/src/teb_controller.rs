@@ -111,9 +111,10 @@ impl Controller for TebController {
         let owner = self.tracker.update(&points, self.time_s);
         let moving: Vec<_> =
             self.tracker.tracks().iter().filter(|t| t.moving(self.tracker.options())).copied().collect();
-        let is_moving = |id: Option<u64>| id.is_some_and(|id| moving.iter().any(|t| t.id == id));
-        let statics: Vec<[f64; 2]> =
-            points.iter().zip(&owner).filter(|(_, o)| !is_moving(**o)).map(|(p, _)| *p).collect();
+        // A moving track's returns stay static points too: a wall corner mistaken for a
+        // walking person must still not be driven into (seen in building B's corridor).
+        let _ = owner;
+        let statics = points;
         let people: Vec<DynamicObstacle> = moving
             .iter()
             .map(|t| DynamicObstacle { position: t.position, velocity: t.velocity, radius_m: t.radius_m })

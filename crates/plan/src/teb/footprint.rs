@@ -72,7 +72,12 @@ impl Footprint {
     /// an edge, the gradient is exact (the nearest point's own motion cancels: envelope
     /// theorem); on the medial axis either side's gradient is returned.
     pub fn clearance(&self, pose: [f64; 3], point: [f64; 2]) -> Clearance {
-        let (s, c) = pose[2].sin_cos();
+        self.clearance_rotated(pose, pose[2].sin_cos(), point)
+    }
+
+    /// [`Footprint::clearance`] with the heading's `(sin, cos)` given (one per pose, not
+    /// one per point).
+    pub fn clearance_rotated(&self, pose: [f64; 3], (s, c): (f64, f64), point: [f64; 2]) -> Clearance {
         let (dx, dy) = (point[0] - pose[0], point[1] - pose[1]);
         // The point in the base frame: q = Rᵀ (o − t).
         let q = [c * dx + s * dy, -s * dx + c * dy];

@@ -359,18 +359,27 @@ impl Teb {
         for (k, (&pose, &t)) in band.poses.iter().zip(&times).enumerate().take(n.saturating_sub(1)).skip(1) {
             let (mut left, mut right) = ((f64::INFINITY, None), (f64::INFINITY, None));
             let (s, c) = pose[2].sin_cos();
+            let radius = self.footprint.radius_m();
             for o in grid.near([pose[0], pose[1]], reach) {
                 let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
                 if dx.abs() > reach || dy.abs() > reach || dx * dx + dy * dy > reach * reach {
                     continue;
                 }
-                let d = self.footprint.clearance(pose, o).distance_m;
+                // The clearance is at least the centre distance less the circumradius: a
+                // point that can neither be forced in nor beat its side's nearest is skipped
+                // before the polygon is measured.
+                let is_left = -s * dx + c * dy >= 0.0;
+                let floor = (dx * dx + dy * dy).sqrt() - radius;
+                if floor >= self.o.obstacle_force_m && floor >= if is_left { left.0 } else { right.0 } {
+                    continue;
+                }
+                let d = self.footprint.clearance_rotated(pose, (s, c), o).distance_m;
                 if d > self.o.obstacle_cutoff_m {
                     continue;
                 }
                 if d < self.o.obstacle_force_m {
                     a.statics.push((k, o));
-                } else if -s * dx + c * dy >= 0.0 {
+                } else if is_left {
                     if d < left.0 {
                         left = (d, Some(o));
                     }
@@ -416,11 +425,14 @@ impl Teb {
         let start = band.poses[0];
         let allowed = |d0: f64| if d0 < 0.0 { d0 - CONTACT_SLACK_M } else { 0.0 };
         let hits = |pose: Pose, t: f64, k: usize| {
+            let sc = pose[2].sin_cos();
             grid.near([pose[0], pose[1]], reach).any(|o| {
-                if (o[0] - pose[0]).abs() >= reach || (o[1] - pose[1]).abs() >= reach {
+                let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
+                // Beyond the circumradius nothing is inside.
+                if dx * dx + dy * dy >= reach * reach {
                     return false;
                 }
-                let d = self.footprint.clearance(pose, o).distance_m;
+                let d = self.footprint.clearance_rotated(pose, sc, o).distance_m;
                 d < 0.0 && d < allowed(self.footprint.clearance(start, o).distance_m)
             }) || k <= people_upto
                 && p.people.iter().any(|q| {
