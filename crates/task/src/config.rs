@@ -52,6 +52,12 @@ pub struct RobotConfig {
     pub planner: PlannerOptions,
 }
 
+/// The band turns at most this fast unless `[teb] w_max_rps` says otherwise (rad/s): at
+/// the base's 1.5 rad/s the localizer lost track after an elevator ride on simulated day
+/// 15 (51 failed scans); at 1.2 it did not (at 1.0, pure pursuit's turn rate, the band
+/// passed people in the corridor scene less well: 3 runs of 20 with a contact).
+pub const BAND_TURN_RPS: f64 = 1.2;
+
 /// The local controller behind [`crate::Controller`] (`controller = "pure-pursuit"` in
 /// the file for the old follower).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
@@ -96,11 +102,12 @@ impl Default for BaseConfig {
 }
 
 impl BaseConfig {
-    /// `teb` with this base's speed and acceleration limits.
+    /// `teb` with this base's speed and acceleration limits, its turn rate at most
+    /// [`BAND_TURN_RPS`].
     pub fn teb_limits(&self, teb: TebOptions) -> TebOptions {
         TebOptions {
             v_max_mps: self.v_max_mps,
-            w_max_rps: self.w_max_rps,
+            w_max_rps: self.w_max_rps.min(BAND_TURN_RPS),
             a_max_mps2: self.a_max_mps2,
             alpha_max_rps2: self.alpha_max_rps2,
             ..teb

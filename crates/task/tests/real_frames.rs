@@ -93,9 +93,11 @@ fn run(f: &[PointCloud], wheel_v: Option<f64>) -> Vec<f64> {
             (None, _) => xs[k] - xs[k - 1],
         };
         assert!((ahead - expect).abs() < 1e-4, "frame {k}: propagated {ahead:.4} m, expected {expect:.4}");
-        // Driving along the edge (+x, straight ahead): forward, hardly turning.
+        // Driving along the edge (+x, straight ahead): forward (the band ramps up from
+        // standing), hardly turning (the band corrects the estimate's few centimetres of
+        // offset from the edge: at most 0.2 rad/s, a sixth of its turn rate).
         assert!(matches!(out.state, TaskState::Driving { ref goal, .. } if goal == "goal"), "{:?}", out.state);
-        assert!(out.command.v_mps > 0.5 && out.command.w_rps.abs() < 0.1, "frame {k}: {:?}", out.command);
+        assert!(out.command.v_mps > 0.0 && out.command.w_rps.abs() < 0.2, "frame {k}: {:?}", out.command);
         if k == 0 {
             let set = RobotEvent::Transition { from: StateKind::Idle, to: StateKind::Driving, reason: Reason::GoalSet };
             assert!(out.diagnostics.events.contains(&set), "{:?}", out.diagnostics.events);

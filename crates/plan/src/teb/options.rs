@@ -54,8 +54,8 @@ pub struct TebOptions {
     pub min_obstacle_dist_m: f64,
     /// Clearance below which the band is pushed away gently (m; teb `inflation_dist`).
     pub inflation_dist_m: f64,
-    /// Least clearance to a person (m; teb `dynamic_obstacle_dist`; 0.4 from the footprint:
-    /// at 0.3 one corridor run in 20 ended in a contact in a doorway, at 0.4 none).
+    /// Least clearance to a person (m; teb `dynamic_obstacle_dist`; 0.5 from the footprint:
+    /// at 0.3 and 0.4 some corridor runs in 20 ended in a contact, at 0.5 none).
     pub min_dynamic_dist_m: f64,
     /// Clearance below which people push the band gently (m; teb `dynamic_obstacle_inflation_dist`).
     pub dynamic_inflation_dist_m: f64,
@@ -161,7 +161,7 @@ impl Default for TebOptions {
             penalty_epsilon: 0.05,
             min_obstacle_dist_m: 0.1,
             inflation_dist_m: 0.3,
-            min_dynamic_dist_m: 0.4,
+            min_dynamic_dist_m: 0.5,
             dynamic_inflation_dist_m: 0.6,
             obstacle_cutoff_m: 1.0,
             obstacle_force_m: 0.2,
