@@ -107,13 +107,11 @@ pub struct Outcome {
     pub snapshots: Vec<Snapshot>,
 }
 
-/// SplitMix64: a reproducible jitter.
+/// A reproducible jitter in [-1, 1) for draw `k` of `seed` (the simulator's SplitMix64 hash).
 fn jitter(seed: u64, k: u64) -> f64 {
-    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k.wrapping_mul(0xBF58_476D_1CE4_E5B9));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    // `hash_uniform` mixes `x + γ`: subtracting γ keeps the draws of `seed·γ + k·c`.
+    let key = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k.wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    storey_sim::rng::hash_uniform(key.wrapping_sub(0x9E37_79B9_7F4A_7C15)) * 2.0 - 1.0
 }
 
 /// Points every 0.1 m along a polyline.

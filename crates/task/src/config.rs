@@ -52,6 +52,14 @@ pub struct RobotConfig {
     pub planner: PlannerOptions,
 }
 
+/// A planner setting out of range as the robot config's error naming its field.
+pub(crate) fn config_error(e: storey_plan::PlanError) -> Error {
+    match e {
+        storey_plan::PlanError::Setting { name, value, expected } => Error::Config { field: name, value, expected },
+        other => Error::Plan(other),
+    }
+}
+
 /// The band turns at most this fast unless `[teb] w_max_rps` says otherwise (rad/s): at
 /// the base's 1.5 rad/s the localizer lost track after an elevator ride on simulated day
 /// 15 (51 failed scans); at 1.2 it did not (at 1.0, pure pursuit's turn rate, the band
@@ -389,9 +397,7 @@ impl RobotConfig {
                 return bad(field, v, "a finite number");
             }
         }
-        if let Err(storey_plan::PlanError::Setting { name, value, expected }) = self.teb.validate() {
-            return Err(Error::Config { field: name, value, expected });
-        }
+        self.teb.validate().map_err(config_error)?;
         let fp = &self.base.footprint;
         if fp.len() < 3 {
             return bad("base.footprint", fp.len() as f64, "a polygon of 3 or more [x, y] vertices");

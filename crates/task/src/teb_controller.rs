@@ -1,14 +1,14 @@
 //! The timed elastic band behind the [`Controller`] seam (seed paper IV.B.2): the two
-//! lasers' returns go into the map frame, thinned to one per 5 cm cell; the people
-//! tracker splits them into moving discs and static points; [`Teb::plan`] gives the
-//! command, ramped within the base's acceleration limits from the last one.
+//! lasers' returns go into the map frame, thinned to one per 5 cm cell, all of them static
+//! obstacles; the people tracker adds the moving ones as discs with their velocities;
+//! [`Teb::plan`] gives the command, ramped within the base's acceleration limits.
 
 use storey_perceive::{Tracker, TrackerOptions};
 use storey_plan::teb::{Band, DynamicObstacle, Footprint, Teb, TebOptions, TebProblem, TebStop};
 
-use crate::config::BaseConfig;
+use crate::config::{BaseConfig, config_error};
 use crate::controller::{Controller, LocalContext, Stop};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::output::Velocity;
 
 /// Laser returns are thinned to one per cell of this size (m).
@@ -32,14 +32,10 @@ pub struct TebController {
 impl TebController {
     /// A controller for this base (its footprint) with these band and tracker settings.
     pub fn new(teb: TebOptions, tracker: TrackerOptions, base: &BaseConfig) -> Result<TebController> {
-        let setting = |e: storey_plan::PlanError| match e {
-            storey_plan::PlanError::Setting { name, value, expected } => Error::Config { field: name, value, expected },
-            other => Error::Map(other.to_string()),
-        };
-        let footprint = Footprint::new(&base.footprint).map_err(setting)?;
+        let footprint = Footprint::new(&base.footprint).map_err(config_error)?;
         let limits = [teb.a_max_mps2, teb.alpha_max_rps2];
         Ok(TebController {
-            teb: Teb::new(teb, footprint).map_err(setting)?,
+            teb: Teb::new(teb, footprint).map_err(config_error)?,
             tracker: Tracker::new(tracker),
             path: Vec::new(),
             progress: 0,
@@ -108,15 +104,12 @@ impl Controller for TebController {
             .filter(|p| cells.insert(((p[0] / THIN_CELL_M).floor() as i64, (p[1] / THIN_CELL_M).floor() as i64)))
             .collect();
         self.time_s += ctx.dt.max(0.0);
-        let owner = self.tracker.update(&points, self.time_s);
-        let moving: Vec<_> =
-            self.tracker.tracks().iter().filter(|t| t.moving(self.tracker.options())).copied().collect();
         // A moving track's returns stay static points too: a wall corner mistaken for a
         // walking person must still not be driven into (seen in building B's corridor).
-        let _ = owner;
-        let statics = points;
-        let people: Vec<DynamicObstacle> = moving
-            .iter()
+        self.tracker.update(&points, self.time_s);
+        let o = self.tracker.options();
+        let people: Vec<DynamicObstacle> = (self.tracker.tracks().iter())
+            .filter(|t| t.moving(o))
             .map(|t| DynamicObstacle { position: t.position, velocity: t.velocity, radius_m: t.radius_m })
             .collect();
         let problem = TebProblem {
@@ -125,7 +118,7 @@ impl Controller for TebController {
             path: &self.path[self.progress..],
             goal_heading: None,
             reverse: self.reverse,
-            obstacles: &statics,
+            obstacles: &points,
             people: &people,
         };
         match self.teb.plan(&problem) {
