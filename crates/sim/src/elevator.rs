@@ -34,10 +34,15 @@ pub struct CarState {
     pub dwell_left: f64,
     /// Floors (indices) it will stop at.
     pub stops: BTreeSet<usize>,
-    /// Doors held open (by the robot or a person in the doorway).
+    /// Doors held open (by the elevator API: a robot asking, an injected fault).
     pub hold: bool,
+    /// A person stands in the doorway (the door sensor keeps the doors open).
+    pub blocked: bool,
     /// Last travel direction (+1 up, -1 down, 0 idle).
     pub direction: i8,
+    /// Change of speed in the last step (m/s², along the travel direction; negative
+    /// while braking).
+    pub accel: f64,
 }
 
 /// All cars of a building.
@@ -66,7 +71,9 @@ impl Elevators {
                     dwell_left: 0.0,
                     stops: BTreeSet::new(),
                     hold: false,
+                    blocked: false,
                     direction: 0,
+                    accel: 0.0,
                 });
             }
         }
@@ -151,6 +158,51 @@ impl Elevators {
         }
     }
 
+    /// The floor `car` heads for next: its stops ahead in its direction first (collective
+    /// control), then the others.
+    pub fn next_stop(&self, car: usize) -> Option<usize> {
+        let c = &self.cars[car];
+        if let Some(k) = self.floor_of(car)
+            && c.stops.contains(&k)
+        {
+            return Some(k);
+        }
+        next_target(&self.elevations, c)
+    }
+
+    /// Expected seconds until `car` stands at floor `k` with its doors fully open, serving
+    /// the stops it has on the way: the car's own motion played forward (holds released,
+    /// nobody boarding), at most `horizon_s`.
+    pub fn eta(&self, car: usize, k: usize, horizon_s: f64) -> f64 {
+        const H: f64 = 0.05;
+        if self.floor_of(car) == Some(k) && self.cars[car].phase == DoorPhase::Open {
+            return 0.0;
+        }
+        let mut sim = Elevators {
+            cars: vec![self.cars[car].clone()],
+            elevations: self.elevations.clone(),
+            banks: vec![self.banks[self.car_bank[car]].clone()],
+            car_bank: vec![0],
+        };
+        let c = &mut sim.cars[0];
+        c.hold = false;
+        c.blocked = false;
+        if !(c.phase != DoorPhase::Closed && self.floor_of(car) == Some(k)) {
+            c.stops.insert(k);
+        } else {
+            c.phase = DoorPhase::Opening;
+        }
+        let mut t = 0.0;
+        while t < horizon_s {
+            sim.step(H);
+            t += H;
+            if sim.floor_of(0) == Some(k) && sim.cars[0].phase == DoorPhase::Open {
+                return t;
+            }
+        }
+        horizon_s
+    }
+
     /// Advances every car by `dt` seconds.
     pub fn step(&mut self, dt: f64) {
         for i in 0..self.cars.len() {
@@ -170,13 +222,13 @@ impl Elevators {
                 }
                 DoorPhase::Open => {
                     c.dwell_left -= dt;
-                    if c.dwell_left <= 0.0 && !c.hold {
+                    if c.dwell_left <= 0.0 && !c.hold && !c.blocked {
                         c.phase = DoorPhase::Closing;
                     }
                     continue;
                 }
                 DoorPhase::Closing => {
-                    if c.hold {
+                    if c.hold || c.blocked {
                         c.phase = DoorPhase::Opening;
                         continue;
                     }
@@ -198,24 +250,12 @@ impl Elevators {
             if let Some(&k) = c.stops.iter().find(|&&k| (self.elevations[k] - c.z).abs() < 1e-4) {
                 c.z = self.elevations[k];
                 c.v = 0.0;
+                c.accel = 0.0;
                 continue;
             }
-            // Next stop: keep the direction while stops lie ahead (collective control).
-            let cur = c.z;
-            let ahead = |up: bool| {
-                c.stops
-                    .iter()
-                    .copied()
-                    .filter(|&k| if up { self.elevations[k] > cur + 1e-6 } else { self.elevations[k] < cur - 1e-6 })
-                    .min_by(|&x, &y| (self.elevations[x] - cur).abs().total_cmp(&(self.elevations[y] - cur).abs()))
-            };
-            let target = match c.direction {
-                1 => ahead(true).or_else(|| ahead(false)),
-                -1 => ahead(false).or_else(|| ahead(true)),
-                _ => ahead(true).or_else(|| ahead(false)),
-            };
-            let Some(k) = target else {
+            let Some(k) = next_target(&self.elevations, c) else {
                 c.direction = 0;
+                c.accel = 0.0;
                 continue;
             };
             let d = self.elevations[k] - c.z;
@@ -227,13 +267,32 @@ impl Elevators {
             let brake = speed * speed / (2.0 * a) >= dist - speed * dt;
             let new_speed = if brake { (speed - a * dt).max(0.0) } else { (speed + a * dt).min(vmax) };
             let dz = 0.5 * (speed + new_speed) * dt;
+            c.accel = (new_speed - speed) / dt;
             if dz >= dist - 1e-9 || (brake && new_speed <= 0.0) {
                 c.z = self.elevations[k];
                 c.v = 0.0;
+                c.accel = 0.0;
             } else {
                 c.z += s * dz;
                 c.v = s * new_speed;
             }
         }
+    }
+}
+
+/// The floor a car heads for: the nearest stop ahead in its direction, else the nearest
+/// the other way (collective control).
+fn next_target(elevations: &[f64], c: &CarState) -> Option<usize> {
+    let cur = c.z;
+    let ahead = |up: bool| {
+        c.stops
+            .iter()
+            .copied()
+            .filter(|&k| if up { elevations[k] > cur + 1e-6 } else { elevations[k] < cur - 1e-6 })
+            .min_by(|&x, &y| (elevations[x] - cur).abs().total_cmp(&(elevations[y] - cur).abs()))
+    };
+    match c.direction {
+        -1 => ahead(false).or_else(|| ahead(true)),
+        _ => ahead(true).or_else(|| ahead(false)),
     }
 }

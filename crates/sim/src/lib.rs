@@ -10,6 +10,7 @@
 //! [`survey`] writes per-floor maps in their own frames with the graph, as independent
 //! SLAM runs and a person in JOSM would, and the true transforms.
 
+mod bank;
 mod elevator;
 mod error;
 mod graph;

@@ -18,6 +18,8 @@ use storey_plan::{Leg, Planner, PlannerOptions};
 
 /// Internal time step (s).
 pub const STEP_S: f64 = 0.01;
+/// A person this close to an open car door's centre stands in the doorway (m).
+pub const DOORWAY_M: f64 = 0.35;
 
 /// What a person is doing.
 #[derive(Clone, Debug, PartialEq)]
@@ -358,7 +360,30 @@ impl Sim {
             self.time += h;
             self.elevators.step(h);
             self.step_people(h);
+            self.block_doorways();
             self.step_robot(h);
+        }
+    }
+
+    /// People aboard car `car`.
+    pub fn riders(&self, car: usize) -> usize {
+        self.people.iter().filter(|p| matches!(p.activity, Activity::Riding { car: c, .. } if c == car)).count()
+    }
+
+    /// The door sensor: a person within [`DOORWAY_M`] of an open car door's centre on that
+    /// floor keeps the doors from closing.
+    fn block_doorways(&mut self) {
+        for ci in 0..self.world.cars.len() {
+            let blocked = match self.elevators.floor_of(ci) {
+                Some(k) if self.elevators.cars[ci].door > 0.0 => {
+                    let c = self.world.cars[ci].door(k).center;
+                    self.people
+                        .iter()
+                        .any(|p| p.floor == k && (p.position[0] - c[0]).hypot(p.position[1] - c[1]) < DOORWAY_M)
+                }
+                _ => false,
+            };
+            self.elevators.cars[ci].blocked = blocked;
         }
     }
 
@@ -590,7 +615,12 @@ impl Sim {
                 }
                 Activity::Waiting { bank, to } => {
                     let k = self.people[i].floor;
-                    let car = self.world.banks[bank].cars.iter().copied().find(|&c| self.elevators.door_on(c, k) > 0.8);
+                    let cap = self.world.banks[bank].capacity as usize;
+                    let car = self.world.banks[bank]
+                        .cars
+                        .iter()
+                        .copied()
+                        .find(|&c| self.elevators.door_on(c, k) > 0.8 && self.riders(c) < cap);
                     match car {
                         Some(c) => {
                             let rect = self.world.cars[c].rect;

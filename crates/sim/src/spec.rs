@@ -165,6 +165,10 @@ pub struct StairSpec {
     pub door_width_m: f64,
 }
 
+fn default_capacity() -> u32 {
+    13
+}
+
 fn default_stair_door() -> f64 {
     1.6
 }
@@ -190,6 +194,9 @@ pub struct BankSpec {
     /// Cars have mirror walls (above a kick plate).
     #[serde(default)]
     pub mirror: bool,
+    /// People a car may carry (EN 81-20: a 1000 kg car is rated for 13).
+    #[serde(default = "default_capacity")]
+    pub capacity: u32,
     /// Its cars.
     pub cars: Vec<CarSpec>,
 }
@@ -579,6 +586,9 @@ impl BuildingSpec {
             if positive.iter().any(|v| !(v.is_finite() && *v > 0.0)) || b.door_dwell_s.is_nan() || b.door_dwell_s < 0.0
             {
                 return Err(err(item, "speed, acceleration and door times must be positive".into()));
+            }
+            if b.capacity == 0 || b.capacity > 100 {
+                return Err(err(item, format!("capacity {} must be 1 to 100 people", b.capacity)));
             }
             if b.cars.is_empty() {
                 return Err(err(item, "has no cars".into()));

@@ -104,6 +104,8 @@ pub struct Bank {
     pub door_dwell_s: f64,
     /// Door closing (s).
     pub door_close_s: f64,
+    /// People a car may carry.
+    pub capacity: u32,
 }
 
 /// A uniform 2D grid of item indices.
@@ -296,6 +298,7 @@ impl World {
                 door_open_s: b.door_open_s,
                 door_dwell_s: b.door_dwell_s,
                 door_close_s: b.door_close_s,
+                capacity: b.capacity,
             });
         }
         let dock = spec.dock.as_ref().and_then(|d| {

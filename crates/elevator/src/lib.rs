@@ -1,0 +1,34 @@
+//! storey-elevator: the elevator API a delivery robot rides (seed paper IV.D.2, Fig. 9).
+//!
+//! The wire format is the KONE Elevator Call API 2.0 subset of `docs/elevator-api.md`
+//! ([`protocol`]). A [`Service`] serves it over any [`Bank`] (cars, floors, doors, stops):
+//! sessions, destination dispatch, door holds, `call_state` and `lift_N/*` events, faults.
+//! The [`server`] (feature `server`) puts a `Service` behind the token endpoint and the
+//! `/stream-v2` WebSocket; the [`client`] (feature `client`) is the robot's side: token,
+//! socket, reconnect and resume, behind a handle that is polled and never blocks.
+//! Data flow: robot ⇄ client ⇄ WebSocket ⇄ server ⇄ Service ⇄ Bank (the simulator's cars).
+//!
+//! ```
+//! use storey_elevator::protocol::{parse, Request};
+//! let f = r#"{"type":"common-api","buildingId":"building:storey","groupId":"1","callType":"config"}"#;
+//! assert!(matches!(parse(f).unwrap().request, Request::Common { .. }));
+//! ```
+
+#[cfg(any(feature = "server", feature = "client"))]
+mod b64;
+mod bank;
+#[cfg(feature = "client")]
+pub mod client;
+mod error;
+pub mod protocol;
+#[cfg(feature = "client")]
+pub mod ride;
+#[cfg(feature = "server")]
+pub mod server;
+mod service;
+mod site;
+
+pub use bank::{Bank, CarView, DoorState, GroupLayout, Layout, LiftLayout, Motion};
+pub use error::{Error, Result};
+pub use service::{Fault, Out, Service, parse_fault};
+pub use site::{Site, SiteOptions};

@@ -1,0 +1,553 @@
+//! The simulated bank's server: KONE's token endpoint and `/stream-v2` WebSocket (axum +
+//! tokio) in front of a [`Service`]. The bank advances in real time, or `speed` times
+//! faster, on a ticker; frames are handled in arrival order under one lock.
+//!
+//! Endpoints: `POST /api/v2/oauth2/token` (Basic client credentials, form body
+//! `grant_type=client_credentials&scope=…`), `GET /api/v{1,2}/application/self/resources`
+//! (Bearer, `application/inventory`), `GET /stream-v2?accessToken=…` (subprotocol
+//! `koneapi`; a bad token is a plain 401), and `POST /sim/faults` (Basic client
+//! credentials, body one fault as [`crate::parse_fault`] reads it).
+
+use crate::bank::Bank;
+use crate::error::{Error, Result};
+use crate::service::{Fault, Out, Service, parse_fault};
+use crate::site::SiteOptions;
+use axum::Router;
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::json;
+use std::collections::{BTreeMap, HashMap};
+use std::hash::{BuildHasher, Hasher, RandomState};
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, oneshot};
+
+/// How the server runs.
+#[derive(Clone, Debug)]
+pub struct ServerOptions {
+    /// Site ids and limits.
+    pub site: SiteOptions,
+    /// Bank seconds per real second.
+    pub speed: f64,
+    /// Real seconds between bank steps.
+    pub tick_s: f64,
+    /// The one client id the token endpoint accepts.
+    pub client_id: String,
+    /// Its secret.
+    pub client_secret: String,
+}
+
+impl Default for ServerOptions {
+    fn default() -> Self {
+        ServerOptions {
+            site: SiteOptions::default(),
+            speed: 1.0,
+            tick_s: 0.05,
+            client_id: "storey".into(),
+            client_secret: random_token(),
+        }
+    }
+}
+
+impl ServerOptions {
+    /// Checks the numbers.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, message: &str| Err(Error::Config { field: field.into(), message: message.into() });
+        if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 1000.0) {
+            return bad("speed", "must be in (0, 1000]");
+        }
+        if !(self.tick_s.is_finite() && self.tick_s >= 0.001 && self.tick_s <= 1.0) {
+            return bad("tick_s", "must be in [0.001, 1] s");
+        }
+        if self.client_id.is_empty() || self.client_id.contains(':') || self.client_secret.is_empty() {
+            return bad("client_id", "id and secret must be non-empty and the id without `:`");
+        }
+        let s = &self.site;
+        for (name, v) in [
+            ("site.idle_timeout_s", s.idle_timeout_s),
+            ("site.max_socket_s", s.max_socket_s),
+            ("site.max_subscription_s", s.max_subscription_s),
+            ("site.token_lifetime_s", s.token_lifetime_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(name, "must be a positive number of seconds");
+            }
+        }
+        if s.max_frame_bytes < 256 || s.max_frames_per_s == 0 || s.area_step == 0 {
+            return bad("site", "max_frame_bytes ≥ 256, max_frames_per_s ≥ 1 and area_step ≥ 1");
+        }
+        Ok(())
+    }
+}
+
+/// 128 random bits as hex (from the standard library's per-process random hash keys).
+fn random_token() -> String {
+    let mut out = String::new();
+    for i in 0..2u64 {
+        let mut h = RandomState::new().build_hasher();
+        h.write_u64(i ^ Instant::now().elapsed().as_nanos() as u64);
+        out.push_str(&format!("{:016x}", h.finish()));
+    }
+    out
+}
+
+enum Msg {
+    Text(String),
+    Close(u16, String),
+    Drop,
+}
+
+struct Token {
+    scopes: Vec<String>,
+    expires: Instant,
+}
+
+struct Inner<B: Bank> {
+    service: Service<B>,
+    conns: HashMap<u64, (mpsc::UnboundedSender<Msg>, String)>,
+    tokens: BTreeMap<String, Token>,
+}
+
+impl<B: Bank> Inner<B> {
+    /// Carries out what the service asked for.
+    fn flush(&mut self) {
+        for out in self.service.take() {
+            match out {
+                Out::Frame { conn, text } => {
+                    if let Some((tx, _)) = self.conns.get(&conn) {
+                        let _ = tx.send(Msg::Text(text));
+                    }
+                }
+                Out::Close { conn, code, reason } => {
+                    if let Some((tx, _)) = self.conns.remove(&conn) {
+                        let _ = tx.send(Msg::Close(code, reason));
+                    }
+                }
+                Out::Drop { conn } => {
+                    if let Some((tx, _)) = self.conns.remove(&conn) {
+                        let _ = tx.send(Msg::Drop);
+                    }
+                }
+                Out::ExpireTokens => {
+                    let now = Instant::now();
+                    for t in self.tokens.values_mut() {
+                        t.expires = now;
+                    }
+                }
+            }
+        }
+        self.expire();
+    }
+
+    /// Closes the sockets whose token has expired (4401, after a 401 error frame).
+    fn expire(&mut self) {
+        let now = Instant::now();
+        let dead: Vec<u64> = self
+            .conns
+            .iter()
+            .filter(|(_, (_, tok))| self.tokens.get(tok).is_none_or(|t| t.expires <= now))
+            .map(|(&c, _)| c)
+            .collect();
+        for conn in dead {
+            if let Some((tx, _)) = self.conns.remove(&conn) {
+                let f = json!({ "type": "error", "statusCode": 401, "message": "token expired", "requestId": null });
+                let _ = tx.send(Msg::Text(f.to_string()));
+                let _ = tx.send(Msg::Close(4401, "token expired".into()));
+            }
+            self.service.close(conn);
+        }
+        self.tokens.retain(|_, t| t.expires > now - Duration::from_secs(60));
+    }
+}
+
+struct Shared<B: Bank> {
+    inner: Mutex<Inner<B>>,
+    options: ServerOptions,
+}
+
+impl<B: Bank> Shared<B> {
+    fn lock(&self) -> MutexGuard<'_, Inner<B>> {
+        // A panic while holding the lock would be a bug in the service; the state it
+        // left is still the best there is.
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// A running server.
+pub struct Server<B: Bank + Send + 'static> {
+    addr: SocketAddr,
+    shared: Arc<Shared<B>>,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl<B: Bank + Send + 'static> Server<B> {
+    /// Binds `listen` (port 0 for an ephemeral one) and serves `bank`; must be called
+    /// inside a tokio runtime.
+    pub async fn start(bank: B, options: ServerOptions, listen: SocketAddr) -> Result<Server<B>> {
+        options.validate()?;
+        let epoch =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
+        let service = Service::new(bank, options.site.clone(), epoch);
+        let shared = Arc::new(Shared {
+            inner: Mutex::new(Inner { service, conns: HashMap::new(), tokens: BTreeMap::new() }),
+            options,
+        });
+        let listener = tokio::net::TcpListener::bind(listen)
+            .await
+            .map_err(|source| Error::Io { context: format!("binding {listen}"), source })?;
+        let addr = listener.local_addr().map_err(|source| Error::Io { context: "local address".into(), source })?;
+        let app = Router::new()
+            .route("/api/v2/oauth2/token", post(token::<B>))
+            .route("/api/v1/application/self/resources", get(resources::<B>))
+            .route("/api/v2/application/self/resources", get(resources::<B>))
+            .route("/stream-v2", get(stream::<B>))
+            .route("/sim/faults", post(faults::<B>))
+            .with_state(shared.clone());
+        let (stop, stopped) = oneshot::channel::<()>();
+        let ticker = shared.clone();
+        let task = tokio::spawn(async move {
+            let tick = ticker.options.tick_s;
+            let dt = tick * ticker.options.speed;
+            let mut interval = tokio::time::interval(Duration::from_secs_f64(tick));
+            interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let serve = axum::serve(listener, app).with_graceful_shutdown(async {
+                let _ = stopped.await;
+            });
+            let mut serve = std::pin::pin!(serve.into_future());
+            loop {
+                tokio::select! {
+                    _ = &mut serve => break,
+                    _ = interval.tick() => {
+                        let mut g = ticker.lock();
+                        g.service.advance(dt);
+                        g.flush();
+                    }
+                }
+            }
+        });
+        Ok(Server { addr, shared, stop: Some(stop), task })
+    }
+
+    /// The address it listens on.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// `http://ip:port`, the base of every endpoint.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// The credentials the token endpoint accepts.
+    pub fn credentials(&self) -> (String, String) {
+        (self.shared.options.client_id.clone(), self.shared.options.client_secret.clone())
+    }
+
+    /// Injects a fault now.
+    pub fn inject(&self, fault: Fault) {
+        let mut g = self.shared.lock();
+        g.service.inject(fault);
+        g.flush();
+    }
+
+    /// Schedules a fault at bank time `at_s`; an unknown lift is an error.
+    pub fn schedule(&self, at_s: f64, fault: Fault) -> std::result::Result<(), String> {
+        self.shared.lock().service.schedule(at_s, fault)
+    }
+
+    /// Runs `f` on the service (its bank, its calls) under the lock.
+    pub fn with<R>(&self, f: impl FnOnce(&mut Service<B>) -> R) -> R {
+        let mut g = self.shared.lock();
+        let r = f(&mut g.service);
+        g.flush();
+        r
+    }
+
+    /// Open sockets.
+    pub fn connections(&self) -> usize {
+        self.shared.lock().conns.len()
+    }
+
+    /// Stops serving and waits for the tasks.
+    pub async fn shutdown(mut self) {
+        {
+            let mut g = self.shared.lock();
+            let all: Vec<u64> = g.conns.keys().copied().collect();
+            for c in all {
+                if let Some((tx, _)) = g.conns.remove(&c) {
+                    let _ = tx.send(Msg::Close(1001, "server shutting down".into()));
+                }
+            }
+        }
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        let _ = (&mut self.task).await;
+    }
+
+    /// Runs until the process is stopped.
+    pub async fn wait(self) {
+        let _ = self.task.await;
+    }
+}
+
+fn basic_auth(headers: &HeaderMap) -> Option<(String, String)> {
+    let v = headers.get(header::AUTHORIZATION)?.to_str().ok()?;
+    let b64 = v.strip_prefix("Basic ").or_else(|| v.strip_prefix("basic "))?;
+    let raw = crate::b64::decode(b64.trim())?;
+    let s = String::from_utf8(raw).ok()?;
+    let (id, secret) = s.split_once(':')?;
+    Some((id.to_string(), secret.to_string()))
+}
+
+/// Decodes `application/x-www-form-urlencoded`.
+fn form(body: &str) -> HashMap<String, String> {
+    let dec = |s: &str| -> String {
+        let b = s.as_bytes();
+        let mut out = Vec::with_capacity(b.len());
+        let mut i = 0;
+        while i < b.len() {
+            match b[i] {
+                b'+' => out.push(b' '),
+                b'%' if i + 2 < b.len() => {
+                    match u8::from_str_radix(std::str::from_utf8(&b[i + 1..i + 3]).unwrap_or("zz"), 16) {
+                        Ok(v) => {
+                            out.push(v);
+                            i += 2;
+                        }
+                        Err(_) => out.push(b'%'),
+                    }
+                }
+                c => out.push(c),
+            }
+            i += 1;
+        }
+        String::from_utf8_lossy(&out).into_owned()
+    };
+    body.split('&').filter_map(|kv| kv.split_once('=').map(|(k, v)| (dec(k), dec(v)))).collect()
+}
+
+fn json_error(status: StatusCode, error: &str, message: &str) -> Response {
+    (status, axum::Json(json!({ "error": error, "message": message }))).into_response()
+}
+
+async fn token<B: Bank + Send + 'static>(
+    State(s): State<Arc<Shared<B>>>,
+    headers: HeaderMap,
+    body: String,
+) -> Response {
+    let o = &s.options;
+    match basic_auth(&headers) {
+        Some((id, secret)) if id == o.client_id && secret == o.client_secret => {}
+        Some(_) => return json_error(StatusCode::UNAUTHORIZED, "invalid_client", "unknown client id or wrong secret"),
+        None => return json_error(StatusCode::UNAUTHORIZED, "invalid_client", "Basic client credentials required"),
+    }
+    let f = form(&body);
+    if f.get("grant_type").map(String::as_str) != Some("client_credentials") {
+        return json_error(StatusCode::BAD_REQUEST, "unsupported_grant_type", "grant_type must be client_credentials");
+    }
+    let b = &o.site.building;
+    let requested: Vec<String> =
+        f.get("scope").map(|s| s.split_whitespace().map(str::to_string).collect()).unwrap_or_default();
+    let grantable = |sc: &str| {
+        sc == "application/inventory"
+            || ["callgiving/", "robotcall/"]
+                .iter()
+                .any(|p| sc.strip_prefix(p).is_some_and(|rest| rest == b || rest.starts_with(&format!("group:{b}:"))))
+    };
+    let (granted, refused): (Vec<String>, Vec<String>) = requested.into_iter().partition(|sc| grantable(sc));
+    if granted.is_empty() {
+        let why = if refused.is_empty() {
+            "no scope requested".to_string()
+        } else {
+            format!("cannot grant {}", refused.join(" "))
+        };
+        return json_error(StatusCode::BAD_REQUEST, "invalid_scope", &why);
+    }
+    let tok = random_token();
+    let life = o.site.token_lifetime_s;
+    s.lock().tokens.insert(
+        tok.clone(),
+        Token { scopes: granted.clone(), expires: Instant::now() + Duration::from_secs_f64(life) },
+    );
+    axum::Json(json!({
+        "access_token": tok, "token_type": "Bearer", "expires_in": life.round() as u64, "scope": granted.join(" "),
+    }))
+    .into_response()
+}
+
+fn bearer<B: Bank>(s: &Shared<B>, headers: &HeaderMap) -> Option<Vec<String>> {
+    let v = headers.get(header::AUTHORIZATION)?.to_str().ok()?;
+    let t = v.strip_prefix("Bearer ").unwrap_or(v);
+    let g = s.lock();
+    g.tokens.get(t).filter(|k| k.expires > Instant::now()).map(|k| k.scopes.clone())
+}
+
+async fn resources<B: Bank + Send + 'static>(State(s): State<Arc<Shared<B>>>, headers: HeaderMap) -> Response {
+    match bearer(&s, &headers) {
+        None => json_error(StatusCode::UNAUTHORIZED, "invalid_token", "missing, unknown or expired token"),
+        Some(sc) if !sc.iter().any(|x| x == "application/inventory") => {
+            json_error(StatusCode::FORBIDDEN, "insufficient_scope", "application/inventory scope required")
+        }
+        Some(_) => {
+            let b = &s.options.site.building;
+            let groups = s.lock().service.site().groups.len();
+            let mut list = vec![format!("building:{b}")];
+            list.extend((1..=groups).map(|g| format!("group:{b}:{g}")));
+            axum::Json(json!(list)).into_response()
+        }
+    }
+}
+
+async fn faults<B: Bank + Send + 'static>(
+    State(s): State<Arc<Shared<B>>>,
+    headers: HeaderMap,
+    body: String,
+) -> Response {
+    match basic_auth(&headers) {
+        Some((id, secret)) if id == s.options.client_id && secret == s.options.client_secret => {}
+        _ => return json_error(StatusCode::UNAUTHORIZED, "invalid_client", "Basic client credentials required"),
+    }
+    let mut g = s.lock();
+    match parse_fault(body.trim()).and_then(|(at, f)| g.service.schedule(at, f).map(|()| at)) {
+        Ok(at) => {
+            g.flush();
+            (StatusCode::CREATED, axum::Json(json!({ "scheduled_at_s": at }))).into_response()
+        }
+        Err(e) => json_error(StatusCode::BAD_REQUEST, "bad_fault", &e),
+    }
+}
+
+async fn stream<B: Bank + Send + 'static>(
+    State(s): State<Arc<Shared<B>>>,
+    Query(q): Query<HashMap<String, String>>,
+    ws: WebSocketUpgrade,
+) -> Response {
+    let Some(tok) = q.get("accessToken").cloned() else {
+        return (StatusCode::UNAUTHORIZED, "accessToken missing").into_response();
+    };
+    let scopes = {
+        let g = s.lock();
+        match g.tokens.get(&tok) {
+            Some(t) if t.expires > Instant::now() => t.scopes.clone(),
+            Some(_) => return (StatusCode::UNAUTHORIZED, "token expired").into_response(),
+            None => return (StatusCode::UNAUTHORIZED, "unknown token").into_response(),
+        }
+    };
+    let limit = s.options.site.max_frame_bytes;
+    // Frames up to 4× the limit are read so that an oversize one gets a close with a
+    // reason rather than a torn connection.
+    ws.protocols(["koneapi"])
+        .max_message_size(4 * limit)
+        .max_frame_size(4 * limit)
+        .on_upgrade(move |socket| run_socket(socket, s, tok, scopes))
+}
+
+async fn run_socket<B: Bank + Send + 'static>(socket: WebSocket, s: Arc<Shared<B>>, tok: String, scopes: Vec<String>) {
+    let (mut sink, mut stream) = socket.split();
+    let (tx, mut rx) = mpsc::unbounded_channel::<Msg>();
+    let conn = {
+        let mut g = s.lock();
+        let c = g.service.open(scopes);
+        g.conns.insert(c, (tx.clone(), tok));
+        c
+    };
+    let mut writer = tokio::spawn(async move {
+        while let Some(m) = rx.recv().await {
+            match m {
+                Msg::Text(t) => {
+                    if sink.send(Message::Text(t.into())).await.is_err() {
+                        break;
+                    }
+                }
+                Msg::Close(code, reason) => {
+                    let _ = sink.send(Message::Close(Some(CloseFrame { code, reason: reason.into() }))).await;
+                    break;
+                }
+                // Both halves are dropped below: the TCP connection ends without a close frame.
+                Msg::Drop => break,
+            }
+        }
+    });
+    let mut writer_done = false;
+    let site = s.options.site.clone();
+    let idle = Duration::from_secs_f64(site.idle_timeout_s);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(site.max_socket_s);
+    let (mut window, mut count) = (Instant::now(), 0u32);
+    let close = |code: u16, reason: String| {
+        let _ = tx.send(Msg::Close(code, reason));
+    };
+    loop {
+        let next = tokio::select! {
+            n = tokio::time::timeout(idle, stream.next()) => n,
+            _ = &mut writer => {
+                writer_done = true;
+                break;
+            }
+            _ = tokio::time::sleep_until(deadline) => {
+                close(1000, "maximum connection lifetime reached".into());
+                break;
+            }
+        };
+        let msg = match next {
+            Err(_) => {
+                close(1000, format!("idle for {} s", site.idle_timeout_s));
+                break;
+            }
+            Ok(None) | Ok(Some(Err(_))) => break,
+            Ok(Some(Ok(m))) => m,
+        };
+        if window.elapsed() >= Duration::from_secs(1) {
+            (window, count) = (Instant::now(), 0);
+        }
+        count += 1;
+        if count > site.max_frames_per_s {
+            close(1008, format!("more than {} frames per second", site.max_frames_per_s));
+            break;
+        }
+        let text = match msg {
+            Message::Text(t) => t.to_string(),
+            Message::Binary(_) => {
+                let f = json!({ "type": "error", "statusCode": 400, "message": "binary frames are not accepted", "requestId": null });
+                let _ = tx.send(Msg::Text(f.to_string()));
+                continue;
+            }
+            Message::Close(_) => break,
+            Message::Ping(_) | Message::Pong(_) => continue,
+        };
+        if text.len() > site.max_frame_bytes {
+            close(1009, format!("frame of {} bytes exceeds {} bytes", text.len(), site.max_frame_bytes));
+            break;
+        }
+        let mut g = s.lock();
+        g.service.handle(conn, &text);
+        g.flush();
+    }
+    {
+        let mut g = s.lock();
+        g.conns.remove(&conn);
+        g.service.close(conn);
+        g.flush();
+    }
+    drop(tx);
+    if !writer_done {
+        let _ = writer.await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn forms_decode() {
+        let f = form("grant_type=client_credentials&scope=callgiving%2Fgroup%3Astorey%3A1+application%2Finventory");
+        assert_eq!(f["scope"], "callgiving/group:storey:1 application/inventory");
+    }
+}

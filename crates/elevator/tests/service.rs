@@ -1,0 +1,228 @@
+//! The protocol service over the simulator's cars, frames in and out without sockets: the
+//! event order and times of a ride are checked against the car's own kinematics.
+
+use serde_json::{Value, json};
+use storey_elevator::protocol::{Incoming, read_incoming};
+use storey_elevator::{Fault, Out, Service, SiteOptions};
+use storey_sim::{BuildingSpec, Sim};
+
+const SCOPE: &str = "callgiving/group:storey:1";
+
+fn quiet_b() -> Sim {
+    let mut spec = BuildingSpec::builtin("B").expect("built-in");
+    spec.people.per_floor = 0;
+    Sim::new(spec)
+}
+
+/// Frames sent to `conn`, parsed.
+fn frames(svc: &mut Service<Sim>, conn: u64) -> Vec<Incoming> {
+    svc.take()
+        .into_iter()
+        .filter_map(|o| match o {
+            Out::Frame { conn: c, text } if c == conn => read_incoming(&text),
+            _ => None,
+        })
+        .collect()
+}
+
+fn action(rid: u64, from: u64, to: u64) -> String {
+    json!({"type":"lift-call-api-v2","buildingId":"building:storey","groupId":"1","callType":"action",
+        "payload":{"request_id":rid,"area":from,"time":"2026-12-17T00:00:00Z","terminal":1,
+        "call":{"action":2,"destination":to}}})
+    .to_string()
+}
+
+fn monitor(rid: &str, topics: &[&str]) -> String {
+    json!({"type":"site-monitoring","requestId":rid,"buildingId":"building:storey","groupId":"1",
+        "callType":"monitor","payload":{"sub":"t","duration":300,"subtopics":topics}})
+    .to_string()
+}
+
+/// Runs the bank until `stop` says so (at most `limit_s`), collecting (t, topic, data).
+fn run(
+    svc: &mut Service<Sim>,
+    conn: u64,
+    limit_s: f64,
+    mut on: impl FnMut(&mut Service<Sim>, f64, &str, &Value) -> bool,
+) -> Vec<(f64, String, Value)> {
+    let mut log = Vec::new();
+    let mut t = 0.0;
+    while t < limit_s {
+        svc.advance(0.05);
+        t = storey_elevator::Bank::now(svc.bank());
+        for f in frames(svc, conn) {
+            if let Incoming::Event { subtopic, data } = f {
+                let done = on(svc, t, &subtopic, &data);
+                log.push((t, subtopic, data));
+                if done {
+                    return log;
+                }
+            }
+        }
+    }
+    log
+}
+
+#[test]
+fn a_call_from_3_to_7_is_fixed_served_and_timed_like_the_car() {
+    let mut svc = Service::new(quiet_b(), SiteOptions::default(), 0.0);
+    let conn = svc.open(vec![SCOPE.into()]);
+    svc.handle(conn, &monitor("m", &["lift_+/doors", "lift_+/position", "lift_+/stopping", "call_state/+/+"]));
+    let _ = frames(&mut svc, conn);
+    svc.handle(conn, &action(41, 3000, 7000));
+    let replies = frames(&mut svc, conn);
+    let sid = replies
+        .iter()
+        .find_map(|f| match f {
+            Incoming::Result { call_type, data, .. } if call_type == "action" => data["session_id"].as_u64(),
+            _ => None,
+        })
+        .expect("an action result with a session_id");
+    let mut boarded_hold = false;
+    let mut log: Vec<(f64, String, Value)> = replies
+        .into_iter()
+        .filter_map(|f| match f {
+            Incoming::Event { subtopic, data } => Some((0.0, subtopic, data)),
+            _ => None,
+        })
+        .collect();
+    log.extend(run(&mut svc, conn, 300.0, |svc, _, topic, data| {
+        // The passenger boards: hold the door 2 s once it is open at 3 (as the robot does).
+        if topic.ends_with("/doors") && data["state"] == "OPENED" && data["landing"] == 3000 && !boarded_hold {
+            boarded_hold = true;
+            let f = json!({"type":"lift-call-api-v2","buildingId":"building:storey","groupId":"1","callType":"hold_open",
+                "payload":{"request_id":99,"time":"2026-12-17T00:00:00Z","lift_deck":data["area"],"served_area":3000,
+                "hard_time":2,"soft_time":0}});
+            svc.handle(conn, &f.to_string());
+        }
+        topic.starts_with(&format!("call_state/{sid}/served")) && !topic.ends_with("served_soon")
+    }));
+    let states: Vec<&str> = log
+        .iter()
+        .filter(|(_, t, _)| t.starts_with("call_state/"))
+        .map(|(_, t, _)| t.rsplit('/').next().unwrap())
+        .collect();
+    assert_eq!(states, ["being_allocated", "fixed", "being_served", "served_soon", "served"], "{log:#?}");
+    let at = |state: &str| log.iter().find(|(_, t, _)| t.ends_with(&format!("/{state}"))).unwrap().0;
+    // Car A1 starts at floor 1 (index 0, z 0), A2 at floor 8: both are 2 floors or more away;
+    // the nearer goes. Building B: 3.5 m floors (spec), 1.5 m/s, 0.8 m/s², door 2 s open.
+    let b = BuildingSpec::builtin("B").unwrap();
+    let z = |name: &str| b.floors[b.floor_index(name).unwrap()].elevation_m;
+    let trip = |d: f64| {
+        let (v, a) = (1.5f64, 0.8f64);
+        if d < v * v / a { 2.0 * (d / a).sqrt() } else { d / v + v / a }
+    };
+    let to_3 = trip(z("3") - z("1")) + 2.0;
+    assert!(
+        (at("being_served") - to_3).abs() < 0.3,
+        "doors open at 3 after {} s, kinematics say {to_3}",
+        at("being_served")
+    );
+    // Doors: open 2 s + dwell 4 s (the 2 s hold inside it) + close 2.5 s, then the trip 3→7.
+    let ride = trip(z("7") - z("3"));
+    let expect_served = to_3 + 4.0 + 2.5 + ride + 2.0;
+    assert!((at("served") - expect_served).abs() < 0.5, "served at {} s, kinematics say {expect_served}", at("served"));
+    // The doors at 3 open before the car moves on, and it stands at 7 before they open there.
+    let door_events: Vec<(f64, i64, String)> = log
+        .iter()
+        .filter(|(_, t, _)| t.ends_with("/doors"))
+        .map(|(t, _, d)| (*t, d["landing"].as_i64().unwrap(), d["state"].as_str().unwrap().to_string()))
+        .collect();
+    let seq: Vec<String> = door_events.iter().map(|(_, l, s)| format!("{l}:{s}")).collect();
+    assert_eq!(
+        seq,
+        ["3000:OPENING", "3000:OPENED", "3000:CLOSING", "3000:CLOSED", "7000:OPENING", "7000:OPENED"],
+        "{door_events:?}"
+    );
+    let stopping: Vec<&Value> = log.iter().filter(|(_, t, _)| t.ends_with("/stopping")).map(|(_, _, d)| d).collect();
+    assert!(stopping.iter().any(|d| d["decks"]["doors"][0]["inbound"][0] == sid), "{stopping:?}");
+    assert!(stopping.iter().any(|d| d["decks"]["doors"][0]["outbound"][0] == sid), "{stopping:?}");
+}
+
+#[test]
+fn faults_surface_as_call_states_and_lift_events() {
+    // A call cancelled with no_lifts_available.
+    let mut svc = Service::new(quiet_b(), SiteOptions::default(), 0.0);
+    let conn = svc.open(vec![SCOPE.into()]);
+    svc.handle(conn, &monitor("m", &["call_state/+/+", "lift_+/status", "lift_+/doors"]));
+    svc.inject(Fault::CancelNextCall);
+    svc.handle(conn, &action(1, 3000, 7000));
+    let log = run(&mut svc, conn, 5.0, |_, _, t, _| t.ends_with("/cancelled"));
+    let last = &log.last().unwrap().2;
+    assert_eq!(last["cancel_reason"], "no_lifts_available");
+    // Both cars out of service: the next call finds no lift; the status events say why.
+    svc.inject(Fault::OutOfService { lift: 0 });
+    svc.inject(Fault::OutOfService { lift: 1 });
+    svc.handle(conn, &action(2, 3000, 7000));
+    let log = run(&mut svc, conn, 5.0, |_, _, t, _| t.ends_with("/cancelled"));
+    let status: Vec<&Value> = log.iter().filter(|(_, t, _)| t.ends_with("/status")).map(|(_, _, d)| d).collect();
+    assert_eq!(status.len(), 2, "{log:?}");
+    assert!(status.iter().all(|d| d["fault_active"] == true && d["lift_mode"] == -1));
+    assert_eq!(log.last().unwrap().2["cancel_reason"], "no_lifts_available");
+    // Back in service; a skipped floor cancels the call with stop_skipped.
+    svc.inject(Fault::BackInService { lift: 0 });
+    svc.inject(Fault::BackInService { lift: 1 });
+    svc.handle(conn, &action(3, 3000, 7000));
+    let mut skipped = false;
+    let log = run(&mut svc, conn, 120.0, |svc, _, t, _| {
+        if t.ends_with("/fixed") && !skipped {
+            skipped = true;
+            svc.inject(Fault::SkipFloor { lift: 0 });
+            svc.inject(Fault::SkipFloor { lift: 1 });
+        }
+        t.ends_with("/cancelled") || t.ends_with("/being_served")
+    });
+    assert_eq!(log.last().unwrap().2["cancel_reason"], "stop_skipped", "{log:?}");
+    // A person holding the door: it stays open past the dwell, and nudging is announced.
+    svc.handle(conn, &action(4, 3000, 7000));
+    let mut opened = None;
+    let log = run(&mut svc, conn, 120.0, |svc, t, topic, d| {
+        if topic.ends_with("/doors") && d["state"] == "OPENED" && d["landing"] == 3000 && opened.is_none() {
+            opened = Some(t);
+            let lift = if topic.starts_with("lift_1") { 0 } else { 1 };
+            svc.inject(Fault::DoorHeld { lift, seconds: 15.0 });
+        }
+        topic.ends_with("/doors") && d["state"] == "CLOSING"
+    });
+    let opened = opened.expect("doors opened at 3");
+    let closing = log.last().unwrap().0;
+    assert!(log.iter().any(|(_, _, d)| d["state"] == "NUDGING"), "{log:?}");
+    assert!(closing - opened > 14.9, "held {} s", closing - opened);
+}
+
+#[test]
+fn bad_requests_get_a_reason_and_the_service_goes_on() {
+    let mut svc = Service::new(quiet_b(), SiteOptions::default(), 0.0);
+    let conn = svc.open(vec![SCOPE.into()]);
+    let weak = svc.open(vec!["application/inventory".into()]);
+    let cases: Vec<(u64, String, u16, &str)> = vec![
+        (conn, "{not json".into(), 400, "malformed JSON"),
+        (conn, r#"{"type":"fly"}"#.into(), 400, "unknown type"),
+        (conn, action(5, 3000, 7000).replace("\"action\",", "\"warp\","), 400, "unknown callType"),
+        (conn, action(6, 3000, 7000).replace("\"terminal\":1,", ""), 400, "payload.terminal"),
+        (conn, action(7, 3500, 7000), 400, "unknown area 3500"),
+        (conn, action(8, 3000, 70000), 400, "unknown area 70000"),
+        (conn, action(9, 3000, 7000).replace("building:storey", "building:elsewhere"), 404, "unknown buildingId"),
+        (conn, action(10, 3000, 7000).replace("\"groupId\":\"1\"", "\"groupId\":\"9\""), 404, "unknown groupId"),
+        (weak, action(11, 3000, 7000), 403, "scopes"),
+        (conn, action(12, 3000, 3000), 400, "equals"),
+        (conn, monitor("x", &["lift_+/doors"]).replace("\"duration\":300", "\"duration\":301"), 400, "duration"),
+    ];
+    for (c, frame, status, needle) in cases {
+        svc.handle(c, &frame);
+        let got = frames(&mut svc, c);
+        match got.as_slice() {
+            [Incoming::Reply { status: s, message: Some(m), .. }] => {
+                assert_eq!(*s, status, "{frame}: {m}");
+                assert!(m.contains(needle), "{frame}: `{m}` lacks `{needle}`");
+            }
+            other => panic!("{frame}: {other:?}"),
+        }
+    }
+    // A duplicate request id on one connection: 409. The service still serves calls.
+    svc.handle(conn, &action(20, 3000, 7000));
+    assert!(frames(&mut svc, conn).iter().any(|f| matches!(f, Incoming::Reply { status: 201, .. })));
+    svc.handle(conn, &action(20, 3000, 7000));
+    assert!(frames(&mut svc, conn).iter().any(|f| matches!(f, Incoming::Reply { status: 409, .. })));
+    assert_eq!(svc.active_calls(), 1);
+}

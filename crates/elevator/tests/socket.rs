@@ -1,0 +1,366 @@
+//! The simulated bank served on loopback (ephemeral ports) and ridden by the client: a
+//! ride's events against the car's kinematics, two clients at once, a resumed session,
+//! every injected fault as its typed event, and bad input that gets a reason while the
+//! server goes on serving the others.
+
+use futures_util::{SinkExt, StreamExt};
+use std::time::{Duration, Instant};
+use storey_elevator::client::{ClientOptions, Event, LiftEvent, Link, Request};
+use storey_elevator::ride::{RideOptions, RideReport, ride};
+use storey_elevator::server::{Server, ServerOptions};
+use storey_elevator::{Fault, SiteOptions};
+use storey_sim::{BuildingSpec, Sim};
+use tokio_tungstenite::tungstenite::{self, Message, client::IntoClientRequest};
+
+/// Bank seconds per real second in these tests.
+const SPEED: f64 = 10.0;
+
+fn quiet_b() -> Sim {
+    let mut spec = BuildingSpec::builtin("B").expect("built-in");
+    spec.people.per_floor = 0;
+    Sim::new(spec)
+}
+
+fn serve(rt: &tokio::runtime::Runtime, site: SiteOptions) -> Server<Sim> {
+    let options =
+        ServerOptions { site, speed: SPEED, tick_s: 0.02, client_id: "robot".into(), client_secret: "s3cret".into() };
+    rt.block_on(Server::start(quiet_b(), options, "127.0.0.1:0".parse().unwrap())).expect("server starts")
+}
+
+fn link(server: &Server<Sim>) -> Link {
+    let (id, secret) = server.credentials();
+    let mut o = ClientOptions::new(&server.url(), &id, &secret);
+    o.request_timeout_s = 2.0;
+    Link::connect(o).expect("link")
+}
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
+}
+
+/// Waits for an event matching `f` (at most `secs` real seconds), keeping the others.
+fn wait_for(link: &Link, secs: f64, seen: &mut Vec<Event>, f: impl Fn(&Event) -> bool) -> Option<Event> {
+    let end = Instant::now() + Duration::from_secs_f64(secs);
+    while Instant::now() < end {
+        if let Some(e) = link.wait(Duration::from_millis(50)) {
+            if f(&e) {
+                return Some(e);
+            }
+            seen.push(e);
+        }
+    }
+    None
+}
+
+fn states(r: &RideReport) -> Vec<&str> {
+    r.events.iter().filter(|e| e.topic.starts_with("call_state/")).map(|e| e.state.as_str()).collect()
+}
+
+fn trip(d: f64) -> f64 {
+    // Building B's cars: 1.5 m/s, 0.8 m/s² (trapezoid; a triangle when short).
+    let (v, a) = (1.5f64, 0.8f64);
+    if d < v * v / a { 2.0 * (d / a).sqrt() } else { d / v + v / a }
+}
+
+#[test]
+fn the_client_rides_from_3_to_7_in_order_and_in_time() {
+    let rt = runtime();
+    let server = serve(&rt, SiteOptions::default());
+    let link = link(&server);
+    let report = ride(&link, "3", "7", &RideOptions { hold_s: 3.0, timeout_s: 60.0 }, |_| {}).expect("ride");
+    assert!(report.served, "{report:#?}");
+    assert_eq!(states(&report), ["being_allocated", "fixed", "being_served", "served_soon", "served"], "{report:#?}");
+    let doors: Vec<&str> =
+        report.events.iter().filter(|e| e.topic.ends_with("/doors")).map(|e| e.state.as_str()).collect();
+    assert_eq!(
+        doors,
+        ["OPENING at 3000", "OPENED at 3000", "CLOSING at 3000", "CLOSED at 3000", "OPENING at 7000", "OPENED at 7000"],
+        "{report:#?}"
+    );
+    // Positions: the car stands at 3 before the doors there open and moves between.
+    let i_open3 = report.events.iter().position(|e| e.state == "OPENED at 3000").unwrap();
+    let i_move = report.events.iter().position(|e| e.topic.ends_with("/position") && !e.state.starts_with("STANDING"));
+    assert!(i_move.is_some_and(|m| m != i_open3), "{report:#?}");
+    // Times against the car's kinematics (3.5 m floors; the first car is 2 floors below).
+    let spec = BuildingSpec::builtin("B").unwrap();
+    let z = |n: &str| spec.floors[spec.floor_index(n).unwrap()].elevation_m;
+    let t = |state: &str| report.events.iter().find(|e| e.state == state).unwrap().t_s;
+    let to_3 = trip(z("3") - z("1")) + 2.0;
+    // The ticker samples the bank every 0.2 bank seconds.
+    assert!((t("being_served") - to_3).abs() < 0.5, "being_served at {} s, kinematics {to_3}", t("being_served"));
+    let served = to_3 + 4.0 + 2.5 + trip(z("7") - z("3")) + 2.0;
+    assert!((t("served") - served).abs() < 0.8, "served at {} s, kinematics {served}", t("served"));
+    link.close();
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn two_clients_at_once_get_distinct_sessions_and_both_are_served() {
+    let rt = runtime();
+    let server = serve(&rt, SiteOptions::default());
+    let (a, b) = (link(&server), link(&server));
+    let ra = std::thread::spawn(move || ride(&a, "2", "6", &RideOptions { hold_s: 2.0, timeout_s: 60.0 }, |_| {}));
+    let rb = std::thread::spawn(move || ride(&b, "5", "1", &RideOptions { hold_s: 2.0, timeout_s: 60.0 }, |_| {}));
+    let (ra, rb) = (ra.join().unwrap().expect("ride a"), rb.join().unwrap().expect("ride b"));
+    assert!(ra.served && rb.served, "{ra:#?} {rb:#?}");
+    assert_ne!(ra.session_id, rb.session_id);
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn a_dropped_connection_is_resumed_and_keeps_its_call() {
+    let rt = runtime();
+    let server = serve(&rt, SiteOptions::default());
+    let link = link(&server);
+    let mut dropped = false;
+    let report = ride(&link, "3", "7", &RideOptions { hold_s: 2.0, timeout_s: 60.0 }, |e| {
+        if e.state == "fixed" && !dropped {
+            dropped = true;
+            server.inject(Fault::DropConnections);
+        }
+    })
+    .expect("ride");
+    assert!(dropped);
+    let topics: Vec<&str> = report.events.iter().map(|e| e.topic.as_str()).collect();
+    let drop_at = topics.iter().position(|t| *t == "link/disconnected").expect("the drop is reported");
+    assert!(report.events.iter().any(|e| e.topic == "link/connected" && e.state == "resumed=true"), "{report:#?}");
+    assert!(report.served, "{report:#?}");
+    assert!(topics[drop_at..].iter().any(|t| t.starts_with("call_state/")), "{report:#?}");
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn every_injected_fault_reaches_the_client_as_its_typed_event() {
+    let rt = runtime();
+    let server = serve(&rt, SiteOptions::default());
+    let link = link(&server);
+    let mut seen = Vec::new();
+    assert!(wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Connected { resumed: false, .. })).is_some());
+    let topics = ["lift_+/doors", "lift_+/status", "call_state/+/+"].map(String::from).to_vec();
+    let mon = link.send(Request::Monitor { subtopics: topics }).unwrap();
+    assert!(
+        wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Reply { request_id, .. } if *request_id == mon))
+            .is_some()
+    );
+    let call = Request::Call { area: 3000, destination: 7000, action: 2, terminal: 1 };
+
+    // A reply never sent: the request times out.
+    server.inject(Fault::SwallowNextReply);
+    let id = link.send(Request::Ping).unwrap();
+    assert!(wait_for(&link, 5.0, &mut seen, |e| *e == Event::Timeout { request_id: id }).is_some(), "{seen:?}");
+
+    // A call cancelled with no_lifts_available.
+    server.inject(Fault::CancelNextCall);
+    link.send(call.clone()).unwrap();
+    let e = wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::CallState { state, .. } if state == "cancelled"));
+    assert!(matches!(&e, Some(Event::CallState { cancel_reason: Some(r), .. }) if r == "no_lifts_available"), "{e:?}");
+
+    // A car out of service.
+    server.inject(Fault::OutOfService { lift: 1 });
+    let e = wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Lift { event: LiftEvent::Status { .. }, .. }));
+    assert!(
+        matches!(
+            e,
+            Some(Event::Lift { lift_id: 2, event: LiftEvent::Status { fault_active: true, lift_mode: -1 }, .. })
+        ),
+        "{e:?}"
+    );
+
+    // A door held open by a person: nudging.
+    link.send(call.clone()).unwrap();
+    let e = wait_for(
+        &link,
+        10.0,
+        &mut seen,
+        |e| matches!(e, Event::Lift { event: LiftEvent::Doors { landing: 3000, state }, .. } if state == "OPENED"),
+    );
+    assert!(e.is_some(), "{seen:?}");
+    server.inject(Fault::DoorHeld { lift: 0, seconds: 10.0 });
+    let e = wait_for(
+        &link,
+        5.0,
+        &mut seen,
+        |e| matches!(e, Event::Lift { event: LiftEvent::Doors { state, .. }, .. } if state == "NUDGING"),
+    );
+    assert!(e.is_some(), "{seen:?}");
+
+    // A car that skips the floor: the call is cancelled with stop_skipped.
+    let e = wait_for(
+        &link,
+        10.0,
+        &mut seen,
+        |e| matches!(e, Event::Lift { event: LiftEvent::Doors { state, .. }, .. } if state == "CLOSED"),
+    );
+    assert!(e.is_some(), "{seen:?}");
+    server.inject(Fault::SkipFloor { lift: 0 });
+    let e = wait_for(&link, 10.0, &mut seen, |e| matches!(e, Event::CallState { state, .. } if state == "cancelled"));
+    assert!(
+        matches!(&e, Some(Event::CallState { cancel_reason: Some(r), .. }) if r == "stop_skipped"),
+        "{e:?} {seen:?}"
+    );
+
+    // A token that expires mid-ride: reported, a new token, the session resumed.
+    server.inject(Fault::ExpireTokens);
+    assert!(wait_for(&link, 5.0, &mut seen, |e| *e == Event::TokenExpired).is_some(), "{seen:?}");
+    assert!(
+        wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Connected { resumed: true, .. })).is_some(),
+        "{seen:?}"
+    );
+
+    // A dropped connection: reported and resumed.
+    server.inject(Fault::DropConnections);
+    assert!(wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Disconnected { .. })).is_some());
+    assert!(wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Connected { resumed: true, .. })).is_some());
+    link.close();
+    rt.block_on(server.shutdown());
+}
+
+/// A raw socket with a token from the server's own endpoint.
+async fn raw(
+    server_url: &str,
+    scope: &str,
+) -> Result<tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>, u16> {
+    let token = token(server_url, scope).await;
+    raw_with(server_url, &token).await
+}
+
+async fn raw_with(
+    server_url: &str,
+    token: &str,
+) -> Result<tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>, u16> {
+    let url = format!("ws{}/stream-v2?accessToken={token}", server_url.strip_prefix("http").unwrap());
+    let mut req = url.into_client_request().unwrap();
+    req.headers_mut().insert("Sec-WebSocket-Protocol", "koneapi".parse().unwrap());
+    match tokio_tungstenite::connect_async(req).await {
+        Ok((ws, resp)) => {
+            assert_eq!(resp.headers().get("sec-websocket-protocol").unwrap(), "koneapi");
+            Ok(ws)
+        }
+        Err(tungstenite::Error::Http(r)) => Err(r.status().as_u16()),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// The token exchange by hand, as KONE's examples do it (Basic auth, form body).
+async fn token(server_url: &str, scope: &str) -> String {
+    let url = server_url.to_string();
+    let scope = scope.to_string();
+    tokio::task::spawn_blocking(move || {
+        let (status, body) = post_token(&url, "robot:s3cret", &scope);
+        assert_eq!(status, 200, "{body}");
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        v["access_token"].as_str().unwrap().to_string()
+    })
+    .await
+    .unwrap()
+}
+
+fn post_token(url: &str, cred: &str, scope: &str) -> (u16, String) {
+    let (id, secret) = cred.split_once(':').unwrap();
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let body = format!(
+        "grant_type=client_credentials&scope={}",
+        scope.replace(' ', "+").replace('/', "%2F").replace(':', "%3A")
+    );
+    let mut r = agent
+        .post(&format!("{url}/api/v2/oauth2/token"))
+        .header("Authorization", &storey_elevator::client::basic_auth(id, secret))
+        .header("Content-Type", "application/x-www-form-urlencoded")
+        .send(body.as_str())
+        .unwrap();
+    (r.status().as_u16(), r.body_mut().read_to_string().unwrap())
+}
+
+async fn next_text(
+    ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+) -> Option<Message> {
+    tokio::time::timeout(Duration::from_secs(3), ws.next()).await.ok().flatten().and_then(Result::ok)
+}
+
+#[test]
+fn bad_input_gets_a_status_or_a_close_with_a_reason_and_others_are_still_served() {
+    let rt = runtime();
+    let site = SiteOptions { max_frames_per_s: 50, ..SiteOptions::default() };
+    let server = serve(&rt, site);
+    let url = server.url();
+    rt.block_on(async {
+        // Credentials and tokens.
+        let u = url.clone();
+        let (s, body) = tokio::task::spawn_blocking(move || post_token(&u, "robot:wrong", "callgiving/storey")).await.unwrap();
+        assert_eq!(s, 401, "{body}");
+        let u = url.clone();
+        let (s, body) = tokio::task::spawn_blocking(move || post_token(&u, "robot:s3cret", "callgiving/elsewhere")).await.unwrap();
+        assert_eq!(s, 400, "{body}");
+        assert!(body.contains("invalid_scope"));
+        assert_eq!(raw_with(&url, "forged").await.err(), Some(401));
+        assert_eq!(raw_with(&url, "").await.err(), Some(401));
+
+        // A healthy neighbour that must keep being served.
+        let mut good = raw(&url, "callgiving/group:storey:1").await.unwrap();
+        let ping = r#"{"type":"common-api","requestId":"p1","buildingId":"building:storey","groupId":"1","callType":"ping"}"#;
+
+        // Wrong scope: 403 on a call.
+        let mut weak = raw(&url, "application/inventory").await.unwrap();
+        let call = r#"{"type":"lift-call-api-v2","buildingId":"building:storey","groupId":"1","callType":"action","payload":{"request_id":1,"area":3000,"time":"2026-12-17T00:00:00Z","terminal":1,"call":{"action":2,"destination":7000}}}"#;
+        weak.send(Message::Text(call.into())).await.unwrap();
+        let m = next_text(&mut weak).await.unwrap();
+        assert!(m.to_text().unwrap().contains("\"statusCode\":403"), "{m:?}");
+
+        // Malformed JSON: 400, the connection stays.
+        let mut bad = raw(&url, "callgiving/group:storey:1").await.unwrap();
+        bad.send(Message::Text("{\"type\":".into())).await.unwrap();
+        let m = next_text(&mut bad).await.unwrap();
+        assert!(m.to_text().unwrap().contains("malformed JSON"), "{m:?}");
+
+        // Oversize frame: closed with 1009 and a reason.
+        let big = format!(r#"{{"type":"common-api","pad":"{}"}}"#, "x".repeat(70 * 1024));
+        bad.send(Message::Text(big.into())).await.unwrap();
+        match next_text(&mut bad).await {
+            Some(Message::Close(Some(f))) => {
+                assert_eq!(u16::from(f.code), 1009);
+                assert!(f.reason.contains("exceeds"), "{f:?}");
+            }
+            other => panic!("expected a close, got {other:?}"),
+        }
+
+        // A flood: 1,000 frames as fast as they go; closed with 1008 and a reason.
+        let mut flood = raw(&url, "callgiving/group:storey:1").await.unwrap();
+        for i in 0..1000 {
+            let f = ping.replace("p1", &format!("f{i}"));
+            if flood.send(Message::Text(f.into())).await.is_err() {
+                break;
+            }
+        }
+        let mut closed = None;
+        while let Some(m) = next_text(&mut flood).await {
+            if let Message::Close(f) = m {
+                closed = f;
+                break;
+            }
+        }
+        let f = closed.expect("the flood is closed");
+        assert_eq!(u16::from(f.code), 1008);
+        assert!(f.reason.contains("frames per second"), "{f:?}");
+
+        // The neighbour is still served.
+        good.send(Message::Text(ping.into())).await.unwrap();
+        let m = next_text(&mut good).await.unwrap();
+        assert!(m.to_text().unwrap().contains("\"statusCode\":201"), "{m:?}");
+    });
+    rt.block_on(server.shutdown());
+}
+
+#[test]
+fn an_idle_socket_is_closed_with_a_reason() {
+    let rt = runtime();
+    let server = serve(&rt, SiteOptions { idle_timeout_s: 0.5, ..SiteOptions::default() });
+    let url = server.url();
+    rt.block_on(async {
+        let mut ws = raw(&url, "callgiving/group:storey:1").await.unwrap();
+        match next_text(&mut ws).await {
+            Some(Message::Close(Some(f))) => assert!(f.reason.contains("idle"), "{f:?}"),
+            other => panic!("expected a close, got {other:?}"),
+        }
+    });
+    rt.block_on(server.shutdown());
+}
