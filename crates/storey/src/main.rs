@@ -5,6 +5,7 @@
 mod args;
 mod cloud_cmd;
 mod demo_cmd;
+mod elevator_cmd;
 mod localize_cmd;
 mod map_cmd;
 mod register_cmd;
@@ -51,6 +52,9 @@ enum Command {
     Sim(sim_cmd::SimCommand),
     /// Replays an Ouster capture: decoding, NDT LiDAR odometry (or, with --map, localization), per-frame timing and pose.
     Replay(replay_cmd::ReplayArgs),
+    /// The elevator API: serve a simulated bank (KONE Elevator Call API 2.0 subset), or ride it.
+    #[command(subcommand)]
+    Elevator(elevator_cmd::ElevatorCommand),
     /// One local-planner scene (boarding or leaving an elevator car, a corridor with people): outcome, clearance, cycle times, a PNG of the bands.
     Teb(teb_cmd::TebArgs),
 }
@@ -82,6 +86,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Cloud(c) => cloud_cmd::run(c),
         Command::Demo(a) => demo_cmd::run(a),
+        Command::Elevator(c) => elevator_cmd::run(c),
         Command::Map(c) => map_cmd::run(c),
         Command::Register(a) => register_cmd::run(a),
         Command::Localize(a) => localize_cmd::run(a),

@@ -1,0 +1,87 @@
+//! `storey elevator serve` as a child process on an ephemeral loopback port, ridden by
+//! `storey elevator call`: the printed events follow the ride's order, and bad input is a
+//! clear message with exit 1.
+
+mod common;
+use common::storey;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+
+struct Bank(Child, #[allow(dead_code)] BufReader<std::process::ChildStdout>);
+
+impl Drop for Bank {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts a bank 20x faster than real time; returns it and its URL.
+fn bank(extra: &[&str]) -> (Bank, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_storey"))
+        .args(["elevator", "serve", "--listen", "127.0.0.1:0", "--speed", "20", "--client-secret", "s3"])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("storey elevator serve starts");
+    let mut line = String::new();
+    // The pipe stays open (in `Bank`) while the server runs.
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    out.read_line(&mut line).unwrap();
+    let url = line.split_whitespace().find(|w| w.starts_with("http://")).expect("the URL is printed").to_string();
+    (Bank(child, out), url)
+}
+
+#[test]
+fn serve_and_call_ride_from_3_to_7() {
+    let (_bank, url) = bank(&[]);
+    let o = storey(&["elevator", "call", "--url", &url, "--client-secret", "s3", "--from", "3", "--to", "7", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["served"], true);
+    let states: Vec<&str> = j["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["topic"].as_str().unwrap().starts_with("call_state/"))
+        .map(|e| e["state"].as_str().unwrap())
+        .collect();
+    assert_eq!(states, ["being_allocated", "fixed", "being_served", "served_soon", "served"]);
+    // Times rise and the ride (from floor 1 to 3, boarding, 3 to 7) takes what the cars'
+    // kinematics say: about 29.5 s (see the elevator crate's timing tests), within 1 s.
+    let t: Vec<f64> = j["events"].as_array().unwrap().iter().map(|e| e["t_s"].as_f64().unwrap()).collect();
+    assert!(t.windows(2).all(|w| w[1] >= w[0]), "{t:?}");
+    assert!((t.last().unwrap() - 29.5).abs() < 1.0, "{t:?}");
+
+    // Bad input: an unknown floor, a wrong secret, a bad hold, a server that is not there.
+    let cases: [(&[&str], &str); 4] = [
+        (&["--client-secret", "s3", "--from", "3", "--to", "42"], "no floor named `42`"),
+        (&["--client-secret", "nope", "--from", "3", "--to", "7"], "token refused: HTTP 401"),
+        (&["--client-secret", "s3", "--from", "3", "--to", "7", "--hold", "99"], "--hold 99"),
+        (&["--url", "http://127.0.0.1:1", "--client-secret", "s3", "--from", "3", "--to", "7"], "Connection refused"),
+    ];
+    for (args, needle) in cases {
+        let mut all = vec!["elevator", "call"];
+        if args[0] != "--url" {
+            all.extend(["--url", &url]);
+        }
+        all.extend_from_slice(args);
+        let o = storey(&all);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: `{err}` lacks `{needle}`");
+    }
+}
+
+#[test]
+fn an_injected_cancel_fails_the_call_with_its_reason() {
+    let (_bank, url) = bank(&["--fault", "cancel"]);
+    let o = storey(&["elevator", "call", "--url", &url, "--client-secret", "s3", "--from", "2", "--to", "5"]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cancelled: no_lifts_available"), "{err}");
+    let bad = storey(&["elevator", "serve", "--listen", "127.0.0.1:0", "--fault", "door-held:9:5"]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("lift 9 does not exist"));
+}
