@@ -458,24 +458,27 @@ async fn run_socket<B: Bank + Send + 'static>(socket: WebSocket, s: Arc<Shared<B
         g.conns.insert(c, (tx.clone(), tok));
         c
     };
+    // The writer says whether it sent a close frame (then the peer gets a moment to read
+    // it and answer before the connection goes).
     let mut writer = tokio::spawn(async move {
         while let Some(m) = rx.recv().await {
             match m {
                 Msg::Text(t) => {
                     if sink.send(Message::Text(t.into())).await.is_err() {
-                        break;
+                        return false;
                     }
                 }
                 Msg::Close(code, reason) => {
                     let _ = sink.send(Message::Close(Some(CloseFrame { code, reason: reason.into() }))).await;
-                    break;
+                    return true;
                 }
                 // Both halves are dropped below: the TCP connection ends without a close frame.
-                Msg::Drop => break,
+                Msg::Drop => return false,
             }
         }
+        false
     });
-    let mut writer_done = false;
+    let mut closed_by_writer: Option<bool> = None;
     let site = s.options.site.clone();
     let idle = Duration::from_secs_f64(site.idle_timeout_s);
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(site.max_socket_s);
@@ -486,8 +489,8 @@ async fn run_socket<B: Bank + Send + 'static>(socket: WebSocket, s: Arc<Shared<B
     loop {
         let next = tokio::select! {
             n = tokio::time::timeout(idle, stream.next()) => n,
-            _ = &mut writer => {
-                writer_done = true;
+            sent = &mut writer => {
+                closed_by_writer = Some(sent.unwrap_or(false));
                 break;
             }
             _ = tokio::time::sleep_until(deadline) => {
@@ -536,8 +539,20 @@ async fn run_socket<B: Bank + Send + 'static>(socket: WebSocket, s: Arc<Shared<B
         g.flush();
     }
     drop(tx);
-    if !writer_done {
-        let _ = writer.await;
+    let linger = match closed_by_writer {
+        Some(sent) => sent,
+        None => writer.await.unwrap_or(false),
+    };
+    if linger {
+        // Read (and drop) what the peer still sends until its close or 1 s.
+        let _ = tokio::time::timeout(Duration::from_secs(1), async {
+            while let Some(Ok(m)) = stream.next().await {
+                if matches!(m, Message::Close(_)) {
+                    break;
+                }
+            }
+        })
+        .await;
     }
 }
 

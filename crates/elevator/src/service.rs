@@ -843,7 +843,16 @@ impl<B: Bank> Service<B> {
                 continue;
             }
             let car = self.bank.car(lift);
-            let boarding: u32 = self.calls.values().filter(|x| x.lift == Some(lift)).map(|x| x.size).sum();
+            // Aboard now: the bank's load and the calls boarding or riding this car (calls
+            // still waiting for it board later and do not fill it now).
+            let boarding: u32 = self
+                .calls
+                .values()
+                .filter(|x| {
+                    x.lift == Some(lift) && matches!(x.phase, Phase::Boarding | Phase::Riding | Phase::Arriving)
+                })
+                .map(|x| x.size)
+                .sum();
             if car.load + boarding + c.size > self.layout.lifts[lift].capacity {
                 continue;
             }

@@ -226,3 +226,34 @@ fn bad_requests_get_a_reason_and_the_service_goes_on() {
     assert!(frames(&mut svc, conn).iter().any(|f| matches!(f, Incoming::Reply { status: 409, .. })));
     assert_eq!(svc.active_calls(), 1);
 }
+
+#[test]
+fn dispatch_sends_the_car_that_comes_first_but_never_a_full_one() {
+    let call_deck = |svc: &mut Service<Sim>, conn: u64, rid: u64, size: u32| -> Value {
+        let f = action(rid, 3000, 7000).replace("\"action\":2,", &format!("\"action\":2,\"group_size\":{size},"));
+        svc.handle(conn, &f);
+        let _ = frames(svc, conn);
+        let log = run(svc, conn, 2.0, |_, _, t, _| t.ends_with("/fixed") || t.ends_with("/cancelled"));
+        log.last().map(|l| l.2.clone()).unwrap_or(Value::Null)
+    };
+    let topics = ["call_state/+/+"];
+    // Empty cars: A1 (floor 1) is nearer floor 3 than A2 (floor 8): A1's deck.
+    let mut svc = Service::new(quiet_b(), SiteOptions::default(), 0.0);
+    let conn = svc.open(vec![SCOPE.into()]);
+    svc.handle(conn, &monitor("m", &topics));
+    assert_eq!(call_deck(&mut svc, conn, 1, 1)["allocated_lift_deck"][0], 1_001_010);
+    // A1 carrying its capacity (13 by default): A2 comes instead, though later.
+    let mut sim = quiet_b();
+    for _ in 0..13 {
+        let i = sim.add_person(0, [5.4, 5.9]);
+        sim.people[i].activity = storey_sim::Activity::Riding { car: 0, to: 1 };
+    }
+    let mut svc = Service::new(sim, SiteOptions::default(), 0.0);
+    let conn = svc.open(vec![SCOPE.into()]);
+    svc.handle(conn, &monitor("m", &topics));
+    let fixed = call_deck(&mut svc, conn, 2, 1);
+    assert_eq!(fixed["allocated_lift_deck"][0], 1_002_010, "{fixed}");
+    // A group larger than any car: no lift.
+    let none = call_deck(&mut svc, conn, 3, 14);
+    assert_eq!(none["cancel_reason"], "no_lifts_available", "{none}");
+}

@@ -280,8 +280,8 @@ async fn next_text(
 #[test]
 fn bad_input_gets_a_status_or_a_close_with_a_reason_and_others_are_still_served() {
     let rt = runtime();
-    let site = SiteOptions { max_frames_per_s: 50, ..SiteOptions::default() };
-    let server = serve(&rt, site);
+    // The defaults: 64 kB frames, 200 frames per second.
+    let server = serve(&rt, SiteOptions::default());
     let url = server.url();
     rt.block_on(async {
         // Credentials and tokens.
