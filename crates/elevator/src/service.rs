@@ -100,6 +100,8 @@ struct Call {
     register_at: f64,
     size: u32,
     allowed: Vec<usize>,
+    /// The last state sent: (topic, data), for new subscribers.
+    last: Option<(String, Value)>,
 }
 
 #[derive(Clone, Debug)]
@@ -498,6 +500,7 @@ impl<B: Bank> Service<B> {
                         register_at,
                         size: call.group_size,
                         allowed,
+                        last: None,
                     },
                 );
                 let ack = reply(&cid, &rid.value, 201, None, json!({ "time": time, "session_id": id }));
@@ -570,7 +573,16 @@ impl<B: Bank> Service<B> {
                 }
                 let ack = reply(&cid, &rid.value, 201, None, json!({ "time": time }));
                 self.answer(conn, &rid.key, vec![ack]);
-                // A new subscriber learns the present state of what it asked for.
+                // A new subscriber learns the present state of what it asked for: its
+                // session's calls (a client that subscribes after its call, as KONE's
+                // examples do, still sees `being_allocated`) and the lifts.
+                let states: Vec<(String, Value)> =
+                    self.calls.values().filter(|c| c.session == session).filter_map(|c| c.last.clone()).collect();
+                for (topic, data) in states {
+                    if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
+                        self.send(conn, event(&topic, data));
+                    }
+                }
                 for lift in 0..self.lifts.len() {
                     let car = self.bank.car(lift);
                     for (topic, data) in self.lift_frames(lift, &car, None) {
@@ -693,6 +705,9 @@ impl<B: Bank> Service<B> {
         let topic = format!("call_state/{id}/{state}");
         let text = event(&topic, data.clone());
         let session = c.session.clone();
+        if let Some(c) = self.calls.get_mut(&id) {
+            c.last = Some((topic.clone(), data.clone()));
+        }
         if let Some(s) = self.sessions.get_mut(&session) {
             s.log.push_back((now, text));
             while s.log.len() > LOG_FRAMES {

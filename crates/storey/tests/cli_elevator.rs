@@ -85,3 +85,41 @@ fn an_injected_cancel_fails_the_call_with_its_reason() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("lift 9 does not exist"));
 }
+
+/// `scripts/kone_style_client.mjs` (Node, the `ws` package) talks to the bank the way
+/// KONE's published examples do; it must ride unchanged. Needs `node` and a folder with
+/// `ws` installed (`STOREY_NODE_DIR`, as `.ci/run` makes); without them the test says so
+/// and passes, unless `STOREY_REQUIRE_NODE=1` (CI).
+#[test]
+fn a_client_written_like_kones_examples_rides_unchanged() {
+    let dir =
+        std::env::var("STOREY_NODE_DIR").ok().filter(|d| std::path::Path::new(d).join("node_modules/ws").is_dir());
+    let node = Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success());
+    let Some(dir) = dir.filter(|_| node) else {
+        assert!(
+            std::env::var("STOREY_REQUIRE_NODE").is_err(),
+            "STOREY_REQUIRE_NODE=1 but node or STOREY_NODE_DIR/node_modules/ws is missing"
+        );
+        eprintln!("skipped: node and STOREY_NODE_DIR with `ws` installed are needed");
+        return;
+    };
+    let (_bank, url) = bank(&[]);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/kone_style_client.mjs");
+    let o = Command::new("node")
+        .arg(script)
+        .env("STOREY_NODE_DIR", &dir)
+        .env("API_HOSTNAME", url.trim_start_matches("http://"))
+        .env("CLIENT_ID", "storey")
+        .env("CLIENT_SECRET", "s3")
+        .env("BUILDING_ID", "storey")
+        .output()
+        .expect("node runs");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
+    let states: Vec<String> = out
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| v["subtopic"].as_str().map(|s| s.rsplit('/').next().unwrap().to_string()))
+        .collect();
+    assert_eq!(states, ["being_allocated", "being_served", "served_soon", "served"], "{out}");
+}
