@@ -257,3 +257,39 @@ fn dispatch_sends_the_car_that_comes_first_but_never_a_full_one() {
     let none = call_deck(&mut svc, conn, 3, 14);
     assert_eq!(none["cancel_reason"], "no_lifts_available", "{none}");
 }
+
+#[test]
+fn a_call_resent_on_a_resumed_session_is_answered_from_the_first_reply_not_called_twice() {
+    let mut svc = Service::new(quiet_b(), SiteOptions::default(), 0.0);
+    let a = svc.open(vec![SCOPE.into()]);
+    svc.handle(a, r#"{"type":"create-session","requestId":"s"}"#);
+    let sid = frames(&mut svc, a)
+        .into_iter()
+        .find_map(|f| match f {
+            Incoming::Reply { data, .. } => data["sessionId"].as_str().map(str::to_string),
+            _ => None,
+        })
+        .unwrap();
+    svc.handle(a, &action(77, 3000, 7000));
+    let first = frames(&mut svc, a);
+    svc.inject(Fault::DropConnections);
+    let b = svc.open(vec![SCOPE.into()]);
+    svc.handle(b, &format!(r#"{{"type":"resume-session","requestId":"r","sessionId":"{sid}"}}"#));
+    svc.handle(b, &action(77, 3000, 7000));
+    let again = frames(&mut svc, b);
+    let result = |fs: &[Incoming]| {
+        fs.iter()
+            .find_map(|f| match f {
+                Incoming::Result { call_type, data, .. } if call_type == "action" => Some(data.clone()),
+                _ => None,
+            })
+            .unwrap()
+    };
+    assert_eq!(result(&first), result(&again));
+    assert_eq!(svc.active_calls(), 1);
+    // Without the session (a fresh connection), the same id is a new call.
+    let c = svc.open(vec![SCOPE.into()]);
+    svc.handle(c, &action(77, 3000, 7000));
+    let _ = frames(&mut svc, c);
+    assert_eq!(svc.active_calls(), 2);
+}

@@ -126,6 +126,18 @@ fn a_dropped_connection_is_resumed_and_keeps_its_call() {
     assert!(report.events.iter().any(|e| e.topic == "link/connected" && e.state == "resumed=true"), "{report:#?}");
     assert!(report.served, "{report:#?}");
     assert!(topics[drop_at..].iter().any(|t| t.starts_with("call_state/")), "{report:#?}");
+    // A token that expires mid-ride: a new token, the session resumed, the call served.
+    let mut expired = false;
+    let report = ride(&link, "6", "2", &RideOptions { hold_s: 2.0, timeout_s: 60.0 }, |e| {
+        if e.state == "being_served" && !expired {
+            expired = true;
+            server.inject(Fault::ExpireTokens);
+        }
+    })
+    .expect("ride");
+    assert!(report.events.iter().any(|e| e.topic == "link/token"), "{report:#?}");
+    assert!(report.events.iter().any(|e| e.topic == "link/connected" && e.state == "resumed=true"), "{report:#?}");
+    assert!(report.served, "{report:#?}");
     rt.block_on(server.shutdown());
 }
 
@@ -293,6 +305,9 @@ fn bad_input_gets_a_status_or_a_close_with_a_reason_and_others_are_still_served(
         assert_eq!(s, 400, "{body}");
         assert!(body.contains("invalid_scope"));
         assert_eq!(raw_with(&url, "forged").await.err(), Some(401));
+        let stale = token(&url, "callgiving/group:storey:1").await;
+        server.inject(Fault::ExpireTokens);
+        assert_eq!(raw_with(&url, &stale).await.err(), Some(401));
         assert_eq!(raw_with(&url, "").await.err(), Some(401));
 
         // A healthy neighbour that must keep being served.
