@@ -1,0 +1,32 @@
+//! storey-center: the control center of the seed paper (IV.D.3) and its robot link.
+//!
+//! [`link`] is the robot's side (messages, [`link::RobotLink`] without transport); it is
+//! all that builds with `default-features = false`. With `server`: the [`domain`]
+//! (parcel states and their one transition rule), a [`store::Store`] trait with the
+//! embedded [`store::SqliteStore`] (WAL, migrations, one transaction per change, audit
+//! log, robot sequence numbers), and the [`center::Center`] logic (tours ordered by a
+//! [`center::TourPlanner`], recipient links, the absent timeout, the outbox).
+//! Data flow: robot ⇄ link ⇄ Center ⇄ Store; operator and recipients ⇄ HTTP ⇄ Center.
+//!
+//! ```
+//! use storey_center::link::{RobotLink, RobotMsg};
+//! let mut l = RobotLink::new("r1", "secret");
+//! assert!(l.send(RobotMsg::Departure).contains("\"seq\":1"));
+//! ```
+
+#[cfg(feature = "server")]
+pub mod center;
+#[cfg(feature = "server")]
+pub mod domain;
+pub mod link;
+#[cfg(feature = "server")]
+pub mod store;
+
+/// 128 random bits from the operating system, hex: tokens and recipient links (`None`
+/// if the OS has no randomness to give, which is then an error, never a weak token).
+#[cfg(feature = "server")]
+pub fn random_token() -> Option<String> {
+    let mut b = [0u8; 16];
+    getrandom::fill(&mut b).ok()?;
+    Some(b.iter().map(|x| format!("{x:02x}")).collect())
+}
