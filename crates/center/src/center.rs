@@ -19,18 +19,13 @@ pub struct CenterOptions {
     pub link_lifetime_s: f64,
     /// Parcels one robot carries at most (its box).
     pub box_capacity: usize,
-    /// Base URL of recipient links (`http://host:port`).
+    /// Base URL of recipient links (`http://host:port`); empty: the server's own address.
     pub public_url: String,
 }
 
 impl Default for CenterOptions {
     fn default() -> Self {
-        CenterOptions {
-            absent_timeout_s: 120.0,
-            link_lifetime_s: 3600.0,
-            box_capacity: 4,
-            public_url: "http://127.0.0.1:8080".into(),
-        }
+        CenterOptions { absent_timeout_s: 120.0, link_lifetime_s: 3600.0, box_capacity: 4, public_url: String::new() }
     }
 }
 

@@ -20,6 +20,8 @@ pub mod center;
 pub mod domain;
 pub mod link;
 #[cfg(feature = "server")]
+pub mod server;
+#[cfg(feature = "server")]
 pub mod store;
 
 /// 128 random bits from the operating system, hex: tokens and recipient links (`None`

@@ -473,6 +473,7 @@ fn apply_one(
             match row {
                 Some((parcel, exp, None)) if exp > t => {
                     tx.execute("UPDATE links SET used_s = ?2 WHERE token_hash = ?1", params![token_hash, t])?;
+                    audit(tx, t, "link", &parcel, "unused", "used", cause)?;
                     *link_parcel = Some(parcel);
                 }
                 _ => return Err(Fail::Domain(StoreError::NotFound { entity: "usable link", id: "(token)".into() })),

@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
 
 mod args;
+mod center_cmd;
 mod cloud_cmd;
 mod demo_cmd;
 mod elevator_cmd;
@@ -35,6 +36,8 @@ struct Cli {
 enum Command {
     /// The main job: a simulated delivery day on the built-in 8-floor building.
     Demo(demo_cmd::DemoArgs),
+    /// The control center: parcels, recipients, robots, tours, a dashboard (`demo-robot`: a scripted robot).
+    Center(center_cmd::CenterArgs),
     /// Point-cloud files: inspect, convert, downsample.
     #[command(subcommand)]
     Cloud(cloud_cmd::CloudCommand),
@@ -84,6 +87,7 @@ fn main() -> ExitCode {
         }
     }
     let result = match cli.command {
+        Command::Center(a) => center_cmd::run(a),
         Command::Cloud(c) => cloud_cmd::run(c),
         Command::Demo(a) => demo_cmd::run(a),
         Command::Elevator(c) => elevator_cmd::run(c),

@@ -1,0 +1,614 @@
+//! The center on the network (axum + tokio): the robot link at `/robot` (WebSocket), the
+//! operator API under `/api` (Bearer operator token), recipient pages at `/r/<token>`,
+//! the dashboard at `/dashboard` with live updates from `/events` (server-sent events),
+//! and the outbox worker that hands notices to a [`Notifier`].
+
+use crate::center::{Center, CenterError, Outcome};
+use crate::link::{CenterMsg, Envelope, RobotMsg};
+use crate::store::Change;
+use axum::Router;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use futures_util::{SinkExt, StreamExt};
+use serde::Deserialize;
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+use tokio::sync::{broadcast, mpsc, oneshot};
+
+/// Hands a recipient notice to the outside world.
+pub trait Notifier: Send + Sync {
+    /// Delivers `body` (JSON: `to`, `text`, `link`, `parcel`); `Err` with why on failure.
+    fn notify(&self, body: &str) -> Result<(), String>;
+}
+
+/// HTTP POST of the JSON notice to a URL (the shape an SMS gateway's webhook accepts).
+pub struct Webhook {
+    /// The URL.
+    pub url: String,
+}
+
+impl Notifier for Webhook {
+    fn notify(&self, body: &str) -> Result<(), String> {
+        let agent: ureq::Agent = ureq::Agent::config_builder()
+            .timeout_global(Some(Duration::from_secs(5)))
+            .http_status_as_error(false)
+            .build()
+            .into();
+        let r = agent
+            .post(&self.url)
+            .header("Content-Type", "application/json")
+            .send(body)
+            .map_err(|e| format!("{}: {e}", self.url))?;
+        match r.status().as_u16() {
+            200..=299 => Ok(()),
+            s => Err(format!("{}: HTTP {s}", self.url)),
+        }
+    }
+}
+
+/// Prints the notice on stdout (no gateway configured: an operator relays it).
+pub struct PrintNotifier;
+
+impl Notifier for PrintNotifier {
+    fn notify(&self, body: &str) -> Result<(), String> {
+        println!("notice: {body}");
+        Ok(())
+    }
+}
+
+/// Attempts before an outbox message is given up.
+const OUTBOX_ATTEMPTS: i64 = 8;
+
+fn now_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+struct Shared {
+    center: Mutex<Center>,
+    robots: Mutex<HashMap<String, mpsc::UnboundedSender<String>>>,
+    events: broadcast::Sender<String>,
+    operator: String,
+    notifier: Arc<dyn Notifier>,
+}
+
+impl Shared {
+    fn center(&self) -> MutexGuard<'_, Center> {
+        self.center.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Sends the outcome's messages to the robots connected, and tells the dashboards.
+    fn deliver(&self, out: Outcome) {
+        let robots = self.robots.lock().unwrap_or_else(|e| e.into_inner());
+        for (r, m) in out.to_robots {
+            if let (Some(tx), Ok(text)) = (robots.get(&r), serde_json::to_string(&m)) {
+                let _ = tx.send(text);
+            }
+        }
+        drop(robots);
+        let _ = self.events.send("changed".into());
+    }
+}
+
+/// A running center server.
+pub struct CenterServer {
+    addr: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl CenterServer {
+    /// Binds `listen` and serves `center`; inside a tokio runtime.
+    pub async fn start(
+        mut center: Center,
+        operator_token: &str,
+        notifier: Arc<dyn Notifier>,
+        listen: SocketAddr,
+    ) -> std::io::Result<CenterServer> {
+        let listener = tokio::net::TcpListener::bind(listen).await?;
+        let addr = listener.local_addr()?;
+        if center.options.public_url.is_empty() {
+            center.options.public_url = format!("http://{addr}");
+        }
+        let (events, _) = broadcast::channel(256);
+        let shared = Arc::new(Shared {
+            center: Mutex::new(center),
+            robots: Mutex::new(HashMap::new()),
+            events,
+            operator: operator_token.to_string(),
+            notifier,
+        });
+        let app = Router::new()
+            .route("/robot", get(robot_socket))
+            .route("/api/recipients", get(list_recipients).post(add_recipient))
+            .route("/api/parcels", get(list_parcels).post(add_parcel))
+            .route("/api/parcels/import", post(import_csv))
+            .route("/api/parcels/{id}/cancel", post(cancel_parcel))
+            .route("/api/robots", get(list_robots).post(add_robot))
+            .route("/api/tours", get(list_tours))
+            .route("/api/audit", get(list_audit))
+            .route("/api/outbox", get(list_outbox))
+            .route("/r/{token}", get(recipient_page))
+            .route("/r/{token}/here", post(recipient_here))
+            .route("/r/{token}/absent", post(recipient_absent))
+            .route("/dashboard", get(dashboard))
+            .route("/events", get(event_stream))
+            .route("/api/state", get(state_json))
+            .layer(DefaultBodyLimit::max(256 * 1024))
+            .with_state(shared.clone());
+        let (stop, stopped) = oneshot::channel::<()>();
+        let worker = shared.clone();
+        let task = tokio::spawn(async move {
+            let serve = axum::serve(listener, app).with_graceful_shutdown(async {
+                let _ = stopped.await;
+            });
+            let mut serve = std::pin::pin!(serve.into_future());
+            let mut tick = tokio::time::interval(Duration::from_millis(250));
+            loop {
+                tokio::select! {
+                    _ = &mut serve => break,
+                    _ = tick.tick() => {
+                        let w = worker.clone();
+                        // Timeouts, then the outbox (the notifier may block: off the runtime).
+                        let _ = tokio::task::spawn_blocking(move || housekeeping(&w)).await;
+                    }
+                }
+            }
+        });
+        Ok(CenterServer { addr, stop: Some(stop), task })
+    }
+
+    /// `http://ip:port`.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Stops serving.
+    pub async fn shutdown(mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        let _ = (&mut self.task).await;
+    }
+
+    /// Runs until the process is stopped.
+    pub async fn wait(self) {
+        let _ = self.task.await;
+    }
+}
+
+fn housekeeping(s: &Shared) {
+    let now = now_s();
+    let out = s.center().tick(now);
+    if let Ok(out) = out
+        && !out.to_robots.is_empty()
+    {
+        s.deliver(out);
+    }
+    let due: Vec<(i64, String, i64)> = match s.center().store.outbox() {
+        Ok(o) => o
+            .into_iter()
+            .filter(|m| m.state == "pending" && m.next_s <= now)
+            .map(|m| (m.id, m.body, m.attempts))
+            .collect(),
+        Err(_) => return,
+    };
+    for (id, body, attempts) in due {
+        let (state, error, next) = match s.notifier.notify(&body) {
+            Ok(()) => ("sent", None, now),
+            Err(e) if attempts + 1 >= OUTBOX_ATTEMPTS => ("failed", Some(e), now),
+            // Backoff: 1, 2, 4, … s.
+            Err(e) => ("pending", Some(e), now + 2f64.powi(attempts as i32)),
+        };
+        let c = Change::OutboxResult { id, state: state.into(), error, next_s: next };
+        let _ = s.center().store.apply(None, &[c], now, "notifier");
+        let _ = s.events.send("changed".into());
+    }
+}
+
+fn problem(status: u16, message: &str) -> Response {
+    let code = StatusCode::from_u16(status).unwrap_or(StatusCode::BAD_REQUEST);
+    (code, axum::Json(json!({ "error": message }))).into_response()
+}
+
+fn center_error(e: CenterError) -> Response {
+    problem(e.status(), &e.to_string())
+}
+
+fn operator(s: &Shared, headers: &HeaderMap) -> Result<(), Response> {
+    let ok = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .is_some_and(|t| constant_eq(t, &s.operator));
+    if ok { Ok(()) } else { Err(problem(401, "operator bearer token required")) }
+}
+
+/// Comparison that takes as long whatever the first difference.
+fn constant_eq(a: &str, b: &str) -> bool {
+    a.len() == b.len() && a.bytes().zip(b.bytes()).fold(0u8, |d, (x, y)| d | (x ^ y)) == 0
+}
+
+fn json_body<T: serde::de::DeserializeOwned>(body: &str) -> Result<T, Response> {
+    serde_json::from_str(body).map_err(|e| problem(400, &format!("body: {e}")))
+}
+
+fn listing<T: serde::Serialize>(r: Result<T, crate::store::StoreError>) -> Response {
+    match r {
+        Ok(v) => axum::Json(v).into_response(),
+        Err(e) => center_error(e.into()),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NewRecipient {
+    name: String,
+    room: String,
+    contact: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NewParcel {
+    id: String,
+    recipient: i64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NewRobot {
+    id: String,
+}
+
+async fn add_recipient(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
+    if let Err(r) = operator(&s, &headers) {
+        return r;
+    }
+    let n: NewRecipient = match json_body(&body) {
+        Ok(n) => n,
+        Err(r) => return r,
+    };
+    let r = s.center().add_recipient(&n.name, &n.room, &n.contact, now_s());
+    match r {
+        Ok(id) => {
+            let _ = s.events.send("changed".into());
+            (StatusCode::CREATED, axum::Json(json!({ "id": id, "name": n.name, "room": n.room, "contact": n.contact })))
+                .into_response()
+        }
+        Err(e) => center_error(e),
+    }
+}
+
+async fn add_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
+    if let Err(r) = operator(&s, &headers) {
+        return r;
+    }
+    let n: NewParcel = match json_body(&body) {
+        Ok(n) => n,
+        Err(r) => return r,
+    };
+    let r = s.center().add_parcel(&n.id, n.recipient, now_s());
+    match r {
+        Ok(()) => {
+            let _ = s.events.send("changed".into());
+            let p = s.center().store.parcel(&n.id);
+            match p {
+                Ok(Some(p)) => (StatusCode::CREATED, axum::Json(p)).into_response(),
+                _ => problem(500, "the parcel vanished"),
+            }
+        }
+        Err(e) => center_error(e),
+    }
+}
+
+/// CSV `parcel_id,name,room,contact` (a header line starting `parcel_id` is skipped): one
+/// recipient per distinct (name, room, contact), one parcel per line; all or nothing per
+/// line, the lines that failed reported with their numbers.
+async fn import_csv(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
+    if let Err(r) = operator(&s, &headers) {
+        return r;
+    }
+    let now = now_s();
+    let mut created = 0;
+    let mut errors = Vec::new();
+    let mut c = s.center();
+    let mut known: HashMap<(String, String, String), i64> = match c.store.recipients() {
+        Ok(rs) => rs.into_iter().map(|r| ((r.name, r.room, r.contact), r.id)).collect(),
+        Err(e) => return center_error(e.into()),
+    };
+    for (i, line) in body.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || (i == 0 && line.starts_with("parcel_id")) {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let [id, name, room, contact] = f.as_slice() else {
+            errors.push(json!({ "line": i + 1, "error": "expected 4 fields: parcel_id,name,room,contact" }));
+            continue;
+        };
+        let key = (name.to_string(), room.to_string(), contact.to_string());
+        let rid = match known.get(&key) {
+            Some(&r) => Ok(r),
+            None => c.add_recipient(name, room, contact, now),
+        };
+        match rid.and_then(|r| {
+            known.insert(key, r);
+            c.add_parcel(id, r, now)
+        }) {
+            Ok(()) => created += 1,
+            Err(e) => errors.push(json!({ "line": i + 1, "error": e.to_string() })),
+        }
+    }
+    drop(c);
+    let _ = s.events.send("changed".into());
+    let status = if errors.is_empty() { StatusCode::CREATED } else { StatusCode::UNPROCESSABLE_ENTITY };
+    (status, axum::Json(json!({ "created": created, "errors": errors }))).into_response()
+}
+
+async fn cancel_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, Path(id): Path<String>) -> Response {
+    if let Err(r) = operator(&s, &headers) {
+        return r;
+    }
+    let r = s.center().cancel(&id, now_s());
+    match r {
+        Ok(()) => {
+            let _ = s.events.send("changed".into());
+            axum::Json(json!({ "id": id, "state": "cancelled" })).into_response()
+        }
+        Err(e) => center_error(e),
+    }
+}
+
+async fn add_robot(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
+    if let Err(r) = operator(&s, &headers) {
+        return r;
+    }
+    let n: NewRobot = match json_body(&body) {
+        Ok(n) => n,
+        Err(r) => return r,
+    };
+    let Some(token) = crate::random_token() else { return problem(500, "no OS randomness for a token") };
+    let r = s.center().add_robot(&n.id, &token, now_s());
+    match r {
+        // The token is shown once; the center keeps only its hash.
+        Ok(()) => (StatusCode::CREATED, axum::Json(json!({ "id": n.id, "token": token }))).into_response(),
+        Err(e) => center_error(e),
+    }
+}
+
+macro_rules! list {
+    ($name:ident, $what:ident) => {
+        async fn $name(State(s): State<Arc<Shared>>, headers: HeaderMap) -> Response {
+            if let Err(r) = operator(&s, &headers) {
+                return r;
+            }
+            let r = s.center().store.$what();
+            listing(r)
+        }
+    };
+}
+
+list!(list_recipients, recipients);
+list!(list_parcels, parcels);
+list!(list_robots, robots);
+list!(list_tours, tours);
+list!(list_outbox, outbox);
+
+async fn list_audit(
+    State(s): State<Arc<Shared>>,
+    headers: HeaderMap,
+    Query(q): Query<HashMap<String, String>>,
+) -> Response {
+    if let Err(r) = operator(&s, &headers) {
+        return r;
+    }
+    let after = match q.get("after").map(|a| a.parse::<i64>()) {
+        None => 0,
+        Some(Ok(a)) => a,
+        Some(Err(_)) => return problem(400, "after: an integer audit id"),
+    };
+    let r = s.center().store.audit(after);
+    listing(r)
+}
+
+fn snapshot(s: &Shared) -> Value {
+    let c = s.center();
+    let st = &c.store;
+    json!({
+        "parcels": st.parcels().unwrap_or_default(),
+        "robots": st.robots().unwrap_or_default(),
+        "outbox": st.outbox().unwrap_or_default(),
+        "audit": st.audit(0).map(|a| a.into_iter().rev().take(50).collect::<Vec<_>>()).unwrap_or_default(),
+    })
+}
+
+/// The dashboard and its feeds accept the operator token as `?token=` (a browser's
+/// EventSource cannot send headers).
+fn operator_query(s: &Shared, q: &HashMap<String, String>) -> bool {
+    q.get("token").is_some_and(|t| constant_eq(t, &s.operator))
+}
+
+async fn state_json(
+    State(s): State<Arc<Shared>>,
+    headers: HeaderMap,
+    Query(q): Query<HashMap<String, String>>,
+) -> Response {
+    if operator(&s, &headers).is_err() && !operator_query(&s, &q) {
+        return problem(401, "operator token required");
+    }
+    axum::Json(snapshot(&s)).into_response()
+}
+
+async fn event_stream(State(s): State<Arc<Shared>>, Query(q): Query<HashMap<String, String>>) -> Response {
+    if !operator_query(&s, &q) {
+        return problem(401, "operator token required (?token=)");
+    }
+    let rx = s.events.subscribe();
+    let shared = s.clone();
+    let stream = futures_util::stream::unfold((rx, shared, true), |(mut rx, shared, first)| async move {
+        if !first {
+            // Coalesce bursts: wait for a change, then take everything queued.
+            if let Err(broadcast::error::RecvError::Closed) = rx.recv().await {
+                return None;
+            }
+            while rx.try_recv().is_ok() {}
+        }
+        let data = snapshot(&shared).to_string();
+        Some((Ok::<_, std::convert::Infallible>(SseEvent::default().event("state").data(data)), (rx, shared, false)))
+    });
+    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
+}
+
+async fn dashboard(State(s): State<Arc<Shared>>, Query(q): Query<HashMap<String, String>>) -> Response {
+    if !operator_query(&s, &q) {
+        return problem(401, "operator token required (?token=)");
+    }
+    Html(include_str!("dashboard.html")).into_response()
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+fn valid_token(t: &str) -> bool {
+    t.len() == 32 && t.bytes().all(|b| b.is_ascii_hexdigit())
+}
+
+async fn recipient_page(State(s): State<Arc<Shared>>, Path(token): Path<String>) -> Response {
+    if !valid_token(&token) {
+        return (StatusCode::NOT_FOUND, Html("<p>Unknown link.</p>")).into_response();
+    }
+    let r = s.center().link_state(&token, now_s());
+    match r {
+        Err(_) => (StatusCode::NOT_FOUND, Html("<p>Unknown link.</p>".to_string())).into_response(),
+        Ok((parcel, usable)) => {
+            let p = escape(&parcel);
+            let body = if usable {
+                format!(
+                    "<h1>Your parcel {p} is at your door</h1>\
+                     <form method=post action=\"/r/{token}/here\"><button id=here>I'm at the door</button></form>\
+                     <form method=post action=\"/r/{token}/absent\"><button id=absent>Not here</button></form>"
+                )
+            } else {
+                format!("<h1>Parcel {p}</h1><p id=done>This link has been used or has expired.</p>")
+            };
+            Html(format!("<!doctype html><meta charset=utf-8><meta name=viewport content=\"width=device-width\"><title>storey parcel</title>{body}")).into_response()
+        }
+    }
+}
+
+async fn answer(s: Arc<Shared>, token: String, here: bool) -> Response {
+    if !valid_token(&token) {
+        return (StatusCode::NOT_FOUND, Html("<p>Unknown link.</p>")).into_response();
+    }
+    let r = s.center().recipient_answer(&token, here, now_s());
+    match r {
+        Ok(out) => {
+            s.deliver(out);
+            let text = if here {
+                "The robot opens its box: please take your parcel."
+            } else {
+                "Thank you: the parcel goes back to the station."
+            };
+            Html(format!("<!doctype html><meta charset=utf-8><title>storey parcel</title><p id=ok>{text}</p>"))
+                .into_response()
+        }
+        Err(e) => {
+            let code = StatusCode::from_u16(e.status()).unwrap_or(StatusCode::BAD_REQUEST);
+            (code, Html(format!("<!doctype html><meta charset=utf-8><p id=refused>{}</p>", escape(&e.to_string()))))
+                .into_response()
+        }
+    }
+}
+
+async fn recipient_here(State(s): State<Arc<Shared>>, Path(token): Path<String>) -> Response {
+    answer(s, token, true).await
+}
+
+async fn recipient_absent(State(s): State<Arc<Shared>>, Path(token): Path<String>) -> Response {
+    answer(s, token, false).await
+}
+
+async fn robot_socket(State(s): State<Arc<Shared>>, ws: WebSocketUpgrade) -> Response {
+    ws.max_message_size(64 * 1024).on_upgrade(move |socket| run_robot(socket, s))
+}
+
+fn refusal(seq: u64, status: u16, message: &str) -> String {
+    serde_json::to_string(&CenterMsg::Refused { seq, status, message: message.into() }).unwrap_or_default()
+}
+
+async fn run_robot(socket: WebSocket, s: Arc<Shared>) {
+    let (mut sink, mut stream) = socket.split();
+    // Hello first, within 10 s.
+    let hello = tokio::time::timeout(Duration::from_secs(10), stream.next()).await;
+    let Ok(Some(Ok(Message::Text(first)))) = hello else { return };
+    let robot = match serde_json::from_str::<Envelope>(&first) {
+        Ok(Envelope { robot, msg: RobotMsg::Hello { token }, .. }) => {
+            let ok = s.center().robot_token_ok(&robot, &token).unwrap_or(false);
+            if !ok {
+                let _ = sink.send(Message::Text(refusal(0, 401, "unknown robot or wrong token").into())).await;
+                return;
+            }
+            robot
+        }
+        _ => {
+            let _ = sink.send(Message::Text(refusal(0, 400, "the first message must be hello").into())).await;
+            return;
+        }
+    };
+    let (tx, mut rx) = mpsc::unbounded_channel::<String>();
+    let welcome = s.center().welcome(&robot).unwrap_or_default();
+    for m in welcome {
+        if let Ok(t) = serde_json::to_string(&m) {
+            let _ = tx.send(t);
+        }
+    }
+    // A newer connection of the same robot replaces the older.
+    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), tx.clone());
+    let writer = tokio::spawn(async move {
+        while let Some(t) = rx.recv().await {
+            if sink.send(Message::Text(t.into())).await.is_err() {
+                break;
+            }
+        }
+    });
+    while let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(120), stream.next()).await {
+        let text = match m {
+            Message::Text(t) => t.to_string(),
+            Message::Close(_) => break,
+            _ => continue,
+        };
+        let reply = match serde_json::from_str::<Envelope>(&text) {
+            Err(e) => vec![refusal(0, 400, &format!("message: {e}"))],
+            Ok(env) if env.robot != robot => vec![refusal(env.seq, 403, "robot id differs from the hello")],
+            Ok(env) => {
+                let r = s.center().robot_message(&env, now_s());
+                match r {
+                    Ok(out) => {
+                        s.deliver(out);
+                        Vec::new()
+                    }
+                    Err(e) => vec![refusal(env.seq, e.status(), &e.to_string())],
+                }
+            }
+        };
+        for t in reply {
+            let _ = tx.send(t);
+        }
+    }
+    {
+        let mut robots = s.robots.lock().unwrap_or_else(|e| e.into_inner());
+        if robots.get(&robot).is_some_and(|t| t.same_channel(&tx)) {
+            robots.remove(&robot);
+        }
+    }
+    drop(tx);
+    let _ = writer.await;
+}

@@ -1,0 +1,184 @@
+//! `storey center` as a child process on an ephemeral loopback port with a real database
+//! file: the operator API (and its refusals), a tour by `storey center demo-robot` with one
+//! recipient answering through their link and one absent, the robot link's refusals and
+//! deduplication, and the state surviving a restart.
+
+mod common;
+use common::storey;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Duration;
+use tokio_tungstenite::tungstenite;
+
+const OP: &str = "operator-token-for-tests";
+
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts the center; returns it, its URL and its stdout lines (notices arrive there).
+fn center(db: &std::path::Path) -> (Proc, String, mpsc::Receiver<String>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_storey"))
+        .args(["center", "--db", db.to_str().unwrap(), "--listen", "127.0.0.1:0", "--absent-timeout", "3"])
+        .env("STOREY_OPERATOR_TOKEN", OP)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("storey center starts");
+    let out = BufReader::new(child.stdout.take().unwrap());
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for l in out.lines().map_while(Result::ok) {
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let first = rx.recv_timeout(Duration::from_secs(10)).expect("the banner");
+    let url = first.split_whitespace().find(|w| w.starts_with("http://")).unwrap().to_string();
+    (Proc(child), url, rx)
+}
+
+fn http(method: &str, url: &str, token: Option<&str>, body: &str) -> (u16, serde_json::Value) {
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let auth = token.map(|t| format!("Bearer {t}"));
+    let mut r = match method {
+        "GET" => {
+            let mut q = agent.get(url);
+            if let Some(a) = &auth {
+                q = q.header("Authorization", a);
+            }
+            q.call().unwrap()
+        }
+        _ => {
+            let mut q = agent.post(url);
+            if let Some(a) = &auth {
+                q = q.header("Authorization", a);
+            }
+            q.send(body).unwrap()
+        }
+    };
+    let text = r.body_mut().read_to_string().unwrap_or_default();
+    (r.status().as_u16(), serde_json::from_str(&text).unwrap_or(serde_json::Value::String(text)))
+}
+
+fn raw_text(method: &str, url: &str) -> (u16, String) {
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let mut r = if method == "GET" { agent.get(url).call().unwrap() } else { agent.post(url).send("").unwrap() };
+    (r.status().as_u16(), r.body_mut().read_to_string().unwrap_or_default())
+}
+
+#[test]
+fn a_tour_through_the_center_with_one_recipient_answering_and_one_absent() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("center.sqlite");
+    let (proc_, url, lines) = center(&db);
+    let api = |p: &str| format!("{url}/api/{p}");
+
+    // The operator API, and what it refuses.
+    assert_eq!(http("GET", &api("parcels"), None, "").0, 401);
+    assert_eq!(http("GET", &api("parcels"), Some("wrong-token-of-same-size"), "").0, 401);
+    let (s, kim) = http("POST", &api("recipients"), Some(OP), r#"{"name":"Kim","room":"704","contact":"+82-10-1"}"#);
+    assert_eq!(s, 201, "{kim}");
+    let (s, e) = http("POST", &api("recipients"), Some(OP), r#"{"name":"Kim","room":"7 04","contact":"x"}"#);
+    assert_eq!(s, 400, "{e}");
+    assert_eq!(http("POST", &api("recipients"), Some(OP), "{not json").0, 400);
+    assert_eq!(http("POST", &api("parcels"), Some(OP), r#"{"id":"P1","recipient":1}"#).0, 201);
+    assert_eq!(http("POST", &api("parcels"), Some(OP), r#"{"id":"P1","recipient":1}"#).0, 409);
+    assert_eq!(http("POST", &api("parcels"), Some(OP), r#"{"id":"P9","recipient":42}"#).0, 404);
+    let csv = "parcel_id,name,room,contact\nP2,Lee,405,+82-10-2\nP3,Lee,405,+82-10-2\nP4,bad line\n";
+    let (s, r) = http("POST", &api("parcels/import"), Some(OP), csv);
+    assert_eq!((s, r["created"].as_i64()), (422, Some(2)), "{r}");
+    assert_eq!(r["errors"][0]["line"], 4, "{r}");
+    // P3 is cancelled before the tour (and cannot be cancelled twice).
+    assert_eq!(http("POST", &api("parcels/P3/cancel"), Some(OP), "").0, 200);
+    assert_eq!(http("POST", &api("parcels/P3/cancel"), Some(OP), "").0, 409);
+    let (s, robot) = http("POST", &api("robots"), Some(OP), r#"{"id":"r1"}"#);
+    assert_eq!(s, 201);
+    let token = robot["token"].as_str().unwrap().to_string();
+
+    // The robot link refuses a wrong token and a first message that is not hello.
+    let ws = format!("ws{}/robot", url.strip_prefix("http").unwrap());
+    let (mut sock, _) = tungstenite::connect(&ws).unwrap();
+    sock.send(tungstenite::Message::Text(r#"{"robot":"r1","seq":0,"type":"hello","token":"nope"}"#.into())).unwrap();
+    assert!(sock.read().unwrap().to_text().unwrap().contains("\"status\":401"));
+    let (mut sock, _) = tungstenite::connect(&ws).unwrap();
+    sock.send(tungstenite::Message::Text(r#"{"robot":"r1","seq":1,"type":"departure"}"#.into())).unwrap();
+    assert!(sock.read().unwrap().to_text().unwrap().contains("\"status\":400"));
+
+    // The scripted robot's tour: P1 to 704 (Kim answers), P2 to 405 (Lee does not).
+    let robot = Proc(
+        Command::new(env!("CARGO_BIN_EXE_storey"))
+            .args(["center", "demo-robot", "--url", &url, "--token", &token, "--drive", "0.5"])
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let mut answered = 0;
+    let end = std::time::Instant::now() + Duration::from_secs(30);
+    while answered < 2 && std::time::Instant::now() < end {
+        let Ok(l) = lines.recv_timeout(Duration::from_secs(1)) else { continue };
+        let Some(n) = l.strip_prefix("notice: ") else { continue };
+        let v: serde_json::Value = serde_json::from_str(n).unwrap();
+        let link = v["link"].as_str().unwrap().to_string();
+        answered += 1;
+        let (s, page) = raw_text("GET", &link);
+        assert_eq!(s, 200);
+        if v["parcel"] == "P1" {
+            assert!(page.contains("I'm at the door"), "{page}");
+            let (s, ok) = raw_text("POST", &format!("{link}/here"));
+            assert_eq!(s, 200, "{ok}");
+            // A second use of the same link is refused.
+            assert_eq!(raw_text("POST", &format!("{link}/here")).0, 403);
+        }
+    }
+    assert_eq!(answered, 2);
+    let mut robot = robot;
+    let status = robot.0.wait().unwrap();
+    assert!(status.success());
+    let (_, parcels) = http("GET", &api("parcels"), Some(OP), "");
+    let state = |id: &str| parcels.as_array().unwrap().iter().find(|p| p["id"] == id).unwrap()["state"].clone();
+    assert_eq!((state("P1"), state("P2"), state("P3")), ("delivered".into(), "returned".into(), "cancelled".into()));
+    let (_, audit) = http("GET", &api("audit"), Some(OP), "");
+    let causes: Vec<&str> = audit.as_array().unwrap().iter().map(|a| a["cause"].as_str().unwrap()).collect();
+    assert!(causes.contains(&"recipient: at the door") && causes.contains(&"absent timeout"), "{causes:?}");
+    let (_, outbox) = http("GET", &api("outbox"), Some(OP), "");
+    assert!(outbox.as_array().unwrap().iter().all(|o| o["state"] == "sent"), "{outbox}");
+
+    // A resent message is acknowledged as a duplicate; another robot's id on this link is refused.
+    let (mut sock, _) = tungstenite::connect(&ws).unwrap();
+    sock.send(tungstenite::Message::Text(
+        format!(r#"{{"robot":"r1","seq":0,"type":"hello","token":"{token}"}}"#).into(),
+    ))
+    .unwrap();
+    let welcome: serde_json::Value = serde_json::from_str(sock.read().unwrap().to_text().unwrap()).unwrap();
+    let last = welcome["last_seq"].as_u64().unwrap();
+    assert!(last >= 4, "{welcome}");
+    sock.send(tungstenite::Message::Text(format!(r#"{{"robot":"r1","seq":{last},"type":"departure"}}"#).into()))
+        .unwrap();
+    let ack: serde_json::Value = serde_json::from_str(sock.read().unwrap().to_text().unwrap()).unwrap();
+    assert_eq!((ack["type"].as_str(), ack["duplicate"].as_bool()), (Some("ack"), Some(true)), "{ack}");
+    sock.send(tungstenite::Message::Text(r#"{"robot":"r2","seq":99,"type":"departure"}"#.into())).unwrap();
+    assert!(sock.read().unwrap().to_text().unwrap().contains("\"status\":403"));
+
+    // Restarted on the same file: everything is still there.
+    drop(proc_);
+    let (_p2, url2, _) = center(&db);
+    let (_, again) = http("GET", &format!("{url2}/api/parcels"), Some(OP), "");
+    assert_eq!(again, parcels);
+}
+
+#[test]
+fn bad_center_arguments_exit_1() {
+    let o = storey(&["center", "--db", "/nonexistent-dir/x.sqlite", "--listen", "127.0.0.1:0"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent-dir/x.sqlite"));
+    let o = storey(&["center", "--absent-timeout", "0"]);
+    assert_eq!(o.status.code(), Some(1));
+}
