@@ -206,11 +206,41 @@ impl Center {
     /// the instructions already decided for its parcels at doors.
     pub fn welcome(&self, robot: &str) -> Result<Vec<CenterMsg>, CenterError> {
         let mut out = vec![CenterMsg::Welcome { last_seq: self.store.last_seq(robot)? }];
-        let tours = self.store.tours()?;
-        for p in self.store.parcels()? {
-            let mine = tours.iter().any(|t| Some(t.id) == p.tour && t.robot == robot && t.state == "open");
-            if mine && p.state == ParcelState::Absent {
-                out.push(CenterMsg::RecipientAbsent { parcel: p.id.clone() });
+        out.extend(self.open_tour(robot)?);
+        Ok(out)
+    }
+
+    /// The robot's open tour and the decisions taken for its parcels at doors: what a robot
+    /// that lost its connection (or the center that restarted) may have missed.
+    fn open_tour(&self, robot: &str) -> Result<Vec<CenterMsg>, CenterError> {
+        let mut out = Vec::new();
+        let Some(tour) = self.store.tours()?.into_iter().find(|t| t.robot == robot && t.state == "open") else {
+            return Ok(out);
+        };
+        let parcels = self.store.parcels()?;
+        let recipients = self.store.recipients()?;
+        let stops = tour
+            .parcels
+            .iter()
+            .filter_map(|id| parcels.iter().find(|p| &p.id == id))
+            .map(|p| {
+                let r = recipients.iter().find(|r| r.id == p.recipient);
+                Stop {
+                    parcel: p.id.clone(),
+                    room: r.map(|r| r.room.clone()).unwrap_or_default(),
+                    recipient: r.map(|r| r.name.clone()).unwrap_or_default(),
+                }
+            })
+            .collect();
+        out.push(CenterMsg::Tour { tour: tour.id, stops });
+        for id in &tour.parcels {
+            let Some(p) = parcels.iter().find(|p| &p.id == id) else { continue };
+            match p.state {
+                ParcelState::Absent => out.push(CenterMsg::RecipientAbsent { parcel: p.id.clone() }),
+                ParcelState::Arrived if self.store.links_of(&p.id)?.iter().any(|l| l.used_s.is_some()) => {
+                    out.push(CenterMsg::OpenBox { parcel: p.id.clone() })
+                }
+                _ => {}
             }
         }
         Ok(out)
@@ -339,7 +369,13 @@ impl Center {
         };
         let mut out = Outcome::default();
         match self.store.apply(Some((&robot, env.seq)), &changes, now, &cause)? {
-            Applied::Duplicate => out.to_robots.push((robot, CenterMsg::Ack { seq: env.seq, duplicate: true })),
+            Applied::Duplicate => {
+                out.to_robots.push((robot.clone(), CenterMsg::Ack { seq: env.seq, duplicate: true }));
+                // A resent departure (its answer was lost) gets its tour again.
+                if matches!(env.msg, RobotMsg::Departure) {
+                    out.to_robots.extend(self.open_tour(&robot)?.into_iter().take(1).map(|m| (robot.clone(), m)));
+                }
+            }
             Applied::Done { ids, .. } => {
                 out.to_robots.push((robot.clone(), CenterMsg::Ack { seq: env.seq, duplicate: false }));
                 match after {

@@ -225,6 +225,8 @@ pub trait Store: Send {
     fn outbox(&self) -> StoreResult<Vec<OutboxEntry>>;
     /// A link by token hash.
     fn link(&self, token_hash: &str) -> StoreResult<Option<LinkInfo>>;
+    /// Every link made for a parcel.
+    fn links_of(&self, parcel: &str) -> StoreResult<Vec<LinkInfo>>;
 }
 
 /// Schema, one step per version (applied in order, each in a transaction).
@@ -634,12 +636,21 @@ impl Store for SqliteStore {
 
     fn link(&self, token_hash: &str) -> StoreResult<Option<LinkInfo>> {
         self.db
-            .query_row("SELECT parcel, expires_s, used_s FROM links WHERE token_hash = ?1", [token_hash], |r| {
-                Ok(LinkInfo { parcel: r.get(0)?, expires_s: r.get(1)?, used_s: r.get(2)? })
-            })
+            .query_row("SELECT parcel, expires_s, used_s FROM links WHERE token_hash = ?1", [token_hash], link_row)
             .optional()
             .map_err(self.e())
     }
+
+    fn links_of(&self, parcel: &str) -> StoreResult<Vec<LinkInfo>> {
+        let mut st =
+            self.db.prepare("SELECT parcel, expires_s, used_s FROM links WHERE parcel = ?1").map_err(self.e())?;
+        let rows = st.query_map([parcel], link_row);
+        rows.and_then(Iterator::collect).map_err(self.e())
+    }
+}
+
+fn link_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<LinkInfo> {
+    Ok(LinkInfo { parcel: r.get(0)?, expires_s: r.get(1)?, used_s: r.get(2)? })
 }
 
 fn parcel_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Parcel> {

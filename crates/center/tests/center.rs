@@ -48,7 +48,8 @@ fn a_tour_runs_from_departure_to_return_and_every_change_is_audited() {
     assert!(c.store.parcels().unwrap().iter().all(|p| p.state == ParcelState::EnRoute));
     // The same departure resent (its ack was lost): acknowledged again, no second tour.
     let again = c.robot_message(&msg("r1", 1, RobotMsg::Departure), 11.0).unwrap();
-    assert_eq!(again.to_robots, [("r1".to_string(), CenterMsg::Ack { seq: 1, duplicate: true })]);
+    assert_eq!(again.to_robots[0], ("r1".to_string(), CenterMsg::Ack { seq: 1, duplicate: true }));
+    assert!(matches!(&again.to_robots[1].1, CenterMsg::Tour { stops: s, .. } if s == &stops), "the tour again");
     assert_eq!(c.store.tours().unwrap().len(), 1);
     // Another robot may not touch r1's parcels.
     let e = c.robot_message(&msg("r2", 1, RobotMsg::Arrived { parcel: "P1".into() }), 12.0).unwrap_err();

@@ -134,6 +134,100 @@ pub fn run(a: CenterArgs) -> Result<()> {
     })
 }
 
+/// The scripted robot's progress, kept across reconnections.
+#[derive(Default)]
+struct Script {
+    tour: Option<i64>,
+    stops: std::collections::VecDeque<storey_center::link::Stop>,
+    at_door: Option<String>,
+    to_return: Vec<String>,
+    delivered: usize,
+    x: f64,
+    finished: bool,
+}
+
+type Socket = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// One connection's worth of the tour; `Ok(true)` when the tour is done, `Err` when the
+/// connection broke (the caller reconnects).
+async fn drive_tour(ws: &mut Socket, link: &mut RobotLink, st: &mut Script, d: &DemoRobotArgs) -> Result<bool> {
+    let send = async |ws: &mut Socket, f: String| -> Result<()> { Ok(ws.send(Message::Text(f.into())).await?) };
+    loop {
+        // Read what has arrived (wait while nothing can be done without an answer).
+        let idle = st.tour.is_none() || st.at_door.is_some() || st.finished;
+        let wait = if idle { Duration::from_secs(30) } else { Duration::from_millis(1) };
+        match tokio::time::timeout(wait, ws.next()).await {
+            Ok(Some(Ok(Message::Text(t)))) => match link.receive(&t) {
+                Some(CenterMsg::Refused { status, message, .. }) if status == 401 => {
+                    bail!("refused: {status} {message}")
+                }
+                Some(CenterMsg::Refused { status, message, .. }) => eprintln!("refused: {status} {message}"),
+                Some(CenterMsg::Tour { stops, tour }) if st.tour.is_none() => {
+                    println!(
+                        "tour {tour}: {}",
+                        stops.iter().map(|s| format!("{} → {}", s.parcel, s.room)).collect::<Vec<_>>().join(", ")
+                    );
+                    st.tour = Some(tour);
+                    st.stops = stops.into();
+                }
+                Some(CenterMsg::OpenBox { parcel }) if st.at_door.as_deref() == Some(&parcel) => {
+                    println!("{parcel}: box open, delivered");
+                    st.at_door = None;
+                    st.delivered += 1;
+                    send(ws, link.send(RobotMsg::Delivered { parcel })).await?;
+                }
+                Some(CenterMsg::RecipientAbsent { parcel }) if st.at_door.as_deref() == Some(&parcel) => {
+                    println!("{parcel}: recipient absent, taking it back");
+                    st.at_door = None;
+                    st.to_return.push(parcel);
+                }
+                _ => {}
+            },
+            Ok(Some(Ok(_))) => {}
+            Ok(_) => bail!("the connection closed"),
+            // Acknowledgements that do not come: reconnect and resend.
+            Err(_) if st.finished => bail!("no acknowledgement within 30 s"),
+            Err(_) => {}
+        }
+        if st.finished {
+            if link.pending() == 0 {
+                return Ok(true);
+            }
+            continue;
+        }
+        if st.tour.is_none() || st.at_door.is_some() {
+            continue;
+        }
+        match st.stops.pop_front() {
+            Some(stop) => {
+                let steps = d.drive.ceil().max(1.0) as usize;
+                for _ in 0..steps {
+                    tokio::time::sleep(Duration::from_secs_f64(d.drive / steps as f64)).await;
+                    st.x += 1.0;
+                    let p = RobotMsg::Position {
+                        floor: "1".into(),
+                        x: st.x,
+                        y: 2.0,
+                        yaw: 0.0,
+                        battery: Some(0.9),
+                        state: "driving".into(),
+                    };
+                    send(ws, link.send(p)).await?;
+                }
+                println!("at {} with {}: waiting for the recipient", stop.room, stop.parcel);
+                st.at_door = Some(stop.parcel.clone());
+                send(ws, link.send(RobotMsg::Arrived { parcel: stop.parcel })).await?;
+            }
+            None => {
+                for parcel in std::mem::take(&mut st.to_return) {
+                    send(ws, link.send(RobotMsg::Returned { parcel })).await?;
+                }
+                st.finished = true;
+            }
+        }
+    }
+}
+
 fn demo_robot(d: DemoRobotArgs) -> Result<()> {
     if !(d.drive.is_finite() && d.drive >= 0.0) {
         bail!("--drive {}: must be 0 or more seconds", d.drive);
@@ -142,85 +236,42 @@ fn demo_robot(d: DemoRobotArgs) -> Result<()> {
     rt.block_on(async move {
         let ws_url = format!("ws{}/robot", d.url.trim_end_matches('/').strip_prefix("http").unwrap_or(&d.url));
         let mut link = RobotLink::new(&d.robot, &d.token);
-        let (mut ws, _) =
-            tokio_tungstenite::connect_async(&ws_url).await.with_context(|| format!("connecting to {ws_url}"))?;
-        for f in link.connect() {
-            ws.send(Message::Text(f.into())).await?;
-        }
-        let f = link.send(RobotMsg::Departure);
-        ws.send(Message::Text(f.into())).await?;
-        let mut stops = None;
-        let mut pending_answer: Option<String> = None;
-        let mut to_return: Vec<String> = Vec::new();
-        let (mut x, mut delivered) = (0.0f64, 0usize);
+        link.send(RobotMsg::Departure);
+        let mut st = Script::default();
+        let mut failures = 0u32;
         loop {
-            let m = tokio::time::timeout(Duration::from_secs(600), ws.next()).await.context("the center went quiet")?;
-            let Some(Ok(Message::Text(t))) = m else { bail!("the center closed the link") };
-            match link.receive(&t) {
-                Some(CenterMsg::Refused { status, message, .. }) => bail!("refused: {status} {message}"),
-                Some(CenterMsg::Tour { stops: s, tour }) => {
-                    println!(
-                        "tour {tour}: {}",
-                        s.iter().map(|s| format!("{} → {}", s.parcel, s.room)).collect::<Vec<_>>().join(", ")
-                    );
-                    stops = Some(std::collections::VecDeque::from(s));
+            // Reconnect with backoff (0.1 s doubling to 2 s), at most 60 failures in a row.
+            let mut ws = match tokio_tungstenite::connect_async(&ws_url).await {
+                Ok((ws, _)) => ws,
+                Err(e) => {
+                    failures += 1;
+                    if failures > 60 {
+                        bail!("connecting to {ws_url}: {e}");
+                    }
+                    tokio::time::sleep(Duration::from_secs_f64((0.1 * 2f64.powi(failures as i32 - 1)).min(2.0))).await;
+                    continue;
                 }
-                Some(CenterMsg::OpenBox { parcel }) if pending_answer.as_deref() == Some(&parcel) => {
-                    println!("{parcel}: box open, delivered");
-                    pending_answer = None;
-                    delivered += 1;
-                    let f = link.send(RobotMsg::Delivered { parcel });
+            };
+            failures = 0;
+            let hello: Result<()> = async {
+                for f in link.connect() {
                     ws.send(Message::Text(f.into())).await?;
                 }
-                Some(CenterMsg::RecipientAbsent { parcel }) if pending_answer.as_deref() == Some(&parcel) => {
-                    println!("{parcel}: recipient absent, taking it back");
-                    pending_answer = None;
-                    to_return.push(parcel);
-                }
-                _ => {}
+                Ok(())
             }
-            if pending_answer.is_some() {
+            .await;
+            if hello.is_err() {
                 continue;
             }
-            let Some(queue) = stops.as_mut() else { continue };
-            match queue.pop_front() {
-                Some(stop) => {
-                    // Drive there, reporting the position each second.
-                    let steps = d.drive.ceil() as usize;
-                    for _ in 0..steps {
-                        tokio::time::sleep(Duration::from_secs_f64(d.drive / steps.max(1) as f64)).await;
-                        x += 1.0;
-                        let p = RobotMsg::Position {
-                            floor: "1".into(),
-                            x,
-                            y: 2.0,
-                            yaw: 0.0,
-                            battery: Some(0.9),
-                            state: "driving".into(),
-                        };
-                        ws.send(Message::Text(link.send(p).into())).await?;
-                    }
-                    println!("at {} with {}: waiting for the recipient", stop.room, stop.parcel);
-                    pending_answer = Some(stop.parcel.clone());
-                    ws.send(Message::Text(link.send(RobotMsg::Arrived { parcel: stop.parcel }).into())).await?;
-                }
-                None => {
-                    for parcel in std::mem::take(&mut to_return) {
-                        ws.send(Message::Text(link.send(RobotMsg::Returned { parcel }).into())).await?;
-                    }
-                    // Wait for the last acknowledgements, then stop.
-                    let end = tokio::time::Instant::now() + Duration::from_secs(10);
-                    while link.pending() > 0 && tokio::time::Instant::now() < end {
-                        if let Ok(Some(Ok(Message::Text(t)))) =
-                            tokio::time::timeout(Duration::from_secs(1), ws.next()).await
-                        {
-                            link.receive(&t);
-                        }
-                    }
-                    println!("tour done: {delivered} delivered");
+            match drive_tour(&mut ws, &mut link, &mut st, &d).await {
+                Ok(true) => {
+                    println!("tour done: {} delivered", st.delivered);
                     let _ = ws.close(None).await;
                     return Ok(());
                 }
+                Ok(false) => {}
+                Err(e) if e.to_string().starts_with("refused: 401") => return Err(e),
+                Err(e) => eprintln!("link: {e}; reconnecting"),
             }
         }
     })

@@ -24,8 +24,12 @@ impl Drop for Proc {
 
 /// Starts the center; returns it, its URL and its stdout lines (notices arrive there).
 fn center(db: &std::path::Path) -> (Proc, String, mpsc::Receiver<String>) {
+    center_on(db, "127.0.0.1:0")
+}
+
+fn center_on(db: &std::path::Path, listen: &str) -> (Proc, String, mpsc::Receiver<String>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_storey"))
-        .args(["center", "--db", db.to_str().unwrap(), "--listen", "127.0.0.1:0", "--absent-timeout", "3"])
+        .args(["center", "--db", db.to_str().unwrap(), "--listen", listen, "--absent-timeout", "3"])
         .env("STOREY_OPERATOR_TOKEN", OP)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -181,4 +185,88 @@ fn bad_center_arguments_exit_1() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent-dir/x.sqlite"));
     let o = storey(&["center", "--absent-timeout", "0"]);
     assert_eq!(o.status.code(), Some(1));
+}
+
+/// The issue's reliability test: a tour by the scripted robot while the center is killed
+/// (SIGKILL) and restarted on the same database four times. Every parcel ends delivered or
+/// returned; none is lost or delivered twice; each parcel's audited life is a legal path.
+#[test]
+fn kill_9_during_a_tour_loses_no_acknowledged_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("center.sqlite");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let listen = format!("127.0.0.1:{port}");
+    let (mut proc_, url, mut lines) = center_on(&db, &listen);
+    let api = |p: &str| format!("{url}/api/{p}");
+    for i in 1..=6 {
+        let (s, r) = http(
+            "POST",
+            &api("recipients"),
+            Some(OP),
+            &format!(r#"{{"name":"R{i}","room":"{i}01","contact":"c{i}"}}"#),
+        );
+        assert_eq!(s, 201, "{r}");
+        assert_eq!(http("POST", &api("parcels"), Some(OP), &format!(r#"{{"id":"P{i}","recipient":{i}}}"#)).0, 201);
+    }
+    let (_, robot) = http("POST", &api("robots"), Some(OP), r#"{"id":"r1"}"#);
+    let token = robot["token"].as_str().unwrap().to_string();
+    // The center's box holds 4: the robot's first tour takes P1-P4.
+    let mut robot = Proc(
+        Command::new(env!("CARGO_BIN_EXE_storey"))
+            .args(["center", "demo-robot", "--url", &url, "--token", &token, "--drive", "0.8"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let start = std::time::Instant::now();
+    let kills = [1.0, 2.5, 4.0, 5.5];
+    let mut killed = 0;
+    let mut answered = std::collections::BTreeSet::new();
+    let done = loop {
+        assert!(start.elapsed() < Duration::from_secs(120), "the tour did not end within 120 s");
+        if let Some(status) = robot.0.try_wait().unwrap() {
+            break status;
+        }
+        if killed < kills.len() && start.elapsed().as_secs_f64() > kills[killed] {
+            drop(proc_);
+            killed += 1;
+            (proc_, _, lines) = center_on(&db, &listen);
+        }
+        let Ok(l) = lines.recv_timeout(Duration::from_millis(100)) else { continue };
+        let Some(n) = l.strip_prefix("notice: ") else { continue };
+        let v: serde_json::Value = serde_json::from_str(n).unwrap();
+        let parcel = v["parcel"].as_str().unwrap().to_string();
+        // Odd parcels' recipients answer (when the center is up); even ones never do.
+        let odd = parcel.trim_start_matches('P').parse::<u32>().unwrap() % 2 == 1;
+        if odd && answered.insert(parcel) {
+            let _ = raw_text("POST", &format!("{}/here", v["link"].as_str().unwrap()));
+        }
+    };
+    assert!(done.success(), "the scripted robot failed");
+    assert_eq!(killed, kills.len());
+    let (_, parcels) = http("GET", &api("parcels"), Some(OP), "");
+    let (_, audit) = http("GET", &api("audit"), Some(OP), "");
+    for p in parcels.as_array().unwrap() {
+        let id = p["id"].as_str().unwrap();
+        let toured = id <= "P4";
+        let want: &[&str] = if toured { &["delivered", "returned"] } else { &["received"] };
+        assert!(want.contains(&p["state"].as_str().unwrap()), "{p}");
+        let life: Vec<&str> = audit
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|a| a["entity"] == "parcel" && a["entity_id"] == id)
+            .map(|a| a["to"].as_str().unwrap())
+            .collect();
+        // A legal path, each state once: no duplicate transition survived a crash.
+        let mut seen = std::collections::BTreeSet::new();
+        assert!(life.iter().all(|s| seen.insert(*s)), "{id}: {life:?}");
+        let legal: &[&[&str]] = &[
+            &["received"],
+            &["received", "loaded", "en_route", "arrived", "delivered"],
+            &["received", "loaded", "en_route", "arrived", "absent", "returned"],
+        ];
+        assert!(legal.contains(&life.as_slice()), "{id}: {life:?}");
+    }
 }
