@@ -117,6 +117,16 @@ pub struct Center {
     waiting: BTreeMap<String, (String, f64)>,
 }
 
+/// A parcel as a tour stop.
+fn stop(p: &Parcel, recipients: &[crate::domain::Recipient]) -> Stop {
+    let r = recipients.iter().find(|r| r.id == p.recipient);
+    Stop {
+        parcel: p.id.clone(),
+        room: r.map(|r| r.room.clone()).unwrap_or_default(),
+        recipient: r.map(|r| r.name.clone()).unwrap_or_default(),
+    }
+}
+
 fn check_id(what: &str, s: &str) -> Result<(), CenterError> {
     if s.is_empty() || s.len() > 64 || !s.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
         return Err(CenterError::Invalid(format!("{what} `{s}`: 1-64 characters of A-Z a-z 0-9 - _ .")));
@@ -223,14 +233,7 @@ impl Center {
             .parcels
             .iter()
             .filter_map(|id| parcels.iter().find(|p| &p.id == id))
-            .map(|p| {
-                let r = recipients.iter().find(|r| r.id == p.recipient);
-                Stop {
-                    parcel: p.id.clone(),
-                    room: r.map(|r| r.room.clone()).unwrap_or_default(),
-                    recipient: r.map(|r| r.name.clone()).unwrap_or_default(),
-                }
-            })
+            .map(|p| stop(p, &recipients))
             .collect();
         out.push(CenterMsg::Tour { tour: tour.id, stops });
         for id in &tour.parcels {
@@ -268,17 +271,7 @@ impl Center {
                 let order = self.planner.order(&rooms);
                 let ordered: Vec<&Parcel> = order.iter().filter_map(|&i| waiting.get(i)).collect();
                 let ids: Vec<String> = ordered.iter().map(|p| p.id.clone()).collect();
-                let stops: Vec<Stop> = ordered
-                    .iter()
-                    .map(|p| {
-                        let r = recipients.iter().find(|r| r.id == p.recipient);
-                        Stop {
-                            parcel: p.id.clone(),
-                            room: r.map(|r| r.room.clone()).unwrap_or_default(),
-                            recipient: r.map(|r| r.name.clone()).unwrap_or_default(),
-                        }
-                    })
-                    .collect();
+                let stops: Vec<Stop> = ordered.iter().map(|p| stop(p, &recipients)).collect();
                 let mut ch = vec![Change::RobotStatus {
                     id: robot.clone(),
                     state: "touring".into(),
