@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Where a parcel is in its life.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ParcelState {
     /// At the station (a drone brought it).
@@ -84,7 +84,7 @@ impl ParcelState {
 }
 
 /// A recipient.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Recipient {
     /// Id.
     pub id: i64,
@@ -97,7 +97,7 @@ pub struct Recipient {
 }
 
 /// A parcel.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Parcel {
     /// Id (the operator's label).
     pub id: String,
@@ -112,7 +112,7 @@ pub struct Parcel {
 }
 
 /// A robot as the center knows it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct RobotRecord {
     /// Id.
     pub id: String,
@@ -129,7 +129,7 @@ pub struct RobotRecord {
 }
 
 /// A tour: the parcels one robot carries, in delivery order.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Tour {
     /// Id.
     pub id: i64,
@@ -142,7 +142,7 @@ pub struct Tour {
 }
 
 /// One audit-log line.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct AuditEntry {
     /// Sequence.
     pub id: i64,

@@ -4,8 +4,10 @@
 //! and the outbox worker that hands notices to a [`Notifier`].
 
 use crate::center::{Center, CenterError, Outcome};
+use crate::domain::{AuditEntry, Parcel, Recipient, RobotRecord, Tour};
 use crate::link::{CenterMsg, Envelope, RobotMsg};
 use crate::store::Change;
+use crate::store::OutboxEntry;
 use axum::Router;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
@@ -140,6 +142,7 @@ impl CenterServer {
             .route("/dashboard", get(dashboard))
             .route("/events", get(event_stream))
             .route("/api/state", get(state_json))
+            .route("/openapi.json", get(openapi))
             .layer(DefaultBodyLimit::max(256 * 1024))
             .with_state(shared.clone());
         let (stop, stopped) = oneshot::channel::<()>();
@@ -212,9 +215,67 @@ fn housekeeping(s: &Shared) {
     }
 }
 
+/// An error reply.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+struct Problem {
+    /// What is wrong (naming the field).
+    error: String,
+}
+
+/// The reply to a CSV import.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+struct ImportReport {
+    /// Parcels created.
+    created: usize,
+    /// Lines refused: `{line, error}`.
+    errors: Vec<serde_json::Value>,
+}
+
+/// A cancelled parcel.
+#[derive(serde::Serialize, utoipa::ToSchema)]
+struct Cancelled {
+    /// Parcel id.
+    id: String,
+    /// `cancelled`.
+    state: String,
+}
+
+/// A registered robot and its token (shown once).
+#[derive(serde::Serialize, utoipa::ToSchema)]
+struct RobotToken {
+    /// Robot id.
+    id: String,
+    /// Its token for the robot link.
+    token: String,
+}
+
+struct OperatorAuth;
+
+impl utoipa::Modify for OperatorAuth {
+    fn modify(&self, api: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+        let c = api.components.get_or_insert_with(Default::default);
+        c.add_security_scheme("operator", SecurityScheme::Http(Http::new(HttpAuthScheme::Bearer)));
+    }
+}
+
+/// The operator API's OpenAPI 3 document, generated from the handlers above.
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(title = "storey control center", description = "Operator API of the storey control center."),
+    paths(add_recipient, list_recipients, add_parcel, list_parcels, import_csv, cancel_parcel, add_robot, list_robots,
+        list_tours, list_audit, list_outbox),
+    modifiers(&OperatorAuth)
+)]
+pub struct ApiDoc;
+
+async fn openapi() -> Response {
+    axum::Json(<ApiDoc as utoipa::OpenApi>::openapi()).into_response()
+}
+
 fn problem(status: u16, message: &str) -> Response {
     let code = StatusCode::from_u16(status).unwrap_or(StatusCode::BAD_REQUEST);
-    (code, axum::Json(json!({ "error": message }))).into_response()
+    (code, axum::Json(Problem { error: message.to_string() })).into_response()
 }
 
 fn center_error(e: CenterError) -> Response {
@@ -246,7 +307,8 @@ fn listing<T: serde::Serialize>(r: Result<T, crate::store::StoreError>) -> Respo
     }
 }
 
-#[derive(Deserialize)]
+/// A recipient to create.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct NewRecipient {
     name: String,
@@ -254,19 +316,24 @@ struct NewRecipient {
     contact: String,
 }
 
-#[derive(Deserialize)]
+/// A parcel to register (it arrived at the station).
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct NewParcel {
     id: String,
     recipient: i64,
 }
 
-#[derive(Deserialize)]
+/// A robot to register.
+#[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct NewRobot {
     id: String,
 }
 
+/// Creates a recipient.
+#[utoipa::path(post, path = "/api/recipients", request_body = NewRecipient, security(("operator" = [])),
+    responses((status = 201, body = Recipient), (status = 400, body = Problem), (status = 401, body = Problem)))]
 async fn add_recipient(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -279,13 +346,17 @@ async fn add_recipient(State(s): State<Arc<Shared>>, headers: HeaderMap, body: S
     match r {
         Ok(id) => {
             let _ = s.events.send("changed".into());
-            (StatusCode::CREATED, axum::Json(json!({ "id": id, "name": n.name, "room": n.room, "contact": n.contact })))
-                .into_response()
+            let r = Recipient { id, name: n.name, room: n.room, contact: n.contact };
+            (StatusCode::CREATED, axum::Json(r)).into_response()
         }
         Err(e) => center_error(e),
     }
 }
 
+/// Registers a parcel for a recipient (state `received`).
+#[utoipa::path(post, path = "/api/parcels", request_body = NewParcel, security(("operator" = [])),
+    responses((status = 201, body = Parcel), (status = 400, body = Problem), (status = 401, body = Problem),
+        (status = 404, body = Problem), (status = 409, body = Problem)))]
 async fn add_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -311,6 +382,9 @@ async fn add_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Stri
 /// CSV `parcel_id,name,room,contact` (a header line starting `parcel_id` is skipped): one
 /// recipient per distinct (name, room, contact), one parcel per line; all or nothing per
 /// line, the lines that failed reported with their numbers.
+/// Imports parcels from CSV `parcel_id,name,room,contact`.
+#[utoipa::path(post, path = "/api/parcels/import", request_body(content = String, content_type = "text/csv"), security(("operator" = [])),
+    responses((status = 201, body = ImportReport), (status = 422, body = ImportReport), (status = 401, body = Problem)))]
 async fn import_csv(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -349,9 +423,12 @@ async fn import_csv(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Stri
     drop(c);
     let _ = s.events.send("changed".into());
     let status = if errors.is_empty() { StatusCode::CREATED } else { StatusCode::UNPROCESSABLE_ENTITY };
-    (status, axum::Json(json!({ "created": created, "errors": errors }))).into_response()
+    (status, axum::Json(ImportReport { created, errors })).into_response()
 }
 
+/// Cancels a parcel that has not left the station.
+#[utoipa::path(post, path = "/api/parcels/{id}/cancel", params(("id" = String, Path, description = "parcel id")), security(("operator" = [])),
+    responses((status = 200, body = Cancelled), (status = 401, body = Problem), (status = 404, body = Problem), (status = 409, body = Problem)))]
 async fn cancel_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, Path(id): Path<String>) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -360,12 +437,15 @@ async fn cancel_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, Path(id
     match r {
         Ok(()) => {
             let _ = s.events.send("changed".into());
-            axum::Json(json!({ "id": id, "state": "cancelled" })).into_response()
+            axum::Json(Cancelled { id, state: "cancelled".into() }).into_response()
         }
         Err(e) => center_error(e),
     }
 }
 
+/// Registers a robot; its token is in the reply, once.
+#[utoipa::path(post, path = "/api/robots", request_body = NewRobot, security(("operator" = [])),
+    responses((status = 201, body = RobotToken), (status = 400, body = Problem), (status = 401, body = Problem), (status = 409, body = Problem)))]
 async fn add_robot(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -378,13 +458,16 @@ async fn add_robot(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Strin
     let r = s.center().add_robot(&n.id, &token, now_s());
     match r {
         // The token is shown once; the center keeps only its hash.
-        Ok(()) => (StatusCode::CREATED, axum::Json(json!({ "id": n.id, "token": token }))).into_response(),
+        Ok(()) => (StatusCode::CREATED, axum::Json(RobotToken { id: n.id, token })).into_response(),
         Err(e) => center_error(e),
     }
 }
 
 macro_rules! list {
-    ($name:ident, $what:ident) => {
+    ($name:ident, $what:ident, $path:literal, $ty:ty, $doc:literal) => {
+        #[doc = $doc]
+        #[utoipa::path(get, path = $path, security(("operator" = [])),
+                    responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
         async fn $name(State(s): State<Arc<Shared>>, headers: HeaderMap) -> Response {
             if let Err(r) = operator(&s, &headers) {
                 return r;
@@ -395,12 +478,15 @@ macro_rules! list {
     };
 }
 
-list!(list_recipients, recipients);
-list!(list_parcels, parcels);
-list!(list_robots, robots);
-list!(list_tours, tours);
-list!(list_outbox, outbox);
+list!(list_recipients, recipients, "/api/recipients", Recipient, "Every recipient.");
+list!(list_parcels, parcels, "/api/parcels", Parcel, "Every parcel.");
+list!(list_robots, robots, "/api/robots", RobotRecord, "Every robot.");
+list!(list_tours, tours, "/api/tours", Tour, "Every tour.");
+list!(list_outbox, outbox, "/api/outbox", OutboxEntry, "The outbox of recipient notices.");
 
+/// The audit log after line `after`.
+#[utoipa::path(get, path = "/api/audit", params(("after" = Option<i64>, Query, description = "last id seen")), security(("operator" = [])),
+    responses((status = 200, body = [AuditEntry]), (status = 400, body = Problem), (status = 401, body = Problem)))]
 async fn list_audit(
     State(s): State<Arc<Shared>>,
     headers: HeaderMap,

@@ -170,7 +170,7 @@ pub enum Applied {
 }
 
 /// An outbox message.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct OutboxEntry {
     /// Id.
     pub id: i64,

@@ -270,3 +270,47 @@ fn kill_9_during_a_tour_loses_no_acknowledged_state() {
         assert!(legal.contains(&life.as_slice()), "{id}: {life:?}");
     }
 }
+
+/// `/openapi.json` describes the operator API the server really serves: every `/api`
+/// operation answers with a status the document lists, and each listing's items carry
+/// the properties its schema requires.
+#[test]
+fn the_openapi_document_matches_the_server() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_c, url, _) = center(&dir.path().join("c.sqlite"));
+    http("POST", &format!("{url}/api/recipients"), Some(OP), r#"{"name":"Kim","room":"704","contact":"x"}"#);
+    http("POST", &format!("{url}/api/parcels"), Some(OP), r#"{"id":"P1","recipient":1}"#);
+    http("POST", &format!("{url}/api/robots"), Some(OP), r#"{"id":"r1"}"#);
+    let (s, doc) = http("GET", &format!("{url}/openapi.json"), None, "");
+    assert_eq!(s, 200);
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{doc}");
+    let schemas = &doc["components"]["schemas"];
+    let mut ops = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for (method, op) in item.as_object().unwrap() {
+            ops += 1;
+            let concrete = path.replace("{id}", "nope");
+            let body = if concrete.ends_with("import") { "nope,x" } else { "{}" };
+            let (status, reply) = http(&method.to_uppercase(), &format!("{url}{concrete}"), Some(OP), body);
+            let documented = &op["responses"][status.to_string()];
+            assert!(documented.is_object(), "{method} {path}: status {status} is not in the document ({reply})");
+            // Listings: every item has what its schema requires.
+            if method == "get"
+                && let Some(r) = documented["content"]["application/json"]["schema"]["items"]["$ref"].as_str()
+            {
+                let name = r.rsplit('/').next().unwrap();
+                let required = schemas[name]["required"].as_array().cloned().unwrap_or_default();
+                for item in reply.as_array().unwrap_or(&Vec::new()) {
+                    for f in &required {
+                        assert!(item.get(f.as_str().unwrap()).is_some(), "{path}: {item} lacks `{f}` ({name})");
+                    }
+                }
+            }
+            // Without the token: 401, documented too.
+            let (s, _) = http(&method.to_uppercase(), &format!("{url}{concrete}"), None, body);
+            assert_eq!(s, 401, "{method} {path}");
+            assert!(op["responses"]["401"].is_object(), "{method} {path}");
+        }
+    }
+    assert!(ops >= 11, "{ops} operations");
+}
