@@ -467,7 +467,7 @@ macro_rules! list {
     ($name:ident, $what:ident, $path:literal, $ty:ty, $doc:literal) => {
         #[doc = $doc]
         #[utoipa::path(get, path = $path, security(("operator" = [])),
-                    responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
+                            responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
         async fn $name(State(s): State<Arc<Shared>>, headers: HeaderMap) -> Response {
             if let Err(r) = operator(&s, &headers) {
                 return r;

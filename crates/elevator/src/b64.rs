@@ -4,7 +4,6 @@
 const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
 
 /// Encodes with padding.
-#[cfg_attr(not(feature = "client"), allow(dead_code))]
 pub fn encode(data: &[u8]) -> String {
     let mut out = String::with_capacity(data.len().div_ceil(3) * 4);
     for chunk in data.chunks(3) {
@@ -21,7 +20,6 @@ pub fn encode(data: &[u8]) -> String {
 }
 
 /// Decodes (padding optional); `None` on a character outside the alphabet.
-#[cfg_attr(not(feature = "server"), allow(dead_code))]
 pub fn decode(s: &str) -> Option<Vec<u8>> {
     let val = |c: u8| ALPHABET.iter().position(|&a| a == c).map(|v| v as u32);
     let bytes: Vec<u8> = s.bytes().filter(|&c| c != b'=').collect();

@@ -15,7 +15,7 @@
 //! ```
 
 #[cfg(any(feature = "server", feature = "client"))]
-mod b64;
+pub mod b64;
 mod bank;
 #[cfg(feature = "client")]
 pub mod client;
