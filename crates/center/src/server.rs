@@ -72,7 +72,28 @@ fn now_s() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
 
+/// A floor's plan for the dashboard: a PNG and where map coordinates land on it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FloorPlan {
+    /// Floor name.
+    pub name: String,
+    /// The picture (PNG).
+    #[serde(skip)]
+    pub png: Vec<u8>,
+    /// Pixel column of map x: `margin_px + (x - origin_m[0]) * px_per_m`.
+    pub origin_m: [f64; 2],
+    /// Scale (px per m).
+    pub px_per_m: f64,
+    /// Margin (px).
+    pub margin_px: f64,
+    /// Width (px).
+    pub width_px: u32,
+    /// Height (px); row of map y: `height_px - margin_px - (y - origin_m[1]) * px_per_m`.
+    pub height_px: u32,
+}
+
 struct Shared {
+    plans: Vec<FloorPlan>,
     center: Mutex<Center>,
     robots: Mutex<HashMap<String, mpsc::UnboundedSender<String>>>,
     events: broadcast::Sender<String>,
@@ -111,6 +132,7 @@ impl CenterServer {
         mut center: Center,
         operator_token: &str,
         notifier: Arc<dyn Notifier>,
+        plans: Vec<FloorPlan>,
         listen: SocketAddr,
     ) -> std::io::Result<CenterServer> {
         let listener = tokio::net::TcpListener::bind(listen).await?;
@@ -120,6 +142,7 @@ impl CenterServer {
         }
         let (events, _) = broadcast::channel(256);
         let shared = Arc::new(Shared {
+            plans,
             center: Mutex::new(center),
             robots: Mutex::new(HashMap::new()),
             events,
@@ -143,6 +166,7 @@ impl CenterServer {
             .route("/events", get(event_stream))
             .route("/api/state", get(state_json))
             .route("/openapi.json", get(openapi))
+            .route("/plans/{floor}", get(plan_png))
             .layer(DefaultBodyLimit::max(256 * 1024))
             .with_state(shared.clone());
         let (stop, stopped) = oneshot::channel::<()>();
@@ -467,7 +491,7 @@ macro_rules! list {
     ($name:ident, $what:ident, $path:literal, $ty:ty, $doc:literal) => {
         #[doc = $doc]
         #[utoipa::path(get, path = $path, security(("operator" = [])),
-                            responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
+                                    responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
         async fn $name(State(s): State<Arc<Shared>>, headers: HeaderMap) -> Response {
             if let Err(r) = operator(&s, &headers) {
                 return r;
@@ -512,6 +536,7 @@ fn snapshot(s: &Shared) -> Value {
         "robots": st.robots().unwrap_or_default(),
         "outbox": st.outbox().unwrap_or_default(),
         "audit": st.audit(0).map(|a| a.into_iter().rev().take(50).collect::<Vec<_>>()).unwrap_or_default(),
+        "plans": s.plans,
     })
 }
 
@@ -557,6 +582,20 @@ async fn dashboard(State(s): State<Arc<Shared>>, Query(q): Query<HashMap<String,
         return problem(401, "operator token required (?token=)");
     }
     Html(include_str!("dashboard.html")).into_response()
+}
+
+async fn plan_png(
+    State(s): State<Arc<Shared>>,
+    Path(floor): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+) -> Response {
+    if !operator_query(&s, &q) {
+        return problem(401, "operator token required (?token=)");
+    }
+    match s.plans.iter().find(|p| p.name == floor) {
+        Some(p) => ([(header::CONTENT_TYPE, "image/png")], p.png.clone()).into_response(),
+        None => problem(404, &format!("no plan of floor `{floor}`")),
+    }
 }
 
 fn escape(s: &str) -> String {

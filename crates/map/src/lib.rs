@@ -37,6 +37,9 @@ pub use interpolate::{DEFAULT_SPACING_M, DenseGraph, DenseNode, interpolate};
 pub use nav2::import_nav2;
 pub use osm::{Member, OsmDoc, OsmNode, OsmRelation, OsmWay, Pairs, read_osm, tag, write_osm};
 pub use osm_graph::{DEFAULT_LEVEL_HEIGHT_M, Projection, graph_from_osm, osm_from_graph};
-pub use render::{PX_PER_M, kind_colour, png_bytes, render_floor, render_floor_svg, render_floor_tracks, render_side};
+pub use render::{
+    PX_PER_M, PlanView, kind_colour, png_bytes, render_floor, render_floor_svg, render_floor_tracks, render_floor_view,
+    render_side,
+};
 pub use rmf::{RmfOptions, import_rmf, import_rmf_file, import_rmf_file_with, import_rmf_with};
 pub use validate::{Report, validate};

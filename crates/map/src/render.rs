@@ -87,6 +87,38 @@ pub fn render_floor(g: &Graph, floor: usize, cloud: &[Point]) -> RgbImage {
     render_floor_tracks(g, floor, cloud, &[])
 }
 
+/// Where a floor's map frame lands in its top view: pixel column
+/// `margin_px + (x - origin_m[0]) * px_per_m`, row `height_px - margin_px - (y - origin_m[1]) * px_per_m`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct PlanView {
+    /// Map-frame point at the margin's corner (m).
+    pub origin_m: [f64; 2],
+    /// Scale (px per m).
+    pub px_per_m: f64,
+    /// Margin (px).
+    pub margin_px: f64,
+    /// Image width (px).
+    pub width_px: u32,
+    /// Image height (px).
+    pub height_px: u32,
+}
+
+/// [`render_floor`] and the transform from the floor's map frame to its pixels (to draw
+/// live positions over it, as the control center's dashboard does).
+pub fn render_floor_view(g: &Graph, floor: usize, cloud: &[Point]) -> (RgbImage, PlanView) {
+    let img = render_floor(g, floor, cloud);
+    let nodes = (0..g.nodes.len()).filter(|&i| g.nodes[i].floor.0 as usize == floor).map(|i| g.nodes[i].position);
+    let c = Canvas::new(cloud.iter().map(|p| [p[0] as f64, p[1] as f64]).chain(nodes));
+    let view = PlanView {
+        origin_m: c.lo,
+        px_per_m: c.scale,
+        margin_px: MARGIN_PX,
+        width_px: img.width(),
+        height_px: c.height,
+    };
+    (img, view)
+}
+
 /// [`render_floor`] with polylines drawn over it (trajectories: truth, estimate), each
 /// with its colour, in the floor's frame.
 pub fn render_floor_tracks(g: &Graph, floor: usize, cloud: &[Point], tracks: &[(&[[f64; 2]], [u8; 3])]) -> RgbImage {

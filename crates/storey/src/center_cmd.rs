@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use storey_center::center::{AsGiven, Center, CenterOptions, TourPlanner};
 use storey_center::link::{CenterMsg, RobotLink, RobotMsg};
-use storey_center::server::{CenterServer, Notifier, PrintNotifier, Webhook};
+use storey_center::server::{CenterServer, FloorPlan, Notifier, PrintNotifier, Webhook};
 use storey_center::store::SqliteStore;
 use storey_map::Bundle;
 use storey_plan::{Planner, PlannerOptions};
@@ -89,6 +89,26 @@ impl TourPlanner for MapPlanner {
     }
 }
 
+/// Each floor's top view (cloud thinned to 5 cm, graph) and where map coordinates land.
+fn floor_plans(bundle: &Bundle) -> Result<Vec<FloorPlan>> {
+    let mut plans = Vec::new();
+    for (k, f) in bundle.graph.floors.iter().enumerate() {
+        let cloud = bundle.floor_cloud(&f.name)?.unwrap_or_default();
+        let thin = if cloud.is_empty() { cloud } else { storey_cloud::voxel_downsample(&cloud, 0.05)? };
+        let (img, v) = storey_map::render_floor_view(&bundle.graph, k, &thin);
+        plans.push(FloorPlan {
+            name: f.name.clone(),
+            png: storey_map::png_bytes(&img)?,
+            origin_m: v.origin_m,
+            px_per_m: v.px_per_m,
+            margin_px: v.margin_px,
+            width_px: v.width_px,
+            height_px: v.height_px,
+        });
+    }
+    Ok(plans)
+}
+
 pub fn run(a: CenterArgs) -> Result<()> {
     if let Some(CenterCommand::DemoRobot(d)) = a.command {
         return demo_robot(d);
@@ -96,13 +116,14 @@ pub fn run(a: CenterArgs) -> Result<()> {
     if !(a.absent_timeout.is_finite() && a.absent_timeout > 0.0) {
         bail!("--absent-timeout {}: must be a positive number of seconds", a.absent_timeout);
     }
-    let planner: Box<dyn TourPlanner> = match &a.map {
-        None => Box::new(AsGiven),
+    let (planner, plans): (Box<dyn TourPlanner>, Vec<FloorPlan>) = match &a.map {
+        None => (Box::new(AsGiven), Vec::new()),
         Some(dir) => {
             let bundle = Bundle::load(dir)?;
+            let plans = floor_plans(&bundle)?;
             let planner = Planner::new(bundle.graph, &PlannerOptions::default())?;
             let station = planner.find(&a.station).with_context(|| format!("--station {}", a.station))?;
-            Box::new(MapPlanner { planner, station })
+            (Box::new(MapPlanner { planner, station }), plans)
         }
     };
     let store = SqliteStore::open(&a.db)?;
@@ -120,7 +141,7 @@ pub fn run(a: CenterArgs) -> Result<()> {
     };
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {
-        let server = CenterServer::start(center, &operator, notifier, a.listen)
+        let server = CenterServer::start(center, &operator, notifier, plans, a.listen)
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
         let url = server.url();
