@@ -21,11 +21,22 @@ pub struct CenterOptions {
     pub box_capacity: usize,
     /// Base URL of recipient links (`http://host:port`); empty: the server's own address.
     pub public_url: String,
+    /// Attempts to hand a notice to the notifier before it is marked failed.
+    pub notify_attempts: u32,
+    /// First retry delay (s), doubled per attempt.
+    pub notify_backoff_s: f64,
 }
 
 impl Default for CenterOptions {
     fn default() -> Self {
-        CenterOptions { absent_timeout_s: 120.0, link_lifetime_s: 3600.0, box_capacity: 4, public_url: String::new() }
+        CenterOptions {
+            absent_timeout_s: 120.0,
+            link_lifetime_s: 3600.0,
+            box_capacity: 4,
+            public_url: String::new(),
+            notify_attempts: 8,
+            notify_backoff_s: 1.0,
+        }
     }
 }
 

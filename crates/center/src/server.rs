@@ -65,9 +65,6 @@ impl Notifier for PrintNotifier {
     }
 }
 
-/// Attempts before an outbox message is given up.
-const OUTBOX_ATTEMPTS: i64 = 8;
-
 fn now_s() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
@@ -218,6 +215,10 @@ fn housekeeping(s: &Shared) {
     {
         s.deliver(out);
     }
+    let (attempts_max, backoff) = {
+        let c = s.center();
+        (i64::from(c.options.notify_attempts.max(1)), c.options.notify_backoff_s)
+    };
     let due: Vec<(i64, String, i64)> = match s.center().store.outbox() {
         Ok(o) => o
             .into_iter()
@@ -229,9 +230,9 @@ fn housekeeping(s: &Shared) {
     for (id, body, attempts) in due {
         let (state, error, next) = match s.notifier.notify(&body) {
             Ok(()) => ("sent", None, now),
-            Err(e) if attempts + 1 >= OUTBOX_ATTEMPTS => ("failed", Some(e), now),
-            // Backoff: 1, 2, 4, … s.
-            Err(e) => ("pending", Some(e), now + 2f64.powi(attempts as i32)),
+            Err(e) if attempts + 1 >= attempts_max => ("failed", Some(e), now),
+            // Backoff: b, 2b, 4b, … s.
+            Err(e) => ("pending", Some(e), now + backoff * 2f64.powi(attempts.min(30) as i32)),
         };
         let c = Change::OutboxResult { id, state: state.into(), error, next_s: next };
         let _ = s.center().store.apply(None, &[c], now, "notifier");
@@ -491,7 +492,7 @@ macro_rules! list {
     ($name:ident, $what:ident, $path:literal, $ty:ty, $doc:literal) => {
         #[doc = $doc]
         #[utoipa::path(get, path = $path, security(("operator" = [])),
-                                    responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
+                                            responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
         async fn $name(State(s): State<Arc<Shared>>, headers: HeaderMap) -> Response {
             if let Err(r) = operator(&s, &headers) {
                 return r;

@@ -170,7 +170,7 @@ pub enum Applied {
 }
 
 /// An outbox message.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct OutboxEntry {
     /// Id.
     pub id: i64,
