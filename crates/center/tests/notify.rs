@@ -12,7 +12,10 @@ use storey_center::store::{OutboxEntry, SqliteStore};
 
 /// A one-thread HTTP gateway answering `500` to the first `fail` requests, then `200`;
 /// returns its URL and the (arrival time, body) of every request.
-fn gateway(fail: usize) -> (String, Arc<Mutex<Vec<(Instant, String)>>>) {
+/// Requests a gateway received: (arrival, body).
+type Seen = Arc<Mutex<Vec<(Instant, String)>>>;
+
+fn gateway(fail: usize) -> (String, Seen) {
     let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("http://{}/sms", l.local_addr().unwrap());
     let seen = Arc::new(Mutex::new(Vec::new()));
