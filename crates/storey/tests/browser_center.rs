@@ -29,12 +29,18 @@ struct Driver {
     agent: ureq::Agent,
 }
 
+impl Drop for Driver {
+    /// Ends the session (and its browser) even when an assertion failed.
+    fn drop(&mut self) {
+        let _ = self.agent.delete(&self.base).call();
+    }
+}
+
 impl Driver {
     fn call(&self, method: &str, path: &str, body: Option<Value>) -> Value {
         let url = format!("{}{path}", self.base);
         let mut r = match (method, body) {
             ("GET", _) => self.agent.get(&url).call().unwrap(),
-            ("DELETE", _) => self.agent.delete(&url).call().unwrap(),
             (_, b) => self
                 .agent
                 .post(&url)
@@ -220,5 +226,4 @@ fn dashboard_and_recipient_page_in_headless_chromium() {
     let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard.png");
     std::fs::write(&out, &bytes).unwrap();
     eprintln!("dashboard screenshot: {}", out.display());
-    d.call("DELETE", "", None);
 }
