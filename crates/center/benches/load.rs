@@ -54,7 +54,9 @@ async fn robot(url: String, id: String, token: String) -> Vec<f64> {
     let mut at_door: Option<String> = None;
     let mut toured = false;
     loop {
-        let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(Duration::from_secs(60), ws.next()).await else { break };
+        let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(Duration::from_secs(60), ws.next()).await else {
+            break;
+        };
         match link.receive(&t) {
             Some(CenterMsg::Ack { seq, .. }) => {
                 if let Some(t0) = sent.remove(&seq) {
@@ -75,7 +77,14 @@ async fn robot(url: String, id: String, token: String) -> Vec<f64> {
         if toured && at_door.is_none() {
             match stops.pop_front() {
                 Some(s) => {
-                    let p = RobotMsg::Position { floor: "1".into(), x: 1.0, y: 2.0, yaw: 0.0, battery: Some(0.8), state: "driving".into() };
+                    let p = RobotMsg::Position {
+                        floor: "1".into(),
+                        x: 1.0,
+                        y: 2.0,
+                        yaw: 0.0,
+                        battery: Some(0.8),
+                        state: "driving".into(),
+                    };
                     let f = send(&mut link, p, &mut sent);
                     ws.send(Message::Text(f.into())).await.unwrap();
                     at_door = Some(s.parcel.clone());

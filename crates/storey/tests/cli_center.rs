@@ -28,8 +28,13 @@ fn center(db: &std::path::Path) -> (Proc, String, mpsc::Receiver<String>) {
 }
 
 fn center_on(db: &std::path::Path, listen: &str) -> (Proc, String, mpsc::Receiver<String>) {
+    center_with(db, listen, &[])
+}
+
+fn center_with(db: &std::path::Path, listen: &str, extra: &[&str]) -> (Proc, String, mpsc::Receiver<String>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_storey"))
         .args(["center", "--db", db.to_str().unwrap(), "--listen", listen, "--absent-timeout", "3"])
+        .args(extra)
         .env("STOREY_OPERATOR_TOKEN", OP)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -313,4 +318,51 @@ fn the_openapi_document_matches_the_server() {
         }
     }
     assert!(ops >= 11, "{ops} operations");
+}
+
+/// With a map (building A, surveyed): rooms are checked against it, the tour comes in the
+/// order `storey route order` plans for the same rooms, and each floor has a plan.
+#[test]
+fn with_a_map_rooms_are_checked_and_tours_follow_the_planned_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("a");
+    assert!(storey(&["sim", "survey", "--building", "A", "--out", map.to_str().unwrap()]).status.success());
+    let m = map.to_str().unwrap();
+    let (_c, url, _) = center_with(&dir.path().join("c.sqlite"), "127.0.0.1:0", &["--map", m, "--station", "101"]);
+    let api = |p: &str| format!("{url}/api/{p}");
+    let rooms = ["305", "203", "302", "106"];
+    for (i, r) in rooms.iter().enumerate() {
+        let (s, e) =
+            http("POST", &api("recipients"), Some(OP), &format!(r#"{{"name":"N{i}","room":"{r}","contact":"c"}}"#));
+        assert_eq!(s, 201, "{e}");
+        assert_eq!(
+            http("POST", &api("parcels"), Some(OP), &format!(r#"{{"id":"P{i}","recipient":{}}}"#, i + 1)).0,
+            201
+        );
+    }
+    let (s, e) = http("POST", &api("recipients"), Some(OP), r#"{"name":"X","room":"999","contact":"c"}"#);
+    assert_eq!(s, 400);
+    assert!(e["error"].as_str().unwrap().contains("not in the building's map"), "{e}");
+    let (_, robot) = http("POST", &api("robots"), Some(OP), r#"{"id":"r1"}"#);
+    let token = robot["token"].as_str().unwrap();
+    let ws = format!("ws{}/robot", url.strip_prefix("http").unwrap());
+    let (mut sock, _) = tungstenite::connect(&ws).unwrap();
+    let hello = format!(r#"{{"robot":"r1","seq":0,"type":"hello","token":"{token}"}}"#);
+    sock.send(tungstenite::Message::Text(hello.into())).unwrap();
+    sock.send(tungstenite::Message::Text(r#"{"robot":"r1","seq":1,"type":"departure"}"#.into())).unwrap();
+    let tour = loop {
+        let v: serde_json::Value = serde_json::from_str(sock.read().unwrap().to_text().unwrap()).unwrap();
+        if v["type"] == "tour" {
+            break v;
+        }
+    };
+    let got: Vec<&str> = tour["stops"].as_array().unwrap().iter().map(|s| s["room"].as_str().unwrap()).collect();
+    let o = storey(&["route", "order", "--map", m, "--start", "101", "--rooms", &rooms.join(","), "--json"]);
+    let planned: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let want: Vec<&str> = planned["order"].as_array().unwrap().iter().map(|r| r.as_str().unwrap()).collect();
+    assert_eq!(got, want);
+    let (_, st) = http("GET", &api("state"), Some(OP), "");
+    assert_eq!(st["plans"].as_array().unwrap().len(), 3, "one plan per floor");
+    let (s, _) = raw_text("GET", &format!("{url}/plans/2?token={OP}"));
+    assert_eq!(s, 200);
 }
