@@ -20,6 +20,7 @@ mod bank;
 #[cfg(feature = "client")]
 pub mod client;
 mod error;
+mod fault;
 pub mod protocol;
 #[cfg(feature = "client")]
 pub mod ride;
@@ -30,5 +31,6 @@ mod site;
 
 pub use bank::{Bank, CarView, DoorState, GroupLayout, Layout, LiftLayout, Motion};
 pub use error::{Error, Result};
-pub use service::{Fault, Out, Service, parse_fault};
+pub use fault::{Fault, parse_fault};
+pub use service::{Out, Service};
 pub use site::{Site, SiteOptions};

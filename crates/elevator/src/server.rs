@@ -10,7 +10,8 @@
 
 use crate::bank::Bank;
 use crate::error::{Error, Result};
-use crate::service::{Fault, Out, Service, parse_fault};
+use crate::fault::{Fault, parse_fault};
+use crate::service::{Out, Service};
 use crate::site::SiteOptions;
 use axum::Router;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};

@@ -10,47 +10,13 @@
 //! (with `cancel_reason`) at any point before.
 
 use crate::bank::{Bank, CarView, DoorState, Layout, Motion};
-use crate::protocol::{self, CommonCall, Envelope, Refusal, Request, RequestId, event, reply, result};
+use crate::fault::Fault;
+use crate::protocol::{self, CallSpec, CommonCall, Envelope, Refusal, Request, RequestId, event, reply, result};
 use crate::site::{Site, SiteOptions};
+
+mod monitor;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
-
-/// A fault the simulated bank injects on request.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Fault {
-    /// Every connection is dropped without a close frame.
-    DropConnections,
-    /// The next reply (ack and result) to any request is never sent.
-    SwallowNextReply,
-    /// The next destination call is cancelled with `no_lifts_available`.
-    CancelNextCall,
-    /// A car goes out of service (`lift_mode` -1, `fault_active`); its calls are
-    /// cancelled with `cannot_serve_now`.
-    OutOfService {
-        /// The lift (index into the layout).
-        lift: usize,
-    },
-    /// A car comes back into service.
-    BackInService {
-        /// The lift.
-        lift: usize,
-    },
-    /// A person stands in the doorway of a car for `seconds` from the next time its doors
-    /// open (at once if they are open).
-    DoorHeld {
-        /// The lift.
-        lift: usize,
-        /// How long (s).
-        seconds: f64,
-    },
-    /// The car skips its next stop.
-    SkipFloor {
-        /// The lift.
-        lift: usize,
-    },
-    /// Every token expires now (the server closes their sockets with 4401).
-    ExpireTokens,
-}
 
 /// What the service asks its transport to do.
 #[derive(Clone, Debug, PartialEq)]
@@ -141,6 +107,16 @@ struct LiftState {
     open_since: Option<f64>,
     nudging: bool,
     held: bool,
+}
+
+/// What every request handler needs: who asked, with which id, in which session.
+struct Ctx {
+    conn: u64,
+    rid: RequestId,
+    opt: Option<RequestId>,
+    session: String,
+    cid: String,
+    time: String,
 }
 
 /// Seconds a named session without a connection is kept.
@@ -376,19 +352,16 @@ impl<B: Bank> Service<B> {
         // A session's repeated request (a client resending after a reconnect) gets its
         // first reply again: calls are idempotent by request id.
         let session = self.session_of(conn).unwrap_or_default();
-        if let Some(frames) = self.sessions.get(&session).and_then(|s| s.replies.get(&rid.key)).cloned() {
-            let c = self.conns.get_mut(&conn).ok_or_else(|| refusal(None, 404, "unknown connection"))?;
-            if !c.request_ids.insert(rid.key.clone()) {
-                return Err(refusal(opt, 409, &format!("duplicate requestId `{}` on this connection", rid.key)));
-            }
+        let replay = self.sessions.get(&session).and_then(|s| s.replies.get(&rid.key)).cloned();
+        let c = self.conns.get_mut(&conn).ok_or_else(|| refusal(None, 404, "unknown connection"))?;
+        if !c.request_ids.insert(rid.key.clone()) {
+            return Err(refusal(opt, 409, &format!("duplicate requestId `{}` on this connection", rid.key)));
+        }
+        if let Some(frames) = replay {
             for f in frames {
                 self.send(conn, f);
             }
             return Ok(());
-        }
-        let c = self.conns.get_mut(&conn).ok_or_else(|| refusal(None, 404, "unknown connection"))?;
-        if !c.request_ids.insert(rid.key.clone()) {
-            return Err(refusal(opt, 409, &format!("duplicate requestId `{}` on this connection", rid.key)));
         }
         if let Some(b) = &env.building
             && b != &self.site.building_id
@@ -399,197 +372,224 @@ impl<B: Bank> Service<B> {
                 &format!("unknown buildingId `{b}` (this site is `{}`)", self.site.building_id),
             ));
         }
-        let cid = Self::connection_id(conn);
-        let time = self.time();
+        let cx = Ctx { conn, rid: rid.clone(), opt, session, cid: Self::connection_id(conn), time: self.time() };
         match env.request {
-            Request::CreateSession => {
-                let name = format!("session-{}", self.id());
-                let s = self.sessions.remove(&session).unwrap_or_default();
-                self.sessions.insert(name.clone(), Session { named: true, ..s });
-                if let Some(c) = self.conns.get_mut(&conn) {
-                    c.session = name.clone();
-                }
-                let f = reply(&cid, &rid.value, 201, None, json!({ "time": time, "sessionId": name }));
-                self.answer(conn, &rid.key, vec![f]);
-            }
-            Request::ResumeSession { session_id, resend_s } => {
-                let now = self.bank.now();
-                let Some(target) = self.sessions.get(&session_id).filter(|s| s.named) else {
-                    return Err(refusal(opt, 404, &format!("unknown sessionId `{session_id}`")));
-                };
-                if let Some(old) = target.conn.filter(|&o| o != conn) {
-                    self.out.push(Out::Close { conn: old, code: 4000, reason: "session resumed elsewhere".into() });
-                    self.conns.remove(&old);
-                }
-                // The new connection's own unnamed session hands over what it had.
-                let mine = self.sessions.remove(&session).filter(|_| session != session_id).unwrap_or_default();
-                for c in self.calls.values_mut().filter(|c| c.session == session) {
-                    c.session = session_id.clone();
-                }
-                let target =
-                    self.sessions.get_mut(&session_id).ok_or_else(|| refusal(None, 404, "session vanished"))?;
-                target.conn = Some(conn);
-                target.subs.extend(mine.subs);
-                let resend: Vec<String> =
-                    target.log.iter().filter(|(t, _)| *t >= now - resend_s).map(|(_, f)| f.clone()).collect();
-                if let Some(c) = self.conns.get_mut(&conn) {
-                    c.session = session_id.clone();
-                }
-                let f = reply(&cid, &rid.value, 201, None, json!({ "time": time, "sessionId": session_id }));
-                self.answer(conn, &rid.key, vec![f]);
-                for f in resend {
-                    self.send(conn, f);
-                }
-            }
-            Request::Common { group, call } => {
-                self.group(&group, &opt)?;
-                let ack = reply(&cid, &rid.value, 201, None, json!({ "time": time }));
-                let (name, data) = match call {
-                    CommonCall::Config => ("config", self.config_data()),
-                    CommonCall::Actions => ("actions", self.actions_data()),
-                    CommonCall::Ping => ("ping", json!({ "time": time, "request_id": rid.value })),
-                };
-                let res = result("common-api", name, &cid, &rid.value, data);
-                self.answer(conn, &rid.key, vec![ack, res]);
-            }
-            Request::Action { group, area, terminal, call } => {
-                let g = self.group(&group, &opt)?;
-                self.scope(conn, g, &opt)?;
-                if !self.site.options.terminals.contains(&terminal) {
-                    return Err(refusal(opt, 400, &format!("unknown `payload.terminal` {terminal}")));
-                }
-                if !self.site.options.destination_actions.contains(&call.action) {
-                    return Err(refusal(
-                        opt,
-                        400,
-                        &format!("unknown `payload.call.action` {} (see actions)", call.action),
-                    ));
-                }
-                let from = self.landing(area, g, "payload.area", &opt)?;
-                let dest = call
-                    .destination
-                    .ok_or_else(|| refusal(opt.clone(), 400, "missing field `payload.call.destination`"))?;
-                let to = self.landing(dest, g, "payload.call.destination", &opt)?;
-                if from == to {
-                    return Err(refusal(opt, 400, "`payload.call.destination` equals `payload.area`"));
-                }
-                let mut allowed = Vec::new();
-                for a in &call.allowed_lifts {
-                    match self.site.lift_of_deck(*a) {
-                        Some(l) if self.site.lifts[l].0 == g => allowed.push(l),
-                        _ => {
-                            return Err(refusal(
-                                opt,
-                                400,
-                                &format!("unknown deck area {a} in `payload.call.allowed_lifts`"),
-                            ));
-                        }
-                    }
-                }
-                let id = self.id();
-                let register_at = self.bank.now() + call.delay_s;
-                self.calls.insert(
-                    id,
-                    Call {
-                        session: session.clone(),
-                        group: g,
-                        from,
-                        to,
-                        lift: None,
-                        phase: Phase::Allocating,
-                        register_at,
-                        size: call.group_size,
-                        allowed,
-                        last: None,
-                    },
-                );
-                let ack = reply(&cid, &rid.value, 201, None, json!({ "time": time, "session_id": id }));
-                let data = json!({ "time": time, "request_id": rid.value, "success": true, "session_id": id });
-                let res = result("lift-call-api-v2", "action", &cid, &rid.value, data);
-                self.answer(conn, &rid.key, vec![ack, res]);
-                self.call_state(id, "being_allocated", json!({}));
-            }
+            Request::CreateSession => self.create_session(&cx),
+            Request::ResumeSession { session_id, resend_s } => self.resume_session(&cx, session_id, resend_s),
+            Request::Common { group, call } => self.common(&cx, group, call),
+            Request::Action { group, area, terminal, call } => self.action(&cx, group, area, terminal, call),
             Request::HoldOpen { group, lift_deck, served_area, hard_time, soft_time } => {
-                let g = self.group(&group, &opt)?;
-                self.scope(conn, g, &opt)?;
-                let lift =
-                    self.site.lift_of_deck(lift_deck).filter(|&l| self.site.lifts[l].0 == g).ok_or_else(|| {
-                        refusal(opt.clone(), 400, &format!("unknown `payload.lift_deck` {lift_deck}"))
-                    })?;
-                let k = self.site.floor_of_area(served_area).filter(|k| self.site.served[lift].contains(k));
-                let Some(k) = k else {
-                    return Err(refusal(
-                        opt,
-                        400,
-                        &format!("`payload.served_area` {served_area} is not served by this deck"),
-                    ));
-                };
-                let now = self.bank.now();
-                let car = self.bank.car(lift);
-                if car.floor != Some(k) || car.motion != Motion::Standing {
-                    return Err(refusal(opt, 409, "the car does not stand at `payload.served_area`"));
-                }
-                let l = &mut self.lifts[lift];
-                l.hard_until = now + hard_time;
-                l.soft_until = now + hard_time + soft_time;
-                if hard_time + soft_time > 0.0 && car.door != DoorState::Opened {
-                    self.bank.stop_at(lift, k);
-                }
-                let ack = reply(&cid, &rid.value, 201, None, json!({ "time": time }));
-                self.answer(conn, &rid.key, vec![ack]);
+                self.hold_open(&cx, group, lift_deck, served_area, hard_time, soft_time)
             }
-            Request::Delete { group, session_id } => {
-                self.group(&group, &opt)?;
-                match self.calls.get(&session_id) {
-                    None => return Err(refusal(opt, 404, &format!("no call with session_id {session_id}"))),
-                    Some(c) if c.phase == Phase::Riding || c.phase == Phase::Arriving => {
-                        return Err(refusal(opt, 409, "the call is being served (the passenger is aboard)"));
-                    }
-                    Some(_) => {}
-                }
-                let ack = reply(&cid, &rid.value, 202, None, json!({ "time": time, "session_id": session_id }));
-                self.answer(conn, &rid.key, vec![ack]);
-                self.cancel(session_id, "cancelled_by_client");
-            }
+            Request::Delete { group, session_id } => self.delete(&cx, group, session_id),
             Request::Monitor { group, sub: _, duration_s, subtopics } => {
-                let g = self.group(&group, &opt)?;
-                self.scope(conn, g, &opt)?;
-                if duration_s > self.site.options.max_subscription_s {
+                self.subscribe(&cx, group, duration_s, subtopics)
+            }
+        }
+    }
+
+    fn create_session(&mut self, cx: &Ctx) -> Result<(), Refusal> {
+        let name = format!("session-{}", self.id());
+        let s = self.sessions.remove(&cx.session).unwrap_or_default();
+        self.sessions.insert(name.clone(), Session { named: true, ..s });
+        if let Some(c) = self.conns.get_mut(&cx.conn) {
+            c.session = name.clone();
+        }
+        let f = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time, "sessionId": name }));
+        self.answer(cx.conn, &cx.rid.key, vec![f]);
+        Ok(())
+    }
+
+    fn resume_session(&mut self, cx: &Ctx, session_id: String, resend_s: f64) -> Result<(), Refusal> {
+        let now = self.bank.now();
+        let Some(target) = self.sessions.get(&session_id).filter(|s| s.named) else {
+            return Err(refusal(cx.opt.clone(), 404, &format!("unknown sessionId `{session_id}`")));
+        };
+        if let Some(old) = target.conn.filter(|&o| o != cx.conn) {
+            self.out.push(Out::Close { conn: old, code: 4000, reason: "session resumed elsewhere".into() });
+            self.conns.remove(&old);
+        }
+        // The new connection's own unnamed session hands over what it had.
+        let mine = self.sessions.remove(&cx.session).filter(|_| cx.session != session_id).unwrap_or_default();
+        for c in self.calls.values_mut().filter(|c| c.session == cx.session) {
+            c.session = session_id.clone();
+        }
+        let target = self.sessions.get_mut(&session_id).ok_or_else(|| refusal(None, 404, "session vanished"))?;
+        target.conn = Some(cx.conn);
+        target.subs.extend(mine.subs);
+        let resend: Vec<String> =
+            target.log.iter().filter(|(t, _)| *t >= now - resend_s).map(|(_, f)| f.clone()).collect();
+        if let Some(c) = self.conns.get_mut(&cx.conn) {
+            c.session = session_id.clone();
+        }
+        let f = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time, "sessionId": session_id }));
+        self.answer(cx.conn, &cx.rid.key, vec![f]);
+        for f in resend {
+            self.send(cx.conn, f);
+        }
+        Ok(())
+    }
+
+    fn common(&mut self, cx: &Ctx, group: String, call: CommonCall) -> Result<(), Refusal> {
+        self.group(&group, &cx.opt)?;
+        let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time }));
+        let (name, data) = match call {
+            CommonCall::Config => ("config", self.config_data()),
+            CommonCall::Actions => ("actions", self.actions_data()),
+            CommonCall::Ping => ("ping", json!({ "time": cx.time, "request_id": cx.rid.value })),
+        };
+        let res = result("common-api", name, &cx.cid, &cx.rid.value, data);
+        self.answer(cx.conn, &cx.rid.key, vec![ack, res]);
+        Ok(())
+    }
+
+    fn action(&mut self, cx: &Ctx, group: String, area: u64, terminal: u64, call: CallSpec) -> Result<(), Refusal> {
+        let g = self.group(&group, &cx.opt)?;
+        self.scope(cx.conn, g, &cx.opt)?;
+        if !self.site.options.terminals.contains(&terminal) {
+            return Err(refusal(cx.opt.clone(), 400, &format!("unknown `payload.terminal` {terminal}")));
+        }
+        if !self.site.options.destination_actions.contains(&call.action) {
+            return Err(refusal(
+                cx.opt.clone(),
+                400,
+                &format!("unknown `payload.call.action` {} (see actions)", call.action),
+            ));
+        }
+        let from = self.landing(area, g, "payload.area", &cx.opt)?;
+        let dest =
+            call.destination.ok_or_else(|| refusal(cx.opt.clone(), 400, "missing field `payload.call.destination`"))?;
+        let to = self.landing(dest, g, "payload.call.destination", &cx.opt)?;
+        if from == to {
+            return Err(refusal(cx.opt.clone(), 400, "`payload.call.destination` equals `payload.area`"));
+        }
+        let mut allowed = Vec::new();
+        for a in &call.allowed_lifts {
+            match self.site.lift_of_deck(*a) {
+                Some(l) if self.site.lifts[l].0 == g => allowed.push(l),
+                _ => {
                     return Err(refusal(
-                        opt,
+                        cx.opt.clone(),
                         400,
-                        &format!(
-                            "`payload.duration` {duration_s} s exceeds {} s",
-                            self.site.options.max_subscription_s
-                        ),
+                        &format!("unknown deck area {a} in `payload.call.allowed_lifts`"),
                     ));
                 }
-                let until = self.bank.now() + duration_s;
-                if let Some(s) = self.sessions.get_mut(&session) {
-                    for t in &subtopics {
-                        s.subs.retain(|x| &x.pattern != t);
-                        s.subs.push(Sub { pattern: t.clone(), until });
-                    }
-                }
-                let ack = reply(&cid, &rid.value, 201, None, json!({ "time": time }));
-                self.answer(conn, &rid.key, vec![ack]);
-                // A new subscriber learns the present state of what it asked for: its
-                // session's calls (a client that subscribes after its call, as KONE's
-                // examples do, still sees `being_allocated`) and the lifts.
-                let states: Vec<(String, Value)> =
-                    self.calls.values().filter(|c| c.session == session).filter_map(|c| c.last.clone()).collect();
-                for (topic, data) in states {
-                    if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
-                        self.send(conn, event(&topic, data));
-                    }
-                }
-                for lift in 0..self.lifts.len() {
-                    let car = self.bank.car(lift);
-                    for (topic, data) in self.lift_frames(lift, &car, None) {
-                        if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
-                            self.send(conn, event(&topic, data));
-                        }
-                    }
+            }
+        }
+        let id = self.id();
+        let register_at = self.bank.now() + call.delay_s;
+        self.calls.insert(
+            id,
+            Call {
+                session: cx.session.clone(),
+                group: g,
+                from,
+                to,
+                lift: None,
+                phase: Phase::Allocating,
+                register_at,
+                size: call.group_size,
+                allowed,
+                last: None,
+            },
+        );
+        let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time, "session_id": id }));
+        let data = json!({ "time": cx.time, "request_id": cx.rid.value, "success": true, "session_id": id });
+        let res = result("lift-call-api-v2", "action", &cx.cid, &cx.rid.value, data);
+        self.answer(cx.conn, &cx.rid.key, vec![ack, res]);
+        self.call_state(id, "being_allocated", json!({}));
+        Ok(())
+    }
+
+    fn hold_open(
+        &mut self,
+        cx: &Ctx,
+        group: String,
+        lift_deck: u64,
+        served_area: u64,
+        hard_time: f64,
+        soft_time: f64,
+    ) -> Result<(), Refusal> {
+        let g = self.group(&group, &cx.opt)?;
+        self.scope(cx.conn, g, &cx.opt)?;
+        let lift = self
+            .site
+            .lift_of_deck(lift_deck)
+            .filter(|&l| self.site.lifts[l].0 == g)
+            .ok_or_else(|| refusal(cx.opt.clone(), 400, &format!("unknown `payload.lift_deck` {lift_deck}")))?;
+        let k = self.site.floor_of_area(served_area).filter(|k| self.site.served[lift].contains(k));
+        let Some(k) = k else {
+            return Err(refusal(
+                cx.opt.clone(),
+                400,
+                &format!("`payload.served_area` {served_area} is not served by this deck"),
+            ));
+        };
+        let now = self.bank.now();
+        let car = self.bank.car(lift);
+        if car.floor != Some(k) || car.motion != Motion::Standing {
+            return Err(refusal(cx.opt.clone(), 409, "the car does not stand at `payload.served_area`"));
+        }
+        let l = &mut self.lifts[lift];
+        l.hard_until = now + hard_time;
+        l.soft_until = now + hard_time + soft_time;
+        if hard_time + soft_time > 0.0 && car.door != DoorState::Opened {
+            self.bank.stop_at(lift, k);
+        }
+        let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time }));
+        self.answer(cx.conn, &cx.rid.key, vec![ack]);
+        Ok(())
+    }
+
+    fn delete(&mut self, cx: &Ctx, group: String, session_id: u64) -> Result<(), Refusal> {
+        self.group(&group, &cx.opt)?;
+        match self.calls.get(&session_id) {
+            None => return Err(refusal(cx.opt.clone(), 404, &format!("no call with session_id {session_id}"))),
+            Some(c) if c.phase == Phase::Riding || c.phase == Phase::Arriving => {
+                return Err(refusal(cx.opt.clone(), 409, "the call is being served (the passenger is aboard)"));
+            }
+            Some(_) => {}
+        }
+        let ack = reply(&cx.cid, &cx.rid.value, 202, None, json!({ "time": cx.time, "session_id": session_id }));
+        self.answer(cx.conn, &cx.rid.key, vec![ack]);
+        self.cancel(session_id, "cancelled_by_client");
+        Ok(())
+    }
+
+    fn subscribe(&mut self, cx: &Ctx, group: String, duration_s: f64, subtopics: Vec<String>) -> Result<(), Refusal> {
+        let g = self.group(&group, &cx.opt)?;
+        self.scope(cx.conn, g, &cx.opt)?;
+        if duration_s > self.site.options.max_subscription_s {
+            return Err(refusal(
+                cx.opt.clone(),
+                400,
+                &format!("`payload.duration` {duration_s} s exceeds {} s", self.site.options.max_subscription_s),
+            ));
+        }
+        let until = self.bank.now() + duration_s;
+        if let Some(s) = self.sessions.get_mut(&cx.session) {
+            for t in &subtopics {
+                s.subs.retain(|x| &x.pattern != t);
+                s.subs.push(Sub { pattern: t.clone(), until });
+            }
+        }
+        let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time }));
+        self.answer(cx.conn, &cx.rid.key, vec![ack]);
+        // A new subscriber learns the present state of what it asked for: its
+        // session's calls (a client that subscribes after its call, as KONE's
+        // examples do, still sees `being_allocated`) and the lifts.
+        let states: Vec<(String, Value)> =
+            self.calls.values().filter(|c| c.session == cx.session).filter_map(|c| c.last.clone()).collect();
+        for (topic, data) in states {
+            if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
+                self.send(cx.conn, event(&topic, data));
+            }
+        }
+        for lift in 0..self.lifts.len() {
+            let car = self.bank.car(lift);
+            for (topic, data) in self.lift_frames(lift, &car, None) {
+                if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
+                    self.send(cx.conn, event(&topic, data));
                 }
             }
         }
@@ -878,170 +878,8 @@ impl<B: Bank> Service<B> {
         }
         best
     }
-
-    /// Monitoring frames of one lift: all of them when `last` is `None`, else those that
-    /// changed since `last`.
-    fn lift_frames(&self, lift: usize, car: &CarView, last: Option<&CarView>) -> Vec<(String, Value)> {
-        let (_, id, deck) = self.site.lifts[lift];
-        let time = self.time();
-        let mut out = Vec::new();
-        let dir = match car.direction {
-            1 => "UP",
-            -1 => "DOWN",
-            _ => "NONE",
-        };
-        let motion = match car.motion {
-            Motion::Standing => "STANDING",
-            Motion::Starting => "STARTING",
-            Motion::Moving => "MOVING",
-            Motion::Decelerating => "DECELERATING",
-        };
-        let adv = car.next_stop.unwrap_or(car.nearest);
-        if last.is_none_or(|l| l.motion != car.motion || l.nearest != car.nearest || l.direction != car.direction) {
-            out.push((
-                format!("lift_{id}/position"),
-                json!({
-                    "time": time, "dir": dir, "coll": dir, "moving_state": motion, "area": deck,
-                    "cur": Site::group_floor_id(car.nearest), "adv": Site::group_floor_id(adv),
-                    "door": car.floor.is_some(), "z_m": car.z_m,
-                }),
-            ));
-        }
-        if last.is_none_or(|x| x.door != car.door) {
-            let state = match car.door {
-                DoorState::Closed => "CLOSED",
-                DoorState::Opening => "OPENING",
-                DoorState::Opened => "OPENED",
-                DoorState::Closing => "CLOSING",
-            };
-            out.push((
-                format!("lift_{id}/doors"),
-                json!({ "time": time, "area": deck, "landing": self.site.area(car.nearest), "lift_side": 1, "state": state }),
-            ));
-        }
-        if last.is_none() {
-            out.push((format!("lift_{id}/status"), self.status_data(lift)));
-        }
-        if last.is_none_or(|x| x.next_stop != car.next_stop) || last.is_none_or(|x| x.load != car.load) {
-            let next = car.next_stop.map(|k| self.site.area(k));
-            let eta =
-                car.next_stop.map(|k| protocol::iso8601(self.epoch_unix_s + self.bank.now() + self.bank.eta(lift, k)));
-            let load = 100.0 * car.load as f64 / self.layout.lifts[lift].capacity.max(1) as f64;
-            out.push((
-                format!("lift_{id}/next_stop_eta"),
-                json!({ "time": time, "eta": eta, "decks": { "area": deck, "next_stop": next,
-                    "current_position": self.site.area(car.nearest), "load_percentage": load.round() } }),
-            ));
-        }
-        if let (Some(last), Some(k)) = (last, car.next_stop)
-            && car.motion == Motion::Decelerating
-            && last.motion != Motion::Decelerating
-        {
-            let mine = |f: &dyn Fn(&Call) -> bool| -> Vec<u64> {
-                self.calls.iter().filter(|(_, c)| c.lift == Some(lift) && f(c)).map(|(&i, _)| i).collect()
-            };
-            let inbound = mine(&|c| c.from == k && c.phase == Phase::Fixed);
-            let outbound = mine(&|c| c.to == k && matches!(c.phase, Phase::Riding | Phase::Arriving));
-            out.push((
-                format!("lift_{id}/stopping"),
-                json!({ "time": time, "decks": { "area": deck, "doors": [{ "landing": self.site.area(k), "lift_side": 1,
-                    "inbound": inbound, "outbound": outbound }] } }),
-            ));
-        }
-        out
-    }
-
-    fn publish_status(&mut self, lift: usize) {
-        let d = self.status_data(lift);
-        self.publish(&format!("lift_{}/status", self.site.lifts[lift].1), d);
-    }
-
-    fn status_data(&self, lift: usize) -> Value {
-        let deck = self.site.lifts[lift].2;
-        let oos = self.lifts[lift].out_of_service;
-        json!({
-            "time": self.time(),
-            "fault_active": oos,
-            "lift_mode": if oos { -1 } else { 0 },
-            "nominal_speed": self.layout.lifts[lift].nominal_speed_mps,
-            "decks": [{ "area": deck, "alarm": false }],
-        })
-    }
-
-    fn monitor(&mut self) {
-        let now = self.bank.now();
-        for lift in 0..self.lifts.len() {
-            let car = self.bank.car(lift);
-            let last = self.lifts[lift].last.clone();
-            let frames = match &last {
-                None => Vec::new(),
-                Some(l) => self.lift_frames(lift, &car, Some(l)),
-            };
-            for (t, d) in frames {
-                self.publish(&t, d);
-            }
-            // Doors held open by someone in the doorway past the dwell: nudging.
-            let (_, id, deck) = self.site.lifts[lift];
-            let l = &self.lifts[lift];
-            if now < l.person_until && !l.nudging && l.open_since.is_some_and(|t| now - t > 1.0) {
-                self.lifts[lift].nudging = true;
-                let d = json!({ "time": self.time(), "area": deck, "landing": self.site.area(car.nearest),
-                    "lift_side": 1, "state": "NUDGING" });
-                self.publish(&format!("lift_{id}/doors"), d);
-            }
-            self.lifts[lift].last = Some(car);
-        }
-    }
 }
 
 fn refusal(rid: Option<RequestId>, status: u16, message: &str) -> Refusal {
     Refusal { request_id: rid, status, message: message.to_string() }
-}
-
-/// Reads a fault as the CLI and the test endpoint write it: `KIND[:LIFT[:SECONDS]][@T]`,
-/// lifts numbered from 1 in layout order, `T` the bank time (s) it strikes at (0 = now):
-/// `drop`, `no-reply`, `cancel`, `out-of-service:L`, `in-service:L`, `door-held:L:S`,
-/// `skip-floor:L`, `expire-token`.
-pub fn parse_fault(spec: &str) -> Result<(f64, Fault), String> {
-    let (body, at) = match spec.split_once('@') {
-        Some((b, t)) => (
-            b,
-            t.parse::<f64>()
-                .ok()
-                .filter(|t| t.is_finite() && *t >= 0.0)
-                .ok_or(format!("bad time `{t}` in `{spec}`"))?,
-        ),
-        None => (spec, 0.0),
-    };
-    let mut parts = body.split(':');
-    let kind = parts.next().unwrap_or_default();
-    let lift = |p: Option<&str>| -> Result<usize, String> {
-        p.and_then(|x| x.parse::<usize>().ok())
-            .filter(|&l| l >= 1)
-            .map(|l| l - 1)
-            .ok_or(format!("`{spec}`: expected a lift number from 1"))
-    };
-    let fault = match kind {
-        "drop" => Fault::DropConnections,
-        "no-reply" => Fault::SwallowNextReply,
-        "cancel" => Fault::CancelNextCall,
-        "out-of-service" => Fault::OutOfService { lift: lift(parts.next())? },
-        "in-service" => Fault::BackInService { lift: lift(parts.next())? },
-        "door-held" => {
-            let l = lift(parts.next())?;
-            let s = parts.next().and_then(|s| s.parse::<f64>().ok()).filter(|s| s.is_finite() && *s > 0.0);
-            Fault::DoorHeld { lift: l, seconds: s.ok_or(format!("`{spec}`: expected door-held:LIFT:SECONDS"))? }
-        }
-        "skip-floor" => Fault::SkipFloor { lift: lift(parts.next())? },
-        "expire-token" => Fault::ExpireTokens,
-        other => {
-            return Err(format!(
-                "unknown fault `{other}` (drop, no-reply, cancel, out-of-service:L, in-service:L, door-held:L:S, skip-floor:L, expire-token)"
-            ));
-        }
-    };
-    if parts.next().is_some() {
-        return Err(format!("`{spec}`: too many fields"));
-    }
-    Ok((at, fault))
 }
