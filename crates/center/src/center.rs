@@ -268,62 +268,8 @@ impl Center {
         let mut extra = Vec::new();
         let (changes, after): (Vec<Change>, After) = match &env.msg {
             RobotMsg::Hello { .. } => return Err(CenterError::Invalid("hello is only the first message".into())),
-            RobotMsg::Departure => {
-                let recipients = self.store.recipients()?;
-                let mut waiting: Vec<Parcel> =
-                    self.store.parcels()?.into_iter().filter(|p| p.state == ParcelState::Received).collect();
-                waiting.truncate(self.options.box_capacity);
-                let rooms: Vec<String> = waiting
-                    .iter()
-                    .map(|p| {
-                        recipients.iter().find(|r| r.id == p.recipient).map(|r| r.room.clone()).unwrap_or_default()
-                    })
-                    .collect();
-                let order = self.planner.order(&rooms);
-                let ordered: Vec<&Parcel> = order.iter().filter_map(|&i| waiting.get(i)).collect();
-                let ids: Vec<String> = ordered.iter().map(|p| p.id.clone()).collect();
-                let stops: Vec<Stop> = ordered.iter().map(|p| stop(p, &recipients)).collect();
-                let mut ch = vec![Change::RobotStatus {
-                    id: robot.clone(),
-                    state: "touring".into(),
-                    floor: None,
-                    pose: None,
-                    battery: None,
-                }];
-                if !ids.is_empty() {
-                    ch.push(Change::NewTour { robot: robot.clone(), parcels: ids.clone() });
-                    ch.extend(ids.iter().map(|p| parcel_to(p, ParcelState::EnRoute)));
-                }
-                (ch, After::Tour(stops))
-            }
-            RobotMsg::Arrived { parcel } => {
-                // A single-use, unguessable, expiring link for the recipient.
-                let token = crate::random_token().ok_or_else(|| CenterError::Internal("no OS randomness".into()))?;
-                let link = format!("{}/r/{token}", self.options.public_url.trim_end_matches('/'));
-                let (name, contact, room) = self
-                    .store
-                    .parcel(parcel)?
-                    .and_then(|p| self.store.recipients().ok()?.into_iter().find(|r| r.id == p.recipient))
-                    .map(|r| (r.name, r.contact, r.room))
-                    .unwrap_or_default();
-                let body = json!({
-                    "to": contact,
-                    "text": format!("{name}: your parcel {parcel} is at the door of {room}. Tell the robot: {link}"),
-                    "link": link,
-                    "parcel": parcel,
-                })
-                .to_string();
-                let ch = vec![
-                    parcel_to(parcel, ParcelState::Arrived),
-                    Change::AddLink {
-                        token_hash: hash_token(&token),
-                        parcel: parcel.clone(),
-                        expires_s: now + self.options.link_lifetime_s,
-                    },
-                    Change::Outbox { parcel: parcel.clone(), body },
-                ];
-                (ch, After::Wait(parcel.clone(), now + self.options.absent_timeout_s))
-            }
+            RobotMsg::Departure => self.departure(&robot)?,
+            RobotMsg::Arrived { parcel } => self.arrival(&robot, parcel, now)?,
             RobotMsg::Delivered { parcel } | RobotMsg::Returned { parcel } => {
                 let to = if matches!(env.msg, RobotMsg::Delivered { .. }) {
                     ParcelState::Delivered
@@ -398,6 +344,70 @@ impl Center {
             }
         }
         Ok(out)
+    }
+
+    /// A departing robot's tour: the waiting parcels (as many as its box holds) in the
+    /// planned order, loaded and en route.
+    fn departure(&self, robot: &str) -> Result<(Vec<Change>, After), CenterError> {
+        let recipients = self.store.recipients()?;
+        let mut waiting: Vec<Parcel> =
+            self.store.parcels()?.into_iter().filter(|p| p.state == ParcelState::Received).collect();
+        waiting.truncate(self.options.box_capacity);
+        let rooms: Vec<String> = waiting
+            .iter()
+            .map(|p| recipients.iter().find(|r| r.id == p.recipient).map(|r| r.room.clone()).unwrap_or_default())
+            .collect();
+        let order = self.planner.order(&rooms);
+        let ordered: Vec<&Parcel> = order.iter().filter_map(|&i| waiting.get(i)).collect();
+        let ids: Vec<String> = ordered.iter().map(|p| p.id.clone()).collect();
+        let stops: Vec<Stop> = ordered.iter().map(|p| stop(p, &recipients)).collect();
+        let mut ch = vec![Change::RobotStatus {
+            id: robot.to_string(),
+            state: "touring".into(),
+            floor: None,
+            pose: None,
+            battery: None,
+        }];
+        if !ids.is_empty() {
+            ch.push(Change::NewTour { robot: robot.to_string(), parcels: ids.clone() });
+            ch.extend(ids.iter().map(|p| Change::Parcel {
+                id: p.clone(),
+                to: ParcelState::EnRoute,
+                robot: Some(robot.to_string()),
+            }));
+        }
+        Ok((ch, After::Tour(stops)))
+    }
+
+    /// A robot at a door: the parcel arrived, a single-use link made, the recipient's
+    /// notice queued.
+    fn arrival(&self, robot: &str, parcel: &str, now: f64) -> Result<(Vec<Change>, After), CenterError> {
+        // A single-use, unguessable, expiring link for the recipient.
+        let token = crate::random_token().ok_or_else(|| CenterError::Internal("no OS randomness".into()))?;
+        let link = format!("{}/r/{token}", self.options.public_url.trim_end_matches('/'));
+        let (name, contact, room) = self
+            .store
+            .parcel(parcel)?
+            .and_then(|p| self.store.recipients().ok()?.into_iter().find(|r| r.id == p.recipient))
+            .map(|r| (r.name, r.contact, r.room))
+            .unwrap_or_default();
+        let body = json!({
+            "to": contact,
+            "text": format!("{name}: your parcel {parcel} is at the door of {room}. Tell the robot: {link}"),
+            "link": link,
+            "parcel": parcel,
+        })
+        .to_string();
+        let ch = vec![
+            Change::Parcel { id: parcel.to_string(), to: ParcelState::Arrived, robot: Some(robot.to_string()) },
+            Change::AddLink {
+                token_hash: hash_token(&token),
+                parcel: parcel.to_string(),
+                expires_s: now + self.options.link_lifetime_s,
+            },
+            Change::Outbox { parcel: parcel.to_string(), body },
+        ];
+        Ok((ch, After::Wait(parcel.to_string(), now + self.options.absent_timeout_s)))
     }
 
     /// A recipient's answer through their link: at the door (`here`) or not.
