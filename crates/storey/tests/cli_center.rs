@@ -366,3 +366,67 @@ fn with_a_map_rooms_are_checked_and_tours_follow_the_planned_order() {
     let (s, _) = raw_text("GET", &format!("{url}/plans/2?token={OP}"));
     assert_eq!(s, 200);
 }
+
+/// Bad input of every kind is a 4xx (or, on the robot link, a refusal or a close), never a
+/// 500, and the center goes on serving.
+#[test]
+fn bad_input_is_a_4xx_never_a_500() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_c, url, _) = center(&dir.path().join("c.sqlite"));
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let post = |path: &str, body: &[u8]| -> u16 {
+        agent
+            .post(&format!("{url}{path}"))
+            .header("Authorization", &format!("Bearer {OP}"))
+            .send(body)
+            .unwrap()
+            .status()
+            .as_u16()
+    };
+    assert_eq!(
+        post("/api/recipients", b"{\"name\":\"\xff\xfe\",\"room\":\"1\",\"contact\":\"x\"}"),
+        400,
+        "invalid UTF-8"
+    );
+    assert_eq!(post("/api/recipients", &vec![b' '; 300 * 1024]), 413, "oversize body");
+    assert_eq!(post("/api/parcels", br#"{"id":"P1","recipient":"one"}"#), 400, "wrong type");
+    assert_eq!(post("/api/parcels", br#"[]"#), 400, "not an object");
+    assert_eq!(
+        post("/api/parcels", format!(r#"{{"id":"{}","recipient":1}}"#, "p".repeat(65)).as_bytes()),
+        400,
+        "long id"
+    );
+    assert_eq!(post("/api/robots", br#"{"id":"r 1"}"#), 400, "bad robot id");
+    assert_eq!(post("/api/nowhere", b"{}"), 404);
+    assert_eq!(http("GET", &format!("{url}/api/audit?after=abc"), Some(OP), "").0, 400);
+    assert_eq!(raw_text("GET", &format!("{url}/r/not-a-token")).0, 404);
+    assert_eq!(raw_text("POST", &format!("{url}/r/{}/here", "0".repeat(32))).0, 403);
+    assert_eq!(raw_text("GET", &format!("{url}/dashboard")).0, 401);
+
+    // The robot link: unknown message types, missing fields and oversize frames.
+    let (_, robot) = http("POST", &format!("{url}/api/robots"), Some(OP), r#"{"id":"r1"}"#);
+    let token = robot["token"].as_str().unwrap();
+    let ws = format!("ws{}/robot", url.strip_prefix("http").unwrap());
+    let (mut sock, _) = tungstenite::connect(&ws).unwrap();
+    sock.send(tungstenite::Message::Text(
+        format!(r#"{{"robot":"r1","seq":0,"type":"hello","token":"{token}"}}"#).into(),
+    ))
+    .unwrap();
+    let _welcome = sock.read().unwrap();
+    for bad in [
+        r#"{"robot":"r1","seq":1,"type":"teleport"}"#,
+        r#"{"robot":"r1","type":"departure"}"#,
+        "not json",
+        r#"{"robot":"r1","seq":2,"type":"position","floor":"1","x":1e999,"y":0,"yaw":0,"battery":null,"state":"driving"}"#,
+    ] {
+        sock.send(tungstenite::Message::Text(bad.into())).unwrap();
+        let v: serde_json::Value = serde_json::from_str(sock.read().unwrap().to_text().unwrap()).unwrap();
+        assert_eq!(v["type"], "refused", "{bad}: {v}");
+        assert_eq!(v["status"], 400, "{bad}: {v}");
+    }
+    sock.send(tungstenite::Message::Text("x".repeat(100 * 1024).into())).unwrap();
+    let closed = (0..3).any(|_| !matches!(sock.read(), Ok(tungstenite::Message::Text(_))));
+    assert!(closed, "an oversize frame closes the link");
+    // Still serving.
+    assert_eq!(http("GET", &format!("{url}/api/parcels"), Some(OP), "").0, 200);
+}
