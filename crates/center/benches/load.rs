@@ -130,7 +130,7 @@ fn main() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     rt.block_on(async move {
         let notifier = Arc::new(Recipients(Mutex::new(tx)));
-        let server = CenterServer::start(c, "operator-token-load", notifier, Vec::new(), "127.0.0.1:0".parse().unwrap()).await.unwrap();
+        let server = CenterServer::start(c, &storey_center::center::hash_token("operator-token-load"), notifier, Vec::new(), "127.0.0.1:0".parse().unwrap()).await.unwrap();
         let url = server.url();
         let t0 = Instant::now();
         // Robots depart one after another so each takes its own parcels (box = per).

@@ -3,7 +3,7 @@
 //! the dashboard at `/dashboard` with live updates from `/events` (server-sent events),
 //! and the outbox worker that hands notices to a [`Notifier`].
 
-use crate::center::{Center, CenterError, Outcome};
+use crate::center::{Center, CenterError, Outcome, hash_token};
 use crate::domain::{AuditEntry, Parcel, Recipient, RobotRecord, Tour};
 use crate::link::{CenterMsg, Envelope, RobotMsg};
 use crate::store::Change;
@@ -94,6 +94,7 @@ struct Shared {
     center: Mutex<Center>,
     robots: Mutex<HashMap<String, mpsc::UnboundedSender<String>>>,
     events: broadcast::Sender<String>,
+    /// SHA-256 of the operator token.
     operator: String,
     notifier: Arc<dyn Notifier>,
 }
@@ -124,10 +125,11 @@ pub struct CenterServer {
 }
 
 impl CenterServer {
-    /// Binds `listen` and serves `center`; inside a tokio runtime.
+    /// Binds `listen` and serves `center` to the operator whose token has the SHA-256
+    /// `operator_token_sha256` ([`crate::center::hash_token`]); inside a tokio runtime.
     pub async fn start(
         mut center: Center,
-        operator_token: &str,
+        operator_token_sha256: &str,
         notifier: Arc<dyn Notifier>,
         plans: Vec<FloorPlan>,
         listen: SocketAddr,
@@ -143,7 +145,7 @@ impl CenterServer {
             center: Mutex::new(center),
             robots: Mutex::new(HashMap::new()),
             events,
-            operator: operator_token.to_string(),
+            operator: operator_token_sha256.to_string(),
             notifier,
         });
         let app = Router::new()
@@ -312,7 +314,7 @@ fn operator(s: &Shared, headers: &HeaderMap) -> Result<(), Response> {
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.strip_prefix("Bearer "))
-        .is_some_and(|t| constant_eq(t, &s.operator));
+        .is_some_and(|t| constant_eq(&hash_token(t), &s.operator));
     if ok { Ok(()) } else { Err(problem(401, "operator bearer token required")) }
 }
 
@@ -544,7 +546,7 @@ fn snapshot(s: &Shared) -> Value {
 /// The dashboard and its feeds accept the operator token as `?token=` (a browser's
 /// EventSource cannot send headers).
 fn operator_query(s: &Shared, q: &HashMap<String, String>) -> bool {
-    q.get("token").is_some_and(|t| constant_eq(t, &s.operator))
+    q.get("token").is_some_and(|t| constant_eq(&hash_token(t), &s.operator))
 }
 
 async fn state_json(

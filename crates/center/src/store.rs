@@ -147,6 +147,13 @@ pub enum Change {
         /// Expiry (s since 1970).
         expires_s: f64,
     },
+    /// A setting of the center (`operator_token_sha256`, …), set or replaced.
+    SetMeta {
+        /// Key.
+        key: String,
+        /// Value.
+        value: String,
+    },
     /// A recipient link is used (refused when used before or expired).
     UseLink {
         /// Token hash.
@@ -227,6 +234,8 @@ pub trait Store: Send {
     fn link(&self, token_hash: &str) -> StoreResult<Option<LinkInfo>>;
     /// Every link made for a parcel.
     fn links_of(&self, parcel: &str) -> StoreResult<Vec<LinkInfo>>;
+    /// A setting.
+    fn meta(&self, key: &str) -> StoreResult<Option<String>>;
 }
 
 /// Schema, one step per version (applied in order, each in a transaction).
@@ -244,6 +253,7 @@ const MIGRATIONS: &[&str] = &[
      CREATE TABLE outbox (id INTEGER PRIMARY KEY, parcel TEXT NOT NULL, body TEXT NOT NULL, state TEXT NOT NULL,
         attempts INTEGER NOT NULL DEFAULT 0, next_s REAL NOT NULL, error TEXT);
      CREATE TABLE links (token_hash TEXT PRIMARY KEY, parcel TEXT NOT NULL, expires_s REAL NOT NULL, used_s REAL);",
+    "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);",
 ];
 
 /// The embedded SQLite store.
@@ -466,6 +476,10 @@ fn apply_one(
                 params![token_hash, parcel, expires_s],
             )?;
         }
+        Change::SetMeta { key, value } => {
+            tx.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?1, ?2)", params![key, value])?;
+            audit(tx, t, "meta", key, "", "set", cause)?;
+        }
         Change::UseLink { token_hash } => {
             let row: Option<(String, f64, Option<f64>)> = tx
                 .query_row("SELECT parcel, expires_s, used_s FROM links WHERE token_hash = ?1", [token_hash], |r| {
@@ -639,6 +653,10 @@ impl Store for SqliteStore {
             .query_row("SELECT parcel, expires_s, used_s FROM links WHERE token_hash = ?1", [token_hash], link_row)
             .optional()
             .map_err(self.e())
+    }
+
+    fn meta(&self, key: &str) -> StoreResult<Option<String>> {
+        self.db.query_row("SELECT value FROM meta WHERE key = ?1", [key], |r| r.get(0)).optional().map_err(self.e())
     }
 
     fn links_of(&self, parcel: &str) -> StoreResult<Vec<LinkInfo>> {

@@ -70,7 +70,7 @@ fn run(fail: usize, attempts: u32) -> (Vec<(Instant, String)>, OutboxEntry) {
     let server = rt
         .block_on(CenterServer::start(
             c,
-            "operator-token-0123",
+            &storey_center::center::hash_token("operator-token-0123"),
             Arc::new(Webhook { url }),
             Vec::new(),
             "127.0.0.1:0".parse().unwrap(),

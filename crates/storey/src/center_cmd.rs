@@ -8,10 +8,10 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-use storey_center::center::{AsGiven, Center, CenterOptions, TourPlanner};
+use storey_center::center::{AsGiven, Center, CenterOptions, TourPlanner, hash_token};
 use storey_center::link::{CenterMsg, RobotLink, RobotMsg};
 use storey_center::server::{CenterServer, FloorPlan, Notifier, PrintNotifier, Webhook};
-use storey_center::store::SqliteStore;
+use storey_center::store::{Change, SqliteStore, Store};
 use storey_map::Bundle;
 use storey_plan::{Planner, PlannerOptions};
 use tokio_tungstenite::tungstenite::Message;
@@ -126,11 +126,22 @@ pub fn run(a: CenterArgs) -> Result<()> {
             (Box::new(MapPlanner { planner, station }), plans)
         }
     };
-    let store = SqliteStore::open(&a.db)?;
-    let operator = match std::env::var("STOREY_OPERATOR_TOKEN") {
-        Ok(t) if t.len() >= 16 => t,
+    let mut store = SqliteStore::open(&a.db)?;
+    // The operator token: STOREY_OPERATOR_TOKEN, else the one made at the first start (only
+    // its hash is kept), else a new one, printed once.
+    const KEY: &str = "operator_token_sha256";
+    let (operator_hash, new_token) = match std::env::var("STOREY_OPERATOR_TOKEN") {
+        Ok(t) if t.len() >= 16 => (hash_token(&t), None),
         Ok(_) => bail!("STOREY_OPERATOR_TOKEN must be 16 characters or more"),
-        Err(_) => storey_center::random_token().context("no OS randomness for the operator token")?,
+        Err(_) => match store.meta(KEY)? {
+            Some(h) => (h, None),
+            None => {
+                let t = storey_center::random_token().context("no OS randomness for the operator token")?;
+                let set = Change::SetMeta { key: KEY.into(), value: hash_token(&t) };
+                store.apply(None, &[set], 0.0, "first start")?;
+                (hash_token(&t), Some(t))
+            }
+        },
     };
     let public_url = a.public_url.clone().unwrap_or_default();
     let options = CenterOptions { absent_timeout_s: a.absent_timeout, public_url, ..CenterOptions::default() };
@@ -141,13 +152,17 @@ pub fn run(a: CenterArgs) -> Result<()> {
     };
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async move {
-        let server = CenterServer::start(center, &operator, notifier, plans, a.listen)
+        let server = CenterServer::start(center, &operator_hash, notifier, plans, a.listen)
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
         let url = server.url();
         println!("control center at {url} (database {})", a.db.display());
-        if std::env::var("STOREY_OPERATOR_TOKEN").is_err() {
-            println!("operator token: {operator}");
+        match &new_token {
+            Some(t) => println!("operator token: {t} (made now, shown once; STOREY_OPERATOR_TOKEN overrides)"),
+            None if std::env::var("STOREY_OPERATOR_TOKEN").is_err() => {
+                println!("operator token: the one printed at the first start (STOREY_OPERATOR_TOKEN overrides)")
+            }
+            None => {}
         }
         println!("dashboard: {url}/dashboard?token=…");
         server.wait().await;

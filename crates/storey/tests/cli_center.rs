@@ -430,3 +430,36 @@ fn bad_input_is_a_4xx_never_a_500() {
     // Still serving.
     assert_eq!(http("GET", &format!("{url}/api/parcels"), Some(OP), "").0, 200);
 }
+
+/// Without `STOREY_OPERATOR_TOKEN` the operator token is made at the first start, printed
+/// once, and kept (as its hash) for the next starts.
+#[test]
+fn the_operator_token_is_made_at_the_first_start_and_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("c.sqlite");
+    let start = || {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_storey"))
+            .args(["center", "--db", db.to_str().unwrap(), "--listen", "127.0.0.1:0"])
+            .env_remove("STOREY_OPERATOR_TOKEN")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let (mut a, mut b) = (String::new(), String::new());
+        out.read_line(&mut a).unwrap();
+        out.read_line(&mut b).unwrap();
+        let url = a.split_whitespace().find(|w| w.starts_with("http://")).unwrap().to_string();
+        (Proc(child), url, b, out)
+    };
+    let (p1, url, line, _o1) = start();
+    assert!(line.contains("made now"), "{line}");
+    let token = line.split_whitespace().nth(2).unwrap().to_string();
+    assert_eq!(http("GET", &format!("{url}/api/parcels"), Some(&token), "").0, 200);
+    drop(p1);
+    let (_p2, url, line, _o2) = start();
+    assert!(line.contains("printed at the first start"), "{line}");
+    assert!(!line.contains(&token));
+    assert_eq!(http("GET", &format!("{url}/api/parcels"), Some(&token), "").0, 200);
+    assert_eq!(http("GET", &format!("{url}/api/parcels"), Some("some-other-token-123"), "").0, 401);
+}
