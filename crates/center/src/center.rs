@@ -99,6 +99,14 @@ impl CenterError {
     }
 }
 
+/// 128 random bits from the operating system, hex: tokens and recipient links (`None`
+/// if the OS has no randomness to give, which is then an error, never a weak token).
+pub fn random_token() -> Option<String> {
+    let mut b = [0u8; 16];
+    getrandom::fill(&mut b).ok()?;
+    Some(b.iter().map(|x| format!("{x:02x}")).collect())
+}
+
 /// SHA-256 of a token, hex (tokens are stored only as hashes).
 pub fn hash_token(token: &str) -> String {
     use sha2::{Digest, Sha256};

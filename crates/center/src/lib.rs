@@ -24,11 +24,5 @@ pub mod server;
 #[cfg(feature = "server")]
 pub mod store;
 
-/// 128 random bits from the operating system, hex: tokens and recipient links (`None`
-/// if the OS has no randomness to give, which is then an error, never a weak token).
 #[cfg(feature = "server")]
-pub fn random_token() -> Option<String> {
-    let mut b = [0u8; 16];
-    getrandom::fill(&mut b).ok()?;
-    Some(b.iter().map(|x| format!("{x:02x}")).collect())
-}
+pub use center::{hash_token, random_token};
