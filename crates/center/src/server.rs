@@ -221,12 +221,8 @@ fn housekeeping(s: &Shared) {
         let c = s.center();
         (i64::from(c.options.notify_attempts.max(1)), c.options.notify_backoff_s)
     };
-    let due: Vec<(i64, String, i64)> = match s.center().store.outbox() {
-        Ok(o) => o
-            .into_iter()
-            .filter(|m| m.state == "pending" && m.next_s <= now)
-            .map(|m| (m.id, m.body, m.attempts))
-            .collect(),
+    let due: Vec<(i64, String, i64)> = match s.center().store.outbox_due(now) {
+        Ok(o) => o.into_iter().map(|m| (m.id, m.body, m.attempts)).collect(),
         Err(_) => return,
     };
     for (id, body, attempts) in due {
@@ -538,7 +534,7 @@ fn snapshot(s: &Shared) -> Value {
         "parcels": st.parcels().unwrap_or_default(),
         "robots": st.robots().unwrap_or_default(),
         "outbox": st.outbox().unwrap_or_default(),
-        "audit": st.audit(0).map(|a| a.into_iter().rev().take(50).collect::<Vec<_>>()).unwrap_or_default(),
+        "audit": st.audit_tail(50).unwrap_or_default(),
         "plans": s.plans,
     })
 }

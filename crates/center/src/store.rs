@@ -228,8 +228,12 @@ pub trait Store: Send {
     fn tours(&self) -> StoreResult<Vec<Tour>>;
     /// The audit log after line `after`.
     fn audit(&self, after: i64) -> StoreResult<Vec<AuditEntry>>;
+    /// The newest `n` audit lines, newest first.
+    fn audit_tail(&self, n: usize) -> StoreResult<Vec<AuditEntry>>;
     /// The outbox.
     fn outbox(&self) -> StoreResult<Vec<OutboxEntry>>;
+    /// Pending outbox messages due at `now`.
+    fn outbox_due(&self, now: f64) -> StoreResult<Vec<OutboxEntry>>;
     /// A link by token hash.
     fn link(&self, token_hash: &str) -> StoreResult<Option<LinkInfo>>;
     /// Every link made for a parcel.
@@ -278,6 +282,18 @@ impl SqliteStore {
         let mut s = SqliteStore { db, path: ":memory:".into() };
         s.init()?;
         Ok(s)
+    }
+
+    /// Every row of `sql` with `args`, mapped by `f`.
+    fn rows<T, P: rusqlite::Params>(
+        &self,
+        sql: &str,
+        args: P,
+        f: fn(&rusqlite::Row<'_>) -> rusqlite::Result<T>,
+    ) -> StoreResult<Vec<T>> {
+        let mut st = self.db.prepare(sql).map_err(self.e())?;
+        let rows = st.query_map(args, f);
+        rows.and_then(Iterator::collect).map_err(self.e())
     }
 
     fn e(&self) -> impl Fn(rusqlite::Error) -> StoreError + '_ {
@@ -609,43 +625,20 @@ impl Store for SqliteStore {
     }
 
     fn audit(&self, after: i64) -> StoreResult<Vec<AuditEntry>> {
-        let mut st = self
-            .db
-            .prepare(
-                "SELECT id, t_s, entity, entity_id, from_state, to_state, cause FROM audit WHERE id > ?1 ORDER BY id",
-            )
-            .map_err(self.e())?;
-        let rows = st.query_map([after], |r| {
-            Ok(AuditEntry {
-                id: r.get(0)?,
-                t_s: r.get(1)?,
-                entity: r.get(2)?,
-                entity_id: r.get(3)?,
-                from: r.get(4)?,
-                to: r.get(5)?,
-                cause: r.get(6)?,
-            })
-        });
-        rows.and_then(Iterator::collect).map_err(self.e())
+        self.rows(&format!("SELECT {AUDIT_COLS} FROM audit WHERE id > ?1 ORDER BY id"), [after], audit_row)
+    }
+
+    fn audit_tail(&self, n: usize) -> StoreResult<Vec<AuditEntry>> {
+        self.rows(&format!("SELECT {AUDIT_COLS} FROM audit ORDER BY id DESC LIMIT ?1"), [n as i64], audit_row)
     }
 
     fn outbox(&self) -> StoreResult<Vec<OutboxEntry>> {
-        let mut st = self
-            .db
-            .prepare("SELECT id, parcel, body, state, attempts, next_s, error FROM outbox ORDER BY id")
-            .map_err(self.e())?;
-        let rows = st.query_map([], |r| {
-            Ok(OutboxEntry {
-                id: r.get(0)?,
-                parcel: r.get(1)?,
-                body: r.get(2)?,
-                state: r.get(3)?,
-                attempts: r.get(4)?,
-                next_s: r.get(5)?,
-                error: r.get(6)?,
-            })
-        });
-        rows.and_then(Iterator::collect).map_err(self.e())
+        self.rows(&format!("SELECT {OUTBOX_COLS} FROM outbox ORDER BY id"), [], outbox_row)
+    }
+
+    fn outbox_due(&self, now: f64) -> StoreResult<Vec<OutboxEntry>> {
+        let q = format!("SELECT {OUTBOX_COLS} FROM outbox WHERE state = 'pending' AND next_s <= ?1 ORDER BY id");
+        self.rows(&q, [now], outbox_row)
     }
 
     fn link(&self, token_hash: &str) -> StoreResult<Option<LinkInfo>> {
@@ -665,6 +658,33 @@ impl Store for SqliteStore {
         let rows = st.query_map([parcel], link_row);
         rows.and_then(Iterator::collect).map_err(self.e())
     }
+}
+
+const AUDIT_COLS: &str = "id, t_s, entity, entity_id, from_state, to_state, cause";
+const OUTBOX_COLS: &str = "id, parcel, body, state, attempts, next_s, error";
+
+fn audit_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<AuditEntry> {
+    Ok(AuditEntry {
+        id: r.get(0)?,
+        t_s: r.get(1)?,
+        entity: r.get(2)?,
+        entity_id: r.get(3)?,
+        from: r.get(4)?,
+        to: r.get(5)?,
+        cause: r.get(6)?,
+    })
+}
+
+fn outbox_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<OutboxEntry> {
+    Ok(OutboxEntry {
+        id: r.get(0)?,
+        parcel: r.get(1)?,
+        body: r.get(2)?,
+        state: r.get(3)?,
+        attempts: r.get(4)?,
+        next_s: r.get(5)?,
+        error: r.get(6)?,
+    })
 }
 
 fn link_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<LinkInfo> {

@@ -86,15 +86,18 @@ impl ServerOptions {
     }
 }
 
-/// 128 random bits as hex (from the standard library's per-process random hash keys).
+/// 128 random bits from the operating system, hex (tokens and the default secret). Only
+/// if the OS has none to give is it the standard library's per-process random hash keys.
 fn random_token() -> String {
-    let mut out = String::new();
-    for i in 0..2u64 {
-        let mut h = RandomState::new().build_hasher();
-        h.write_u64(i ^ Instant::now().elapsed().as_nanos() as u64);
-        out.push_str(&format!("{:016x}", h.finish()));
+    let mut b = [0u8; 16];
+    if getrandom::fill(&mut b).is_err() {
+        for (i, chunk) in b.chunks_mut(8).enumerate() {
+            let mut h = RandomState::new().build_hasher();
+            h.write_usize(i);
+            chunk.copy_from_slice(&h.finish().to_le_bytes());
+        }
     }
-    out
+    b.iter().map(|x| format!("{x:02x}")).collect()
 }
 
 enum Msg {

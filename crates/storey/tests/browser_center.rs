@@ -7,21 +7,14 @@
 //! Without `chromium` and `chromedriver` on the PATH the test says so and passes, unless
 //! `STOREY_REQUIRE_CHROMIUM=1` (CI, whose `.ci/run` installs both).
 
+mod common;
+use common::Proc;
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const OP: &str = "operator-token-for-browser";
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 /// A minimal W3C WebDriver client (the handful of commands this test needs).
 struct Driver {

@@ -4,23 +4,14 @@
 //! deduplication, and the state surviving a restart.
 
 mod common;
-use common::storey;
+use common::{Proc, storey};
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::Duration;
 use tokio_tungstenite::tungstenite;
 
 const OP: &str = "operator-token-for-tests";
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 /// Starts the center; returns it, its URL and its stdout lines (notices arrive there).
 fn center(db: &std::path::Path) -> (Proc, String, mpsc::Receiver<String>) {

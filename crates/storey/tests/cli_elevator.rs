@@ -3,18 +3,12 @@
 //! clear message with exit 1.
 
 mod common;
-use common::storey;
+use common::{Proc, storey};
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
-struct Bank(Child, #[allow(dead_code)] BufReader<std::process::ChildStdout>);
-
-impl Drop for Bank {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+/// The bank's process and its stdout, kept open while it runs.
+struct Bank(#[allow(dead_code)] Proc, #[allow(dead_code)] BufReader<std::process::ChildStdout>);
 
 /// Starts a bank 20x faster than real time; returns it and its URL.
 fn bank(extra: &[&str]) -> (Bank, String) {
@@ -30,7 +24,7 @@ fn bank(extra: &[&str]) -> (Bank, String) {
     let mut out = BufReader::new(child.stdout.take().unwrap());
     out.read_line(&mut line).unwrap();
     let url = line.split_whitespace().find(|w| w.starts_with("http://")).expect("the URL is printed").to_string();
-    (Bank(child, out), url)
+    (Bank(Proc(child), out), url)
 }
 
 #[test]
