@@ -10,6 +10,8 @@
 //! ([`Link::send`]) and drains events ([`Link::poll`]), so it never blocks.
 
 use crate::error::{Error, Result};
+use crate::message::typed_event;
+pub use crate::message::{Event, LiftEvent, Request, encode};
 use crate::protocol::{Incoming, read_incoming};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
@@ -95,166 +97,6 @@ impl ClientOptions {
     }
 }
 
-/// What the robot asks of the bank.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Request {
-    /// `common-api` `config`.
-    Config,
-    /// `common-api` `actions`.
-    Actions,
-    /// `common-api` `ping`.
-    Ping,
-    /// A destination call from landing area `area` to `destination`.
-    Call {
-        /// Source landing area.
-        area: u64,
-        /// Destination landing area.
-        destination: u64,
-        /// Action id (from `actions`).
-        action: u64,
-        /// Terminal id (from `config`).
-        terminal: u64,
-    },
-    /// Hold a car's doors at a landing.
-    HoldOpen {
-        /// Deck area of the car.
-        lift_deck: u64,
-        /// Landing area.
-        served_area: u64,
-        /// Seconds always held (0-10).
-        hard_s: f64,
-        /// Seconds held until someone passes (0-30).
-        soft_s: f64,
-    },
-    /// Cancel a call.
-    Delete {
-        /// The call's `session_id`.
-        session_id: u64,
-    },
-    /// Subscribe (renewed by the client until the link closes).
-    Monitor {
-        /// Topics, `+` wildcards allowed.
-        subtopics: Vec<String>,
-    },
-}
-
-/// A lift topic's event, typed.
-#[derive(Clone, Debug, PartialEq)]
-pub enum LiftEvent {
-    /// `lift_N/position`.
-    Position {
-        /// Group floor id it is at or passing.
-        cur: u64,
-        /// `moving_state`.
-        moving_state: String,
-        /// `dir`.
-        dir: String,
-    },
-    /// `lift_N/doors`.
-    Doors {
-        /// Landing area.
-        landing: u64,
-        /// `state` (OPENING, OPENED, CLOSING, CLOSED, NUDGING, …).
-        state: String,
-    },
-    /// `lift_N/status`.
-    Status {
-        /// A fault is active.
-        fault_active: bool,
-        /// `lift_mode` (-1: out of service).
-        lift_mode: i64,
-    },
-    /// `lift_N/stopping`.
-    Stopping {
-        /// Landing the car brakes for.
-        landing: u64,
-        /// Calls boarding there.
-        inbound: Vec<u64>,
-        /// Calls leaving there.
-        outbound: Vec<u64>,
-    },
-    /// `lift_N/next_stop_eta`.
-    NextStop {
-        /// Landing area of the next stop.
-        next_stop: Option<u64>,
-        /// When (ISO-8601).
-        eta: Option<String>,
-    },
-}
-
-/// What the link reports.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Event {
-    /// A socket is open and a session held.
-    Connected {
-        /// The session (KONE `sessionId`).
-        session_id: String,
-        /// An earlier session was resumed.
-        resumed: bool,
-    },
-    /// The socket closed or failed; the link reconnects.
-    Disconnected {
-        /// Why.
-        reason: String,
-    },
-    /// The server said the token expired; the link fetches another.
-    TokenExpired,
-    /// A request was acknowledged (or its result arrived).
-    Reply {
-        /// The id [`Link::send`] returned.
-        request_id: u64,
-        /// Status code.
-        status: u16,
-        /// `callType` of a result frame; `None` for the ack.
-        call_type: Option<String>,
-        /// Data.
-        data: Value,
-    },
-    /// A request was refused.
-    Refused {
-        /// The id.
-        request_id: u64,
-        /// Status code (400, 401, 403, 404, 409).
-        status: u16,
-        /// The server's reason.
-        message: String,
-    },
-    /// A request got no reply within the timeout.
-    Timeout {
-        /// The id.
-        request_id: u64,
-    },
-    /// A call changed state.
-    CallState {
-        /// The call's `session_id`.
-        session_id: u64,
-        /// `being_allocated`, `fixed`, `being_served`, `served_soon`, `served`, `cancelled`.
-        state: String,
-        /// The deck area serving it, once fixed.
-        lift_deck: Option<u64>,
-        /// ETA (ISO-8601) when given.
-        eta: Option<String>,
-        /// Why, when cancelled.
-        cancel_reason: Option<String>,
-        /// Its `time`.
-        time: String,
-    },
-    /// A lift topic.
-    Lift {
-        /// `lift_id`.
-        lift_id: u64,
-        /// The event.
-        event: LiftEvent,
-        /// Its `time`.
-        time: String,
-    },
-    /// The link gave up (credentials refused, too many failed attempts).
-    Failed {
-        /// Why.
-        reason: String,
-    },
-}
-
 enum Cmd {
     Send(u64, Request),
     Stop,
@@ -296,6 +138,15 @@ impl Link {
         let id = self.next.fetch_add(1, Ordering::Relaxed);
         self.cmd.send(Cmd::Send(id, request)).map_err(|_| Error::Closed)?;
         Ok(id)
+    }
+
+    /// Queues a request under the caller's id `id` (a robot that numbers its own requests;
+    /// ids must be unique per link and below 2⁴⁸, and not mixed with [`Link::send`]'s).
+    pub fn send_as(&self, id: u64, request: Request) -> Result<()> {
+        if id >= INTERNAL {
+            return Err(Error::Protocol(format!("request id {id} is not below 2^48")));
+        }
+        self.cmd.send(Cmd::Send(id, request)).map_err(|_| Error::Closed)
     }
 
     /// Every event since the last poll.
@@ -417,34 +268,8 @@ impl Worker {
 
     fn frame(&self, id: u64, r: &Request) -> String {
         let b = format!("building:{}", self.building.as_deref().unwrap_or_default());
-        let g = &self.o.group;
-        let time = crate::protocol::iso8601(
-            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0),
-        );
-        let common =
-            |ct: &str| json!({ "type": "common-api", "requestId": id, "buildingId": b, "groupId": g, "callType": ct });
-        let call = |ct: &str, payload: Value| json!({ "type": "lift-call-api-v2", "requestId": id, "buildingId": b, "groupId": g, "callType": ct, "payload": payload });
-        let v = match r {
-            Request::Config => common("config"),
-            Request::Actions => common("actions"),
-            Request::Ping => common("ping"),
-            Request::Call { area, destination, action, terminal } => call(
-                "action",
-                json!({ "request_id": id, "area": area, "time": time, "terminal": terminal,
-                    "call": { "action": action, "destination": destination } }),
-            ),
-            Request::HoldOpen { lift_deck, served_area, hard_s, soft_s } => call(
-                "hold_open",
-                json!({ "request_id": id, "time": time, "lift_deck": lift_deck, "served_area": served_area,
-                    "hard_time": hard_s, "soft_time": soft_s }),
-            ),
-            Request::Delete { session_id } => call("delete", json!({ "request_id": id, "session_id": session_id })),
-            Request::Monitor { subtopics } => json!({
-                "type": "site-monitoring", "requestId": id, "buildingId": b, "groupId": g, "callType": "monitor",
-                "payload": { "sub": "storey", "duration": 300, "subtopics": subtopics },
-            }),
-        };
-        v.to_string()
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64());
+        encode(id, r, &b, &self.o.group, now.unwrap_or(0.0))
     }
 
     fn next_internal(&mut self) -> u64 {
@@ -673,52 +498,6 @@ impl Worker {
             }
         }
     }
-}
-
-/// A monitoring frame as a typed event.
-fn typed_event(subtopic: &str, d: &Value) -> Option<Event> {
-    let mut parts = subtopic.split('/');
-    let head = parts.next()?;
-    let time = d["time"].as_str().unwrap_or_default().to_string();
-    if head == "call_state" {
-        let session_id = parts.next()?.parse().ok()?;
-        let state = parts.next()?.to_string();
-        return Some(Event::CallState {
-            session_id,
-            state,
-            lift_deck: d["allocated_lift_deck"].get(0).and_then(Value::as_u64),
-            eta: d["eta"].as_str().map(str::to_string),
-            cancel_reason: d["cancel_reason"].as_str().map(str::to_string),
-            time,
-        });
-    }
-    let lift_id = head.strip_prefix("lift_")?.parse().ok()?;
-    let s = |v: &Value| v.as_str().unwrap_or_default().to_string();
-    let ids = |v: &Value| v.as_array().map(|a| a.iter().filter_map(Value::as_u64).collect()).unwrap_or_default();
-    let event = match parts.next()? {
-        "position" => {
-            LiftEvent::Position { cur: d["cur"].as_u64()?, moving_state: s(&d["moving_state"]), dir: s(&d["dir"]) }
-        }
-        "doors" => LiftEvent::Doors { landing: d["landing"].as_u64()?, state: s(&d["state"]) },
-        "status" => LiftEvent::Status {
-            fault_active: d["fault_active"].as_bool()?,
-            lift_mode: d["lift_mode"].as_i64().unwrap_or(0),
-        },
-        "stopping" => {
-            let door = &d["decks"]["doors"][0];
-            LiftEvent::Stopping {
-                landing: door["landing"].as_u64()?,
-                inbound: ids(&door["inbound"]),
-                outbound: ids(&door["outbound"]),
-            }
-        }
-        "next_stop_eta" => LiftEvent::NextStop {
-            next_stop: d["decks"]["next_stop"].as_u64(),
-            eta: d["eta"].as_str().map(str::to_string),
-        },
-        _ => return None,
-    };
-    Some(Event::Lift { lift_id, event, time })
 }
 
 /// POSTs the client-credentials exchange (and asks for the building when unknown).

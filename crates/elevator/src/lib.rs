@@ -21,6 +21,7 @@ mod bank;
 pub mod client;
 mod error;
 mod fault;
+pub mod message;
 pub mod protocol;
 #[cfg(feature = "client")]
 pub mod ride;
@@ -32,5 +33,6 @@ mod site;
 pub use bank::{Bank, CarView, DoorState, GroupLayout, Layout, LiftLayout, Motion};
 pub use error::{Error, Result};
 pub use fault::{Fault, parse_fault};
+pub use message::{Directory, Event, LiftEvent, Request};
 pub use service::{Out, Service};
 pub use site::{Site, SiteOptions};

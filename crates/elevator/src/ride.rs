@@ -6,6 +6,7 @@
 
 use crate::client::{Event, LiftEvent, Link, Request};
 use crate::error::{Error, Result};
+use crate::message::Directory;
 use crate::protocol::parse_iso8601;
 use serde::Serialize;
 use serde_json::Value;
@@ -87,29 +88,16 @@ fn wait_reply(link: &Link, id: u64, deadline: Instant, want: Option<&str>, seen:
 }
 
 fn ids(config: &Value, actions: &Value, from: &str, to: &str) -> Result<Ids> {
+    let dir = Directory::read(config, actions).map_err(Error::Protocol)?;
     let area = |name: &str| -> Result<u64> {
-        config["destinations"]
-            .as_array()
-            .and_then(|d| d.iter().find(|x| x["short_name"] == name))
-            .and_then(|x| x["area_id"].as_u64())
-            .ok_or_else(|| Error::Config {
-                field: "floor".into(),
-                message: format!("the bank has no floor named `{name}`"),
-            })
+        dir.area(name).ok_or_else(|| Error::Config {
+            field: "floor".into(),
+            message: format!("the bank has no floor named `{name}`"),
+        })
     };
-    let group = &config["groups"][0];
-    let decks = group["lifts"]
-        .as_array()
-        .map(|l| l.iter().filter_map(|x| Some((x["lift_id"].as_u64()?, x["decks"][0]["area_id"].as_u64()?))).collect())
-        .unwrap_or_default();
-    let terminal =
-        group["terminals"][0].as_u64().ok_or_else(|| Error::Protocol("config lists no terminal in group 1".into()))?;
-    let action = actions["call_types"]
-        .as_array()
-        .and_then(|a| a.iter().find(|x| x["action_type"] == "destination" && x["disabled"] != true))
-        .and_then(|x| x["action_id"].as_u64())
-        .ok_or_else(|| Error::Protocol("actions lists no destination call".into()))?;
-    Ok(Ids { from: area(from)?, to: area(to)?, decks, terminal, action })
+    let group = dir.groups.first().ok_or_else(|| Error::Protocol("config lists no group".into()))?;
+    let decks = group.lifts.iter().map(|l| (l.lift_id, l.deck)).collect();
+    Ok(Ids { from: area(from)?, to: area(to)?, decks, terminal: group.terminal, action: dir.action })
 }
 
 /// Rides from floor `from` to floor `to` (the building's level names); `on` sees every
