@@ -3,7 +3,7 @@
 //! them).
 
 use crate::elevator::DoorPhase;
-use crate::sim::{Activity, Sim};
+use crate::sim::Sim;
 use storey_elevator::{Bank, CarView, DoorState, GroupLayout, Layout, LiftLayout, Motion};
 
 /// Longest ETA the dispatcher plays forward (s).
@@ -54,8 +54,7 @@ impl Bank for Sim {
             DoorPhase::Open => DoorState::Opened,
             DoorPhase::Closing => DoorState::Closing,
         };
-        let load =
-            self.people.iter().filter(|p| matches!(p.activity, Activity::Riding { car, .. } if car == lift)).count();
+        let load = self.load(lift);
         CarView {
             z_m: c.z,
             v_mps: c.v,

@@ -30,7 +30,7 @@ pub use sensors::{
     ImuModel, ImuSample, LaserModel, LaserScan, LidarModel, LidarScan, OdometryModel, OdometrySample, cast_laser,
     cast_lidar,
 };
-pub use sim::{Activity, BaseLimits, Contact, Person, Robot, STEP_S, Sim};
+pub use sim::{Activity, BaseLimits, Contact, Person, ROBOT_RIDERS, Robot, STEP_S, Sim};
 pub use spec::{
     BUILDING_A, BUILDING_B, BankSpec, BoxSpec, BuildingSpec, CarDoorSpec, CarSpec, DockSpec, FloorSpec, FloorWallSpec,
     LayoutSpec, MarkerSpec, PeopleSpec, RoomSpec, Side, StairSpec, WallSpec,

@@ -18,6 +18,9 @@ use storey_plan::{Leg, Planner, PlannerOptions};
 
 /// Internal time step (s).
 pub const STEP_S: f64 = 0.01;
+/// The room the robot takes in a car, in people (a 0.6 m base with its box: EN 81-20
+/// rates a person at 75 kg and 0.2 m² or so; the base covers about four).
+pub const ROBOT_RIDERS: usize = 4;
 /// A person this close to an open car door's centre stands in the doorway (m).
 pub const DOORWAY_M: f64 = 0.35;
 
@@ -365,21 +368,75 @@ impl Sim {
         }
     }
 
+    /// Where a person boarding car `car` at floor `k` stands: as people do, along the
+    /// walls first (the back corners, the middle of the sides, the middle of the back,
+    /// the corners beside the door), at least 0.5 m from the others aboard and clear of
+    /// the robot; the middle of the car, jittered, when the walls are taken.
+    fn standing_spot(&mut self, car: usize, k: usize) -> [f64; 2] {
+        let c = &self.world.cars[car];
+        let d = c.door(k);
+        let (rect, centre) = (c.rect, d.center);
+        let inward = [-d.out[0], -d.out[1]];
+        let side = [-inward[1], inward[0]];
+        let (w, h) = (rect[2] - rect[0], rect[3] - rect[1]);
+        let (depth, width) = if inward[0].abs() > 0.5 { (w, h) } else { (h, w) };
+        let m = 0.35;
+        let (back, lat) = (depth - m, 0.5 * width - m);
+        let spots =
+            [[back, lat], [back, -lat], [0.5 * depth, lat], [0.5 * depth, -lat], [back, 0.0], [m, lat], [m, -lat]];
+        let taken: Vec<[f64; 2]> = self
+            .people
+            .iter()
+            .filter(|p| matches!(p.activity, Activity::Riding { car: x, .. } if x == car))
+            .map(|p| p.position)
+            .collect();
+        let robot = self.robot.as_ref().filter(|r| self.car_under(r.floor, r.pose) == Some(car)).map(|r| r.pose);
+        let free = |p: [f64; 2]| {
+            taken.iter().all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) >= 0.5)
+                && robot.is_none_or(|r| (r[0] - p[0]).hypot(r[1] - p[1]) >= 0.65)
+        };
+        let at = |u: f64, v: f64| [centre[0] + inward[0] * u + side[0] * v, centre[1] + inward[1] * u + side[1] * v];
+        if let Some(p) = spots.iter().map(|s| at(s[0], s[1])).find(|&p| free(p)) {
+            return p;
+        }
+        let jitter = [self.rng.range(-0.4, 0.4), self.rng.range(-0.4, 0.4)];
+        [0.5 * (rect[0] + rect[2]) + jitter[0], 0.5 * (rect[1] + rect[3]) + jitter[1]]
+    }
+
     /// People aboard car `car`.
     pub fn riders(&self, car: usize) -> usize {
         self.people.iter().filter(|p| matches!(p.activity, Activity::Riding { car: c, .. } if c == car)).count()
     }
 
+    /// What fills car `car`, in people: its riders, and [`ROBOT_RIDERS`] for the robot
+    /// when it stands inside.
+    pub fn load(&self, car: usize) -> usize {
+        let robot = self
+            .robot
+            .as_ref()
+            .is_some_and(|r| r.riding == Some(car) || (self.car_under(r.floor, r.pose) == Some(car)));
+        self.riders(car) + if robot { ROBOT_RIDERS } else { 0 }
+    }
+
     /// The door sensor: a person within [`DOORWAY_M`] of an open car door's centre on that
-    /// floor keeps the doors from closing.
+    /// floor, or the robot's footprint across the door's line within its width, keeps the
+    /// doors from closing.
     fn block_doorways(&mut self) {
         for ci in 0..self.world.cars.len() {
             let blocked = match self.elevators.floor_of(ci) {
                 Some(k) if self.elevators.cars[ci].door > 0.0 => {
-                    let c = self.world.cars[ci].door(k).center;
-                    self.people
-                        .iter()
-                        .any(|p| p.floor == k && (p.position[0] - c[0]).hypot(p.position[1] - c[1]) < DOORWAY_M)
+                    let d = self.world.cars[ci].door(k);
+                    let c = d.center;
+                    let robot = self.robot.as_ref().is_some_and(|r| {
+                        let (dx, dy) = (r.pose[0] - c[0], r.pose[1] - c[1]);
+                        let (normal, along) = (dx * d.out[0] + dy * d.out[1], -dx * d.out[1] + dy * d.out[0]);
+                        r.floor == k && normal.abs() < r.limits.radius && along.abs() < 0.5 * d.width + r.limits.radius
+                    });
+                    robot
+                        || self
+                            .people
+                            .iter()
+                            .any(|p| p.floor == k && (p.position[0] - c[0]).hypot(p.position[1] - c[1]) < DOORWAY_M)
                 }
                 _ => false,
             };
@@ -620,13 +677,12 @@ impl Sim {
                         .cars
                         .iter()
                         .copied()
-                        .find(|&c| self.elevators.door_on(c, k) > 0.8 && self.riders(c) < cap);
+                        .find(|&c| self.elevators.door_on(c, k) > 0.8 && self.load(c) < cap);
                     match car {
                         Some(c) => {
-                            let rect = self.world.cars[c].rect;
-                            let jitter = [self.rng.range(-0.4, 0.4), self.rng.range(-0.4, 0.4)];
+                            let spot = self.standing_spot(c, k);
                             let p = &mut self.people[i];
-                            p.position = [0.5 * (rect[0] + rect[2]) + jitter[0], 0.5 * (rect[1] + rect[3]) + jitter[1]];
+                            p.position = spot;
                             p.activity = Activity::Riding { car: c, to };
                             self.elevators.car_call(c, to);
                         }

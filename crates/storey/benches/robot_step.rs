@@ -19,7 +19,7 @@ fn main() {
     pool.install(|| {
         let sim = Sim::new(BuildingSpec::builtin("B").expect("B"));
         let mut h = Harness::new(sim, &map, HarnessOptions::default()).expect("harness");
-        let dock_yaw = h.sim.world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
+        let dock_yaw = h.sim().world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
         h.start_at("dock", dock_yaw).expect("start");
         let start = h.step_ms.len();
         let mut first_on_floor = Vec::new();

@@ -136,7 +136,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let map = survey_cached(&cache_dir(&a)?, a.fresh, &mut say)?;
     let sim = Sim::new(BuildingSpec::builtin("B").context("built-in building B")?);
     let mut d = Harness::new(sim, &map, HarnessOptions { robot, ..HarnessOptions::default() })?;
-    let dock_yaw = d.sim.world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
+    let dock_yaw = d.sim().world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
     d.start_at("dock", dock_yaw)?;
     say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));
     for trip in &trips {
@@ -148,7 +148,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let bundle = Bundle::load(&map)?;
     let mut floors = Vec::new();
-    for (k, f) in d.sim.world.floors.iter().enumerate() {
+    for (k, f) in d.sim().world.floors.iter().enumerate() {
         let here: Vec<_> = d.samples.iter().filter(|s| s.floor == k).collect();
         if here.is_empty() {
             continue;
@@ -167,15 +167,15 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let loc_ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
     let median = quantile(&loc_ms, 0.5);
     let (step_median, step_p99) = (quantile(&d.step_ms, 0.5), quantile(&d.step_ms, 0.99));
-    let collisions = d.sim.robot.as_ref().map_or(0, |r| r.collisions);
-    let with_people = d.sim.robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
+    let collisions = d.sim().robot.as_ref().map_or(0, |r| r.collisions);
+    let with_people = d.sim().robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
     let distance: f64 = d.distance_m.iter().sum();
     if a.json {
-        let contacts: Vec<_> = d.sim.robot.as_ref().map_or(Vec::new(), |r| {
+        let contacts: Vec<_> = d.sim().robot.as_ref().map_or(Vec::new(), |r| {
             r.contacts
                 .iter()
                 .map(|c| {
-                    let floor = d.sim.world.spec.floors.get(c.floor).map_or(String::new(), |f| f.name.clone());
+                    let floor = d.sim().world.spec.floors.get(c.floor).map_or(String::new(), |f| f.name.clone());
                     json!({"time_s": c.time, "floor": floor, "position": c.position, "person": c.person})
                 })
                 .collect()
@@ -194,7 +194,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
                    "elevator_rides": d.rides,
                    "paper": paper_day(a.day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
                    "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
-                   "simulated_s": d.sim.time,
+                   "simulated_s": d.sim().time,
                    "timing": {"localization_median_ms": median, "step_median_ms": step_median,
                               "step_p99_ms": step_p99, "seconds": start.elapsed().as_secs_f64()}})
         );

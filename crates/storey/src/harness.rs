@@ -2,23 +2,29 @@
 //! simulator) to a [`Sim`] from outside, as a real robot is coupled to its drivers. The
 //! harness owns the simulated clock; each cycle it applies the robot's last command to the
 //! simulated base for one LiDAR sweep, turns the simulator's sensor output into a
-//! [`SensorFrame`], steps the robot, fulfils its elevator requests (by moving the base to
-//! the same place on the target floor once it stands still at the hall, and telling the
-//! robot so by an event: the elevator-task issue replaces this with real boarding), and
-//! measures every estimate against the simulator's truth.
+//! [`SensorFrame`], steps the robot, carries its elevator API messages to the simulated
+//! bank (a [`Service`] over the simulator's cars, the same one `storey elevator serve`
+//! puts behind a socket) and the bank's frames back (delivered at the next step, in the
+//! order made: a day stays deterministic), and measures every estimate against the
+//! simulator's truth. The car the robot drives into carries it; nothing is teleported.
 
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::Isometry3;
 use std::path::Path;
 use std::time::Instant;
+use storey_elevator::{Out, Service, SiteOptions, message};
 use storey_localize::{Confidence, Event, StageTimes};
 use storey_map::{Bundle, FloorId};
 use storey_sim::{LaserModel, LidarModel, Sim};
 use storey_task::pose::{Pose2, flatten, planar, wrap};
 use storey_task::{
-    ElevatorRequest, ImuSample, InEvent, LaserMount, LaserScan, LidarSweep, Output, Request, Robot, RobotConfig,
-    RobotEvent, SensorFrame, TaskState, Velocity, WheelOdometry,
+    ImuSample, InEvent, LaserMount, LaserScan, LidarSweep, Output, Request, Robot, RobotConfig, RobotEvent,
+    SensorFrame, TaskState, Velocity, WheelOdometry,
 };
+
+/// Bank time 0 as Unix seconds in the elevator API's time stamps (2026-01-05 08:00 UTC,
+/// a Monday morning: fixed, so a day's frames are the same every run).
+pub const EPOCH_UNIX_S: f64 = 1_767_600_000.0;
 
 /// Harness settings: the simulated sensors and what the robot gets of them.
 #[derive(Clone, Debug)]
@@ -32,9 +38,8 @@ pub struct HarnessOptions {
     pub wheel_odometry: bool,
     /// Give the robot the gyro.
     pub use_imu: bool,
-    /// Standing cycles allowed at an elevator hall for the base to come to rest before the
-    /// car takes it anyway.
-    pub ride_stop_cycles: usize,
+    /// The simulated bank's ids and limits.
+    pub site: SiteOptions,
 }
 
 impl Default for HarnessOptions {
@@ -44,7 +49,7 @@ impl Default for HarnessOptions {
             robot: RobotConfig::default(),
             wheel_odometry: true,
             use_imu: true,
-            ride_stop_cycles: 30,
+            site: SiteOptions::default(),
         }
     }
 }
@@ -85,8 +90,10 @@ pub struct Sample {
 
 /// A robot driven in a simulated building.
 pub struct Harness {
-    /// The simulator (truth).
-    pub sim: Sim,
+    /// The simulator (truth) inside the elevator service that serves its cars.
+    service: Service<Sim>,
+    /// The robot's connection to the service.
+    conn: u64,
     /// The robot.
     pub robot: Robot,
     /// Settings.
@@ -95,8 +102,12 @@ pub struct Harness {
     pub samples: Vec<Sample>,
     /// True distance driven per floor (m).
     pub distance_m: Vec<f64>,
-    /// Elevator rides so far.
+    /// Elevator rides so far: the base drove into a car and out of it on another floor.
     pub rides: usize,
+    /// The floor the base drove into a car at, while it is inside one.
+    boarded_at: Option<usize>,
+    /// Every elevator API event delivered to the robot, with its simulation time.
+    pub elevator_log: Vec<(f64, storey_elevator::Event)>,
     /// Wall time of every `Robot::step` (ms).
     pub step_ms: Vec<f64>,
     /// Every task-state transition with its simulation time.
@@ -108,7 +119,6 @@ pub struct Harness {
     rear: LaserModel,
     command: Velocity,
     events: Vec<InEvent>,
-    ride: Option<(ElevatorRequest, usize)>,
     last: Option<Output>,
 }
 
@@ -162,13 +172,19 @@ impl Harness {
             truth_t_b_m.push(t.1);
         }
         let n = sim.world.floors.len();
+        let mut service = Service::new(sim, options.site.clone(), EPOCH_UNIX_S);
+        let b = &options.site.building;
+        let conn = service.open(vec![format!("robotcall/{b}"), format!("callgiving/{b}")]);
         Ok(Harness {
-            sim,
+            service,
+            conn,
             robot,
             options,
             samples: Vec::new(),
             distance_m: vec![0.0; n],
             rides: 0,
+            boarded_at: None,
+            elevator_log: Vec::new(),
             step_ms: Vec::new(),
             transitions: Vec::new(),
             trace: std::env::var_os("STOREY_TRACE").is_some(),
@@ -177,16 +193,71 @@ impl Harness {
             rear,
             command: Velocity::default(),
             events: Vec::new(),
-            ride: None,
             last: None,
         })
     }
 
+    /// The simulator.
+    pub fn sim(&self) -> &Sim {
+        self.service.bank()
+    }
+
+    /// The simulator, to change it (a test placing a person, kidnapping the robot).
+    pub fn sim_mut(&mut self) -> &mut Sim {
+        self.service.bank_mut()
+    }
+
+    /// The elevator service over the simulator's cars.
+    pub fn service(&self) -> &Service<Sim> {
+        &self.service
+    }
+
+    /// The elevator service, to change it (a test injecting a fault).
+    pub fn service_mut(&mut self) -> &mut Service<Sim> {
+        &mut self.service
+    }
+
+    /// The robot's position in the estimate's floor frame, truth: where floor `k`'s map
+    /// puts the simulated base now.
+    fn truth_on(&self, k: usize) -> Result<Pose2> {
+        let r = self.sim().robot.as_ref().ok_or_else(|| anyhow!("no robot placed"))?;
+        let t = self.truth_t_b_m.get(k).ok_or_else(|| anyhow!("no floor {k}"))?;
+        let z = self.sim().world.floors[k].z0;
+        Ok(flatten(&(t.inverse() * planar(r.pose, z))))
+    }
+
+    /// The robot's pose and the people within `reach` of it (for traces).
+    fn people_near(&self, reach: f64) -> String {
+        let r = self.sim().robot.as_ref().map(|r| (r.floor, r.pose));
+        let near: Vec<_> = self
+            .sim()
+            .people
+            .iter()
+            .filter(|p| {
+                r.is_some_and(|r| p.floor == r.0 && (p.position[0] - r.1[0]).hypot(p.position[1] - r.1[1]) < reach)
+            })
+            .map(|p| (p.position, p.activity.clone()))
+            .collect();
+        format!("robot {r:?}; people within {reach} m {near:?}")
+    }
+
+    /// The bank's frames for the robot since the last call, as events for its next step.
+    fn collect_bank_frames(&mut self) {
+        for out in self.service.take() {
+            if let Out::Frame { conn, text } = out
+                && conn == self.conn
+                && let Some(e) = message::decode(&text)
+            {
+                self.elevator_log.push((self.sim().time, e.clone()));
+                self.events.push(InEvent::Elevator(e));
+            }
+        }
+    }
+
     /// The robot's true base pose in its floor's map frame (floor index, `[x, y, yaw]`).
     pub fn truth_in_map(&self) -> Result<(usize, Pose2)> {
-        let r = self.sim.robot.as_ref().ok_or_else(|| anyhow!("no robot placed"))?;
-        let z = self.sim.world.floors[r.floor].z0;
-        Ok((r.floor, flatten(&(self.truth_t_b_m[r.floor].inverse() * planar(r.pose, z)))))
+        let r = self.sim().robot.as_ref().ok_or_else(|| anyhow!("no robot placed"))?;
+        Ok((r.floor, self.truth_on(r.floor)?))
     }
 
     /// The last step's output.
@@ -198,11 +269,11 @@ impl Harness {
     /// facing `yaw`) and gives the robot the map node of that name as its initial guess,
     /// with no yaw (a search over yaw); steps until it has initialised.
     pub fn start_at(&mut self, name: &str, yaw: f64) -> Result<()> {
-        let truth_node = self.sim.planner.find(name).with_context(|| format!("node {name} in the building"))?;
-        let n = &self.sim.graph.nodes[truth_node];
+        let truth_node = self.sim().planner.find(name).with_context(|| format!("node {name} in the building"))?;
+        let n = &self.sim().graph.nodes[truth_node];
         let (floor, pos) = (n.floor.0 as usize, n.position);
-        let fname = self.sim.world.floors[floor].name.clone();
-        self.sim.place_robot(&fname, [pos[0], pos[1], yaw])?;
+        let fname = self.sim().world.floors[floor].name.clone();
+        self.sim_mut().place_robot(&fname, [pos[0], pos[1], yaw])?;
         let map_node = self.robot.planner().find(name).with_context(|| format!("node {name} in the map"))?;
         let prior = self.robot.graph().nodes[map_node].position;
         self.robot.set_initial_guess(FloorId(floor as u16), prior, None)?;
@@ -222,34 +293,63 @@ impl Harness {
     /// override: the robot still steps and localizes), the sensors are cast, the robot
     /// steps, its requests are served, and its estimate is measured.
     pub fn cycle_with(&mut self, teleop: Option<(f64, f64)>) -> Result<Option<&Sample>> {
-        let (floor, truth) = self.truth_in_map()?;
+        let (floor, _) = self.truth_in_map()?;
+        // The truth at the sweep's start in every floor's frame: the estimate is measured
+        // in the frame of the floor it names (in a car between floors, the one it left).
+        let truth_at: Vec<Pose2> = (0..self.truth_t_b_m.len()).map(|k| self.truth_on(k)).collect::<Result<_>>()?;
         let (v, w) = teleop.unwrap_or((self.command.v_mps, self.command.w_rps));
-        let before = self.sim.robot.as_ref().map(|r| r.pose).unwrap_or_default();
-        self.sim.command(v, w);
-        self.sim.step(self.options.lidar.sweep_s());
-        let after = self.sim.robot.as_ref().map(|r| r.pose).unwrap_or_default();
+        let before = self.sim().robot.as_ref().map(|r| r.pose).unwrap_or_default();
+        self.sim_mut().command(v, w);
+        self.service.advance(self.options.lidar.sweep_s());
+        self.collect_bank_frames();
+        let (after, floor_after) = self.sim().robot.as_ref().map(|r| (r.pose, r.floor)).unwrap_or_default();
         self.distance_m[floor] += (after[0] - before[0]).hypot(after[1] - before[1]);
+        let in_car = self.sim().car_under(floor_after, after).is_some();
+        match (in_car, self.boarded_at) {
+            (true, None) => self.boarded_at = Some(floor),
+            (false, Some(k)) => {
+                self.rides += usize::from(k != floor_after);
+                self.boarded_at = None;
+            }
+            _ => {}
+        }
         let frame = self.frame()?;
         let t = Instant::now();
-        let out = self.robot.step(&frame.0, self.sim.time);
+        let out = self.robot.step(&frame.0, self.sim().time);
         let step_ms = t.elapsed().as_secs_f64() * 1e3;
         self.step_ms.push(step_ms);
         self.command = out.command;
+        let time = self.sim().time;
         for e in &out.diagnostics.events {
-            if let RobotEvent::Transition { .. } = e {
-                self.transitions.push((self.sim.time, e.clone()));
+            if let RobotEvent::Transition { reason, .. } = e {
+                if self.trace && matches!(reason, storey_task::Reason::WayBlocked) {
+                    eprintln!("way into the car blocked: {}", self.people_near(3.0));
+                }
+                self.transitions.push((time, e.clone()));
             }
         }
+        let unix_s = EPOCH_UNIX_S + time;
+        let building = format!("building:{}", self.options.site.building);
         for r in &out.requests {
             match r {
-                Request::Elevator(e) => self.ride = Some((e.clone(), 0)),
+                Request::Elevator { id, group, request } => {
+                    let frame = message::encode(*id, request, &building, group, unix_s);
+                    self.service.handle(self.conn, &frame);
+                }
             }
         }
-        let (_, truth_now) = self.truth_in_map()?;
-        let now_err_m =
-            out.diagnostics.pose.map_or(f64::INFINITY, |p| (p.pose[0] - truth_now[0]).hypot(p.pose[1] - truth_now[1]));
+        self.collect_bank_frames();
+        let now_err_m = match out.diagnostics.pose {
+            Some(p) => {
+                let t = self.truth_on(p.floor.0 as usize)?;
+                (p.pose[0] - t[0]).hypot(p.pose[1] - t[1])
+            }
+            None => f64::INFINITY,
+        };
         let sample = out.diagnostics.localization.as_ref().map(|l| {
             let e = l.at_sweep.pose;
+            let floor = (l.at_sweep.floor.0 as usize).min(truth_at.len() - 1);
+            let truth = truth_at[floor];
             Sample {
                 time: l.at_sweep.stamp,
                 floor,
@@ -290,18 +390,8 @@ impl Harness {
             );
         }
         if self.trace && out.diagnostics.events.contains(&RobotEvent::ObstacleAhead) {
-            let r = self.sim.robot.as_ref().map(|r| (r.floor, r.pose));
-            let near: Vec<_> = self
-                .sim
-                .people
-                .iter()
-                .filter(|p| Some(p.floor) == r.map(|r| r.0))
-                .filter(|p| r.is_some_and(|r| (p.position[0] - r.1[0]).hypot(p.position[1] - r.1[1]) < 3.0))
-                .map(|p| (p.position, p.activity.clone()))
-                .collect();
-            eprintln!("blocked: robot {r:?}; people within 3 m {near:?}");
+            eprintln!("blocked: {}", self.people_near(3.0));
         }
-        self.serve_ride()?;
         self.last = Some(out);
         Ok(match sample {
             Some(s) => {
@@ -315,19 +405,21 @@ impl Harness {
     /// The sensor output of the sweep that just ended, as a frame (and the cast time, ms).
     fn frame(&mut self) -> Result<(SensorFrame, f64)> {
         let t = Instant::now();
-        let scan = self.sim.lidar_scan(&self.options.lidar)?;
-        let now = self.sim.time;
-        let front = laser(now, self.sim.laser_scan(&self.front)?);
-        let rear = laser(now, self.sim.laser_scan(&self.rear)?);
+        let (lidar, front, rear) = (self.options.lidar.clone(), self.front.clone(), self.rear.clone());
+        let sim = self.sim_mut();
+        let scan = sim.lidar_scan(&lidar)?;
+        let now = sim.time;
+        let front = laser(now, sim.laser_scan(&front)?);
+        let rear = laser(now, sim.laser_scan(&rear)?);
         let sim_ms = t.elapsed().as_secs_f64() * 1e3;
         let odometry: Vec<WheelOdometry> = self
-            .sim
+            .sim_mut()
             .take_odometry()
             .into_iter()
             .map(|o| WheelOdometry { stamp: o.stamp, pose: o.pose, v: o.v, w: o.w })
             .collect();
         let imu: Vec<ImuSample> =
-            self.sim.take_imu().into_iter().map(|m| ImuSample { stamp: m.stamp, gyro_z: m.gyro_z }).collect();
+            self.sim_mut().take_imu().into_iter().map(|m| ImuSample { stamp: m.stamp, gyro_z: m.gyro_z }).collect();
         let frame = SensorFrame {
             lidar: Some(LidarSweep { stamp: scan.stamp, points: scan.points, t: scan.t }),
             front_laser: Some(front),
@@ -339,26 +431,6 @@ impl Harness {
         Ok((frame, sim_ms))
     }
 
-    /// An open elevator request: once the base stands still at the hall (or after
-    /// `ride_stop_cycles`), the car takes it to the same place on the target floor.
-    fn serve_ride(&mut self) -> Result<()> {
-        let Some((request, waited)) = self.ride.take() else { return Ok(()) };
-        let r = self.sim.robot.as_ref().ok_or_else(|| anyhow!("no robot"))?;
-        let still = r.v.abs() < 1e-3 && r.w.abs() < 1e-3;
-        if !still && waited < self.options.ride_stop_cycles {
-            self.ride = Some((request, waited + 1));
-            return Ok(());
-        }
-        let pose = r.pose;
-        if let Err(e) = self.sim.teleport_robot(request.to.0 as usize, pose) {
-            self.events.push(InEvent::ElevatorFailed { id: request.id, reason: e.to_string() });
-            return Ok(());
-        }
-        self.rides += 1;
-        self.events.push(InEvent::ElevatorArrived { id: request.id, floor: request.to });
-        Ok(())
-    }
-
     /// Drives to base node `to` (a room number, `dock`, a node name) on any floor: steps
     /// until the robot has arrived; an error when it is blocked or takes over `max_s`.
     pub fn go_to(&mut self, to: &str) -> Result<()> {
@@ -368,8 +440,8 @@ impl Harness {
     /// [`Harness::go_to`] with a time limit (s of simulated time).
     pub fn go_to_within(&mut self, to: &str, max_s: f64) -> Result<()> {
         self.robot.go_to(to).with_context(|| format!("destination {to}"))?;
-        let t0 = self.sim.time;
-        while self.sim.time - t0 < max_s {
+        let t0 = self.sim().time;
+        while self.sim().time - t0 < max_s {
             self.cycle()?;
             match self.robot.state() {
                 TaskState::Arrived { goal } if goal == to => return Ok(()),

@@ -3,33 +3,17 @@
 //! building B; the mirror-walled car, kidnapping and unusable scans in the small building A.
 //! Truth comes from the simulator.
 
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 use storey::harness::{Harness, HarnessOptions, stats};
 use storey_localize::{Event, Rejection};
 use storey_map::{Bundle, FloorId, StackOptions};
-use storey_sim::{BuildingSpec, LidarModel, Sim, SurveyOptions, survey};
+use storey_sim::{BuildingSpec, LidarModel, Sim};
 
-/// A built-in building surveyed and stacked, once per test binary.
-fn surveyed(name: &str, cell: &'static OnceLock<PathBuf>) -> &'static Path {
-    cell.get_or_init(|| {
-        let dir = tempfile::tempdir().expect("temp dir").keep();
-        survey(BuildingSpec::builtin(name).expect("built-in"), &dir, &SurveyOptions::default(), &mut |_| {})
-            .expect("survey");
-        let stacks = Bundle::load(&dir).expect("bundle").build(&StackOptions::default(), 0.2).expect("stack");
-        assert!(stacks.iter().all(|s| s.warning.is_none()), "{stacks:?}");
-        dir
-    })
-}
-
-/// The surveys of A and B, made once per test binary.
-static SURVEY_A: OnceLock<PathBuf> = OnceLock::new();
-static SURVEY_B: OnceLock<PathBuf> = OnceLock::new();
+mod common;
 
 /// A drive in built-in building `name` (people walking or not) with the test's lidar
 /// (OS1-64 at 512 columns, at its `mount_x`/`mount_y`) and `options` otherwise.
 fn drive_with(name: &str, people: bool, options: HarnessOptions) -> Harness {
-    let map = surveyed(name, if name == "A" { &SURVEY_A } else { &SURVEY_B });
+    let map = common::surveyed(name);
     let mut sim = Sim::new(BuildingSpec::builtin(name).expect("built-in"));
     if !people {
         sim.people.clear();
@@ -77,7 +61,7 @@ fn after_a_floor_switch_the_robot_localizes_on_the_new_floor() {
         assert!(s.max_m <= 0.25 && s.mean_m <= 0.05, "floor {k}: {s:?}");
     }
     assert_eq!(d.robot.floor(), Some(FloorId(1)));
-    assert_eq!(d.sim.robot.as_ref().map(|r| r.floor), Some(1));
+    assert_eq!(d.sim().robot.as_ref().map(|r| r.floor), Some(1));
 }
 
 #[test]
@@ -87,9 +71,9 @@ fn inside_the_mirror_car_registration_is_flagged_not_trusted() {
     // Into car L1 (interior [3.4, 2.5, 5.4, 4.5] on floor 1) with its doors shut: only the
     // car's mirror walls and their reflections are in view.
     let (cx, cy) = (4.4, 3.5);
-    d.sim.teleport_robot(0, [cx, cy, 0.3]).expect("into the car");
+    d.sim_mut().teleport_robot(0, [cx, cy, 0.3]).expect("into the car");
     let (_, truth) = d.truth_in_map().expect("truth");
-    let now = d.sim.time;
+    let now = d.sim().time;
     d.robot.set_pose(FloorId(0), truth, now).expect("floor");
     let mut low = 0;
     for _ in 0..20 {
@@ -111,19 +95,19 @@ fn a_kidnapped_robot_is_declared_lost_and_recovers() {
         d.cycle().expect("settle");
     }
     // Carried 3 m along the corridor without the localizer knowing.
-    let p = d.sim.robot.as_ref().expect("robot").pose;
-    d.sim.teleport_robot(0, [p[0] + 3.0, p[1], p[2]]).expect("kidnapped");
-    let t0 = d.sim.time;
+    let p = d.sim().robot.as_ref().expect("robot").pose;
+    d.sim_mut().teleport_robot(0, [p[0] + 3.0, p[1], p[2]]).expect("kidnapped");
+    let t0 = d.sim().time;
     let (mut lost_at, mut found_at) = (None, None);
     let mut fell = 0;
     for _ in 0..150 {
         let s = d.cycle().expect("cycle").expect("localized").clone();
         fell += s.events.iter().filter(|e| matches!(e, Event::Rejected(Rejection::OverlapFell { .. }))).count();
         if lost_at.is_none() && s.events.contains(&Event::Lost) {
-            lost_at = Some(d.sim.time - t0);
+            lost_at = Some(d.sim().time - t0);
         }
         if lost_at.is_some() && s.events.contains(&Event::Recovered) {
-            found_at = Some(d.sim.time - t0);
+            found_at = Some(d.sim().time - t0);
         }
         if found_at.is_some() {
             break;
@@ -158,7 +142,7 @@ fn gicp_instead_of_vgicp_localizes_as_well() {
 /// the coarse layers leaves a floor 0.4-2 m and 1-11° off).
 #[test]
 fn stacking_building_b_recovers_the_true_floor_frames() {
-    let dir = surveyed("B", &SURVEY_B);
+    let dir = common::surveyed("B");
     let stacks = Bundle::load(dir).expect("bundle").build(&StackOptions::default(), 0.2).expect("stack");
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).expect("truth")).expect("json");
@@ -216,13 +200,13 @@ fn lidar_only_a_robot_that_stops_keeps_its_pose() {
 /// people (the simulator's record) after it arrives.
 fn head_on(from: &str, to: &str, options: HarnessOptions) -> usize {
     let mut d = drive_with("B", false, options);
-    let n = d.sim.planner.find(to).expect("node");
-    let (floor, at) = (d.sim.graph.nodes[n].floor.0 as usize, d.sim.graph.nodes[n].position);
-    let person = d.sim.add_person(floor, at);
+    let n = d.sim().planner.find(to).expect("node");
+    let (floor, at) = (d.sim().graph.nodes[n].floor.0 as usize, d.sim().graph.nodes[n].position);
+    let person = d.sim_mut().add_person(floor, at);
     d.start_at(from, 0.0).expect("start");
-    d.sim.send_person(person, from).expect("route for the person");
+    d.sim_mut().send_person(person, from).expect("route for the person");
     d.go_to(to).expect("arrives");
-    d.sim.robot.as_ref().expect("robot").contacts.iter().filter(|c| c.person).count()
+    d.sim().robot.as_ref().expect("robot").contacts.iter().filter(|c| c.person).count()
 }
 
 /// The follower slows to `slow_mps` where its front laser sees something near the way
@@ -303,7 +287,7 @@ fn steering_uses_the_pose_propagated_to_now() {
     let (_, truth) = d.truth_in_map().expect("truth");
     let off = (p.pose[0] - truth[0]).hypot(p.pose[1] - truth[1]);
     assert!(off <= 0.05, "stopped {off:.3} m from where the robot believes");
-    assert!(d.sim.robot.as_ref().is_some_and(|r| r.v.abs() < 1e-3), "still moving");
+    assert!(d.sim().robot.as_ref().is_some_and(|r| r.v.abs() < 1e-3), "still moving");
 }
 
 /// The same day is the same to the bit on one thread and on two, and run twice: a drive
@@ -318,8 +302,8 @@ fn a_drive_is_the_same_on_one_and_two_threads() {
             d.go_to("205").expect("205");
             assert_eq!(d.rides, 1);
             let est: Vec<[u64; 3]> = d.samples.iter().map(|s| s.estimate.map(f64::to_bits)).collect();
-            let contacts = d.sim.robot.as_ref().map(|r| format!("{:?}", r.contacts)).unwrap_or_default();
-            (est, contacts, d.sim.time.to_bits(), format!("{:?}", d.transitions))
+            let contacts = d.sim().robot.as_ref().map(|r| format!("{:?}", r.contacts)).unwrap_or_default();
+            (est, contacts, d.sim().time.to_bits(), format!("{:?}", d.transitions))
         })
     };
     let one = run(1);

@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 use serde::Deserialize;
 use std::path::Path;
 use storey_localize::LocalizerOptions;
-use storey_perceive::TrackerOptions;
+use storey_perceive::{DrivableOptions, TrackerOptions};
 use storey_plan::PlannerOptions;
 use storey_plan::teb::TebOptions;
 
@@ -50,6 +50,63 @@ pub struct RobotConfig {
     /// Global routes (seed paper IV.B.1). Its `speed_mps` is the follower's cruise speed
     /// unless the file sets it.
     pub planner: PlannerOptions,
+    /// The elevator task (seed paper IV.D.2, Fig. 9): calls, door holds, boarding and
+    /// exiting, recovery.
+    pub elevator: ElevatorOptions,
+    /// The drivable region from the 2D lasers (seed paper IV.C.2, eq. 11): the boarding
+    /// goal and the "aboard and door closed" test.
+    pub drivable: DrivableOptions,
+}
+
+/// How the robot rides elevators.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ElevatorOptions {
+    /// Seconds of each door hold asked for while boarding and exiting (the API allows up
+    /// to 10); renewed while the robot is in the doorway.
+    pub hold_s: f64,
+    /// A hold is renewed when this many seconds of it are left.
+    pub hold_renew_s: f64,
+    /// Speed through a car door, in and out (m/s).
+    pub door_mps: f64,
+    /// Turn rate while aligning with the door (rad/s).
+    pub align_rps: f64,
+    /// Clearance kept ahead of the base's footprint in the doorway (m).
+    pub clearance_m: f64,
+    /// The way into the car may be blocked this long (a person stepping out) before the
+    /// robot lets the car go and calls again (s).
+    pub blocked_s: f64,
+    /// No car standing open at the hall this long after the call: a typed failure (s).
+    pub wait_timeout_s: f64,
+    /// Seconds before calling again after a cancelled call or a car let go.
+    pub retry_backoff_s: f64,
+    /// Calls per ride before the robot gives up (a typed failure).
+    pub max_calls: usize,
+    /// A boarding goal is inside the car when it is at least this far past the hall node
+    /// towards the car's centre, as a share of that distance.
+    pub inside_share: f64,
+    /// Sweeps in a row the localizer must register (accepted) at the new floor's hall
+    /// before the robot drives on; without them within four times as many, it
+    /// re-initialises around the hall.
+    pub settle_scans: usize,
+}
+
+impl Default for ElevatorOptions {
+    fn default() -> Self {
+        ElevatorOptions {
+            hold_s: 8.0,
+            hold_renew_s: 3.0,
+            door_mps: 0.3,
+            align_rps: 0.8,
+            clearance_m: 0.05,
+            blocked_s: 4.0,
+            wait_timeout_s: 600.0,
+            retry_backoff_s: 5.0,
+            max_calls: 6,
+            inside_share: 0.7,
+            settle_scans: 5,
+        }
+    }
 }
 
 /// A planner setting out of range as the robot config's error naming its field.
@@ -251,9 +308,6 @@ pub struct TaskOptions {
     pub goal_tolerance_m: f64,
     /// A start or goal pose is snapped onto the graph within this distance (m).
     pub max_snap_m: f64,
-    /// Standing scans after an elevator ride before driving on: the localizer converges
-    /// on the new floor first.
-    pub settle_scans: usize,
     /// A leg counts as stuck (state `Blocked`) after this many seconds per metre of its
     /// path ...
     pub patience_s_per_m: f64,
@@ -270,7 +324,6 @@ impl Default for TaskOptions {
         TaskOptions {
             goal_tolerance_m: 0.2,
             max_snap_m: 3.0,
-            settle_scans: 10,
             patience_s_per_m: 6.0,
             patience_extra_s: 60.0,
             init_radius_m: 1.5,
@@ -297,6 +350,8 @@ impl Default for RobotConfig {
             follower,
             task: TaskOptions::default(),
             localizer: LocalizerOptions::default(),
+            elevator: ElevatorOptions::default(),
+            drivable: DrivableOptions::default(),
         }
     }
 }
@@ -357,6 +412,11 @@ impl RobotConfig {
             ("task.init_radius_m", self.task.init_radius_m),
             ("task.odometry_history_s", self.task.odometry_history_s),
             ("planner.speed_mps", self.planner.speed_mps),
+            ("elevator.hold_s", self.elevator.hold_s),
+            ("elevator.door_mps", self.elevator.door_mps),
+            ("elevator.align_rps", self.elevator.align_rps),
+            ("elevator.wait_timeout_s", self.elevator.wait_timeout_s),
+            ("elevator.inside_share", self.elevator.inside_share),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -374,6 +434,10 @@ impl RobotConfig {
             ("follower.backing_mps", self.follower.backing_mps),
             ("follower.rear_clear_m", self.follower.rear_clear_m),
             ("task.patience_extra_s", self.task.patience_extra_s),
+            ("elevator.hold_renew_s", self.elevator.hold_renew_s),
+            ("elevator.clearance_m", self.elevator.clearance_m),
+            ("elevator.blocked_s", self.elevator.blocked_s),
+            ("elevator.retry_backoff_s", self.elevator.retry_backoff_s),
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -422,8 +486,23 @@ impl RobotConfig {
         if self.follower.stop_reach_m <= self.base.front_m() {
             return bad("follower.stop_reach_m", self.follower.stop_reach_m, "beyond the footprint's front");
         }
-        if self.task.settle_scans > 1000 {
-            return bad("task.settle_scans", self.task.settle_scans as f64, "at most 1000 scans");
+        if self.elevator.hold_s > 10.0 {
+            return bad("elevator.hold_s", self.elevator.hold_s, "at most 10 s (the API's hard_time)");
+        }
+        if self.elevator.hold_renew_s >= self.elevator.hold_s {
+            return bad("elevator.hold_renew_s", self.elevator.hold_renew_s, "less than elevator.hold_s");
+        }
+        if self.elevator.inside_share > 1.0 {
+            return bad("elevator.inside_share", self.elevator.inside_share, "a share from 0 to 1");
+        }
+        if self.elevator.max_calls == 0 || self.elevator.max_calls > 1000 {
+            return bad("elevator.max_calls", self.elevator.max_calls as f64, "1 to 1000 calls");
+        }
+        if self.elevator.settle_scans > 1000 {
+            return bad("elevator.settle_scans", self.elevator.settle_scans as f64, "at most 1000 scans");
+        }
+        if let Err(storey_perceive::Error::Setting { name, value, expected }) = self.drivable.validate() {
+            return Err(Error::Config { field: format!("drivable.{name}"), value, expected });
         }
         Ok(())
     }

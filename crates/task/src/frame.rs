@@ -4,7 +4,6 @@
 //! for anything.
 
 use storey_cloud::Point;
-use storey_map::FloorId;
 
 /// One 3D LiDAR revolution as the sensor gave it: points in the sensor frame at their
 /// own firing times (not deskewed).
@@ -75,21 +74,10 @@ pub struct ImuSample {
 /// Something the outside world tells the robot.
 #[derive(Clone, Debug, PartialEq)]
 pub enum InEvent {
-    /// The elevator of request `id` has carried the robot to `floor` and its doors are
-    /// open there (the answer to [`crate::Request::Elevator`]).
-    ElevatorArrived {
-        /// The request answered.
-        id: u64,
-        /// The floor reached.
-        floor: FloorId,
-    },
-    /// The elevator could not serve request `id` (out of service, refused).
-    ElevatorFailed {
-        /// The request.
-        id: u64,
-        /// Why, as the elevator system said it.
-        reason: String,
-    },
+    /// A message from the elevator API, as its client (or a harness that carries the
+    /// frames to a bank in the same process) read it: a reply to a
+    /// [`crate::Request::Elevator`] (by its id), a refusal, a call-state or lift event.
+    Elevator(storey_elevator::Event),
 }
 
 /// Everything that arrived since the previous step.

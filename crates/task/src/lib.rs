@@ -24,11 +24,13 @@ mod robot;
 mod state;
 mod teb_controller;
 
-pub use config::{BaseConfig, ControllerKind, LaserMount, LidarMount, PursuitOptions, RobotConfig, TaskOptions};
+pub use config::{
+    BaseConfig, ControllerKind, ElevatorOptions, LaserMount, LidarMount, PursuitOptions, RobotConfig, TaskOptions,
+};
 pub use controller::{Controller, LocalContext, PurePursuit, Stop};
 pub use error::{Error, Result};
 pub use frame::{ImuSample, InEvent, LaserScan, LidarSweep, SensorFrame, WheelOdometry};
 pub use output::{Diagnostics, ElevatorRequest, FloorPose, Localization, Output, Request, RobotEvent, Velocity};
 pub use robot::Robot;
-pub use state::{BlockReason, Reason, StateKind, TaskState};
+pub use state::{BlockReason, ElevatorFailure, Reason, RidePhase, StateKind, TaskState};
 pub use teb_controller::TebController;

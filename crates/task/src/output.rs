@@ -15,10 +15,10 @@ pub struct Velocity {
     pub w_rps: f64,
 }
 
-/// A ride the robot asks an elevator system for: from the hall of `from` to `to`.
+/// A ride the route asks for: from the hall of `from` to `to` by bank `bank`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ElevatorRequest {
-    /// Unique per robot; the answer names it.
+    /// The ride's number (1, 2, … per robot).
     pub id: u64,
     /// The bank (the route's choice).
     pub bank: String,
@@ -35,8 +35,17 @@ pub struct ElevatorRequest {
 /// A request to the outside world (sent once, when first made).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Request {
-    /// Call a car and ride it.
-    Elevator(ElevatorRequest),
+    /// A message to the elevator API: `id` numbers it (unique per robot; replies name
+    /// it), `group` is the elevator group (`groupId`) it goes to. The transport (the
+    /// elevator client, or a harness) frames it with [`storey_elevator::message::encode`].
+    Elevator {
+        /// Request id.
+        id: u64,
+        /// Group id.
+        group: String,
+        /// The request.
+        request: storey_elevator::Request,
+    },
 }
 
 /// The robot's base pose on a floor.
@@ -86,7 +95,7 @@ pub enum RobotEvent {
     InitialisationFailed,
     /// The controller stopped the base: something is in its stopping box.
     ObstacleAhead,
-    /// An event from outside that did not fit the state (an answer to no open request).
+    /// An event from outside that did not fit: an answer to a request never made.
     Unexpected(crate::InEvent),
     /// `step` was called with a time that is not finite: the frame was not used and the
     /// base told to stand.

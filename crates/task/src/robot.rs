@@ -8,6 +8,8 @@ use crate::controller::{Controller, LocalContext, PurePursuit, Stop};
 use crate::error::{Error, Result};
 use crate::frame::{InEvent, LidarSweep, SensorFrame};
 use crate::output::{Diagnostics, ElevatorRequest, FloorPose, Localization, Output, Request, RobotEvent, Velocity};
+
+mod ride;
 use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
 use crate::state::{BlockReason, Reason, TaskState};
 use crate::teb_controller::TebController;
@@ -45,8 +47,6 @@ struct Active {
     /// When the current floor leg started (s) and its length (m).
     leg_start: Option<f64>,
     leg_length_m: f64,
-    /// Standing sweeps left before driving (after a ride).
-    settle: usize,
     /// The legs were cleared by a ride: the next plan continues the same drive.
     after_ride: bool,
 }
@@ -74,6 +74,12 @@ pub struct Robot {
     active: Option<Active>,
     last_step: Option<f64>,
     next_request: u64,
+    /// The next elevator API request id.
+    next_api: u64,
+    /// The elevator ride in progress.
+    ride: Option<ride::Ride>,
+    /// What the robot knows of the elevator bank.
+    book: ride::Book,
     /// Events for the next output.
     events: Vec<RobotEvent>,
 }
@@ -135,6 +141,9 @@ impl Robot {
             active: None,
             last_step: None,
             next_request: 1,
+            next_api: 1,
+            ride: None,
+            book: ride::Book::default(),
             events: Vec::new(),
             config,
         })
@@ -230,7 +239,6 @@ impl Robot {
             leg: 0,
             leg_start: None,
             leg_length_m: 0.0,
-            settle: 0,
             after_ride: false,
         });
         Ok(())
@@ -239,6 +247,7 @@ impl Robot {
     /// Drops the goal: the robot stops and is idle.
     pub fn cancel(&mut self) {
         self.active = None;
+        self.ride = None;
         if !matches!(self.state, TaskState::Lost) {
             self.transition(TaskState::Idle, Reason::Cancelled);
         }
@@ -273,7 +282,7 @@ impl Robot {
         self.motion.push(&frame.odometry, &frame.imu, self.config.task.odometry_history_s);
         let mut requests = Vec::new();
         for e in &frame.events {
-            self.on_event(e);
+            self.on_event(e, now);
         }
         let localization = frame.lidar.as_ref().and_then(|s| self.localize(s));
         let pose = self.pose_at(now);
@@ -294,36 +303,9 @@ impl Robot {
         }
     }
 
-    fn on_event(&mut self, e: &InEvent) {
-        let TaskState::WaitingForElevator { request, goal } = &self.state else {
-            self.events.push(RobotEvent::Unexpected(e.clone()));
-            return;
-        };
+    fn on_event(&mut self, e: &InEvent, now: f64) {
         match e {
-            InEvent::ElevatorArrived { id, floor } if *id == request.id && *floor == request.to => {
-                let goal = goal.clone();
-                if let Err(err) = self.carry_to(request.from, request.to) {
-                    tracing::warn!(%err, "elevator ride: the map cannot take the robot to the next floor");
-                    let reason = BlockReason::Elevator(err.to_string());
-                    self.transition(TaskState::Blocked { goal, reason }, Reason::ElevatorFailed);
-                    return;
-                }
-                let settle = self.config.task.settle_scans;
-                if let Some(a) = &mut self.active {
-                    // The rest of the route is planned from where the car left the robot.
-                    a.legs.clear();
-                    a.settle = settle;
-                    a.after_ride = true;
-                }
-                self.transition(TaskState::Driving { goal, leg: 0, legs: 0 }, Reason::Carried);
-            }
-            InEvent::ElevatorFailed { id, reason } if *id == request.id => {
-                let goal = goal.clone();
-                let reason = BlockReason::Elevator(reason.clone());
-                self.active = None;
-                self.transition(TaskState::Blocked { goal, reason }, Reason::ElevatorFailed);
-            }
-            _ => self.events.push(RobotEvent::Unexpected(e.clone())),
+            InEvent::Elevator(e) => self.on_elevator(e, now),
         }
     }
 
@@ -335,20 +317,6 @@ impl Robot {
         if let Err(err) = carried.and_then(|p| self.localizer.prefetch_window(b, &p)) {
             tracing::warn!(%err, "could not prepare the next floor's window");
         }
-    }
-
-    /// Puts the localizer on floor `to` at the estimate carried through the building frame
-    /// (an elevator does not turn the robot).
-    fn carry_to(&mut self, from: FloorId, to: FloorId) -> Result<()> {
-        let (a, b) = (self.loc_index(from)?, self.loc_index(to)?);
-        let carried = self.localizer.carry(a, b, &self.localizer.pose())?;
-        self.localizer.set_floor(b, carried)?;
-        if let Some(anchor) = &mut self.anchor {
-            anchor.floor = to;
-            anchor.base = flatten(&(carried * self.t_base_lidar.inverse()));
-            anchor.velocity = (0.0, 0.0);
-        }
-        Ok(())
     }
 
     /// Localizes one sweep (or initialises on it); updates the anchor and the Lost state.
@@ -367,6 +335,9 @@ impl Robot {
             return self.initialise(g, &input);
         }
         let anchor = self.anchor?;
+        if !self.registering() {
+            return self.dead_reckon(anchor, sweep.stamp);
+        }
         let est = self.localizer.update(&input);
         let floor = self.loc_floor.get(est.floor).copied().unwrap_or(anchor.floor);
         let base = flatten(&(est.pose * mount.inverse()));
@@ -386,10 +357,24 @@ impl Robot {
             let back = self.before_lost.take().unwrap_or(TaskState::Idle);
             self.transition(back, Reason::Localized);
         }
-        if let Some(a) = &mut self.active {
-            a.settle = a.settle.saturating_sub(1);
-        }
+        self.settle_sweep(est.accepted && !est.lost);
         Some(self.report(&est, floor, base))
+    }
+
+    /// A sweep not registered (in an elevator car): the anchor moves on by odometry and the
+    /// report says so (not accepted, low confidence).
+    fn dead_reckon(&mut self, anchor: Anchor, stamp: f64) -> Option<Localization> {
+        let at = self.pose_at(stamp)?;
+        self.anchor = Some(Anchor { stamp, base: at.pose, ..anchor });
+        Some(Localization {
+            at_sweep: at,
+            accepted: false,
+            confidence: Confidence::Low,
+            lost: false,
+            overlap: 0.0,
+            events: Vec::new(),
+            times: Default::default(),
+        })
     }
 
     fn initialise(&mut self, g: Guess, input: &ScanInput) -> Option<Localization> {
@@ -461,14 +446,15 @@ impl Robot {
         dt: f64,
         requests: &mut Vec<Request>,
     ) -> Velocity {
-        if matches!(self.state, TaskState::Lost | TaskState::WaitingForElevator { .. }) {
+        if matches!(self.state, TaskState::Lost) {
             return Velocity::default();
+        }
+        let front = frame.front_laser.as_ref().map(|s| s.points_in_base(&self.config.front_laser)).unwrap_or_default();
+        let rear = frame.rear_laser.as_ref().map(|s| s.points_in_base(&self.config.rear_laser)).unwrap_or_default();
+        if matches!(self.state, TaskState::Elevator { .. }) {
+            return self.ride_step(pose.pose, (&front, &rear), now, requests);
         }
         let Some(mut a) = self.active.take() else { return Velocity::default() };
-        if a.settle > 0 {
-            self.active = Some(a);
-            return Velocity::default();
-        }
         if a.legs.is_empty() {
             // A new goal, or the rest of the route after a ride.
             match self.planner.route_from_pose(
@@ -511,8 +497,6 @@ impl Robot {
             a.leg_start = Some(now);
             a.leg_length_m = path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
         }
-        let front = frame.front_laser.as_ref().map(|s| s.points_in_base(&self.config.front_laser)).unwrap_or_default();
-        let rear = frame.rear_laser.as_ref().map(|s| s.points_in_base(&self.config.rear_laser)).unwrap_or_default();
         let ctx = LocalContext {
             pose: pose.pose,
             front: &front,
@@ -539,12 +523,10 @@ impl Robot {
                             exit: *exit,
                         };
                         self.next_request += 1;
-                        self.prefetch_floor(*from, *to);
-                        requests.push(Request::Elevator(request.clone()));
                         let goal = a.goal.clone();
-                        self.transition(TaskState::WaitingForElevator { request, goal }, Reason::ElevatorReached);
                         a.leg += 1;
                         self.active = Some(a);
+                        self.begin_ride(request, goal, now);
                     }
                     Some(Leg::Floor { .. }) => {
                         a.leg += 1;

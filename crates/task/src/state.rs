@@ -17,11 +17,12 @@ pub enum TaskState {
         /// ... of this many.
         legs: usize,
     },
-    /// At an elevator's hall, stopped: `request` went out and the robot waits for the
-    /// event that the car carried it to the target floor.
-    WaitingForElevator {
-        /// The request sent.
-        request: ElevatorRequest,
+    /// Riding an elevator (seed paper Fig. 9): `phase` of the ride `ride`.
+    Elevator {
+        /// Where in the ride.
+        phase: RidePhase,
+        /// The ride.
+        ride: ElevatorRequest,
         /// The goal the ride is part of.
         goal: String,
     },
@@ -54,8 +55,63 @@ pub enum BlockReason {
         /// The leg's length (m).
         path_m: f64,
     },
-    /// The elevator refused or failed the ride.
-    Elevator(String),
+    /// The elevator ride failed.
+    Elevator(ElevatorFailure),
+}
+
+/// The phases of an elevator ride, in order (Fig. 9), and the one way back.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum RidePhase {
+    /// At the hall: reading the bank's configuration, calling (a destination call from
+    /// this floor's area to the target's), or waiting to call again.
+    Calling,
+    /// The call is accepted: waiting for the allocated car (at its hall, facing it).
+    Waiting,
+    /// The car stands open here and its doors are held: driving in to the boarding goal
+    /// (the drivable region's point nearest the car's centre).
+    Boarding,
+    /// Inside, the hold released: waiting for the boarded test (`r_max < γ`: aboard with
+    /// the door closed).
+    Aboard,
+    /// Carried: no map registration in the car (mirror walls); the pose is odometry's.
+    Riding,
+    /// At the target floor with the doors held: backing out to the car's hall there.
+    Exiting,
+    /// At the hall of the new floor, standing: the localizer converges (else the robot
+    /// re-initialises) before driving on.
+    Settling,
+    /// Boarding failed (the way in blocked, the door closing): back to the hall, then
+    /// call again.
+    Backing,
+}
+
+/// Why an elevator ride failed (the robot stands where it is, at a hall or inside).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ElevatorFailure {
+    /// The bank's configuration has no group for the route's bank, or no floor or car of
+    /// the map's names.
+    NotInBank(String),
+    /// The bank refused the call (status and its reason).
+    Refused {
+        /// HTTP-style status.
+        status: u16,
+        /// The bank's message.
+        message: String,
+    },
+    /// No car came within `elevator.wait_timeout_s`.
+    NoCar {
+        /// Seconds waited.
+        waited_s: f64,
+    },
+    /// Called this many times (cars full, the way blocked, calls cancelled) without a ride.
+    TooManyCalls(usize),
+    /// The call was cancelled while the robot was inside the car.
+    CancelledAboard(String),
+    /// The elevator client gave up (credentials, connection).
+    Link(String),
+    /// Out of the car, the localizer did not register with confidence, not even after a
+    /// re-initialisation around the hall.
+    NotLocalized,
 }
 
 /// A state's name, for logs and transitions.
@@ -65,8 +121,8 @@ pub enum StateKind {
     Idle,
     /// [`TaskState::Driving`].
     Driving,
-    /// [`TaskState::WaitingForElevator`].
-    WaitingForElevator,
+    /// [`TaskState::Elevator`] in this phase.
+    Elevator(RidePhase),
     /// [`TaskState::Arrived`].
     Arrived,
     /// [`TaskState::Blocked`].
@@ -81,7 +137,7 @@ impl TaskState {
         match self {
             TaskState::Idle => StateKind::Idle,
             TaskState::Driving { .. } => StateKind::Driving,
-            TaskState::WaitingForElevator { .. } => StateKind::WaitingForElevator,
+            TaskState::Elevator { phase, .. } => StateKind::Elevator(*phase),
             TaskState::Arrived { .. } => StateKind::Arrived,
             TaskState::Blocked { .. } => StateKind::Blocked,
             TaskState::Lost => StateKind::Lost,
@@ -102,9 +158,31 @@ pub enum Reason {
     Cancelled,
     /// A floor leg ended at an elevator's hall.
     ElevatorReached,
+    /// The bank accepted the call.
+    CallAccepted,
+    /// The allocated car stands open at this floor.
+    CarOpen,
+    /// The base reached the boarding goal inside the car.
+    Inside,
+    /// The boarded test passed: aboard with the door closed.
+    DoorsClosed,
+    /// The call is served: the car stands open at the target floor.
+    TargetReached,
+    /// Out of the car at the new floor's hall.
+    Exited,
     /// The elevator carried the robot to the next floor and it has settled there.
     Carried,
-    /// The elevator failed the request.
+    /// No way into the car (full, a person in the way) within `elevator.blocked_s`.
+    WayBlocked,
+    /// The car's door started closing before the robot was inside.
+    DoorClosing,
+    /// The call was cancelled or refused by the bank: called again after a backoff.
+    CallCancelled,
+    /// Back at the hall after a failed boarding.
+    BackedOut,
+    /// The localizer did not register with confidence after the exit: re-initialising.
+    NotConfident,
+    /// The elevator ride failed.
     ElevatorFailed,
     /// Within tolerance of the goal.
     GoalReached,

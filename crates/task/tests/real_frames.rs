@@ -165,17 +165,16 @@ fn bad_frames_are_reported_not_fatal() {
     // request: none of it is fatal. The pose stays within the sweep's travel (0.25 m) of
     // the map's origin: the sweep, undeskewed, is the map's own frame.
     let mut short = sweep(&f[0], 0.4);
+    let stray = storey_elevator::Event::Reply { request_id: 7, status: 201, call_type: None, data: Default::default() };
     short.t.truncate(10);
     let frame = SensorFrame {
         lidar: Some(short),
         odometry: vec![WheelOdometry { stamp: f64::NAN, ..WheelOdometry::default() }],
-        events: vec![InEvent::ElevatorArrived { id: 7, floor: FloorId(0) }],
+        events: vec![InEvent::Elevator(stray.clone())],
         ..SensorFrame::default()
     };
     let out = r.step(&frame, 0.5);
-    assert!(
-        out.diagnostics.events.contains(&RobotEvent::Unexpected(InEvent::ElevatorArrived { id: 7, floor: FloorId(0) }))
-    );
+    assert!(out.diagnostics.events.contains(&RobotEvent::Unexpected(InEvent::Elevator(stray))));
     let p = out.diagnostics.pose.expect("pose");
     assert!(p.pose[0].abs() < 0.25 && p.pose[1].abs() < 0.05, "the pose moved to {:?}", p.pose);
     assert_eq!(out.command.v_mps, 0.0, "idle: no command");

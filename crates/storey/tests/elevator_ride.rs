@@ -1,0 +1,284 @@
+//! The elevator task of seed paper Fig. 9 on the simulator (issue 22): the robot calls a
+//! car through the elevator API, boards it, is carried by it, backs out at the target floor
+//! and drives on. The harness carries the API's frames to the simulated bank (a `Service`
+//! over the simulator's cars); the truth (contacts, floors, poses) is the simulator's.
+
+use storey::harness::{Harness, HarnessOptions, stats};
+use storey_elevator::{Event, Fault, LiftEvent};
+use storey_sim::{BuildingSpec, LidarModel, Sim};
+use storey_task::{BlockReason, ElevatorFailure, Reason, RidePhase, RobotConfig, RobotEvent, StateKind, TaskState};
+
+mod common;
+
+fn harness_with(name: &str, people: bool, robot: RobotConfig) -> Harness {
+    let map = common::surveyed(name);
+    let mut sim = Sim::new(BuildingSpec::builtin(name).expect("built-in"));
+    if !people {
+        sim.people.clear();
+    }
+    let options = HarnessOptions { lidar: LidarModel::os1_64(512), robot, ..HarnessOptions::default() };
+    Harness::new(sim, map, options).expect("harness")
+}
+
+fn harness(name: &str, people: bool) -> Harness {
+    harness_with(name, people, RobotConfig::default())
+}
+
+/// The states the robot went through, in order (repeats folded).
+fn states(h: &Harness) -> Vec<StateKind> {
+    let mut out: Vec<StateKind> = Vec::new();
+    for (_, e) in &h.transitions {
+        if let RobotEvent::Transition { to, .. } = e
+            && out.last() != Some(to)
+        {
+            out.push(*to);
+        }
+    }
+    out
+}
+
+fn reasons(h: &Harness) -> Vec<Reason> {
+    h.transitions
+        .iter()
+        .filter_map(|(_, e)| match e {
+            RobotEvent::Transition { reason, .. } => Some(reason.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// When the robot first changed state for `reason` (simulation s).
+fn when(h: &Harness, reason: Reason) -> Option<f64> {
+    h.transitions
+        .iter()
+        .find(|(_, e)| matches!(e, RobotEvent::Transition { reason: r, .. } if *r == reason))
+        .map(|x| x.0)
+}
+
+fn collisions(h: &Harness) -> usize {
+    h.sim().robot.as_ref().map_or(usize::MAX, |r| r.collisions)
+}
+
+/// Steps towards `goal` until arrived, blocked or `max_s` passed, calling `each` after
+/// every cycle (a test's script).
+fn run(h: &mut Harness, goal: &str, max_s: f64, mut each: impl FnMut(&mut Harness)) -> TaskState {
+    h.robot.go_to(goal).expect("goal");
+    let t0 = h.sim().time;
+    while h.sim().time - t0 < max_s {
+        h.cycle().expect("cycle");
+        each(h);
+        if let s @ (TaskState::Arrived { .. } | TaskState::Blocked { .. }) = h.robot.state() {
+            return s.clone();
+        }
+    }
+    h.robot.state().clone()
+}
+
+/// Whether the robot's call is now in `phase`.
+fn in_phase(h: &Harness, phase: RidePhase) -> bool {
+    matches!(h.robot.state(), TaskState::Elevator { phase: p, .. } if *p == phase)
+}
+
+/// The deck areas the bank gave the robot's calls, in order.
+fn decks(h: &Harness) -> Vec<u64> {
+    h.elevator_log
+        .iter()
+        .filter_map(|(_, e)| match e {
+            Event::CallState { state, lift_deck: Some(d), .. } if state == "fixed" => Some(*d),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The car (index) of deck area `deck`.
+fn lift_of(h: &Harness, deck: u64) -> usize {
+    h.service().site().lift_of_deck(deck).expect("a deck of the bank")
+}
+
+#[test]
+fn a_ride_from_8_to_4_in_an_empty_building_b() {
+    let mut h = harness("B", false);
+    h.start_at("805", 0.0).expect("start");
+    h.go_to("404").expect("404");
+    use RidePhase::*;
+    let ride: Vec<StateKind> = states(&h).into_iter().filter(|k| matches!(k, StateKind::Elevator(_))).collect();
+    let want: Vec<StateKind> =
+        [Calling, Waiting, Boarding, Aboard, Riding, Exiting, Settling].into_iter().map(StateKind::Elevator).collect();
+    assert_eq!(ride, want, "{:?}", h.transitions);
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    assert_eq!(h.sim().robot.as_ref().map(|r| r.floor), Some(3), "on floor 4");
+    // The allocated car's events in order: opened at 8 (area 8000), closed, moved down,
+    // opened at 4 (area 4000).
+    let lift = lift_of(&h, decks(&h)[0]) as u64 + 1;
+    let mut seen: Vec<String> = Vec::new();
+    for (_, e) in &h.elevator_log {
+        let s = match e {
+            Event::Lift { lift_id, event: LiftEvent::Doors { landing, state }, .. } if *lift_id == lift => {
+                format!("{state}@{landing}")
+            }
+            Event::Lift { lift_id, event: LiftEvent::Position { moving_state, dir, .. }, .. } if *lift_id == lift => {
+                format!("{moving_state}:{dir}")
+            }
+            _ => continue,
+        };
+        if seen.last() != Some(&s) {
+            seen.push(s);
+        }
+    }
+    let order = ["OPENED@8000", "CLOSED@8000", "DOWN", "OPENED@4000"];
+    let mut at = 0;
+    for s in &seen {
+        if at < order.len() && s.contains(order[at]) {
+            at += 1;
+        }
+    }
+    assert_eq!(at, order.len(), "the car's events {seen:?}");
+    // Localized on floor 4 within 0.1 m of the truth within 5 s of the exit.
+    let exit = when(&h, Reason::Exited).expect("exited");
+    let after: Vec<_> = h.samples.iter().filter(|s| s.time > exit + 5.0).collect();
+    assert!(!after.is_empty());
+    let worst = after.iter().map(|s| s.err_m).fold(0.0, f64::max);
+    assert!(worst <= 0.1, "error after the exit {worst:.3} m");
+    let s = stats(h.samples.iter());
+    assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
+}
+
+#[test]
+fn a_ride_from_3_to_1_in_building_a() {
+    let mut h = harness("A", false);
+    h.start_at("305", 0.0).expect("start");
+    h.go_to("102").expect("102");
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    assert!(reasons(&h).contains(&Reason::DoorsClosed));
+    let s = stats(h.samples.iter());
+    assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
+}
+
+#[test]
+fn a_person_in_the_way_makes_the_robot_let_the_car_go_and_call_again() {
+    let mut h = harness("B", false);
+    h.start_at("805", 0.0).expect("start");
+    // Someone stands in the middle of car A2 (it waits at 8: the bank gives it first).
+    let a2 = h.sim().world.cars.iter().position(|c| c.name == "A2").expect("A2");
+    let r = h.sim().world.cars[a2].rect;
+    let person = h.sim_mut().add_person(7, [0.5 * (r[0] + r[2]), 0.5 * (r[1] + r[3])]);
+    let mut sent = false;
+    let end = run(&mut h, "404", 900.0, |h| {
+        if !sent && when(h, Reason::WayBlocked).is_some() {
+            h.sim_mut().send_person(person, "809").expect("away");
+            sent = true;
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
+    let why = reasons(&h);
+    assert!(why.contains(&Reason::WayBlocked) && why.contains(&Reason::BackedOut), "{why:?}");
+    assert!(decks(&h).len() >= 2, "called again");
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+}
+
+#[test]
+fn a_cancelled_call_is_made_again() {
+    let mut h = harness("B", false);
+    h.start_at("805", 0.0).expect("start");
+    h.service_mut().inject(Fault::CancelNextCall);
+    let end = run(&mut h, "404", 900.0, |_| {});
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?}");
+    let cancelled = h.elevator_log.iter().any(|(_, e)| {
+        matches!(e, Event::CallState { state, cancel_reason: Some(r), .. } if state == "cancelled" && r == "no_lifts_available")
+    });
+    assert!(cancelled && reasons(&h).contains(&Reason::CallCancelled));
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+}
+
+#[test]
+fn a_car_out_of_service_sends_the_robot_to_the_other_car() {
+    let mut h = harness("B", false);
+    h.start_at("805", 0.0).expect("start");
+    let mut broken = None;
+    let end = run(&mut h, "404", 900.0, |h| {
+        if broken.is_none()
+            && in_phase(h, RidePhase::Waiting)
+            && let Some(&d) = decks(h).first()
+        {
+            let lift = lift_of(h, d);
+            h.service_mut().inject(Fault::OutOfService { lift });
+            broken = Some(d);
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?}");
+    let d = decks(&h);
+    assert!(d.len() >= 2 && d[1] != d[0], "the second call went to the other car: {d:?}");
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+}
+
+/// A person in the car ends the robot's door hold (the API, as an operator's client) as
+/// the robot starts in, and with `press_close` also presses the close-door button.
+fn door_closing(press_close: bool) -> Harness {
+    let mut h = harness("B", false);
+    h.start_at("805", 0.0).expect("start");
+    let other = h.service_mut().open(vec!["robotcall/storey".into()]);
+    let mut released = false;
+    let end = run(&mut h, "404", 900.0, |h| {
+        if !released && in_phase(h, RidePhase::Boarding) {
+            let d = decks(h)[0];
+            let f = format!(
+                r#"{{"type":"lift-call-api-v2","requestId":1,"buildingId":"building:storey","groupId":"1","callType":"hold_open","payload":{{"request_id":1,"time":"2026-01-05T08:00:00Z","lift_deck":{d},"served_area":8000,"hard_time":0,"soft_time":0}}}}"#
+            );
+            h.service_mut().handle(other, &f);
+            if press_close {
+                let lift = lift_of(h, d);
+                h.sim_mut().elevators.cars[lift].dwell_left = 0.0;
+            }
+            released = true;
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    h
+}
+
+#[test]
+fn a_door_closing_before_the_robot_is_half_in_makes_it_back_out_and_call_again() {
+    let h = door_closing(true);
+    let why = reasons(&h);
+    assert!(why.contains(&Reason::DoorClosing) && why.contains(&Reason::BackedOut), "{why:?}");
+    assert!(decks(&h).len() >= 2, "called again");
+}
+
+#[test]
+fn a_door_closing_once_the_robot_is_half_in_lets_it_ride() {
+    let h = door_closing(false);
+    let why = reasons(&h);
+    assert!(!why.contains(&Reason::DoorClosing), "{why:?}");
+    assert_eq!(decks(&h).len(), 1, "one call");
+}
+
+#[test]
+fn no_car_is_a_typed_failure() {
+    let mut config = RobotConfig::default();
+    config.elevator.wait_timeout_s = 40.0;
+    config.elevator.max_calls = 1000;
+    let mut h = harness_with("B", false, config.clone());
+    h.start_at("805", 0.0).expect("start");
+    for lift in 0..2 {
+        h.service_mut().inject(Fault::OutOfService { lift });
+    }
+    let end = run(&mut h, "404", 600.0, |_| {});
+    let TaskState::Blocked { reason: BlockReason::Elevator(ElevatorFailure::NoCar { waited_s }), .. } = end else {
+        panic!("{end:?}")
+    };
+    assert!((40.0..41.0).contains(&waited_s), "{waited_s}");
+    // Too many calls comes first when calls are few.
+    config.elevator.max_calls = 2;
+    let mut h = harness_with("B", false, config);
+    h.start_at("805", 0.0).expect("start");
+    for lift in 0..2 {
+        h.service_mut().inject(Fault::OutOfService { lift });
+    }
+    let end = run(&mut h, "404", 600.0, |_| {});
+    assert!(
+        matches!(end, TaskState::Blocked { reason: BlockReason::Elevator(ElevatorFailure::TooManyCalls(2)), .. }),
+        "{end:?}"
+    );
+    assert_eq!(h.rides, 0);
+}

@@ -1,0 +1,730 @@
+//! The elevator task (seed paper IV.D.2, Fig. 9) as phases of [`TaskState::Elevator`]:
+//! call → wait for the allocated car → board (doors held, the drivable region's point
+//! nearest the car's centre as the goal) → the boarded test (`r_max < γ`) → ride on
+//! odometry (no registration in a mirror-walled car) → the call served at the target
+//! floor → back out with the doors held → settle (or re-initialise) → drive on.
+//!
+//! The robot speaks only the elevator API's messages ([`storey_elevator::Request`] out,
+//! [`storey_elevator::Event`] in); the bank's ids come from its `config` and `actions`
+//! replies ([`Directory`]). Recovery: a car that is full or a way in that stays blocked
+//! for `elevator.blocked_s` is let go (the call deleted, the robot back at the hall) and
+//! called again; so is a door that starts closing before the robot is in; a cancelled or
+//! refused call is made again after `elevator.retry_backoff_s`; past
+//! `elevator.max_calls` calls or `elevator.wait_timeout_s` without a car the ride fails
+//! with a typed [`ElevatorFailure`].
+
+use super::Robot;
+use crate::output::{ElevatorRequest, Request, Velocity};
+use crate::pose::{Pose2, flatten, planar, wrap};
+use crate::state::{BlockReason, ElevatorFailure, Reason, RidePhase, TaskState};
+use serde_json::Value;
+use storey_elevator::{Directory, Event, LiftEvent, Request as Api};
+use storey_map::FloorId;
+
+/// Subscriptions a ride needs (the bank's events for every car and call).
+const TOPICS: [&str; 4] = ["call_state/+/+", "lift_+/doors", "lift_+/position", "lift_+/status"];
+/// A subscription is renewed this long before its 300 s run out (s).
+const RESUBSCRIBE_S: f64 = 240.0;
+/// A `config`/`actions` request unanswered this long is sent again (s).
+const RESEND_S: f64 = 10.0;
+/// Settling gives the localizer this many times `elevator.settle_scans` sweeps.
+const SETTLE_TRIES: usize = 4;
+/// The group the bank's directory is read from before it is known.
+const FIRST_GROUP: &str = "1";
+
+/// What the robot knows of the bank: its directory once read, and the requests for it.
+#[derive(Default)]
+pub(super) struct Book {
+    directory: Option<Directory>,
+    config: Option<Value>,
+    actions: Option<Value>,
+    /// Ids of the `config` and `actions` requests in flight, and when they went.
+    asked: Option<(u64, u64, f64)>,
+    subscribed_at: Option<f64>,
+}
+
+/// The car a call was given: its names and the graph positions the ride drives between.
+#[derive(Clone, Debug)]
+struct Car {
+    lift_id: u64,
+    deck: u64,
+    /// Hall node at the boarding floor, the car's centre there, hall node at the target.
+    hall: [f64; 2],
+    centre: [f64; 2],
+    exit_hall: [f64; 2],
+}
+
+/// One ride in progress.
+pub(super) struct Ride {
+    request: ElevatorRequest,
+    goal: String,
+    phase: RidePhase,
+    started: f64,
+    calls: usize,
+    /// The call request in flight, and the call's session once accepted.
+    call_id: Option<u64>,
+    session: Option<u64>,
+    car: Option<Car>,
+    /// The car stands open at the boarding floor (`being_served`).
+    open: bool,
+    /// Its door started closing at the boarding floor.
+    closing: bool,
+    hold_until: f64,
+    retry_at: f64,
+    blocked_since: Option<f64>,
+    target: Option<[f64; 2]>,
+    /// Sweeps left to settle in, and accepted registrations in a row.
+    settle_left: usize,
+    accepted_run: usize,
+    reinitialised: bool,
+}
+
+/// A straight move's outcome.
+enum Move {
+    Arrived,
+    Blocked,
+    Go(Velocity),
+}
+
+impl Robot {
+    /// Whether sweeps are registered to the map now: not from boarding until out of the
+    /// car again (the car is not in the map and its walls mirror).
+    pub(super) fn registering(&self) -> bool {
+        !self.ride.as_ref().is_some_and(|r| {
+            matches!(
+                r.phase,
+                RidePhase::Boarding | RidePhase::Aboard | RidePhase::Riding | RidePhase::Exiting | RidePhase::Backing
+            )
+        })
+    }
+
+    /// Called by a sweep while settling after a ride: counts it down and the accepted
+    /// registrations in a row.
+    pub(super) fn settle_sweep(&mut self, accepted: bool) {
+        if let Some(r) = self.ride.as_mut().filter(|r| r.phase == RidePhase::Settling) {
+            r.settle_left = r.settle_left.saturating_sub(1);
+            r.accepted_run = if accepted { r.accepted_run + 1 } else { 0 };
+        }
+    }
+
+    /// Starts the ride of `request` (the floor leg ended at its hall).
+    pub(super) fn begin_ride(&mut self, request: ElevatorRequest, goal: String, now: f64) {
+        self.prefetch_floor(request.from, request.to);
+        let settle_left = SETTLE_TRIES * self.config.elevator.settle_scans;
+        self.ride = Some(Ride {
+            request: request.clone(),
+            goal: goal.clone(),
+            phase: RidePhase::Calling,
+            started: now,
+            calls: 0,
+            call_id: None,
+            session: None,
+            car: None,
+            open: false,
+            closing: false,
+            hold_until: f64::NEG_INFINITY,
+            retry_at: now,
+            blocked_since: None,
+            target: None,
+            settle_left,
+            accepted_run: 0,
+            reinitialised: false,
+        });
+        let state = TaskState::Elevator { phase: RidePhase::Calling, ride: request, goal };
+        self.transition(state, Reason::ElevatorReached);
+    }
+
+    fn phase(&mut self, phase: RidePhase, reason: Reason) {
+        let Some(r) = self.ride.as_mut() else { return };
+        r.phase = phase;
+        let state = TaskState::Elevator { phase, ride: r.request.clone(), goal: r.goal.clone() };
+        self.transition(state, reason);
+    }
+
+    fn api(&mut self, requests: &mut Vec<Request>, group: &str, request: Api) -> u64 {
+        let id = self.next_api;
+        self.next_api += 1;
+        requests.push(Request::Elevator { id, group: group.to_owned(), request });
+        id
+    }
+
+    fn group_id(&self) -> Option<String> {
+        let r = self.ride.as_ref()?;
+        Some(self.book.directory.as_ref()?.group(&r.request.bank)?.id.clone())
+    }
+
+    fn floor_name(&self, floor: FloorId) -> String {
+        self.graph.floors.get(floor.0 as usize).map(|f| f.name.clone()).unwrap_or_default()
+    }
+
+    fn fail(&mut self, failure: ElevatorFailure) {
+        let Some(r) = self.ride.take() else { return };
+        tracing::warn!(?failure, "elevator ride failed");
+        self.active = None;
+        let state = TaskState::Blocked { goal: r.goal, reason: BlockReason::Elevator(failure) };
+        self.transition(state, Reason::ElevatorFailed);
+    }
+
+    /// Gives up the current call (deleted at the bank, its hold released) and calls again
+    /// after the backoff, from the hall (backing out first when not there).
+    fn let_go(&mut self, now: f64, reason: Reason, requests: &mut Vec<Request>) {
+        let group = self.group_id().unwrap_or_else(|| FIRST_GROUP.to_owned());
+        let backoff = self.config.elevator.retry_backoff_s;
+        let Some(r) = self.ride.as_mut() else { return };
+        let (session, car, phase) = (r.session.take(), r.car.clone(), r.phase);
+        r.call_id = None;
+        r.open = false;
+        r.closing = false;
+        r.target = None;
+        r.blocked_since = None;
+        r.retry_at = now + backoff;
+        if let Some(session_id) = session {
+            self.api(requests, &group, Api::Delete { session_id });
+        }
+        if let Some(c) = &car
+            && matches!(phase, RidePhase::Boarding | RidePhase::Waiting)
+        {
+            self.release(requests, c);
+        }
+        let back = if phase == RidePhase::Boarding { RidePhase::Backing } else { RidePhase::Calling };
+        self.phase(back, reason);
+    }
+
+    fn hold(&mut self, requests: &mut Vec<Request>, now: f64, area: u64) {
+        let (Some(group), Some(deck)) =
+            (self.group_id(), self.ride.as_ref().and_then(|r| r.car.as_ref().map(|c| c.deck)))
+        else {
+            return;
+        };
+        let hard_s = self.config.elevator.hold_s;
+        self.api(requests, &group, Api::HoldOpen { lift_deck: deck, served_area: area, hard_s, soft_s: 0.0 });
+        if let Some(r) = self.ride.as_mut() {
+            r.hold_until = now + hard_s;
+        }
+    }
+
+    fn renew_hold(&mut self, requests: &mut Vec<Request>, now: f64, area: u64) {
+        if self.ride.as_ref().is_some_and(|r| r.hold_until - now < self.config.elevator.hold_renew_s) {
+            self.hold(requests, now, area);
+        }
+    }
+
+    fn release(&mut self, requests: &mut Vec<Request>, car: &Car) {
+        let (Some(group), Some(r)) = (self.group_id(), self.ride.as_ref()) else { return };
+        let Some(area) = self.area(r.request.from) else { return };
+        let hold = Api::HoldOpen { lift_deck: car.deck, served_area: area, hard_s: 0.0, soft_s: 0.0 };
+        self.api(requests, &group, hold);
+        if let Some(r) = self.ride.as_mut() {
+            r.hold_until = f64::NEG_INFINITY;
+        }
+    }
+
+    fn area(&self, floor: FloorId) -> Option<u64> {
+        self.book.directory.as_ref()?.area(&self.floor_name(floor))
+    }
+
+    /// The graph position of node `name` on `floor`.
+    fn node_at(&self, name: &str, floor: FloorId) -> Option<[f64; 2]> {
+        self.graph.nodes.iter().find(|n| n.floor == floor && n.name.as_deref() == Some(name)).map(|n| n.position)
+    }
+
+    /// An elevator API event.
+    pub(super) fn on_elevator(&mut self, e: &Event, now: f64) {
+        if let Event::Reply { request_id, .. } | Event::Refused { request_id, .. } | Event::Timeout { request_id } = e
+            && *request_id >= self.next_api
+        {
+            // An answer to a request this robot never made.
+            self.events.push(crate::output::RobotEvent::Unexpected(crate::InEvent::Elevator(e.clone())));
+            return;
+        }
+        match e {
+            Event::Reply { request_id, call_type: Some(ct), data, .. } => {
+                if let Some((c, a, _)) = self.book.asked {
+                    if *request_id == c && ct == "config" {
+                        self.book.config = Some(data.clone());
+                    } else if *request_id == a && ct == "actions" {
+                        self.book.actions = Some(data.clone());
+                    }
+                    if let (Some(c), Some(a)) = (&self.book.config, &self.book.actions) {
+                        match Directory::read(c, a) {
+                            Ok(d) => self.book.directory = Some(d),
+                            Err(m) => self.fail(ElevatorFailure::NotInBank(m)),
+                        }
+                        self.book.asked = None;
+                    }
+                    return;
+                }
+                let Some(r) = self.ride.as_mut().filter(|r| r.call_id == Some(*request_id) && ct == "action") else {
+                    return;
+                };
+                match data["session_id"].as_u64() {
+                    Some(s) => {
+                        r.session = Some(s);
+                        self.phase(RidePhase::Waiting, Reason::CallAccepted);
+                    }
+                    None => {
+                        r.call_id = None;
+                        r.retry_at = now + self.config.elevator.retry_backoff_s;
+                    }
+                }
+            }
+            Event::Refused { request_id, status, message } => {
+                let Some(r) = self.ride.as_mut().filter(|r| r.call_id == Some(*request_id)) else { return };
+                r.call_id = None;
+                if matches!(status, 400 | 401 | 403 | 404) {
+                    self.fail(ElevatorFailure::Refused { status: *status, message: message.clone() });
+                } else {
+                    r.retry_at = now + self.config.elevator.retry_backoff_s;
+                }
+            }
+            Event::Timeout { request_id } => {
+                if let Some(r) = self.ride.as_mut().filter(|r| r.call_id == Some(*request_id)) {
+                    r.call_id = None;
+                    r.retry_at = now;
+                }
+                if self.book.asked.is_some_and(|(c, a, _)| c == *request_id || a == *request_id) {
+                    self.book.asked = None;
+                }
+            }
+            Event::CallState { session_id, state, lift_deck, cancel_reason, .. } => {
+                if self.ride.as_ref().and_then(|r| r.session) != Some(*session_id) {
+                    return;
+                }
+                self.on_call_state(state, *lift_deck, cancel_reason.as_deref(), now);
+            }
+            Event::Lift { lift_id, event: LiftEvent::Doors { landing, state }, .. } => {
+                let from = self.ride.as_ref().and_then(|r| self.area(r.request.from));
+                if let Some(r) = self.ride.as_mut()
+                    && r.car.as_ref().is_some_and(|c| c.lift_id == *lift_id)
+                    && Some(*landing) == from
+                    && matches!(state.as_str(), "CLOSING" | "NUDGING")
+                {
+                    r.closing = true;
+                }
+            }
+            Event::Failed { reason } => self.fail(ElevatorFailure::Link(reason.clone())),
+            _ => {}
+        }
+    }
+
+    fn on_call_state(&mut self, state: &str, deck: Option<u64>, cancel: Option<&str>, now: f64) {
+        match state {
+            "fixed" => {
+                let Some(deck) = deck else { return };
+                match self.car_of(deck) {
+                    Ok(car) => {
+                        if let Some(r) = self.ride.as_mut() {
+                            r.car = Some(car);
+                        }
+                    }
+                    Err(m) => self.fail(ElevatorFailure::NotInBank(m)),
+                }
+            }
+            "being_served" => {
+                if let Some(r) = self.ride.as_mut() {
+                    r.open = true;
+                    r.closing = false;
+                }
+            }
+            "served"
+                if self.ride.as_ref().is_some_and(|r| matches!(r.phase, RidePhase::Aboard | RidePhase::Riding)) =>
+            {
+                let r = self.ride.as_ref().map(|r| (r.request.from, r.request.to));
+                if let Some((from, to)) = r
+                    && let Err(e) = self.carry_anchor(from, to)
+                {
+                    self.fail(ElevatorFailure::NotInBank(e.to_string()));
+                    return;
+                }
+                // The doors are held from the next step on (the hold request needs the group).
+                if let Some(r) = self.ride.as_mut() {
+                    r.hold_until = f64::NEG_INFINITY;
+                    r.blocked_since = None;
+                }
+                self.phase(RidePhase::Exiting, Reason::TargetReached);
+            }
+            "cancelled" => {
+                let why = cancel.unwrap_or("unknown").to_owned();
+                let phase = self.ride.as_ref().map(|r| r.phase);
+                match phase {
+                    Some(RidePhase::Aboard | RidePhase::Riding | RidePhase::Exiting) => {
+                        self.fail(ElevatorFailure::CancelledAboard(why));
+                    }
+                    Some(_) => {
+                        let backoff = self.config.elevator.retry_backoff_s;
+                        let Some(r) = self.ride.as_mut() else { return };
+                        let boarding = r.phase == RidePhase::Boarding;
+                        r.session = None;
+                        r.call_id = None;
+                        r.open = false;
+                        r.retry_at = now + backoff;
+                        let back = if boarding { RidePhase::Backing } else { RidePhase::Calling };
+                        self.phase(back, Reason::CallCancelled);
+                    }
+                    None => {}
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The car of deck area `deck`: its names from the bank's directory, its nodes from
+    /// the map (`CAR@FLOOR` inside, `CAR-hall@FLOOR` in front of the door).
+    fn car_of(&self, deck: u64) -> Result<Car, String> {
+        let r = self.ride.as_ref().ok_or("no ride")?;
+        let lift = self
+            .book
+            .directory
+            .as_ref()
+            .and_then(|d| d.lift_of_deck(deck))
+            .ok_or_else(|| format!("the bank's config has no car with deck {deck}"))?;
+        let (from, to) = (self.floor_name(r.request.from), self.floor_name(r.request.to));
+        let find =
+            |name: String, floor| self.node_at(&name, floor).ok_or_else(|| format!("the map has no node {name}"));
+        Ok(Car {
+            lift_id: lift.lift_id,
+            deck,
+            hall: find(format!("{}-hall@{from}", lift.name), r.request.from)?,
+            centre: find(format!("{}@{from}", lift.name), r.request.from)?,
+            exit_hall: find(format!("{}-hall@{to}", lift.name), r.request.to)?,
+        })
+    }
+
+    /// Moves the pose held by the anchor (odometry's, in the car) onto floor `to` through
+    /// the building frame, and puts the localizer there (an elevator does not turn the
+    /// robot).
+    fn carry_anchor(&mut self, from: FloorId, to: FloorId) -> crate::Result<()> {
+        let (a, b) = (self.loc_index(from)?, self.loc_index(to)?);
+        let Some(anchor) = self.anchor.as_mut() else { return Ok(()) };
+        let carried = self.localizer.carry(a, b, &(planar(anchor.base, 0.0) * self.t_base_lidar))?;
+        anchor.floor = to;
+        anchor.base = flatten(&(carried * self.t_base_lidar.inverse()));
+        anchor.velocity = (0.0, 0.0);
+        self.localizer.set_floor(b, carried)?;
+        Ok(())
+    }
+
+    /// Ensures the bank's directory is asked for and the ride's topics subscribed.
+    fn prepare(&mut self, requests: &mut Vec<Request>, now: f64) -> bool {
+        if self.book.directory.is_none() {
+            if self.book.asked.is_none_or(|(_, _, t)| now - t > RESEND_S) {
+                self.book.config = None;
+                self.book.actions = None;
+                let c = self.api(requests, FIRST_GROUP, Api::Config);
+                let a = self.api(requests, FIRST_GROUP, Api::Actions);
+                self.book.asked = Some((c, a, now));
+            }
+            return false;
+        }
+        if self.book.subscribed_at.is_none_or(|t| now - t > RESUBSCRIBE_S) {
+            let Some(group) = self.group_id() else {
+                let bank = self.ride.as_ref().map(|r| r.request.bank.clone()).unwrap_or_default();
+                self.fail(ElevatorFailure::NotInBank(format!("the bank's config has no group named {bank}")));
+                return false;
+            };
+            let subtopics = TOPICS.iter().map(|t| t.to_string()).collect();
+            self.api(requests, &group, Api::Monitor { subtopics });
+            self.book.subscribed_at = Some(now);
+        }
+        true
+    }
+
+    /// One step of the ride: the command, and the requests it makes.
+    pub(super) fn ride_step(
+        &mut self,
+        pose: Pose2,
+        lasers: (&[[f64; 2]], &[[f64; 2]]),
+        now: f64,
+        requests: &mut Vec<Request>,
+    ) -> Velocity {
+        let Some(phase) = self.ride.as_ref().map(|r| r.phase) else { return Velocity::default() };
+        if !self.prepare(requests, now) {
+            return Velocity::default();
+        }
+        if self.book.subscribed_at.is_some_and(|t| now - t > RESUBSCRIBE_S) {
+            self.book.subscribed_at = None;
+        }
+        let o = self.config.elevator.clone();
+        let (front, rear) = lasers;
+        let Some(r) = self.ride.as_ref() else { return Velocity::default() };
+        let (from, to) = (r.request.from, r.request.to);
+        let (Some(from_area), Some(to_area)) = (self.area(from), self.area(to)) else {
+            let names = format!("floors {} and {}", self.floor_name(from), self.floor_name(to));
+            self.fail(ElevatorFailure::NotInBank(format!("the bank's config does not name {names}")));
+            return Velocity::default();
+        };
+        let waiting = matches!(phase, RidePhase::Calling | RidePhase::Waiting);
+        if waiting && now - r.started > o.wait_timeout_s {
+            self.fail(ElevatorFailure::NoCar { waited_s: now - r.started });
+            return Velocity::default();
+        }
+        match phase {
+            RidePhase::Calling => {
+                let r = self.ride.as_ref().expect("a ride");
+                if r.call_id.is_some() || now < r.retry_at {
+                    return Velocity::default();
+                }
+                if r.calls >= o.max_calls {
+                    self.fail(ElevatorFailure::TooManyCalls(r.calls));
+                    return Velocity::default();
+                }
+                let Some((group, g)) =
+                    self.group_id().zip(self.book.directory.as_ref().and_then(|d| d.group(&r.request.bank).cloned()))
+                else {
+                    return Velocity::default();
+                };
+                let action = self.book.directory.as_ref().map_or(0, |d| d.action);
+                let call = Api::Call { area: from_area, destination: to_area, action, terminal: g.terminal };
+                let id = self.api(requests, &group, call);
+                let r = self.ride.as_mut().expect("a ride");
+                r.call_id = Some(id);
+                r.calls += 1;
+                Velocity::default()
+            }
+            RidePhase::Waiting => {
+                let r = self.ride.as_ref().expect("a ride");
+                let Some(car) = r.car.clone() else { return Velocity::default() };
+                let open = r.open;
+                if open {
+                    // Held from the moment the car opens, while the robot gets to its door.
+                    if r.closing {
+                        self.let_go(now, Reason::DoorClosing, requests);
+                        return Velocity::default();
+                    }
+                    self.renew_hold(requests, now, from_area);
+                }
+                // To the allocated car's hall, then face its centre.
+                match self.straight(pose, car.hall, false, front, 0.08) {
+                    Move::Go(v) => return v,
+                    Move::Blocked if open => return self.wait_blocked(now, requests),
+                    Move::Blocked => return Velocity::default(),
+                    Move::Arrived => {}
+                }
+                let face = wrap((car.centre[1] - pose[1]).atan2(car.centre[0] - pose[0]) - pose[2]);
+                if face.abs() > 0.05 {
+                    return Velocity { v_mps: 0.0, w_rps: (2.0 * face).clamp(-o.align_rps, o.align_rps) };
+                }
+                if open {
+                    self.phase(RidePhase::Boarding, Reason::CarOpen);
+                }
+                Velocity::default()
+            }
+            RidePhase::Boarding => {
+                self.renew_hold(requests, now, from_area);
+                let r = self.ride.as_ref().expect("a ride");
+                let car = r.car.clone().expect("a car while boarding");
+                // A door that starts closing: back out while less than half way in; past
+                // that, go on in (the door sensor sees the base in the doorway, and the
+                // boarded test decides once it stands inside).
+                if r.closing && along_axis(&car, pose) < 0.5 {
+                    self.let_go(now, Reason::DoorClosing, requests);
+                    return Velocity::default();
+                }
+                let target = match r.target {
+                    Some(t) => Some(t),
+                    None => self.boarding_goal(pose, &car, front, rear),
+                };
+                let Some(target) = target else {
+                    return self.wait_blocked(now, requests);
+                };
+                if let Some(r) = self.ride.as_mut() {
+                    r.target = Some(target);
+                }
+                match self.straight(pose, target, false, front, 0.05) {
+                    Move::Go(v) => {
+                        if let Some(r) = self.ride.as_mut() {
+                            r.blocked_since = None;
+                        }
+                        v
+                    }
+                    Move::Blocked => self.wait_blocked(now, requests),
+                    Move::Arrived => {
+                        self.release(requests, &car);
+                        self.phase(RidePhase::Aboard, Reason::Inside);
+                        Velocity::default()
+                    }
+                }
+            }
+            RidePhase::Aboard => {
+                let mut points = front.to_vec();
+                points.extend_from_slice(rear);
+                if storey_perceive::drivable_region(&points, &self.config.drivable).is_ok_and(|d| d.boarded()) {
+                    self.phase(RidePhase::Riding, Reason::DoorsClosed);
+                }
+                Velocity::default()
+            }
+            RidePhase::Riding | RidePhase::Settling => {
+                if phase == RidePhase::Settling {
+                    self.settle();
+                }
+                Velocity::default()
+            }
+            RidePhase::Exiting => {
+                self.renew_hold(requests, now, to_area);
+                let car = self.ride.as_ref().and_then(|r| r.car.clone()).expect("a car while exiting");
+                let behind = wrap((car.exit_hall[1] - pose[1]).atan2(car.exit_hall[0] - pose[0]) - pose[2]).abs()
+                    > std::f64::consts::FRAC_PI_2;
+                let ahead = if behind { rear } else { front };
+                match self.straight(pose, car.exit_hall, behind, ahead, 0.08) {
+                    Move::Go(v) => v,
+                    Move::Blocked => Velocity::default(),
+                    Move::Arrived => {
+                        let group = self.group_id().unwrap_or_default();
+                        self.api(
+                            requests,
+                            &group,
+                            Api::HoldOpen { lift_deck: car.deck, served_area: to_area, hard_s: 0.0, soft_s: 0.0 },
+                        );
+                        self.resume_registration(pose, now);
+                        self.phase(RidePhase::Settling, Reason::Exited);
+                        Velocity::default()
+                    }
+                }
+            }
+            RidePhase::Backing => {
+                let car = self.ride.as_ref().and_then(|r| r.car.clone());
+                let Some(car) = car else {
+                    self.phase(RidePhase::Calling, Reason::BackedOut);
+                    return Velocity::default();
+                };
+                match self.straight(pose, car.hall, true, rear, 0.08) {
+                    Move::Go(v) => v,
+                    Move::Blocked => Velocity::default(),
+                    Move::Arrived => {
+                        if let Some(r) = self.ride.as_mut() {
+                            r.car = None;
+                        }
+                        self.phase(RidePhase::Calling, Reason::BackedOut);
+                        Velocity::default()
+                    }
+                }
+            }
+        }
+    }
+
+    /// Stands while the way in is blocked; lets the car go after `elevator.blocked_s`.
+    fn wait_blocked(&mut self, now: f64, requests: &mut Vec<Request>) -> Velocity {
+        let limit = self.config.elevator.blocked_s;
+        let Some(r) = self.ride.as_mut() else { return Velocity::default() };
+        let since = *r.blocked_since.get_or_insert(now);
+        if now - since > limit {
+            self.let_go(now, Reason::WayBlocked, requests);
+        }
+        Velocity::default()
+    }
+
+    /// The boarding goal: the drivable region's cell nearest the car's centre, when it is
+    /// inside the car (far enough past the hall towards the centre); `None` when the car
+    /// has no room for the robot.
+    fn boarding_goal(&self, pose: Pose2, car: &Car, front: &[[f64; 2]], rear: &[[f64; 2]]) -> Option<[f64; 2]> {
+        let mut points = front.to_vec();
+        points.extend_from_slice(rear);
+        let region = storey_perceive::drivable_region(&points, &self.config.drivable).ok()?;
+        let (s, c) = pose[2].sin_cos();
+        let to_base = |p: [f64; 2]| {
+            let (dx, dy) = (p[0] - pose[0], p[1] - pose[1]);
+            [c * dx + s * dy, -s * dx + c * dy]
+        };
+        let g = region.nearest(to_base(car.centre))?;
+        let goal = [pose[0] + c * g[0] - s * g[1], pose[1] + s * g[0] + c * g[1]];
+        (along_axis(car, [goal[0], goal[1], 0.0]) >= self.config.elevator.inside_share).then_some(goal)
+    }
+
+    /// A straight move to `to` (in reverse when `reverse`), turning on the spot first; stops
+    /// when a return of `ahead` (the laser on the side it moves to, base frame) lies in the
+    /// swept box up to `to` plus the clearance.
+    fn straight(&self, pose: Pose2, to: [f64; 2], reverse: bool, ahead: &[[f64; 2]], tolerance_m: f64) -> Move {
+        let o = &self.config.elevator;
+        let b = &self.config.base;
+        let (dx, dy) = (to[0] - pose[0], to[1] - pose[1]);
+        let dist = dx.hypot(dy);
+        if dist < tolerance_m {
+            return Move::Arrived;
+        }
+        let heading = dy.atan2(dx) + if reverse { std::f64::consts::PI } else { 0.0 };
+        let e = wrap(heading - pose[2]);
+        // Far out: turn to the goal on the spot, then steer on the way; the last 0.25 m
+        // straight on (the goal passed when it falls behind).
+        let near = dist < 0.25;
+        if near && e.cos() < 0.3 {
+            return Move::Arrived;
+        }
+        let w = if near { 0.0 } else { (2.0 * e).clamp(-o.align_rps, o.align_rps) };
+        if !near && e.abs() > 0.2 {
+            return Move::Go(Velocity { v_mps: 0.0, w_rps: w });
+        }
+        let (sign, reach) = if reverse { (-1.0, b.rear_m()) } else { (1.0, b.front_m()) };
+        let half = b.half_width_m() + o.clearance_m;
+        // The box the base sweeps along the segment to the goal (it steers onto it), in
+        // the base frame: along the goal's direction, and across it.
+        let (s, c) = pose[2].sin_cos();
+        let u = [(c * dx + s * dy) / dist, (-s * dx + c * dy) / dist];
+        let blocked = ahead.iter().any(|p| {
+            let along = p[0] * u[0] + p[1] * u[1];
+            let across = (p[0] * u[1] - p[1] * u[0]).abs();
+            along > 0.0 && along < reach + dist.min(1.0) + o.clearance_m && across < half
+        });
+        if blocked {
+            return Move::Blocked;
+        }
+        Move::Go(Velocity { v_mps: sign * o.door_mps.min(dist + 0.05) * e.cos().max(0.0), w_rps: w })
+    }
+
+    /// Out of the car: registration resumes from the odometry pose on the new floor.
+    fn resume_registration(&mut self, pose: Pose2, now: f64) {
+        let Some(anchor) = self.anchor.as_mut() else { return };
+        anchor.base = pose;
+        anchor.stamp = now;
+        let floor = anchor.floor;
+        if let Ok(k) = self.loc_index(floor)
+            && let Err(e) = self.localizer.set_floor(k, planar(pose, 0.0) * self.t_base_lidar)
+        {
+            tracing::warn!(%e, "resuming registration after the ride");
+        }
+    }
+
+    /// Settling at the new floor's hall: on once `elevator.settle_scans` sweeps in a row
+    /// registered (accepted); without that within [`SETTLE_TRIES`] times as many,
+    /// re-initialise around the hall once, then fail.
+    fn settle(&mut self) {
+        let Some(r) = self.ride.as_ref() else { return };
+        let settled = r.accepted_run >= self.config.elevator.settle_scans;
+        if !settled && r.settle_left > 0 {
+            return;
+        }
+        if settled {
+            let r = self.ride.take().expect("a ride");
+            if let Some(a) = &mut self.active {
+                // The rest of the route is planned from where the car left the robot.
+                a.legs.clear();
+                a.after_ride = true;
+            }
+            self.transition(TaskState::Driving { goal: r.goal, leg: 0, legs: 0 }, Reason::Carried);
+            return;
+        }
+        let (floor, hall) = (r.request.to, r.car.as_ref().map(|c| c.exit_hall));
+        let again = !r.reinitialised;
+        match (again, hall) {
+            (true, Some(hall)) if self.set_initial_guess(floor, hall, None).is_ok() => {
+                let n = SETTLE_TRIES * self.config.elevator.settle_scans;
+                if let Some(r) = self.ride.as_mut() {
+                    r.reinitialised = true;
+                    r.settle_left = n;
+                    r.accepted_run = 0;
+                }
+                self.before_lost = Some(self.state.clone());
+                let reason = Reason::NotConfident;
+                self.transition(TaskState::Lost, reason);
+            }
+            _ => self.fail(ElevatorFailure::NotLocalized),
+        }
+    }
+}
+
+/// How far `p` lies from the car's hall node towards its centre, as a share of that
+/// distance (0 at the hall, 1 at the centre).
+fn along_axis(car: &Car, p: Pose2) -> f64 {
+    let axis = [car.centre[0] - car.hall[0], car.centre[1] - car.hall[1]];
+    let len2 = axis[0] * axis[0] + axis[1] * axis[1];
+    ((p[0] - car.hall[0]) * axis[0] + (p[1] - car.hall[1]) * axis[1]) / len2.max(1e-9)
+}
