@@ -73,8 +73,14 @@ fn main() {
     spec.people.per_floor = 0;
     // The limiter is not what is measured: each client may send as fast as replies come.
     let site = SiteOptions { max_frames_per_s: 100_000, ..SiteOptions::default() };
-    let options =
-        ServerOptions { site, speed: 1.0, tick_s: 0.05, client_id: "load".into(), client_secret: "s3".into() };
+    let options = ServerOptions {
+        site,
+        speed: 1.0,
+        tick_s: 0.05,
+        client_id: "load".into(),
+        client_secret: "s3".into(),
+        ..ServerOptions::default()
+    };
     rt.block_on(async move {
         let server = Server::start(Sim::new(spec), options, "127.0.0.1:0".parse().unwrap()).await.unwrap();
         let url = server.url();

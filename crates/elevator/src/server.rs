@@ -37,6 +37,9 @@ pub struct ServerOptions {
     pub speed: f64,
     /// Real seconds between bank steps.
     pub tick_s: f64,
+    /// The bank is advanced only through [`Server::with`] (`service.advance(dt)`): a
+    /// simulator's harness owns the clock; the ticker then only sends what is due.
+    pub manual_clock: bool,
     /// The one client id the token endpoint accepts.
     pub client_id: String,
     /// Its secret.
@@ -49,6 +52,7 @@ impl Default for ServerOptions {
             site: SiteOptions::default(),
             speed: 1.0,
             tick_s: 0.05,
+            manual_clock: false,
             client_id: "storey".into(),
             client_secret: random_token(),
         }
@@ -229,7 +233,9 @@ impl<B: Bank + Send + 'static> Server<B> {
                     _ = &mut serve => break,
                     _ = interval.tick() => {
                         let mut g = ticker.lock();
-                        g.service.advance(dt);
+                        if !ticker.options.manual_clock {
+                            g.service.advance(dt);
+                        }
                         g.flush();
                     }
                 }

@@ -22,8 +22,14 @@ fn quiet_b() -> Sim {
 }
 
 fn serve(rt: &tokio::runtime::Runtime, site: SiteOptions) -> Server<Sim> {
-    let options =
-        ServerOptions { site, speed: SPEED, tick_s: 0.02, client_id: "robot".into(), client_secret: "s3cret".into() };
+    let options = ServerOptions {
+        site,
+        speed: SPEED,
+        tick_s: 0.02,
+        client_id: "robot".into(),
+        client_secret: "s3cret".into(),
+        ..ServerOptions::default()
+    };
     rt.block_on(Server::start(quiet_b(), options, "127.0.0.1:0".parse().unwrap())).expect("server starts")
 }
 

@@ -29,11 +29,15 @@ pub struct ElevatorModel {
 }
 
 impl Default for ElevatorModel {
+    /// Measured on the simulator (issue 22): the robot's real rides in building B with its
+    /// people took 72 s more than the car's travel on average over 20 seeded rides (19 s in
+    /// an empty building); boarding (2 s letting people out, about 6 s in) and backing out
+    /// (about 6 s) take 14 s, the doors 8 s, the rest is the wait for a car that has room.
     fn default() -> Self {
         ElevatorModel {
-            expected_wait_s: 30.0,
+            expected_wait_s: 50.0,
             doors_s: 8.0,
-            boarding_s: 10.0,
+            boarding_s: 14.0,
             speed_mps: 1.5,
             accel_mps2: 0.8,
             weight: 1.0,

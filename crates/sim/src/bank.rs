@@ -89,3 +89,55 @@ impl Bank for Sim {
         self.step(dt);
     }
 }
+
+/// A simulator shared between threads as an elevator [`Bank`]: the same cars served by an
+/// elevator server on its own thread (behind a socket) while a harness steps the
+/// simulator and casts its sensors.
+#[derive(Clone, Debug)]
+pub struct SharedSim(pub std::sync::Arc<std::sync::Mutex<Sim>>);
+
+impl SharedSim {
+    /// Shares `sim`.
+    pub fn new(sim: Sim) -> SharedSim {
+        SharedSim(std::sync::Arc::new(std::sync::Mutex::new(sim)))
+    }
+
+    /// The simulator, locked (a panic elsewhere while it was held leaves the state as it was).
+    pub fn lock(&self) -> std::sync::MutexGuard<'_, Sim> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl Bank for SharedSim {
+    fn layout(&self) -> Layout {
+        self.lock().layout()
+    }
+
+    fn now(&self) -> f64 {
+        self.lock().now()
+    }
+
+    fn car(&self, lift: usize) -> CarView {
+        self.lock().car(lift)
+    }
+
+    fn eta(&self, lift: usize, floor: usize) -> f64 {
+        Bank::eta(&*self.lock(), lift, floor)
+    }
+
+    fn stop_at(&mut self, lift: usize, floor: usize) {
+        self.lock().stop_at(lift, floor);
+    }
+
+    fn skip(&mut self, lift: usize, floor: usize) {
+        self.lock().skip(lift, floor);
+    }
+
+    fn hold_doors(&mut self, lift: usize, hold: bool) {
+        self.lock().hold_doors(lift, hold);
+    }
+
+    fn advance(&mut self, dt: f64) {
+        self.lock().advance(dt);
+    }
+}

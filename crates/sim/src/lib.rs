@@ -11,6 +11,7 @@
 //! SLAM runs and a person in JOSM would, and the true transforms.
 
 mod bank;
+pub use bank::SharedSim;
 mod elevator;
 mod error;
 mod graph;

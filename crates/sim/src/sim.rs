@@ -21,6 +21,8 @@ pub const STEP_S: f64 = 0.01;
 /// The room the robot takes in a car, in people (a 0.6 m base with its box: EN 81-20
 /// rates a person at 75 kg and 0.2 m² or so; the base covers about four).
 pub const ROBOT_RIDERS: usize = 4;
+/// The gap a walking person keeps to the robot's body (m): nobody walks up to touch it.
+pub const PERSONAL_SPACE_M: f64 = 0.15;
 /// A person this close to an open car door's centre stands in the doorway (m).
 pub const DOORWAY_M: f64 = 0.35;
 
@@ -224,7 +226,7 @@ impl Sim {
         Ok(())
     }
 
-    /// Moves the robot instantly (kidnapping, or a ride done by teleport) to `pose` on
+    /// Moves the robot instantly (a kidnapping, a test putting it somewhere) to `pose` on
     /// floor index `floor`; an error for a floor the building does not have, a non-finite
     /// pose or no robot placed (a bad floor index used to panic at the next sensor cast).
     pub fn teleport_robot(&mut self, floor: usize, pose: [f64; 3]) -> Result<()> {
@@ -401,6 +403,28 @@ impl Sim {
         }
         let jitter = [self.rng.range(-0.4, 0.4), self.rng.range(-0.4, 0.4)];
         [0.5 * (rect[0] + rect[2]) + jitter[0], 0.5 * (rect[1] + rect[3]) + jitter[1]]
+    }
+
+    /// Where person `i` leaving car `car` at floor `k` steps to: the hall node in front of
+    /// the door, else beside it or a step further out, wherever the robot and the others
+    /// leave room (the first of these that is free; the hall node when none is).
+    fn stepping_out_spot(&self, car: usize, k: usize, i: usize) -> [f64; 2] {
+        let d = self.world.cars[car].door(k);
+        let side = [-d.out[1], d.out[0]];
+        let pr = self.world.spec.people.radius_m;
+        let at = |u: f64, v: f64| [d.center[0] + d.out[0] * u + side[0] * v, d.center[1] + d.out[1] * u + side[1] * v];
+        let s = DOOR_STANDOFF_M;
+        let spots = [at(s, 0.0), at(s, 0.8), at(s, -0.8), at(s + 0.7, 0.0), at(s + 0.7, 0.8), at(s + 0.7, -0.8)];
+        let free = |p: [f64; 2]| {
+            let robot = self.robot.as_ref().is_none_or(|r| {
+                r.floor != k || (r.pose[0] - p[0]).hypot(r.pose[1] - p[1]) > r.limits.radius + pr + 0.2
+            });
+            let people = self.people.iter().enumerate().all(|(j, q)| {
+                j == i || q.floor != k || (q.position[0] - p[0]).hypot(q.position[1] - p[1]) > 2.0 * pr + 0.05
+            });
+            robot && people && !self.blocked(k, p, pr, Some(i), false)
+        };
+        spots.iter().copied().find(|&p| free(p)).unwrap_or(spots[0])
     }
 
     /// People aboard car `car`.
@@ -696,9 +720,7 @@ impl Sim {
                 Activity::Riding { car, to } => {
                     self.people[i].floor = self.elevators.nearest_floor(car);
                     if self.elevators.door_on(car, to) > 0.8 {
-                        let c = &self.world.cars[car];
-                        let d = c.door(to);
-                        let hall = [d.center[0] + d.out[0] * DOOR_STANDOFF_M, d.center[1] + d.out[1] * DOOR_STANDOFF_M];
+                        let hall = self.stepping_out_spot(car, to, i);
                         let p = &mut self.people[i];
                         p.floor = to;
                         p.position = hall;
@@ -733,7 +755,15 @@ impl Sim {
         };
         let d = [w[0] - p.position[0], w[1] - p.position[1]];
         let dist = (d[0] * d[0] + d[1] * d[1]).sqrt();
-        if dist < 0.25 {
+        // A waypoint the robot stands on (a hall node it waits at) is passed by, not
+        // reached: people walk around the robot, not up to it.
+        let taken = self.robot.as_ref().is_some_and(|r| {
+            r.floor == p.floor
+                && (r.pose[0] - w[0]).hypot(r.pose[1] - w[1]) < r.limits.radius + sp.radius_m + PERSONAL_SPACE_M
+                && dist < r.limits.radius + sp.radius_m + 2.0 * PERSONAL_SPACE_M + 0.3
+                && p.waypoints.len() > 1
+        });
+        if dist < 0.25 || taken {
             self.people[i].waypoints.pop_front();
             return;
         }
@@ -781,16 +811,20 @@ impl Sim {
         let here = p.position;
         let clearance = |q: [f64; 2]| self.nearest_obstacle(k, q, 1.0).map_or(f64::INFINITY, |o| o.0);
         let c_here = clearance(here);
+        let in_car_here = self.world.cars.iter().any(|c| inside(&c.rect, here));
         // A step is allowed when it keeps clear of walls and the robot's body, or at least
         // does not go deeper into them (so nobody stays pinned).
         let free = |q: [f64; 2]| {
             let robot_ok = self.robot.as_ref().is_none_or(|r| {
                 let dq = ((r.pose[0] - q[0]).powi(2) + (r.pose[1] - q[1]).powi(2)).sqrt();
                 let dh = ((r.pose[0] - here[0]).powi(2) + (r.pose[1] - here[1]).powi(2)).sqrt();
-                r.floor != k || dq >= r.limits.radius + sp.radius_m || dq > dh
+                r.floor != k || dq >= r.limits.radius + sp.radius_m + PERSONAL_SPACE_M || dq > dh
             });
             let c = clearance(q);
-            robot_ok && (c >= sp.radius_m * 0.6 || c > c_here)
+            // Walking, nobody steps into a car (boarding is its own step): a person pushed
+            // through an open door would be left in the shaft when the car goes.
+            let car_ok = !self.world.cars.iter().any(|c| inside(&c.rect, q)) || in_car_here;
+            robot_ok && car_ok && (c >= sp.radius_m * 0.6 || c > c_here)
         };
         let next = [p.position[0] + f[0] * h, p.position[1] + f[1] * h];
         let step = sp.speed_mps * h;

@@ -148,7 +148,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let bundle = Bundle::load(&map)?;
     let mut floors = Vec::new();
-    for (k, f) in d.sim().world.floors.iter().enumerate() {
+    let names: Vec<String> = d.sim().world.floors.iter().map(|f| f.name.clone()).collect();
+    for (k, name) in names.iter().enumerate() {
         let here: Vec<_> = d.samples.iter().filter(|s| s.floor == k).collect();
         if here.is_empty() {
             continue;
@@ -156,11 +157,11 @@ pub fn run(a: DemoArgs) -> Result<()> {
         let s = stats(here.iter().copied());
         let truth: Vec<[f64; 2]> = here.iter().map(|s| [s.truth[0], s.truth[1]]).collect();
         let est: Vec<[f64; 2]> = here.iter().map(|s| [s.estimate[0], s.estimate[1]]).collect();
-        let cloud = bundle.floor_cloud(&f.name)?.unwrap_or_default();
+        let cloud = bundle.floor_cloud(name)?.unwrap_or_default();
         let img = render_floor_tracks(&bundle.graph, k, &cloud, &[(&truth, [20, 160, 60]), (&est, [210, 30, 30])]);
-        let png = a.out.join(format!("floor_{}.png", f.name));
+        let png = a.out.join(format!("floor_{name}.png"));
         storey_cloud::write_atomic(&png, &png_bytes(&img)?).with_context(|| format!("writing {}", png.display()))?;
-        floors.push((f.name.clone(), d.distance_m[k], s, png));
+        floors.push((name.clone(), d.distance_m[k], s, png));
     }
     let all = stats(d.samples.iter());
     let lost = d.samples.iter().any(|s| s.lost);

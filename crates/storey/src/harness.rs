@@ -12,10 +12,12 @@ use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::Isometry3;
 use std::path::Path;
 use std::time::Instant;
+use storey_elevator::client::{ClientOptions, Link};
+use storey_elevator::server::{Server, ServerOptions};
 use storey_elevator::{Out, Service, SiteOptions, message};
 use storey_localize::{Confidence, Event, StageTimes};
 use storey_map::{Bundle, FloorId};
-use storey_sim::{LaserModel, LidarModel, Sim};
+use storey_sim::{LaserModel, LidarModel, SharedSim, Sim};
 use storey_task::pose::{Pose2, flatten, planar, wrap};
 use storey_task::{
     ImuSample, InEvent, LaserMount, LaserScan, LidarSweep, Output, Request, Robot, RobotConfig, RobotEvent,
@@ -88,12 +90,23 @@ pub struct Sample {
     pub sim_ms: f64,
 }
 
+/// How the robot's elevator API messages reach the simulated bank.
+enum Bus {
+    /// A [`Service`] in process: the robot's frames are handled at step boundaries, the
+    /// bank's frames delivered at the next step, in the order made (deterministic).
+    Local { service: Box<Service<SharedSim>>, conn: u64 },
+    /// The elevator server on a loopback socket (its clock the harness's) and the robot's
+    /// socket client ([`Link`]) on the other end: real sockets, real time between them.
+    /// The runtime is held for the server's tasks.
+    Socket { server: Server<SharedSim>, link: Link, _runtime: tokio::runtime::Runtime },
+}
+
 /// A robot driven in a simulated building.
 pub struct Harness {
-    /// The simulator (truth) inside the elevator service that serves its cars.
-    service: Service<Sim>,
-    /// The robot's connection to the service.
-    conn: u64,
+    /// The simulator (truth), shared with the elevator service that serves its cars.
+    sim: SharedSim,
+    /// How the robot's elevator messages reach that service.
+    bus: Bus,
     /// The robot.
     pub robot: Robot,
     /// Settings.
@@ -172,12 +185,13 @@ impl Harness {
             truth_t_b_m.push(t.1);
         }
         let n = sim.world.floors.len();
-        let mut service = Service::new(sim, options.site.clone(), EPOCH_UNIX_S);
+        let sim = SharedSim::new(sim);
+        let mut service = Service::new(sim.clone(), options.site.clone(), EPOCH_UNIX_S);
         let b = &options.site.building;
         let conn = service.open(vec![format!("robotcall/{b}"), format!("callgiving/{b}")]);
         Ok(Harness {
-            service,
-            conn,
+            sim,
+            bus: Bus::Local { service: Box::new(service), conn },
             robot,
             options,
             samples: Vec::new(),
@@ -197,32 +211,56 @@ impl Harness {
         })
     }
 
-    /// The simulator.
-    pub fn sim(&self) -> &Sim {
-        self.service.bank()
+    /// [`Harness::new`], with the robot's elevator messages over real sockets: the
+    /// elevator server (`storey elevator serve`'s) on an ephemeral loopback port serves this
+    /// simulator's cars, its clock advanced by the harness, and the robot's socket client
+    /// carries the messages (token, session, resends). Not deterministic: the socket takes
+    /// real time.
+    pub fn over_socket(sim: Sim, map: &Path, options: HarnessOptions) -> Result<Harness> {
+        let mut h = Harness::new(sim, map, options)?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .context("starting the elevator server's runtime")?;
+        let site = h.options.site.clone();
+        let server_options = ServerOptions { site, manual_clock: true, ..ServerOptions::default() };
+        let listen = "127.0.0.1:0".parse().context("loopback address")?;
+        let server = runtime.block_on(Server::start(h.sim.clone(), server_options, listen))?;
+        // The server's service is the one that serves the cars now: its clock starts at
+        // the simulator's.
+        let (id, secret) = server.credentials();
+        let link = Link::connect(ClientOptions::new(&server.url(), &id, &secret))?;
+        h.bus = Bus::Socket { server, link, _runtime: runtime };
+        Ok(h)
     }
 
-    /// The simulator, to change it (a test placing a person, kidnapping the robot).
-    pub fn sim_mut(&mut self) -> &mut Sim {
-        self.service.bank_mut()
+    /// The simulator, locked: read it, or change it (a test placing a person).
+    pub fn sim(&self) -> std::sync::MutexGuard<'_, Sim> {
+        self.sim.lock()
     }
 
-    /// The elevator service over the simulator's cars.
-    pub fn service(&self) -> &Service<Sim> {
-        &self.service
+    /// [`Harness::sim`] (the same lock; the name says the caller changes it).
+    pub fn sim_mut(&mut self) -> std::sync::MutexGuard<'_, Sim> {
+        self.sim.lock()
     }
 
-    /// The elevator service, to change it (a test injecting a fault).
-    pub fn service_mut(&mut self) -> &mut Service<Sim> {
-        &mut self.service
+    /// Runs `f` on the elevator service that serves the simulator's cars (a test
+    /// injecting a fault, reading its ids, acting as another client).
+    pub fn with_service<R>(&mut self, f: impl FnOnce(&mut Service<SharedSim>) -> R) -> R {
+        match &mut self.bus {
+            Bus::Local { service, .. } => f(service),
+            Bus::Socket { server, .. } => server.with(f),
+        }
     }
 
     /// The robot's position in the estimate's floor frame, truth: where floor `k`'s map
     /// puts the simulated base now.
     fn truth_on(&self, k: usize) -> Result<Pose2> {
-        let r = self.sim().robot.as_ref().ok_or_else(|| anyhow!("no robot placed"))?;
+        let sim = self.sim();
+        let r = sim.robot.as_ref().ok_or_else(|| anyhow!("no robot placed"))?;
         let t = self.truth_t_b_m.get(k).ok_or_else(|| anyhow!("no floor {k}"))?;
-        let z = self.sim().world.floors[k].z0;
+        let z = sim.world.floors[k].z0;
         Ok(flatten(&(t.inverse() * planar(r.pose, z))))
     }
 
@@ -241,23 +279,54 @@ impl Harness {
         format!("robot {r:?}; people within {reach} m {near:?}")
     }
 
-    /// The bank's frames for the robot since the last call, as events for its next step.
+    /// The bank's messages for the robot since the last call, as events for its next step.
     fn collect_bank_frames(&mut self) {
-        for out in self.service.take() {
-            if let Out::Frame { conn, text } = out
-                && conn == self.conn
-                && let Some(e) = message::decode(&text)
-            {
-                self.elevator_log.push((self.sim().time, e.clone()));
-                self.events.push(InEvent::Elevator(e));
+        let events: Vec<storey_elevator::Event> = match &mut self.bus {
+            Bus::Local { service, conn } => service
+                .take()
+                .into_iter()
+                .filter_map(|out| match out {
+                    Out::Frame { conn: c, text } if c == *conn => message::decode(&text),
+                    _ => None,
+                })
+                .collect(),
+            Bus::Socket { link, .. } => link.poll(),
+        };
+        let t = self.sim().time;
+        for e in events {
+            self.elevator_log.push((t, e.clone()));
+            self.events.push(InEvent::Elevator(e));
+        }
+    }
+
+    /// Advances the bank (and with it the simulator) by `dt`.
+    fn advance(&mut self, dt: f64) {
+        match &mut self.bus {
+            Bus::Local { service, .. } => service.advance(dt),
+            Bus::Socket { server, .. } => server.with(|s| s.advance(dt)),
+        }
+    }
+
+    /// Sends one of the robot's elevator requests.
+    fn send(&mut self, id: u64, group: &str, request: &storey_elevator::Request) {
+        let unix_s = EPOCH_UNIX_S + self.sim().time;
+        let building = format!("building:{}", self.options.site.building);
+        match &mut self.bus {
+            Bus::Local { service, conn } => {
+                service.handle(*conn, &message::encode(id, request, &building, group, unix_s))
+            }
+            Bus::Socket { link, .. } => {
+                if let Err(e) = link.send_as(id, request.clone()) {
+                    tracing::warn!(%e, "the elevator link is closed");
+                }
             }
         }
     }
 
     /// The robot's true base pose in its floor's map frame (floor index, `[x, y, yaw]`).
     pub fn truth_in_map(&self) -> Result<(usize, Pose2)> {
-        let r = self.sim().robot.as_ref().ok_or_else(|| anyhow!("no robot placed"))?;
-        Ok((r.floor, self.truth_on(r.floor)?))
+        let floor = self.sim().robot.as_ref().map(|r| r.floor).ok_or_else(|| anyhow!("no robot placed"))?;
+        Ok((floor, self.truth_on(floor)?))
     }
 
     /// The last step's output.
@@ -269,11 +338,15 @@ impl Harness {
     /// facing `yaw`) and gives the robot the map node of that name as its initial guess,
     /// with no yaw (a search over yaw); steps until it has initialised.
     pub fn start_at(&mut self, name: &str, yaw: f64) -> Result<()> {
-        let truth_node = self.sim().planner.find(name).with_context(|| format!("node {name} in the building"))?;
-        let n = &self.sim().graph.nodes[truth_node];
-        let (floor, pos) = (n.floor.0 as usize, n.position);
-        let fname = self.sim().world.floors[floor].name.clone();
-        self.sim_mut().place_robot(&fname, [pos[0], pos[1], yaw])?;
+        {
+            let mut sim = self.sim_mut();
+            let truth_node = sim.planner.find(name).with_context(|| format!("node {name} in the building"))?;
+            let n = &sim.graph.nodes[truth_node];
+            let (floor, pos) = (n.floor.0 as usize, n.position);
+            let fname = sim.world.floors[floor].name.clone();
+            sim.place_robot(&fname, [pos[0], pos[1], yaw])?;
+        }
+        let floor = self.truth_in_map()?.0;
         let map_node = self.robot.planner().find(name).with_context(|| format!("node {name} in the map"))?;
         let prior = self.robot.graph().nodes[map_node].position;
         self.robot.set_initial_guess(FloorId(floor as u16), prior, None)?;
@@ -300,7 +373,7 @@ impl Harness {
         let (v, w) = teleop.unwrap_or((self.command.v_mps, self.command.w_rps));
         let before = self.sim().robot.as_ref().map(|r| r.pose).unwrap_or_default();
         self.sim_mut().command(v, w);
-        self.service.advance(self.options.lidar.sweep_s());
+        self.advance(self.options.lidar.sweep_s());
         self.collect_bank_frames();
         let (after, floor_after) = self.sim().robot.as_ref().map(|r| (r.pose, r.floor)).unwrap_or_default();
         self.distance_m[floor] += (after[0] - before[0]).hypot(after[1] - before[1]);
@@ -315,7 +388,8 @@ impl Harness {
         }
         let frame = self.frame()?;
         let t = Instant::now();
-        let out = self.robot.step(&frame.0, self.sim().time);
+        let now = self.sim().time;
+        let out = self.robot.step(&frame.0, now);
         let step_ms = t.elapsed().as_secs_f64() * 1e3;
         self.step_ms.push(step_ms);
         self.command = out.command;
@@ -328,14 +402,9 @@ impl Harness {
                 self.transitions.push((time, e.clone()));
             }
         }
-        let unix_s = EPOCH_UNIX_S + time;
-        let building = format!("building:{}", self.options.site.building);
         for r in &out.requests {
             match r {
-                Request::Elevator { id, group, request } => {
-                    let frame = message::encode(*id, request, &building, group, unix_s);
-                    self.service.handle(self.conn, &frame);
-                }
+                Request::Elevator { id, group, request } => self.send(*id, group, request),
             }
         }
         self.collect_bank_frames();
@@ -406,20 +475,22 @@ impl Harness {
     fn frame(&mut self) -> Result<(SensorFrame, f64)> {
         let t = Instant::now();
         let (lidar, front, rear) = (self.options.lidar.clone(), self.front.clone(), self.rear.clone());
-        let sim = self.sim_mut();
-        let scan = sim.lidar_scan(&lidar)?;
-        let now = sim.time;
-        let front = laser(now, sim.laser_scan(&front)?);
-        let rear = laser(now, sim.laser_scan(&rear)?);
-        let sim_ms = t.elapsed().as_secs_f64() * 1e3;
-        let odometry: Vec<WheelOdometry> = self
-            .sim_mut()
-            .take_odometry()
-            .into_iter()
-            .map(|o| WheelOdometry { stamp: o.stamp, pose: o.pose, v: o.v, w: o.w })
-            .collect();
-        let imu: Vec<ImuSample> =
-            self.sim_mut().take_imu().into_iter().map(|m| ImuSample { stamp: m.stamp, gyro_z: m.gyro_z }).collect();
+        let (scan, front, rear, sim_ms, odometry, imu) = {
+            let mut sim = self.sim.lock();
+            let scan = sim.lidar_scan(&lidar)?;
+            let now = sim.time;
+            let front = laser(now, sim.laser_scan(&front)?);
+            let rear = laser(now, sim.laser_scan(&rear)?);
+            let sim_ms = t.elapsed().as_secs_f64() * 1e3;
+            let odometry: Vec<WheelOdometry> = sim
+                .take_odometry()
+                .into_iter()
+                .map(|o| WheelOdometry { stamp: o.stamp, pose: o.pose, v: o.v, w: o.w })
+                .collect();
+            let imu: Vec<ImuSample> =
+                sim.take_imu().into_iter().map(|m| ImuSample { stamp: m.stamp, gyro_z: m.gyro_z }).collect();
+            (scan, front, rear, sim_ms, odometry, imu)
+        };
         let frame = SensorFrame {
             lidar: Some(LidarSweep { stamp: scan.stamp, points: scan.points, t: scan.t }),
             front_laser: Some(front),

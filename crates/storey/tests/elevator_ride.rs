@@ -91,8 +91,19 @@ fn decks(h: &Harness) -> Vec<u64> {
 }
 
 /// The car (index) of deck area `deck`.
-fn lift_of(h: &Harness, deck: u64) -> usize {
-    h.service().site().lift_of_deck(deck).expect("a deck of the bank")
+fn lift_of(h: &mut Harness, deck: u64) -> usize {
+    h.with_service(|s| s.site().lift_of_deck(deck)).expect("a deck of the bank")
+}
+
+/// The ride's phases in Fig. 9's order once each, one ride, no contact, on floor 4.
+fn assert_one_ride_to_floor_4(h: &Harness) {
+    use RidePhase::*;
+    let ride: Vec<StateKind> = states(h).into_iter().filter(|k| matches!(k, StateKind::Elevator(_))).collect();
+    let want: Vec<StateKind> =
+        [Calling, Waiting, Boarding, Aboard, Riding, Exiting, Settling].into_iter().map(StateKind::Elevator).collect();
+    assert_eq!(ride, want, "{:?}", h.transitions);
+    assert_eq!((h.rides, collisions(h)), (1, 0));
+    assert_eq!(h.sim().robot.as_ref().map(|r| r.floor), Some(3), "on floor 4");
 }
 
 #[test]
@@ -100,16 +111,11 @@ fn a_ride_from_8_to_4_in_an_empty_building_b() {
     let mut h = harness("B", false);
     h.start_at("805", 0.0).expect("start");
     h.go_to("404").expect("404");
-    use RidePhase::*;
-    let ride: Vec<StateKind> = states(&h).into_iter().filter(|k| matches!(k, StateKind::Elevator(_))).collect();
-    let want: Vec<StateKind> =
-        [Calling, Waiting, Boarding, Aboard, Riding, Exiting, Settling].into_iter().map(StateKind::Elevator).collect();
-    assert_eq!(ride, want, "{:?}", h.transitions);
-    assert_eq!((h.rides, collisions(&h)), (1, 0));
-    assert_eq!(h.sim().robot.as_ref().map(|r| r.floor), Some(3), "on floor 4");
+    assert_one_ride_to_floor_4(&h);
     // The allocated car's events in order: opened at 8 (area 8000), closed, moved down,
     // opened at 4 (area 4000).
-    let lift = lift_of(&h, decks(&h)[0]) as u64 + 1;
+    let first = decks(&h)[0];
+    let lift = lift_of(&mut h, first) as u64 + 1;
     let mut seen: Vec<String> = Vec::new();
     for (_, e) in &h.elevator_log {
         let s = match e {
@@ -180,7 +186,7 @@ fn a_person_in_the_way_makes_the_robot_let_the_car_go_and_call_again() {
 fn a_cancelled_call_is_made_again() {
     let mut h = harness("B", false);
     h.start_at("805", 0.0).expect("start");
-    h.service_mut().inject(Fault::CancelNextCall);
+    h.with_service(|s| s.inject(Fault::CancelNextCall));
     let end = run(&mut h, "404", 900.0, |_| {});
     assert!(matches!(end, TaskState::Arrived { .. }), "{end:?}");
     let cancelled = h.elevator_log.iter().any(|(_, e)| {
@@ -201,7 +207,7 @@ fn a_car_out_of_service_sends_the_robot_to_the_other_car() {
             && let Some(&d) = decks(h).first()
         {
             let lift = lift_of(h, d);
-            h.service_mut().inject(Fault::OutOfService { lift });
+            h.with_service(|s| s.inject(Fault::OutOfService { lift }));
             broken = Some(d);
         }
     });
@@ -216,7 +222,7 @@ fn a_car_out_of_service_sends_the_robot_to_the_other_car() {
 fn door_closing(press_close: bool) -> Harness {
     let mut h = harness("B", false);
     h.start_at("805", 0.0).expect("start");
-    let other = h.service_mut().open(vec!["robotcall/storey".into()]);
+    let other = h.with_service(|s| s.open(vec!["robotcall/storey".into()]));
     let mut released = false;
     let end = run(&mut h, "404", 900.0, |h| {
         if !released && in_phase(h, RidePhase::Boarding) {
@@ -224,7 +230,7 @@ fn door_closing(press_close: bool) -> Harness {
             let f = format!(
                 r#"{{"type":"lift-call-api-v2","requestId":1,"buildingId":"building:storey","groupId":"1","callType":"hold_open","payload":{{"request_id":1,"time":"2026-01-05T08:00:00Z","lift_deck":{d},"served_area":8000,"hard_time":0,"soft_time":0}}}}"#
             );
-            h.service_mut().handle(other, &f);
+            h.with_service(|s| s.handle(other, &f));
             if press_close {
                 let lift = lift_of(h, d);
                 h.sim_mut().elevators.cars[lift].dwell_left = 0.0;
@@ -261,7 +267,7 @@ fn no_car_is_a_typed_failure() {
     let mut h = harness_with("B", false, config.clone());
     h.start_at("805", 0.0).expect("start");
     for lift in 0..2 {
-        h.service_mut().inject(Fault::OutOfService { lift });
+        h.with_service(|s| s.inject(Fault::OutOfService { lift }));
     }
     let end = run(&mut h, "404", 600.0, |_| {});
     let TaskState::Blocked { reason: BlockReason::Elevator(ElevatorFailure::NoCar { waited_s }), .. } = end else {
@@ -273,7 +279,7 @@ fn no_car_is_a_typed_failure() {
     let mut h = harness_with("B", false, config);
     h.start_at("805", 0.0).expect("start");
     for lift in 0..2 {
-        h.service_mut().inject(Fault::OutOfService { lift });
+        h.with_service(|s| s.inject(Fault::OutOfService { lift }));
     }
     let end = run(&mut h, "404", 600.0, |_| {});
     assert!(
@@ -281,4 +287,87 @@ fn no_car_is_a_typed_failure() {
         "{end:?}"
     );
     assert_eq!(h.rides, 0);
+}
+
+/// Per ride: (floors, seconds from the hall reached to driving on at the target floor).
+fn ride_times(h: &Harness) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for (t, e) in &h.transitions {
+        match e {
+            RobotEvent::Transition { reason: Reason::ElevatorReached, .. } => start = Some(*t),
+            RobotEvent::Transition { reason: Reason::Carried, .. } => {
+                if let Some(s) = start.take() {
+                    out.push(t - s);
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+#[test]
+fn twenty_seeded_rides_with_people_all_succeed() {
+    let mut h = harness("B", true);
+    h.start_at("809", 0.0).expect("start");
+    let model = h.robot.config().planner.elevator;
+    let fixed = model.expected_wait_s + model.doors_s + model.boarding_s;
+    let elevations: Vec<f64> = h.sim().world.spec.floors.iter().map(|f| f.elevation_m).collect();
+    let mut rng = 0x5EEDu64;
+    let mut floor = 7usize;
+    let mut overheads = Vec::new();
+    for ride in 0..20 {
+        // The next floor (2-8, not this one), drawn from a fixed seed.
+        rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let next = 1 + ((rng >> 33) as usize % 6 + floor) % 7;
+        let next = if next == floor { 1 + (next % 7) } else { next };
+        let goal = format!("{}09", next + 1);
+        let (before, t0) = (ride_times(&h).len(), h.sim().time);
+        let end = run(&mut h, &goal, 900.0, |_| {});
+        assert!(
+            matches!(end, TaskState::Arrived { .. }),
+            "ride {ride} to {goal}: {end:?} {:?}",
+            h.transitions.iter().filter(|(t, _)| *t >= t0).collect::<Vec<_>>()
+        );
+        let times = ride_times(&h);
+        assert_eq!(times.len(), before + 1, "ride {ride}: one ride to {goal}");
+        let height = elevations[next] - elevations[floor];
+        let travel = model.time_s(height) / model.weight - fixed;
+        overheads.push(times[before] - travel);
+        eprintln!(
+            "ride {ride}: {} -> {}: {:.1} s ({:.1} s overhead), trip {:.1} s",
+            floor + 1,
+            next + 1,
+            times[before],
+            times[before] - travel,
+            h.sim().time - t0
+        );
+        floor = next;
+    }
+    let contacts = h.sim().robot.as_ref().map(|r| r.contacts.clone()).unwrap_or_default();
+    assert_eq!((h.rides, collisions(&h)), (20, 0), "{contacts:?}");
+    let mean = overheads.iter().sum::<f64>() / overheads.len() as f64;
+    let worst = overheads.iter().cloned().fold(0.0, f64::max);
+    eprintln!(
+        "ride overhead (wait + board + doors + exit) over 20 rides: mean {mean:.1} s, worst {worst:.1} s; the planner's model: {fixed:.1} s"
+    );
+    // The model's defaults come from this measurement (within a quarter of it).
+    assert!((mean - fixed).abs() <= 0.25 * mean, "the model's {fixed:.1} s against the measured {mean:.1} s");
+    let s = stats(h.samples.iter());
+    assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
+}
+
+#[test]
+fn the_same_ride_over_real_sockets_against_the_elevator_server() {
+    // The robot's socket client on one end of a loopback socket, the elevator server (the
+    // one `storey elevator serve` runs) serving this simulator's cars on the other.
+    let mut sim = Sim::new(BuildingSpec::builtin("B").expect("built-in"));
+    sim.people.clear();
+    let options = HarnessOptions { lidar: LidarModel::os1_64(512), ..HarnessOptions::default() };
+    let mut h = Harness::over_socket(sim, common::surveyed("B"), options).expect("harness over a socket");
+    h.start_at("805", 0.0).expect("start");
+    h.go_to("404").expect("404");
+    assert!(h.elevator_log.iter().any(|(_, e)| matches!(e, Event::Connected { .. })), "connected over the socket");
+    assert_one_ride_to_floor_4(&h);
 }

@@ -67,6 +67,9 @@ pub struct ElevatorOptions {
     pub hold_s: f64,
     /// A hold is renewed when this many seconds of it are left.
     pub hold_renew_s: f64,
+    /// Once the car stands open, the robot waits this long before it moves in: people
+    /// get out first (s).
+    pub let_out_s: f64,
     /// Speed through a car door, in and out (m/s).
     pub door_mps: f64,
     /// Turn rate while aligning with the door (rad/s).
@@ -96,13 +99,14 @@ impl Default for ElevatorOptions {
         ElevatorOptions {
             hold_s: 8.0,
             hold_renew_s: 3.0,
+            let_out_s: 2.0,
             door_mps: 0.3,
             align_rps: 0.8,
             clearance_m: 0.05,
-            blocked_s: 4.0,
+            blocked_s: 8.0,
             wait_timeout_s: 600.0,
             retry_backoff_s: 5.0,
-            max_calls: 6,
+            max_calls: 10,
             inside_share: 0.7,
             settle_scans: 5,
         }
@@ -436,6 +440,7 @@ impl RobotConfig {
             ("task.patience_extra_s", self.task.patience_extra_s),
             ("elevator.hold_renew_s", self.elevator.hold_renew_s),
             ("elevator.clearance_m", self.elevator.clearance_m),
+            ("elevator.let_out_s", self.elevator.let_out_s),
             ("elevator.blocked_s", self.elevator.blocked_s),
             ("elevator.retry_backoff_s", self.elevator.retry_backoff_s),
         ];

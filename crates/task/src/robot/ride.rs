@@ -70,6 +70,8 @@ pub(super) struct Ride {
     /// Its door started closing at the boarding floor.
     closing: bool,
     hold_until: f64,
+    /// When the current phase began (s).
+    since: f64,
     retry_at: f64,
     blocked_since: Option<f64>,
     target: Option<[f64; 2]>,
@@ -123,6 +125,7 @@ impl Robot {
             open: false,
             closing: false,
             hold_until: f64::NEG_INFINITY,
+            since: now,
             retry_at: now,
             blocked_since: None,
             target: None,
@@ -134,9 +137,10 @@ impl Robot {
         self.transition(state, Reason::ElevatorReached);
     }
 
-    fn phase(&mut self, phase: RidePhase, reason: Reason) {
+    fn phase(&mut self, phase: RidePhase, reason: Reason, now: f64) {
         let Some(r) = self.ride.as_mut() else { return };
         r.phase = phase;
+        r.since = now;
         let state = TaskState::Elevator { phase, ride: r.request.clone(), goal: r.goal.clone() };
         self.transition(state, reason);
     }
@@ -187,7 +191,7 @@ impl Robot {
             self.release(requests, c);
         }
         let back = if phase == RidePhase::Boarding { RidePhase::Backing } else { RidePhase::Calling };
-        self.phase(back, reason);
+        self.phase(back, reason, now);
     }
 
     fn hold(&mut self, requests: &mut Vec<Request>, now: f64, area: u64) {
@@ -260,7 +264,7 @@ impl Robot {
                 match data["session_id"].as_u64() {
                     Some(s) => {
                         r.session = Some(s);
-                        self.phase(RidePhase::Waiting, Reason::CallAccepted);
+                        self.phase(RidePhase::Waiting, Reason::CallAccepted, now);
                     }
                     None => {
                         r.call_id = None;
@@ -341,7 +345,7 @@ impl Robot {
                     r.hold_until = f64::NEG_INFINITY;
                     r.blocked_since = None;
                 }
-                self.phase(RidePhase::Exiting, Reason::TargetReached);
+                self.phase(RidePhase::Exiting, Reason::TargetReached, now);
             }
             "cancelled" => {
                 let why = cancel.unwrap_or("unknown").to_owned();
@@ -359,7 +363,7 @@ impl Robot {
                         r.open = false;
                         r.retry_at = now + backoff;
                         let back = if boarding { RidePhase::Backing } else { RidePhase::Calling };
-                        self.phase(back, Reason::CallCancelled);
+                        self.phase(back, Reason::CallCancelled, now);
                     }
                     None => {}
                 }
@@ -505,7 +509,7 @@ impl Robot {
                     return Velocity { v_mps: 0.0, w_rps: (2.0 * face).clamp(-o.align_rps, o.align_rps) };
                 }
                 if open {
-                    self.phase(RidePhase::Boarding, Reason::CarOpen);
+                    self.phase(RidePhase::Boarding, Reason::CarOpen, now);
                 }
                 Velocity::default()
             }
@@ -518,6 +522,10 @@ impl Robot {
                 // boarded test decides once it stands inside).
                 if r.closing && along_axis(&car, pose) < 0.5 {
                     self.let_go(now, Reason::DoorClosing, requests);
+                    return Velocity::default();
+                }
+                // People get out first; the boarding goal is read after that.
+                if now - r.since < o.let_out_s {
                     return Velocity::default();
                 }
                 let target = match r.target {
@@ -540,7 +548,7 @@ impl Robot {
                     Move::Blocked => self.wait_blocked(now, requests),
                     Move::Arrived => {
                         self.release(requests, &car);
-                        self.phase(RidePhase::Aboard, Reason::Inside);
+                        self.phase(RidePhase::Aboard, Reason::Inside, now);
                         Velocity::default()
                     }
                 }
@@ -549,7 +557,7 @@ impl Robot {
                 let mut points = front.to_vec();
                 points.extend_from_slice(rear);
                 if storey_perceive::drivable_region(&points, &self.config.drivable).is_ok_and(|d| d.boarded()) {
-                    self.phase(RidePhase::Riding, Reason::DoorsClosed);
+                    self.phase(RidePhase::Riding, Reason::DoorsClosed, now);
                 }
                 Velocity::default()
             }
@@ -576,7 +584,7 @@ impl Robot {
                             Api::HoldOpen { lift_deck: car.deck, served_area: to_area, hard_s: 0.0, soft_s: 0.0 },
                         );
                         self.resume_registration(pose, now);
-                        self.phase(RidePhase::Settling, Reason::Exited);
+                        self.phase(RidePhase::Settling, Reason::Exited, now);
                         Velocity::default()
                     }
                 }
@@ -584,7 +592,7 @@ impl Robot {
             RidePhase::Backing => {
                 let car = self.ride.as_ref().and_then(|r| r.car.clone());
                 let Some(car) = car else {
-                    self.phase(RidePhase::Calling, Reason::BackedOut);
+                    self.phase(RidePhase::Calling, Reason::BackedOut, now);
                     return Velocity::default();
                 };
                 match self.straight(pose, car.hall, true, rear, 0.08) {
@@ -594,7 +602,7 @@ impl Robot {
                         if let Some(r) = self.ride.as_mut() {
                             r.car = None;
                         }
-                        self.phase(RidePhase::Calling, Reason::BackedOut);
+                        self.phase(RidePhase::Calling, Reason::BackedOut, now);
                         Velocity::default()
                     }
                 }
