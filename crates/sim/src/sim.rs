@@ -21,8 +21,6 @@ pub const STEP_S: f64 = 0.01;
 /// The room the robot takes in a car, in people (a 0.6 m base with its box: EN 81-20
 /// rates a person at 75 kg and 0.2 m² or so; the base covers about four).
 pub const ROBOT_RIDERS: usize = 4;
-/// The gap a walking person keeps to the robot's body (m): nobody walks up to touch it.
-pub const PERSONAL_SPACE_M: f64 = 0.15;
 /// A person this close to an open car door's centre stands in the doorway (m).
 pub const DOORWAY_M: f64 = 0.35;
 
@@ -756,13 +754,15 @@ impl Sim {
         let d = [w[0] - p.position[0], w[1] - p.position[1]];
         let dist = (d[0] * d[0] + d[1] * d[1]).sqrt();
         // A waypoint the robot stands on (a hall node it waits at) is passed by, not
-        // reached: people walk around the robot, not up to it.
-        let taken = self.robot.as_ref().is_some_and(|r| {
-            r.floor == p.floor
-                && (r.pose[0] - w[0]).hypot(r.pose[1] - w[1]) < r.limits.radius + sp.radius_m + PERSONAL_SPACE_M
-                && dist < r.limits.radius + sp.radius_m + 2.0 * PERSONAL_SPACE_M + 0.3
-                && p.waypoints.len() > 1
-        });
+        // reached: people walk around the robot, not up to it (people who keep no personal
+        // space from it, `personal_space_m = 0`, do not mind it: they walk on).
+        let taken = sp.personal_space_m > 0.0
+            && self.robot.as_ref().is_some_and(|r| {
+                r.floor == p.floor
+                    && (r.pose[0] - w[0]).hypot(r.pose[1] - w[1]) < r.limits.radius + sp.radius_m + sp.personal_space_m
+                    && dist < r.limits.radius + sp.radius_m + 2.0 * sp.personal_space_m + 0.3
+                    && p.waypoints.len() > 1
+            });
         if dist < 0.25 || taken {
             self.people[i].waypoints.pop_front();
             return;
@@ -818,7 +818,7 @@ impl Sim {
             let robot_ok = self.robot.as_ref().is_none_or(|r| {
                 let dq = ((r.pose[0] - q[0]).powi(2) + (r.pose[1] - q[1]).powi(2)).sqrt();
                 let dh = ((r.pose[0] - here[0]).powi(2) + (r.pose[1] - here[1]).powi(2)).sqrt();
-                r.floor != k || dq >= r.limits.radius + sp.radius_m + PERSONAL_SPACE_M || dq > dh
+                r.floor != k || dq >= r.limits.radius + sp.radius_m + sp.personal_space_m || dq > dh
             });
             let c = clearance(q);
             // Walking, nobody steps into a car (boarding is its own step): a person pushed

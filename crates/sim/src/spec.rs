@@ -301,6 +301,11 @@ pub struct PeopleSpec {
     /// Mean pause at a room before the next trip (s).
     #[serde(default = "default_pause")]
     pub pause_s: f64,
+    /// The gap a walking person keeps to the robot's body (m): nobody walks up to touch
+    /// it, and walks around it where it stands on their way. 0 gives people who do not
+    /// mind the robot and walk on (a test of the robot's own caution).
+    #[serde(default = "default_personal_space")]
+    pub personal_space_m: f64,
     /// Windows of simulation time `[start_s, end_s]` in which people start trips (office
     /// hours, lunch); outside them they stay where they are. Empty: always.
     #[serde(default)]
@@ -319,6 +324,9 @@ fn default_height() -> f64 {
 fn default_pause() -> f64 {
     20.0
 }
+fn default_personal_space() -> f64 {
+    0.15
+}
 
 impl Default for PeopleSpec {
     fn default() -> Self {
@@ -329,6 +337,7 @@ impl Default for PeopleSpec {
             height_m: default_height(),
             elevator_trip_chance: 0.0,
             pause_s: default_pause(),
+            personal_space_m: default_personal_space(),
             schedule: Vec::new(),
         }
     }
@@ -491,8 +500,9 @@ impl BuildingSpec {
         if let Some((name, v)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
             return Err(err(format!("people.{name}"), format!("{v} must be positive")));
         }
-        if !(p.pause_s.is_finite() && p.pause_s >= 0.0) {
-            return Err(err("people.pause_s".into(), format!("{} must be 0 or more", p.pause_s)));
+        let non_negative = [("pause_s", p.pause_s), ("personal_space_m", p.personal_space_m)];
+        if let Some((name, v)) = non_negative.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return Err(err(format!("people.{name}"), format!("{v} must be 0 or more")));
         }
         if !(0.0..=1.0).contains(&p.elevator_trip_chance) {
             return Err(err(

@@ -27,6 +27,8 @@ fn specs_that_ask_for_huge_worlds_are_rejected_with_the_item() {
     assert!(e.contains("people.per_floor") && e.contains("at most 1000"), "{e}");
     let slow = BUILDING_A.replacen("pause_s = 10.0", "pause_s = 10.0\nspeed_mps = 0.0", 1);
     assert!(err(&slow).contains("people.speed_mps"));
+    let rude = BUILDING_A.replacen("pause_s = 10.0", "pause_s = 10.0\npersonal_space_m = -0.1", 1);
+    assert!(err(&rude).contains("people.personal_space_m"));
 }
 
 /// Issue 17.7: `teleport_robot` to a floor index the building does not have was taken, and

@@ -235,7 +235,9 @@ impl Harness {
         Ok(h)
     }
 
-    /// The simulator, locked: read it, or change it (a test placing a person).
+    /// The simulator, locked: read it, or change it (a test placing a person). The lock is
+    /// not reentrant: keep the guard within one statement (`h.sim().time`), or bind what
+    /// you need and drop it before the next `sim()`, `cycle()` or `go_to()`.
     pub fn sim(&self) -> std::sync::MutexGuard<'_, Sim> {
         self.sim.lock()
     }

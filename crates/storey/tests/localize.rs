@@ -197,11 +197,15 @@ fn lidar_only_a_robot_that_stops_keeps_its_pose() {
 
 /// Building B's 3rd-floor corridor with one person walking it the other way: the robot
 /// and the person each head for the other's start. Returns the robot's contacts with
-/// people (the simulator's record) after it arrives.
-fn head_on(from: &str, to: &str, options: HarnessOptions) -> usize {
+/// people (the simulator's record) after it arrives. The person keeps `personal_space_m`
+/// from the robot's body (the spec's default is 0.15 m; 0 is someone who walks straight
+/// on and leaves the passing to the robot).
+fn head_on(from: &str, to: &str, options: HarnessOptions, personal_space_m: f64) -> usize {
     let mut d = drive_with("B", false, options);
+    d.sim_mut().world.spec.people.personal_space_m = personal_space_m;
     let n = d.sim().planner.find(to).expect("node");
-    let (floor, at) = (d.sim().graph.nodes[n].floor.0 as usize, d.sim().graph.nodes[n].position);
+    let node = d.sim().graph.nodes[n].clone();
+    let (floor, at) = (node.floor.0 as usize, node.position);
     let person = d.sim_mut().add_person(floor, at);
     d.start_at(from, 0.0).expect("start");
     d.sim_mut().send_person(person, from).expect("route for the person");
@@ -211,20 +215,25 @@ fn head_on(from: &str, to: &str, options: HarnessOptions) -> usize {
 
 /// The follower slows to `slow_mps` where its front laser sees something near the way
 /// ahead (Nav2's collision-monitor slowdown zone): it passes a person coming down the
-/// corridor without touching them, both ways. Without the slowdown (`slow_mps` at cruise
-/// speed) the same scenes end in contact (3 in the two when this was written): the scene
-/// is one the follower has to handle.
+/// corridor without touching them, both ways, even one who keeps no distance from it.
+/// Without the slowdown (`slow_mps` at cruise speed) the same scenes with that person end
+/// in contact (3 in the two when this was written): the scene is one the follower has to
+/// handle. (People who keep their 0.15 m give way enough that the control scene touches
+/// nobody, so the control is run with the ones who do not.)
 #[test]
 fn the_follower_passes_people_coming_the_other_way() {
     const SCENES: [(&str, &str); 2] = [("305", "313"), ("313", "305")];
     let mut pursuit = HarnessOptions::default();
     pursuit.robot.controller = storey_task::ControllerKind::PurePursuit;
     for (from, to) in SCENES {
-        assert_eq!(head_on(from, to, pursuit.clone()), 0, "{from} -> {to}: touched the person");
+        for space in [0.15, 0.0] {
+            let touched = head_on(from, to, pursuit.clone(), space);
+            assert_eq!(touched, 0, "{from} -> {to}, personal space {space} m: touched the person");
+        }
     }
     let mut fast = pursuit;
     fast.robot.follower.slow_mps = fast.robot.follower.cruise_mps;
-    let touched: usize = SCENES.iter().map(|(f, t)| head_on(f, t, fast.clone())).sum();
+    let touched: usize = SCENES.iter().map(|(f, t)| head_on(f, t, fast.clone(), 0.0)).sum();
     assert!(touched > 0, "without the slowdown nobody was touched: the scene no longer tests it");
 }
 
@@ -235,7 +244,7 @@ fn the_band_passes_people_coming_the_other_way() {
     let mut teb = HarnessOptions::default();
     teb.robot.controller = storey_task::ControllerKind::Teb;
     for (from, to) in [("305", "313"), ("313", "305")] {
-        assert_eq!(head_on(from, to, teb.clone()), 0, "{from} -> {to}: touched the person");
+        assert_eq!(head_on(from, to, teb.clone(), 0.15), 0, "{from} -> {to}: touched the person");
     }
 }
 
