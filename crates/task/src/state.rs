@@ -180,6 +180,8 @@ pub enum Reason {
     CallCancelled,
     /// Back at the hall after a failed boarding.
     BackedOut,
+    /// A phase that needs the allocated car had none: called again.
+    CarLost,
     /// The localizer did not register with confidence after the exit: re-initialising.
     NotConfident,
     /// The elevator ride failed.

@@ -452,6 +452,11 @@ impl Robot {
         let (front, rear) = lasers;
         let Some(r) = self.ride.as_ref() else { return Velocity::default() };
         let (from, to) = (r.request.from, r.request.to);
+        // Bound once: the phases below read these and write the ride back through
+        // `self.ride.as_mut()`, so no arm can find the ride (or its car) gone.
+        let (call_id, retry_at, calls, since, target) = (r.call_id, r.retry_at, r.calls, r.since, r.target);
+        let (open, closing, car) = (r.open, r.closing, r.car.clone());
+        let bank = r.request.bank.clone();
         let (Some(from_area), Some(to_area)) = (self.area(from), self.area(to)) else {
             let names = format!("floors {} and {}", self.floor_name(from), self.floor_name(to));
             self.fail(ElevatorFailure::NotInBank(format!("the bank's config does not name {names}")));
@@ -464,34 +469,32 @@ impl Robot {
         }
         match phase {
             RidePhase::Calling => {
-                let r = self.ride.as_ref().expect("a ride");
-                if r.call_id.is_some() || now < r.retry_at {
+                if call_id.is_some() || now < retry_at {
                     return Velocity::default();
                 }
-                if r.calls >= o.max_calls {
-                    self.fail(ElevatorFailure::TooManyCalls(r.calls));
+                if calls >= o.max_calls {
+                    self.fail(ElevatorFailure::TooManyCalls(calls));
                     return Velocity::default();
                 }
                 let Some((group, g)) =
-                    self.group_id().zip(self.book.directory.as_ref().and_then(|d| d.group(&r.request.bank).cloned()))
+                    self.group_id().zip(self.book.directory.as_ref().and_then(|d| d.group(&bank).cloned()))
                 else {
                     return Velocity::default();
                 };
                 let action = self.book.directory.as_ref().map_or(0, |d| d.action);
                 let call = Api::Call { area: from_area, destination: to_area, action, terminal: g.terminal };
                 let id = self.api(requests, &group, call);
-                let r = self.ride.as_mut().expect("a ride");
-                r.call_id = Some(id);
-                r.calls += 1;
+                if let Some(r) = self.ride.as_mut() {
+                    r.call_id = Some(id);
+                    r.calls += 1;
+                }
                 Velocity::default()
             }
             RidePhase::Waiting => {
-                let r = self.ride.as_ref().expect("a ride");
-                let Some(car) = r.car.clone() else { return Velocity::default() };
-                let open = r.open;
+                let Some(car) = car else { return Velocity::default() };
                 if open {
                     // Held from the moment the car opens, while the robot gets to its door.
-                    if r.closing {
+                    if closing {
                         self.let_go(now, Reason::DoorClosing, requests);
                         return Velocity::default();
                     }
@@ -514,21 +517,20 @@ impl Robot {
                 Velocity::default()
             }
             RidePhase::Boarding => {
+                let Some(car) = car else { return self.car_lost(now) };
                 self.renew_hold(requests, now, from_area);
-                let r = self.ride.as_ref().expect("a ride");
-                let car = r.car.clone().expect("a car while boarding");
                 // A door that starts closing: back out while less than half way in; past
                 // that, go on in (the door sensor sees the base in the doorway, and the
                 // boarded test decides once it stands inside).
-                if r.closing && along_axis(&car, pose) < 0.5 {
+                if closing && along_axis(&car, pose) < 0.5 {
                     self.let_go(now, Reason::DoorClosing, requests);
                     return Velocity::default();
                 }
                 // People get out first; the boarding goal is read after that.
-                if now - r.since < o.let_out_s {
+                if now - since < o.let_out_s {
                     return Velocity::default();
                 }
-                let target = match r.target {
+                let target = match target {
                     Some(t) => Some(t),
                     None => self.boarding_goal(pose, &car, front, rear),
                 };
@@ -568,8 +570,8 @@ impl Robot {
                 Velocity::default()
             }
             RidePhase::Exiting => {
+                let Some(car) = car else { return self.car_lost(now) };
                 self.renew_hold(requests, now, to_area);
-                let car = self.ride.as_ref().and_then(|r| r.car.clone()).expect("a car while exiting");
                 let behind = wrap((car.exit_hall[1] - pose[1]).atan2(car.exit_hall[0] - pose[0]) - pose[2]).abs()
                     > std::f64::consts::FRAC_PI_2;
                 let ahead = if behind { rear } else { front };
@@ -590,7 +592,6 @@ impl Robot {
                 }
             }
             RidePhase::Backing => {
-                let car = self.ride.as_ref().and_then(|r| r.car.clone());
                 let Some(car) = car else {
                     self.phase(RidePhase::Calling, Reason::BackedOut, now);
                     return Velocity::default();
@@ -608,6 +609,16 @@ impl Robot {
                 }
             }
         }
+    }
+
+    /// A phase that needs the allocated car found none: forget the call and call again.
+    fn car_lost(&mut self, now: f64) -> Velocity {
+        if let Some(r) = self.ride.as_mut() {
+            r.call_id = None;
+            r.target = None;
+        }
+        self.phase(RidePhase::Calling, Reason::CarLost, now);
+        Velocity::default()
     }
 
     /// Stands while the way in is blocked; lets the car go after `elevator.blocked_s`.
@@ -701,13 +712,14 @@ impl Robot {
             return;
         }
         if settled {
-            let r = self.ride.take().expect("a ride");
+            let goal = r.goal.clone();
+            self.ride = None;
             if let Some(a) = &mut self.active {
                 // The rest of the route is planned from where the car left the robot.
                 a.legs.clear();
                 a.after_ride = true;
             }
-            self.transition(TaskState::Driving { goal: r.goal, leg: 0, legs: 0 }, Reason::Carried);
+            self.transition(TaskState::Driving { goal, leg: 0, legs: 0 }, Reason::Carried);
             return;
         }
         let (floor, hall) = (r.request.to, r.car.as_ref().map(|c| c.exit_hall));
