@@ -242,12 +242,8 @@ fn ip_fragmented_capture_reassembles_to_the_same_frames() {
 #[test]
 fn other_profiles_decode_like_the_vendor_encodes_them() {
     let Some((dir, info)) = setup() else { return };
-    let Some(made) = std::env::var_os("STOREY_OUSTER_PROFILES").map(std::path::PathBuf::from) else {
-        assert!(
-            std::env::var_os("STOREY_REQUIRE_DATA").is_none(),
-            "STOREY_OUSTER_PROFILES is not set: run scripts/ouster_profiles.py (see .ci/run)"
-        );
-        eprintln!("skipped: STOREY_OUSTER_PROFILES not set (scripts/ouster_profiles.py makes the packets)");
+    let Some(made) = storey_testdata::made("STOREY_OUSTER_PROFILES", "scripts/ouster_profiles.py makes the packets")
+    else {
         return;
     };
     let original = read_pcap(&dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"), &info).unwrap();

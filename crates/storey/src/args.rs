@@ -38,3 +38,44 @@ mod tests {
         assert!(numbers("1,inf", "--at", "X,Y", 2, 3).unwrap_err().to_string().contains("finite"));
     }
 }
+
+/// `--record FILE.mcap [--record-decimation N]`, shared by the commands that can record.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RecordArgs {
+    /// Write the run as an MCAP file for Foxglove (see README, "Looking at a run").
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<std::path::PathBuf>,
+    /// With `--record`: keep every n-th point of a LiDAR sweep (1 = all).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..))]
+    pub record_decimation: u32,
+    /// With `--record`: record every n-th sweep (default 5 in simulated runs, 2 Hz; every
+    /// frame in `storey replay`).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub record_every: Option<u32>,
+}
+
+impl RecordArgs {
+    /// The recorder's options; `every` is the sweep rate's default divisor.
+    pub fn options(&self, every: u32) -> storey_record::RecordOptions {
+        storey_record::RecordOptions {
+            sweep_decimation: self.record_decimation as usize,
+            sweep_every: self.record_every.unwrap_or(every) as usize,
+            ..Default::default()
+        }
+    }
+
+    /// Prints what a finished recording holds (stderr): messages, size, size per minute.
+    pub fn report(&self, w: &storey_record::Written) {
+        let Some(path) = &self.record else { return };
+        let minutes = (w.span_s / 60.0).max(1e-9);
+        eprintln!(
+            "recorded {} messages on {} topics, {:.1} MB ({:.2} MB per minute of run; {:.1} s spent writing), to {}",
+            w.messages.values().sum::<u64>(),
+            w.messages.len(),
+            w.bytes as f64 / 1e6,
+            w.bytes as f64 / 1e6 / minutes,
+            w.busy_s,
+            path.display()
+        );
+    }
+}

@@ -88,6 +88,8 @@ pub struct DemoArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub record: crate::args::RecordArgs,
 }
 
 fn cache_dir(a: &DemoArgs) -> Result<PathBuf> {
@@ -138,13 +140,24 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let mut d = Harness::new(sim, &map, HarnessOptions { robot, ..HarnessOptions::default() })?;
     let dock_yaw = d.sim().world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
     d.start_at("dock", dock_yaw)?;
-    say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));
-    for trip in &trips {
-        for room in trip.iter().map(String::as_str).chain(["dock"]) {
-            say(&format!("driving to {room}"));
-            d.go_to(room)?;
-        }
+    if let Some(path) = &a.record.record {
+        d.record_to(path, &map, a.record.options(5))?;
     }
+    say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));
+    let driven = (|| {
+        for trip in &trips {
+            for room in trip.iter().map(String::as_str).chain(["dock"]) {
+                say(&format!("driving to {room}"));
+                d.go_to(room)?;
+            }
+        }
+        anyhow::Ok(())
+    })();
+    // A run that failed part way is still recorded up to where it failed.
+    if let Some(w) = d.finish_recording()? {
+        a.record.report(&w);
+    }
+    driven?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let bundle = Bundle::load(&map)?;
     let mut floors = Vec::new();

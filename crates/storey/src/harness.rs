@@ -133,6 +133,7 @@ pub struct Harness {
     command: Velocity,
     events: Vec<InEvent>,
     last: Option<Output>,
+    recorder: Option<crate::record::RunRecorder>,
 }
 
 /// The true `T_B←M_k` of each floor from a survey's `truth.json`.
@@ -208,6 +209,7 @@ impl Harness {
             command: Velocity::default(),
             events: Vec::new(),
             last: None,
+            recorder: None,
         })
     }
 
@@ -463,6 +465,12 @@ impl Harness {
         if self.trace && out.diagnostics.events.contains(&RobotEvent::ObstacleAhead) {
             eprintln!("blocked: {}", self.people_near(3.0));
         }
+        let truth = if self.recorder.is_some() { self.truth_in_map()? } else { (0, [0.0; 3]) };
+        if let Some(rec) = &mut self.recorder {
+            let err = sample.as_ref().map(|s| (s.err_m, s.yaw_err_deg));
+            let m = crate::record::Measured { time, truth, err, step_ms };
+            rec.step(&self.robot, &self.truth_t_b_m, &frame.0, &out, &m)?;
+        }
         self.last = Some(out);
         Ok(match sample {
             Some(s) => {
@@ -502,6 +510,18 @@ impl Harness {
             events: std::mem::take(&mut self.events),
         };
         Ok((frame, sim_ms))
+    }
+
+    /// Records every step from now on to the MCAP file `path` (see [`crate::record`]),
+    /// with the floors' map clouds from the bundle at `map`.
+    pub fn record_to(&mut self, path: &Path, map: &Path, options: storey_record::RecordOptions) -> Result<()> {
+        self.recorder = Some(crate::record::RunRecorder::create(path, map, options)?);
+        Ok(())
+    }
+
+    /// Closes the recording, if one is being made: what it holds.
+    pub fn finish_recording(&mut self) -> Result<Option<storey_record::Written>> {
+        self.recorder.take().map(|r| r.finish()).transpose()
     }
 
     /// Drives to base node `to` (a room number, `dock`, a node name) on any floor: steps

@@ -7,4 +7,5 @@
 
 pub mod cache;
 pub mod harness;
+pub mod record;
 pub mod scenes;

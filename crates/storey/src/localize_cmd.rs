@@ -38,6 +38,8 @@ pub struct LocalizeArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub record: crate::args::RecordArgs,
 }
 
 /// Runs `storey localize`.
@@ -56,9 +58,15 @@ pub fn run(a: LocalizeArgs) -> Result<()> {
     };
     let mut d = Harness::new(sim, &a.map, options)?;
     d.start_at(&a.from, 0.0)?;
-    for goal in &a.to {
-        d.go_to(goal)?;
+    if let Some(path) = &a.record.record {
+        d.record_to(path, &a.map, a.record.options(5))?;
     }
+    let driven = a.to.iter().try_for_each(|goal| d.go_to(goal));
+    // A run that failed part way is still recorded up to where it failed.
+    if let Some(w) = d.finish_recording()? {
+        a.record.report(&w);
+    }
+    driven?;
     let all = stats(d.samples.iter());
     let ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
     let pct = |q: f64| quantile(&ms, q);

@@ -1,7 +1,10 @@
-//! `storey replay --lidar-pcap FILE --metadata JSON [--map DIR]`: decodes a recording and
-//! runs NDT LiDAR odometry between consecutive frames (the prediction step of the paper's
-//! Fig. 5) or, with a map, the whole localizer on it, printing per-frame timing and pose.
-//! An adapter over storey-drivers, storey-register and storey-localize.
+//! `storey replay --lidar-pcap FILE --metadata JSON [--map DIR]` or `storey replay --bag BAG
+//! --points TOPIC [--imu TOPIC] [--odom TOPIC] [--map DIR]`: decodes a recording (an Ouster
+//! capture, or a ROS 2 bag's `sensor_msgs/PointCloud2` topic) and runs NDT LiDAR odometry
+//! between consecutive frames (the prediction step of the paper's Fig. 5) or, with a map, the
+//! whole localizer on it, printing per-frame timing and pose; `--record FILE.mcap` writes the
+//! run for Foxglove. An adapter over storey-drivers, storey-record, storey-register and
+//! storey-localize.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -16,11 +19,26 @@ use storey_register::NdtMapOptions;
 #[derive(Args)]
 pub struct ReplayArgs {
     /// Ouster capture (pcap or pcapng).
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag", requires = "metadata")]
+    lidar_pcap: Option<PathBuf>,
+    /// Sensor metadata JSON (with `--lidar-pcap`).
     #[arg(long)]
-    lidar_pcap: PathBuf,
-    /// Sensor metadata JSON.
+    metadata: Option<PathBuf>,
+    /// A ROS 2 bag: its directory (with `metadata.yaml`) or one `.mcap` / `.db3` file.
+    #[arg(long, requires = "points")]
+    bag: Option<PathBuf>,
+    /// With `--bag`: the `sensor_msgs/msg/PointCloud2` topic of the LiDAR.
     #[arg(long)]
-    metadata: PathBuf,
+    points: Option<String>,
+    /// With `--bag`: a `sensor_msgs/msg/Imu` topic; its yaw rate deskews each sweep.
+    #[arg(long, requires = "bag")]
+    imu: Option<String>,
+    /// With `--bag`: a `nav_msgs/msg/Odometry` topic of the sensor's frame (wheel or other
+    /// odometry); the motion between sweeps seeds each registration.
+    #[arg(long, requires = "bag")]
+    odom: Option<String>,
+    #[command(flatten)]
+    record: crate::args::RecordArgs,
     /// Voxel leaf of the scan being registered (m).
     #[arg(long, default_value_t = 0.5)]
     voxel: f32,
@@ -61,26 +79,146 @@ fn parse_at(s: &str) -> Result<([f64; 2], Option<f64>)> {
 }
 
 /// A complete frame of the recording.
-struct Decoded<'a> {
-    frame_id: u16,
+struct Decoded {
+    /// The Ouster frame id, or the message's index in the bag's topic.
+    frame_id: u64,
     /// Time of its first column (s).
     stamp: f64,
-    cloud: &'a storey_cloud::PointCloud,
+    cloud: storey_cloud::PointCloud,
+    /// From `--odom`: the sensor's motion since the frame before, `T_prev←cur`.
+    odometry: Option<Isometry3<f64>>,
+    /// From `--imu`: the yaw rate over the sweep (rad/s).
+    gyro_z: Option<f64>,
 }
 
-impl Decoded<'_> {
-    /// The localizer's input, with the motion since the frame before if known.
-    fn scan(&self, odometry: Option<Isometry3<f64>>) -> storey_localize::ScanInput<'_> {
-        let c = self.cloud;
+impl Decoded {
+    /// The localizer's input, with the motion since the frame before if known (`lead`
+    /// stands in when the recording has no odometry).
+    fn scan(&self, lead: Option<Isometry3<f64>>) -> storey_localize::ScanInput<'_> {
+        let c = &self.cloud;
         storey_localize::ScanInput {
             stamp: self.stamp,
             points: c.points(),
             t: c.field_f32("t"),
-            odometry,
-            gyro_z: None,
+            odometry: self.odometry.or(lead),
+            gyro_z: self.gyro_z,
             twist: None,
         }
     }
+}
+
+/// What was read, for the report.
+struct Read {
+    frames: Vec<Decoded>,
+    decode_ms: f64,
+    /// Source statistics (packets and partial frames, or the bag's storage and messages).
+    stats: serde_json::Value,
+    /// One line for the text report.
+    summary: String,
+    source: String,
+}
+
+/// An Ouster capture's complete frames.
+fn read_pcap(pcap: &Path, metadata: &Path) -> Result<Read> {
+    let info = storey_drivers::SensorInfo::from_file(metadata)?;
+    let t0 = Instant::now();
+    let replay = storey_drivers::read_pcap(pcap, &info)?;
+    let decode_ms = t0.elapsed().as_secs_f64() * 1e3 / replay.frames.len().max(1) as f64;
+    let frames = replay
+        .frames
+        .iter()
+        .zip(replay.clouds)
+        .filter(|(f, _)| f.complete)
+        .map(|(f, cloud)| Decoded {
+            frame_id: f.frame_id.into(),
+            stamp: f.timestamp_ns().map_or(0.0, |t| t as f64 * 1e-9),
+            cloud,
+            odometry: None,
+            gyro_z: None,
+        })
+        .collect();
+    let s = &replay.stats;
+    Ok(Read {
+        frames,
+        decode_ms,
+        stats: json!({"packets": s.packets, "partial_frames": s.partial_frames, "dropped_packets": s.errors}),
+        summary: format!("{} packets, {} partial frames, dropped {:?}", s.packets, s.partial_frames, s.errors),
+        source: pcap.display().to_string(),
+    })
+}
+
+/// A bag's point clouds, with the odometry and IMU of `--odom` and `--imu` matched to each.
+fn read_bag(a: &ReplayArgs, bag_path: &Path, topic: &str) -> Result<Read> {
+    let t0 = Instant::now();
+    let bag = storey_record::Bag::open(bag_path)?;
+    let messages = bag.messages(topic, storey_record::POINT_CLOUD2)?;
+    let mut frames = Vec::with_capacity(messages.len());
+    for (i, m) in messages.iter().enumerate() {
+        let c = storey_record::cdr::point_cloud2(&m.data).map_err(|detail| storey_record::Error::Message {
+            topic: topic.into(),
+            index: i,
+            detail,
+        })?;
+        frames.push(Decoded { frame_id: i as u64, stamp: c.stamp, cloud: c.cloud, odometry: None, gyro_z: None });
+    }
+    let decode_ms = t0.elapsed().as_secs_f64() * 1e3 / frames.len().max(1) as f64;
+    if let Some(odom) = &a.odom {
+        let poses = decode_all(&bag, odom, storey_record::ODOMETRY, storey_record::cdr::odometry)?;
+        let at = |t: f64| poses.iter().min_by(|p, q| (p.stamp - t).abs().total_cmp(&(q.stamp - t).abs()));
+        for k in 1..frames.len() {
+            let (p, q) = (at(frames[k - 1].stamp), at(frames[k].stamp));
+            if let (Some(p), Some(q)) = (p, q)
+                && (p.stamp - frames[k - 1].stamp).abs() < 0.05
+                && (q.stamp - frames[k].stamp).abs() < 0.05
+            {
+                frames[k].odometry = Some(p.pose.inverse() * q.pose);
+            }
+        }
+    }
+    if let Some(imu) = &a.imu {
+        let samples = decode_all(&bag, imu, storey_record::IMU, storey_record::cdr::imu)?;
+        for k in 0..frames.len() {
+            // The sweep runs until the next frame's start (or 0.1 s for the last one).
+            let start = frames[k].stamp;
+            let end = frames.get(k + 1).map_or(start + 0.1, |f| f.stamp);
+            let inside: Vec<f64> =
+                samples.iter().filter(|s| s.stamp >= start && s.stamp <= end).map(|s| s.angular_velocity.z).collect();
+            if !inside.is_empty() {
+                frames[k].gyro_z = Some(inside.iter().sum::<f64>() / inside.len() as f64);
+            }
+        }
+    }
+    let topics: Vec<serde_json::Value> =
+        bag.topics().iter().map(|t| json!({"topic": t.name, "type": t.type_name, "messages": t.count})).collect();
+    let storage = match bag.storage() {
+        storey_record::StorageId::Mcap => "mcap",
+        storey_record::StorageId::Sqlite3 => "sqlite3",
+    };
+    Ok(Read {
+        summary: format!("{storage} bag, {} point clouds on {topic}", frames.len()),
+        frames,
+        decode_ms,
+        stats: json!({"storage": storage, "topics": topics}),
+        source: bag_path.display().to_string(),
+    })
+}
+
+/// Every message of `topic` decoded by `decode`, an error naming the message that fails.
+fn decode_all<T>(
+    bag: &storey_record::Bag,
+    topic: &str,
+    type_name: &str,
+    decode: fn(&[u8]) -> Result<T, String>,
+) -> Result<Vec<T>> {
+    let mut out = Vec::new();
+    for (i, m) in bag.messages(topic, type_name)?.iter().enumerate() {
+        out.push(decode(&m.data).map_err(|detail| storey_record::Error::Message {
+            topic: topic.into(),
+            index: i,
+            detail,
+        })?);
+    }
+    Ok(out)
 }
 
 fn pose_json(pose: &Isometry3<f64>) -> serde_json::Value {
@@ -91,38 +229,29 @@ fn pose_json(pose: &Isometry3<f64>) -> serde_json::Value {
 
 /// Runs `storey replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
-    let info = storey_drivers::SensorInfo::from_file(&a.metadata)?;
-    let t0 = Instant::now();
-    let replay = storey_drivers::read_pcap(&a.lidar_pcap, &info)?;
-    let decode_ms = t0.elapsed().as_secs_f64() * 1e3 / replay.frames.len().max(1) as f64;
-    let frames: Vec<Decoded> = replay
-        .frames
-        .iter()
-        .zip(&replay.clouds)
-        .filter(|(f, _)| f.complete)
-        .map(|(f, cloud)| Decoded {
-            frame_id: f.frame_id,
-            stamp: f.timestamp_ns().map_or(0.0, |t| t as f64 * 1e-9),
-            cloud,
-        })
-        .collect();
-    let rows = match &a.map {
-        Some(dir) => localize(&a, dir, &frames)?,
-        None => odometry(&a, &frames)?,
+    let read = match (&a.lidar_pcap, &a.metadata, &a.bag, &a.points) {
+        (Some(pcap), Some(meta), None, _) => read_pcap(pcap, meta)?,
+        (None, _, Some(bag), Some(topic)) => read_bag(&a, bag, topic)?,
+        _ => bail!("give --lidar-pcap FILE --metadata JSON, or --bag BAG --points TOPIC"),
     };
-    let stats = &replay.stats;
+    let frames = &read.frames;
+    if frames.is_empty() {
+        bail!("{}: no complete frame", read.source);
+    }
+    let rows = match &a.map {
+        Some(dir) => localize(&a, dir, frames)?,
+        None => odometry(&a, frames)?,
+    };
+    if let Some(path) = &a.record.record {
+        let w = record(&a, path, frames, &rows)?;
+        a.record.report(&w);
+    }
+    let decode_ms = read.decode_ms;
     if a.json {
-        println!(
-            "{}",
-            json!({"frames": rows, "decode_ms_per_frame": decode_ms, "packets": stats.packets,
-                               "partial_frames": stats.partial_frames, "dropped_packets": stats.errors})
-        );
+        println!("{}", json!({"frames": rows, "decode_ms_per_frame": decode_ms, "source": read.stats}));
         return Ok(());
     }
-    println!(
-        "decode {decode_ms:.2} ms/frame, {} packets, {} partial frames, dropped {:?}",
-        stats.packets, stats.partial_frames, stats.errors
-    );
+    println!("decode {decode_ms:.2} ms/frame, {}", read.summary);
     println!(
         "{:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}  {}",
         "frame",
@@ -143,8 +272,8 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         };
         println!(
             "{:>8} {:>8} {:>9.2} {:>9.3} {:>9.3} {:>9.3} {:>9.3}  {state}",
-            r["frame_id"],
-            r["points"],
+            r["frame_id"].as_u64().unwrap_or(0),
+            r["points"].as_u64().unwrap_or(0),
             r["total_ms"].as_f64().or(r["odometry_ms"].as_f64()).unwrap_or(0.0),
             p["x"].as_f64().unwrap_or(0.0),
             p["y"].as_f64().unwrap_or(0.0),
@@ -155,6 +284,12 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     Ok(())
 }
 
+/// What seeded a frame's registration: the recording's odometry (`--odom`) or the motion
+/// model.
+fn seed(f: &Decoded) -> &'static str {
+    if f.odometry.is_some() { "odometry" } else { "motion model" }
+}
+
 /// NDT odometry frame to frame with a constant-velocity prediction.
 fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>> {
     let mut pose = Isometry3::identity();
@@ -163,12 +298,13 @@ fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>
     let grid = NdtMapOptions { fitness_tree: true, ..storey_localize::odometry_map_options(1.0) };
     let mut odometry = NdtOdometry::new(grid, storey_localize::odometry_options());
     let mut rows = Vec::new();
-    for &Decoded { frame_id, cloud, .. } in frames {
+    for f in frames {
+        let (frame_id, cloud) = (f.frame_id, &f.cloud);
         let t = Instant::now();
         let valid = storey_cloud::remove_invalid(cloud, a.min_range, f32::INFINITY);
         let source = storey_cloud::voxel_downsample(valid.points(), a.voxel)?;
         let target = storey_cloud::voxel_downsample(valid.points(), a.target_voxel)?;
-        let step = odometry.push(&source, Some(&target), None)?;
+        let step = odometry.push(&source, Some(&target), f.odometry.as_ref())?;
         if let Some(r) = &step {
             pose *= r.transform;
         }
@@ -180,6 +316,7 @@ fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>
         });
         rows.push(json!({
             "frame_id": frame_id, "points": cloud.len(), "odometry_ms": odom_ms, "pose": pose_json(&pose), "step": s,
+            "seed": seed(f),
         }));
     }
     Ok(rows)
@@ -205,14 +342,14 @@ fn localize(a: &ReplayArgs, dir: &Path, frames: &[Decoded]) -> Result<Vec<serde_
         })?,
         None => 0,
     };
-    let Some(first) = frames.first() else { bail!("{}: no complete frame", a.lidar_pcap.display()) };
+    let Some(first) = frames.first() else { bail!("no complete frame") };
     let t = Instant::now();
     // A recording may start in motion, and a frame is deskewed with the motion since the
     // one before: for the first frame that is unknown, so the first step is measured
     // ahead by NDT odometry onto the second frame (what a robot's wheel odometry gives).
     let lead = frames.get(1).and_then(|next| {
         let usable = |c: &storey_cloud::PointCloud| storey_cloud::remove_invalid(c, a.min_range, f32::INFINITY);
-        let (p, q) = (usable(first.cloud), usable(next.cloud));
+        let (p, q) = (usable(&first.cloud), usable(&next.cloud));
         storey_localize::ndt_odometry(p.points(), q.points(), &Isometry3::identity(), 0.5, 1.0)
             .ok()
             .map(|r| r.transform)
@@ -235,10 +372,43 @@ fn localize(a: &ReplayArgs, dir: &Path, frames: &[Decoded]) -> Result<Vec<serde_
         rows.push(json!({
             "frame_id": f.frame_id, "points": f.cloud.len(), "floor": loc.floors()[e.floor].name,
             "total_ms": e.times.total(), "odometry_ms": e.times.odometry, "registration_ms": e.times.registration,
-            "pose": pose_json(&e.pose), "accepted": e.accepted, "overlap": e.overlap, "rmse_m": e.rmse_m,
+            "pose": pose_json(&e.pose), "accepted": e.accepted, "overlap": e.overlap, "rmse_m": e.rmse_m, "seed": seed(f),
             "confidence": format!("{:?}", e.confidence), "lost": e.lost,
             "events": e.events.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>(),
         }));
     }
     Ok(rows)
+}
+
+/// `--record`: each frame's sweep (decimated) in the sensor frame and its pose in `map`
+/// (odometry: in the first frame's), the rows as log lines and the pose as plot values.
+fn record(
+    a: &ReplayArgs,
+    path: &Path,
+    frames: &[Decoded],
+    rows: &[serde_json::Value],
+) -> Result<storey_record::Written> {
+    let mut r = storey_record::Recorder::create(path, a.record.options(1))?;
+    if let Some(dir) = &a.map {
+        let bundle = storey_map::Bundle::load(dir)?;
+        // The floor the localizer ran on (the rows name it).
+        if let Some(floor) = rows.first().and_then(|r| r["floor"].as_str())
+            && let Some(cloud) = bundle.floor_cloud(floor)?
+        {
+            r.map_cloud("/map", frames[0].stamp, "map", &cloud)?;
+        }
+    }
+    for (f, row) in frames.iter().zip(rows) {
+        let p = &row["pose"];
+        let v = |k: &str| p[k].as_f64().unwrap_or(0.0);
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::new(v("x"), v("y"), v("z")),
+            nalgebra::UnitQuaternion::from_euler_angles(v("roll"), v("pitch"), v("yaw")),
+        );
+        r.transform("/tf", f.stamp, "map", "os_sensor", &pose)?;
+        r.point_cloud("/lidar/points", f.stamp, "os_sensor", f.cloud.points())?;
+        r.values("/pose", f.stamp, &[("x", v("x")), ("y", v("y")), ("z", v("z")), ("yaw_deg", v("yaw").to_degrees())])?;
+        r.log(f.stamp, storey_record::Level::Info, "replay", &format!("frame {}: {row}", f.frame_id))?;
+    }
+    Ok(r.finish()?)
 }

@@ -38,26 +38,7 @@ fn localization_on_a_map_of_the_first_frame() {
     let (pcap, meta) = (dir.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap"), dir.join("OS-1-128_v2.3.0_1024x10.json"));
     let (pcap, meta) = (pcap.to_str().unwrap(), meta.to_str().unwrap());
     let tmp = tempfile::tempdir().unwrap();
-    let frames = tmp.path().join("frames");
-    assert!(
-        storey(&["cloud", "from-pcap", pcap, "--metadata", meta, "--out", frames.to_str().unwrap()]).status.success()
-    );
-    // The bundle: the example floor graph (floor "2"), its cloud the deskewed first frame.
-    let map = tmp.path().join("map");
-    let osm = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/example-floor.osm");
-    assert!(storey(&["map", "import-osm", osm, map.to_str().unwrap()]).status.success());
-    let first = storey_cloud::read(&frames.join("frame_001795.pcd")).unwrap();
-    let t = first.field_f32("t").expect("t field");
-    let twist = storey_localize::Twist { v: nalgebra::Vector3::new(2.49, 0.0, 0.0), w: nalgebra::Vector3::zeros() };
-    let (deskewed, ok) = storey_localize::deskew(first.points(), t, &twist, 0.0);
-    assert!(ok);
-    let cloud = storey_cloud::PointCloud::from_points(storey_cloud::voxel_downsample(&deskewed, 0.1).unwrap());
-    storey_cloud::write(&map.join("scene.pcd"), &cloud, storey_cloud::Encoding::Binary).unwrap();
-    let manifest = map.join("storey-map.toml");
-    let text = std::fs::read_to_string(&manifest)
-        .unwrap()
-        .replace("elevation_m = 7.0", "elevation_m = 7.0\ncloud = \"scene.pcd\"");
-    std::fs::write(&manifest, text).unwrap();
+    let map = common::first_frame_map(&dir, tmp.path());
     let m = map.to_str().unwrap();
     let run = |extra: &[&str]| {
         let mut args = vec!["replay", "--lidar-pcap", pcap, "--metadata", meta, "--map", m, "--window-radius", "60"];

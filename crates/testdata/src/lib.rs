@@ -64,3 +64,20 @@ pub fn file(sub: &str, name: &str) -> Option<PathBuf> {
     assert!(path.is_file(), "shared test data file {} is missing", path.display());
     Some(path)
 }
+
+/// A path that `.ci/run` makes with a third-party tool before the tests (a venv's Python,
+/// files a vendor's library wrote) and names in the environment variable `var`; `None`
+/// (and a line on stderr) when it is unset, as on a user's machine without the tool.
+///
+/// # Panics
+/// When `var` is unset and `STOREY_REQUIRE_DATA=1`, or set to a path that does not exist.
+pub fn made(var: &str, how: &str) -> Option<PathBuf> {
+    let Some(path) = std::env::var_os(var).map(PathBuf::from) else {
+        let required = std::env::var(REQUIRE_ENV).is_ok_and(|v| v == "1");
+        assert!(!required, "{var} is not set while {REQUIRE_ENV}=1: {how} (see .ci/run)");
+        eprintln!("skipped: {var} not set ({how})");
+        return None;
+    };
+    assert!(path.exists(), "{var}={} does not exist: {how}", path.display());
+    Some(path)
+}

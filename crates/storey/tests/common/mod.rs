@@ -39,3 +39,40 @@ pub fn surveyed(name: &str) -> &'static std::path::Path {
         dir
     })
 }
+
+/// A map bundle of the real Ouster recording's first frame (in `data`, the shared
+/// lidar-ouster folder), made under `tmp`: the example floor graph (floor "2"), its cloud
+/// the first frame decoded by `storey cloud from-pcap` and deskewed to its sweep start at
+/// the platform's 2.49 m/s (the data README), as a survey's SLAM would store it.
+#[allow(dead_code)]
+pub fn first_frame_map(data: &std::path::Path, tmp: &std::path::Path) -> std::path::PathBuf {
+    let pcap = data.join("OS-1-128_v2.3.0_1024x10_lb_n3.pcap");
+    let meta = data.join("OS-1-128_v2.3.0_1024x10.json");
+    let frames = tmp.join("frames");
+    let out = storey(&[
+        "cloud",
+        "from-pcap",
+        pcap.to_str().expect("utf-8"),
+        "--metadata",
+        meta.to_str().expect("utf-8"),
+        "--out",
+        frames.to_str().expect("utf-8"),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let map = tmp.join("map");
+    let osm = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/example-floor.osm");
+    assert!(storey(&["map", "import-osm", osm, map.to_str().expect("utf-8")]).status.success());
+    let first = storey_cloud::read(&frames.join("frame_001795.pcd")).expect("frame");
+    let t = first.field_f32("t").expect("t field");
+    let twist = storey_localize::Twist { v: nalgebra::Vector3::new(2.49, 0.0, 0.0), w: nalgebra::Vector3::zeros() };
+    let (deskewed, ok) = storey_localize::deskew(first.points(), t, &twist, 0.0);
+    assert!(ok);
+    let cloud = storey_cloud::PointCloud::from_points(storey_cloud::voxel_downsample(&deskewed, 0.1).expect("voxel"));
+    storey_cloud::write(&map.join("scene.pcd"), &cloud, storey_cloud::Encoding::Binary).expect("write");
+    let manifest = map.join("storey-map.toml");
+    let text = std::fs::read_to_string(&manifest)
+        .expect("manifest")
+        .replace("elevation_m = 7.0", "elevation_m = 7.0\ncloud = \"scene.pcd\"");
+    std::fs::write(&manifest, text).expect("manifest");
+    map
+}
