@@ -130,3 +130,41 @@ fn sensor_readers_survive_cut_and_mutated_real_files() {
         }
     }
 }
+
+/// The ROS 2 bag readers (storey-record) on a bag a third party wrote of the real Ouster
+/// frames (STOREY_BAGS, see .ci/run): each message decoder on cut and mutated messages of
+/// its type, the MCAP storage on cut and mutated files. An error or a sane value.
+#[test]
+fn bag_readers_survive_cut_and_mutated_bags() {
+    use storey_record::{Bag, cdr};
+    let Some(bags) = storey_testdata::made("STOREY_BAGS", "scripts/ouster_bags.py writes the bags") else { return };
+    let bag = Bag::open(&bags.join("mcap_ouster")).expect("bag");
+    let first = |topic: &str, ty: &str| bag.messages(topic, ty).expect("messages").swap_remove(0).data;
+    for v in variants(&first("/ouster/points", storey_record::POINT_CLOUD2)) {
+        if let Ok(c) = cdr::point_cloud2(&v) {
+            assert!(c.cloud.len() <= v.len(), "{} points from {} bytes", c.cloud.len(), v.len());
+        }
+    }
+    for v in variants(&first("/odom", storey_record::ODOMETRY)) {
+        if let Ok(o) = cdr::odometry(&v) {
+            assert!(o.pose.translation.vector.iter().all(|x| x.is_finite()));
+        }
+    }
+    for v in variants(&first("/ouster/imu", storey_record::IMU)) {
+        let _ = cdr::imu(&v);
+    }
+    let file = bags.join("mcap_ouster/mcap_ouster.mcap");
+    let bytes = std::fs::read(&file).expect("read");
+    let tmp = tempfile::tempdir().expect("dir");
+    let path = tmp.path().join("v.mcap");
+    for v in variants(&bytes).into_iter().step_by(3) {
+        std::fs::write(&path, &v).expect("write");
+        if let Ok(b) = Bag::open(&path) {
+            for t in b.topics() {
+                if let Ok(m) = b.messages(&t.name, &t.type_name) {
+                    assert!(m.len() <= t.count, "{}: {} of {}", t.name, m.len(), t.count);
+                }
+            }
+        }
+    }
+}
