@@ -289,6 +289,51 @@ fn no_car_is_a_typed_failure() {
     assert_eq!(h.rides, 0);
 }
 
+/// A person holds the door of the car the robot stands in (the bank's DoorHeld fault, 60 s):
+/// aboard with the door open for `elevator.aboard_timeout_s` (30 s), the robot backs out to
+/// the hall, calls again and rides.
+#[test]
+fn a_door_held_open_with_the_robot_aboard_makes_it_back_out_and_call_again() {
+    let mut h = harness("B", false);
+    h.start_at("805", 0.0).expect("start");
+    let mut held = None;
+    let end = run(&mut h, "404", 900.0, |h| {
+        if held.is_none()
+            && in_phase(h, RidePhase::Aboard)
+            && let Some(&d) = decks(h).first()
+        {
+            let lift = lift_of(h, d);
+            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 60.0 }));
+            held = Some(h.sim().time);
+        }
+    });
+    assert!(held.is_some(), "the robot was aboard");
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?}");
+    let t = when(&h, Reason::DoorHeldOpen).expect("backed out of the held car");
+    let aboard_s = t - held.unwrap_or(t);
+    assert!((25.0..35.0).contains(&aboard_s), "backed out {aboard_s:.1} s after the hold");
+    let after: Vec<Reason> = reasons(&h).into_iter().skip_while(|r| *r != Reason::DoorHeldOpen).collect();
+    assert!(after.contains(&Reason::BackedOut) && after.contains(&Reason::DoorsClosed), "{after:?}");
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+}
+
+/// Aboard with the door closed longer than `elevator.ride_timeout_s` (set to 3 s, less than
+/// the ride from 8 to 4 takes): a typed failure with the time aboard, the robot in the car.
+#[test]
+fn a_ride_that_takes_too_long_is_a_typed_failure() {
+    let mut config = RobotConfig::default();
+    config.elevator.ride_timeout_s = 3.0;
+    let mut h = harness_with("B", false, config);
+    h.start_at("805", 0.0).expect("start");
+    let end = run(&mut h, "404", 600.0, |_| {});
+    let TaskState::Blocked { reason: BlockReason::Elevator(ElevatorFailure::RideTimeout { riding_s }), .. } = end
+    else {
+        panic!("{end:?}")
+    };
+    assert!((3.0..3.5).contains(&riding_s), "{riding_s}");
+    assert_eq!(collisions(&h), 0);
+}
+
 /// Per ride: (floors, seconds from the hall reached to driving on at the target floor).
 fn ride_times(h: &Harness) -> Vec<f64> {
     let mut out = Vec::new();

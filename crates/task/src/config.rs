@@ -81,6 +81,12 @@ pub struct ElevatorOptions {
     pub blocked_s: f64,
     /// No car standing open at the hall this long after the call: a typed failure (s).
     pub wait_timeout_s: f64,
+    /// Inside the car with its door still open this long (a person holding it, a door
+    /// that will not close): the robot backs out and calls again (s).
+    pub aboard_timeout_s: f64,
+    /// Aboard with the door closed this long without the car opening at the target floor
+    /// (a car stuck between floors): a typed failure, for an operator (s).
+    pub ride_timeout_s: f64,
     /// Seconds before calling again after a cancelled call or a car let go.
     pub retry_backoff_s: f64,
     /// Calls per ride before the robot gives up (a typed failure).
@@ -105,6 +111,8 @@ impl Default for ElevatorOptions {
             clearance_m: 0.05,
             blocked_s: 8.0,
             wait_timeout_s: 600.0,
+            aboard_timeout_s: 30.0,
+            ride_timeout_s: 300.0,
             retry_backoff_s: 5.0,
             max_calls: 10,
             inside_share: 0.7,
@@ -420,6 +428,8 @@ impl RobotConfig {
             ("elevator.door_mps", self.elevator.door_mps),
             ("elevator.align_rps", self.elevator.align_rps),
             ("elevator.wait_timeout_s", self.elevator.wait_timeout_s),
+            ("elevator.aboard_timeout_s", self.elevator.aboard_timeout_s),
+            ("elevator.ride_timeout_s", self.elevator.ride_timeout_s),
             ("elevator.inside_share", self.elevator.inside_share),
         ];
         for (field, v) in positive {

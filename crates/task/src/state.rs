@@ -107,6 +107,11 @@ pub enum ElevatorFailure {
     TooManyCalls(usize),
     /// The call was cancelled while the robot was inside the car.
     CancelledAboard(String),
+    /// Aboard with the door closed for `elevator.ride_timeout_s` without arriving.
+    RideTimeout {
+        /// Seconds since the door closed.
+        riding_s: f64,
+    },
     /// The elevator client gave up (credentials, connection).
     Link(String),
     /// Out of the car, the localizer did not register with confidence, not even after a
@@ -180,6 +185,8 @@ pub enum Reason {
     CallCancelled,
     /// Back at the hall after a failed boarding.
     BackedOut,
+    /// Inside the car, its door did not close within `elevator.aboard_timeout_s`.
+    DoorHeldOpen,
     /// A phase that needs the allocated car had none: called again.
     CarLost,
     /// The localizer did not register with confidence after the exit: re-initialising.

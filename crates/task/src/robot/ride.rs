@@ -9,8 +9,10 @@
 //! replies ([`Directory`]). Recovery: a car that is full or a way in that stays blocked
 //! for `elevator.blocked_s` is let go (the call deleted, the robot back at the hall) and
 //! called again; so is a door that starts closing before the robot is in; a cancelled or
-//! refused call is made again after `elevator.retry_backoff_s`; past
-//! `elevator.max_calls` calls or `elevator.wait_timeout_s` without a car the ride fails
+//! refused call is made again after `elevator.retry_backoff_s`; aboard with the door open
+//! for `elevator.aboard_timeout_s` (a person holding it), the robot backs out and calls
+//! again; past `elevator.max_calls` calls, `elevator.wait_timeout_s` without a car or
+//! `elevator.ride_timeout_s` aboard with the door closed and no arrival, the ride fails
 //! with a typed [`ElevatorFailure`].
 
 use super::Robot;
@@ -190,7 +192,11 @@ impl Robot {
         {
             self.release(requests, c);
         }
-        let back = if phase == RidePhase::Boarding { RidePhase::Backing } else { RidePhase::Calling };
+        let back = if matches!(phase, RidePhase::Boarding | RidePhase::Aboard) {
+            RidePhase::Backing
+        } else {
+            RidePhase::Calling
+        };
         self.phase(back, reason, now);
     }
 
@@ -467,6 +473,10 @@ impl Robot {
             self.fail(ElevatorFailure::NoCar { waited_s: now - r.started });
             return Velocity::default();
         }
+        if phase == RidePhase::Riding && now - r.since > o.ride_timeout_s {
+            self.fail(ElevatorFailure::RideTimeout { riding_s: now - r.since });
+            return Velocity::default();
+        }
         match phase {
             RidePhase::Calling => {
                 if call_id.is_some() || now < retry_at {
@@ -556,6 +566,10 @@ impl Robot {
                 }
             }
             RidePhase::Aboard => {
+                if now - since > o.aboard_timeout_s {
+                    self.let_go(now, Reason::DoorHeldOpen, requests);
+                    return Velocity::default();
+                }
                 let mut points = front.to_vec();
                 points.extend_from_slice(rear);
                 if storey_perceive::drivable_region(&points, &self.config.drivable).is_ok_and(|d| d.boarded()) {
