@@ -111,7 +111,8 @@ impl Decoded {
 struct Read {
     frames: Vec<Decoded>,
     decode_ms: f64,
-    /// Source statistics (packets and partial frames, or the bag's storage and messages).
+    /// Source statistics (packets and partial frames, or the bag's storage and topics), an
+    /// object whose entries join the JSON report's.
     stats: serde_json::Value,
     /// One line for the text report.
     summary: String,
@@ -248,7 +249,13 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     }
     let decode_ms = read.decode_ms;
     if a.json {
-        println!("{}", json!({"frames": rows, "decode_ms_per_frame": decode_ms, "source": read.stats}));
+        // The source's statistics beside the rows (a pcap's packets, partial frames and
+        // dropped packets, as before bags; a bag's storage and topics).
+        let mut out = json!({"frames": rows, "decode_ms_per_frame": decode_ms});
+        if let (Some(o), serde_json::Value::Object(stats)) = (out.as_object_mut(), read.stats) {
+            o.extend(stats);
+        }
+        println!("{out}");
         return Ok(());
     }
     println!("decode {decode_ms:.2} ms/frame, {}", read.summary);

@@ -62,7 +62,7 @@ fn every_bag_replays_to_the_poses_of_the_pcap() {
         let (d, yaw) = worst(&poses(&j), &want);
         eprintln!("{name}: {d:.6} m, {:.5} deg from the pcap replay", yaw.to_degrees());
         assert!(d < 1e-3 && yaw < 1e-3f64.to_radians() * 60.0, "{name}: {d} m, {yaw} rad");
-        assert_eq!(j["source"]["storage"], if name.starts_with("mcap") { "mcap" } else { "sqlite3" });
+        assert_eq!(j["storage"], if name.starts_with("mcap") { "mcap" } else { "sqlite3" });
     }
 }
 

@@ -6,9 +6,11 @@
 mod common;
 use common::storey;
 
-fn demo(data: &std::path::Path, out: &std::path::Path, threads: &str) -> serde_json::Value {
+fn demo(data: &std::path::Path, out: &std::path::Path, threads: &str, extra: &[&str]) -> serde_json::Value {
     let (d, o) = (data.to_str().expect("utf-8"), out.to_str().expect("utf-8"));
-    let r = storey(&["--threads", threads, "demo", "--day", "15", "--data", d, "--out", o, "--json"]);
+    let mut args = vec!["--threads", threads, "demo", "--day", "15", "--data", d, "--out", o, "--json"];
+    args.extend_from_slice(extra);
+    let r = storey(&args);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     serde_json::from_slice(&r.stdout).expect("one JSON object")
 }
@@ -17,7 +19,7 @@ fn demo(data: &std::path::Path, out: &std::path::Path, threads: &str) -> serde_j
 fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
     let dir = tempfile::tempdir().expect("temp dir");
     let (data, out) = (dir.path().join("cache"), dir.path().join("png"));
-    let mut two = demo(&data, &out, "2");
+    let mut two = demo(&data, &out, "2", &[]);
     assert_eq!(two["day"], "2023-11-24");
     // The robot rode as often as the paper's robot that day, and back to the dock.
     assert_eq!(two["elevator_rides"], two["paper"]["boardings"]);
@@ -37,9 +39,12 @@ fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
     }
     let step = two["timing"]["step_median_ms"].as_f64().unwrap();
     assert!(step > 0.0, "the step times are measured");
-    // One thread: the same day to the bit, apart from the wall clock.
-    let mut one = demo(&data, &out, "1");
+    // One thread, recorded: the same day to the bit, apart from the wall clock.
+    let mcap = dir.path().join("day.mcap");
+    let mut one = demo(&data, &out, "1", &["--record", mcap.to_str().expect("utf-8")]);
     two.as_object_mut().unwrap().remove("timing");
     one.as_object_mut().unwrap().remove("timing");
-    assert_eq!(one, two, "one thread and two differ");
+    assert_eq!(one, two, "one thread (recording) and two differ");
+    let head = std::fs::read(&mcap).expect("the recording");
+    assert!(head.starts_with(b"\x89MCAP0\r\n") && head.ends_with(b"\x89MCAP0\r\n"), "a complete MCAP file");
 }

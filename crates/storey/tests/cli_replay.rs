@@ -16,6 +16,7 @@ fn odometry_steps_agree_with_the_reference() {
     let frames = j["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 3);
     assert!(frames[0]["step"].is_null());
+    assert_eq!((j["packets"].as_u64(), j["partial_frames"].as_u64()), (Some(192), Some(0)), "the capture's statistics");
     // small_gicp GICP, T_target_source of frame i+1 onto frame i (README table).
     let reference = [([0.2285, 0.0045, 0.0060], 0.23), ([0.2688, 0.0080, -0.0032], 0.12)];
     for (f, (t, rot)) in frames[1..].iter().zip(reference) {
