@@ -190,6 +190,12 @@ impl Bag {
                 File::Sqlite { path, db } => sqlite_messages(path, db, topic, &mut out)?,
             }
         }
+        if out.len() != t.count {
+            return Err(Error::Topic {
+                topic: topic.into(),
+                detail: format!("the bag's index counts {} messages, its data holds {}", t.count, out.len()),
+            });
+        }
         out.sort_by_key(|m| m.log_time_ns);
         Ok(out)
     }
@@ -234,8 +240,7 @@ fn file_topics(f: &File) -> Result<Vec<Topic>> {
     match f {
         File::Mcap { path, bytes } => {
             let mut topics: BTreeMap<String, Topic> = BTreeMap::new();
-            mcap_each(path, bytes, |m| {
-                let c = &m.channel;
+            let mut add = |c: &mcap::Channel, count: usize| {
                 if c.message_encoding != "cdr" {
                     return Err(Error::Topic {
                         topic: c.topic.clone(),
@@ -243,10 +248,21 @@ fn file_topics(f: &File) -> Result<Vec<Topic>> {
                     });
                 }
                 let type_name = c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
-                topics.entry(c.topic.clone()).or_insert(Topic { name: c.topic.clone(), type_name, count: 0 }).count +=
-                    1;
+                let name = c.topic.clone();
+                topics.entry(name.clone()).or_insert(Topic { name, type_name, count: 0 }).count += count;
                 Ok(())
-            })?;
+            };
+            // The summary's channels and statistics when the file has them (a complete file
+            // from rosbag2 does): no pass over the data. Else (a file cut off, a writer
+            // without statistics) every message once.
+            match mcap::Summary::read(bytes).ok().flatten().and_then(|s| s.stats.clone().map(|st| (s, st))) {
+                Some((summary, stats)) => {
+                    for (id, c) in &summary.channels {
+                        add(c, stats.channel_message_counts.get(id).copied().unwrap_or(0) as usize)?;
+                    }
+                }
+                None => mcap_each(path, bytes, |m| add(&m.channel, 1))?,
+            }
             Ok(topics.into_values().collect())
         }
         File::Sqlite { path, db } => {

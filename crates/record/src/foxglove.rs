@@ -233,10 +233,12 @@ impl Recorder {
     }
 
     /// A planar scan in `frame_id`: `ranges[i]` at angle `start + i·(end − start)/(n − 1)`.
-    pub fn laser_scan(&mut self, topic: &str, t: f64, frame_id: &str, angles: [f64; 2], ranges: &[f64]) -> Result<()> {
+    pub fn laser_scan(&mut self, topic: &str, t: f64, frame_id: &str, angles: [f64; 2], ranges: &[f32]) -> Result<()> {
         // To the millimetre: the JSON is a third of the size, and no laser measures finer.
-        let clean: Vec<Value> =
-            ranges.iter().map(|&r| if r.is_finite() { json!((r * 1e3).round() / 1e3) } else { Value::Null }).collect();
+        let clean: Vec<Value> = ranges
+            .iter()
+            .map(|&r| if r.is_finite() { json!((r as f64 * 1e3).round() / 1e3) } else { Value::Null })
+            .collect();
         let m = json!({
             "timestamp": stamp(t), "frame_id": frame_id, "pose": pose_json(&Isometry3::identity()),
             "start_angle": angles[0], "end_angle": angles[1], "ranges": clean, "intensities": [],

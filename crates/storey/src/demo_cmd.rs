@@ -141,7 +141,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let dock_yaw = d.sim().world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
     d.start_at("dock", dock_yaw)?;
     if let Some(path) = &a.record.record {
-        d.record_to(path, &map, a.record.options(5))?;
+        d.record_to(path, a.record.options(5))?;
     }
     say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));
     let driven = (|| {

@@ -512,10 +512,9 @@ impl Harness {
         Ok((frame, sim_ms))
     }
 
-    /// Records every step from now on to the MCAP file `path` (see [`crate::record`]),
-    /// with the floors' map clouds from the bundle at `map`.
-    pub fn record_to(&mut self, path: &Path, map: &Path, options: storey_record::RecordOptions) -> Result<()> {
-        self.recorder = Some(crate::record::RunRecorder::create(path, map, options)?);
+    /// Records every step from now on to the MCAP file `path` (see [`crate::record`]).
+    pub fn record_to(&mut self, path: &Path, options: storey_record::RecordOptions) -> Result<()> {
+        self.recorder = Some(crate::record::RunRecorder::create(path, &self.robot, options)?);
         Ok(())
     }
 

@@ -59,7 +59,7 @@ pub fn run(a: LocalizeArgs) -> Result<()> {
     let mut d = Harness::new(sim, &a.map, options)?;
     d.start_at(&a.from, 0.0)?;
     if let Some(path) = &a.record.record {
-        d.record_to(path, &a.map, a.record.options(5))?;
+        d.record_to(path, a.record.options(5))?;
     }
     let driven = a.to.iter().try_for_each(|goal| d.go_to(goal));
     // A run that failed part way is still recorded up to where it failed.

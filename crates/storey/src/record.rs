@@ -19,7 +19,7 @@
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use std::path::Path;
-use storey_map::{Bundle, FloorId, Graph};
+use storey_map::{FloorId, Graph};
 use storey_record::foxglove::Color;
 use storey_record::{Level, Lines, RecordOptions, Recorder, Written};
 use storey_task::{Output, Robot, RobotEvent, SensorFrame};
@@ -45,9 +45,9 @@ pub struct Measured {
 pub struct RunRecorder {
     rec: Recorder,
     floor_names: Vec<String>,
-    map_clouds: Vec<Option<Vec<storey_cloud::Point>>>,
     shown_floor: Option<usize>,
-    route_key: Option<Vec<(u16, usize)>>,
+    /// The route last written.
+    route: Option<Vec<storey_plan::Leg>>,
     started: bool,
     sweeps: usize,
 }
@@ -57,20 +57,12 @@ fn frame(names: &[String], floor: usize) -> String {
 }
 
 impl RunRecorder {
-    /// Starts `path`, with the floors' map clouds from the bundle at `map` (voxel 0.2 m).
-    pub fn create(path: &Path, map: &Path, options: RecordOptions) -> Result<RunRecorder> {
-        let bundle = Bundle::load(map).with_context(|| format!("loading the map {}", map.display()))?;
-        let floor_names: Vec<String> = bundle.graph.floors.iter().map(|f| f.name.clone()).collect();
-        let mut map_clouds = Vec::new();
-        for name in &floor_names {
-            let cloud = bundle.floor_cloud(name)?;
-            map_clouds.push(match cloud {
-                Some(points) => Some(storey_cloud::voxel_downsample(&points, 0.2)?),
-                None => None,
-            });
-        }
+    /// Starts `path` for the floors of `robot`'s graph; each floor's map cloud comes from
+    /// the robot's localizer (voxel 0.2 m) when the robot first localizes on it.
+    pub fn create(path: &Path, robot: &Robot, options: RecordOptions) -> Result<RunRecorder> {
+        let floor_names: Vec<String> = robot.graph().floors.iter().map(|f| f.name.clone()).collect();
         let rec = Recorder::create(path, options).with_context(|| format!("recording to {}", path.display()))?;
-        Ok(RunRecorder { rec, floor_names, map_clouds, shown_floor: None, route_key: None, started: false, sweeps: 0 })
+        Ok(RunRecorder { rec, floor_names, shown_floor: None, route: None, started: false, sweeps: 0 })
     }
 
     /// The static part, at the first step: the floors' frames and graphs, sensor mounts.
@@ -117,8 +109,10 @@ impl RunRecorder {
             self.rec.transform("/tf", t, "odom", "base_link", &odom)?;
             if self.shown_floor != Some(k) {
                 self.shown_floor = Some(k);
-                if let Some(Some(cloud)) = self.map_clouds.get(k) {
-                    self.rec.map_cloud("/map", t, &frame(names, k), cloud)?;
+                let name = names.get(k).map(String::as_str);
+                if let Some(f) = robot.localizer().floors().iter().find(|f| Some(f.name.as_str()) == name) {
+                    let cloud = storey_cloud::voxel_downsample(&f.points, 0.2)?;
+                    self.rec.map_cloud("/map", t, &frame(names, k), &cloud)?;
                 }
             }
         }
@@ -134,8 +128,7 @@ impl RunRecorder {
         ] {
             if let Some(s) = scan {
                 let end = s.angle_min + s.angle_increment * (s.ranges.len().max(1) - 1) as f64;
-                let ranges: Vec<f64> = s.ranges.iter().map(|&r| r as f64).collect();
-                self.rec.laser_scan(topic, s.stamp, name, [s.angle_min, end], &ranges)?;
+                self.rec.laser_scan(topic, s.stamp, name, [s.angle_min, end], &s.ranges)?;
             }
         }
         self.route(t, robot)?;
@@ -161,17 +154,10 @@ impl RunRecorder {
     /// The route's floor legs, written again when they change.
     fn route(&mut self, t: f64, robot: &Robot) -> Result<()> {
         let legs = robot.route().unwrap_or(&[]);
-        let key: Vec<(u16, usize)> = legs
-            .iter()
-            .filter_map(|l| match l {
-                storey_plan::Leg::Floor { floor, path, .. } => Some((floor.0, path.len())),
-                _ => None,
-            })
-            .collect();
-        if self.route_key.as_ref() == Some(&key) {
+        if self.route.as_deref() == Some(legs) {
             return Ok(());
         }
-        self.route_key = Some(key);
+        self.route = Some(legs.to_vec());
         for k in 0..self.floor_names.len() {
             let lines: Vec<Vec<[f64; 3]>> = legs
                 .iter()

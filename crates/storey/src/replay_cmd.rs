@@ -239,14 +239,15 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     if frames.is_empty() {
         bail!("{}: no complete frame", read.source);
     }
-    let rows = match &a.map {
+    let run = match &a.map {
         Some(dir) => localize(&a, dir, frames)?,
         None => odometry(&a, frames)?,
     };
     if let Some(path) = &a.record.record {
-        let w = record(&a, path, frames, &rows)?;
+        let w = record(&a, path, frames, &run)?;
         a.record.report(&w);
     }
+    let rows = run.rows;
     let decode_ms = read.decode_ms;
     if a.json {
         // The source's statistics beside the rows (a pcap's packets, partial frames and
@@ -297,14 +298,22 @@ fn seed(f: &Decoded) -> &'static str {
     if f.odometry.is_some() { "odometry" } else { "motion model" }
 }
 
+/// What a replay measured: a row and a pose per frame, and (on a map, when recording) the
+/// cloud of the floor it ran on.
+struct Run {
+    rows: Vec<serde_json::Value>,
+    poses: Vec<Isometry3<f64>>,
+    map: Option<Vec<storey_cloud::Point>>,
+}
+
 /// NDT odometry frame to frame with a constant-velocity prediction.
-fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>> {
+fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Run> {
     let mut pose = Isometry3::identity();
     // The localizer's odometry grid (1 m and one coarse layer, a point scored in its own
     // cell), with the fitness tree: the rows report the fitness.
     let grid = NdtMapOptions { fitness_tree: true, ..storey_localize::odometry_map_options(1.0) };
     let mut odometry = NdtOdometry::new(grid, storey_localize::odometry_options());
-    let mut rows = Vec::new();
+    let (mut rows, mut poses) = (Vec::new(), Vec::new());
     for f in frames {
         let (frame_id, cloud) = (f.frame_id, &f.cloud);
         let t = Instant::now();
@@ -325,13 +334,14 @@ fn odometry(a: &ReplayArgs, frames: &[Decoded]) -> Result<Vec<serde_json::Value>
             "frame_id": frame_id, "points": cloud.len(), "odometry_ms": odom_ms, "pose": pose_json(&pose), "step": s,
             "seed": seed(f),
         }));
+        poses.push(pose);
     }
-    Ok(rows)
+    Ok(Run { rows, poses, map: None })
 }
 
 /// The localizer on a map: the first frame placed by a search around `--at`, then every
 /// frame registered on the floor's window with NDT odometry as the prediction.
-fn localize(a: &ReplayArgs, dir: &Path, frames: &[Decoded]) -> Result<Vec<serde_json::Value>> {
+fn localize(a: &ReplayArgs, dir: &Path, frames: &[Decoded]) -> Result<Run> {
     let (xy, yaw) = parse_at(&a.at)?;
     let bundle = storey_map::Bundle::load(dir)?;
     let o = storey_localize::LocalizerOptions {
@@ -372,8 +382,9 @@ fn localize(a: &ReplayArgs, dir: &Path, frames: &[Decoded]) -> Result<Vec<serde_
     }
     let mut rows = vec![json!({
         "frame_id": first.frame_id, "points": first.cloud.len(), "floor": loc.floors()[floor].name, "total_ms": t.elapsed().as_secs_f64() * 1e3,
-        "pose": pose_json(&loc.pose()), "accepted": true, "events": ["initialized"],
+        "pose": pose_json(&loc.pose()), "accepted": true, "events": ["initialized"], "seed": seed(first),
     })];
+    let mut poses = vec![loc.pose()];
     for (k, f) in frames.iter().enumerate().skip(1) {
         let e = loc.update(&f.scan(if k == 1 { lead } else { None }));
         rows.push(json!({
@@ -383,38 +394,24 @@ fn localize(a: &ReplayArgs, dir: &Path, frames: &[Decoded]) -> Result<Vec<serde_
             "confidence": format!("{:?}", e.confidence), "lost": e.lost,
             "events": e.events.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>(),
         }));
+        poses.push(e.pose);
     }
-    Ok(rows)
+    let map = a.record.record.is_some().then(|| loc.floors()[floor].points.clone());
+    Ok(Run { rows, poses, map })
 }
 
 /// `--record`: each frame's sweep (decimated) in the sensor frame and its pose in `map`
 /// (odometry: in the first frame's), the rows as log lines and the pose as plot values.
-fn record(
-    a: &ReplayArgs,
-    path: &Path,
-    frames: &[Decoded],
-    rows: &[serde_json::Value],
-) -> Result<storey_record::Written> {
+fn record(a: &ReplayArgs, path: &Path, frames: &[Decoded], run: &Run) -> Result<storey_record::Written> {
     let mut r = storey_record::Recorder::create(path, a.record.options(1))?;
-    if let Some(dir) = &a.map {
-        let bundle = storey_map::Bundle::load(dir)?;
-        // The floor the localizer ran on (the rows name it).
-        if let Some(floor) = rows.first().and_then(|r| r["floor"].as_str())
-            && let Some(cloud) = bundle.floor_cloud(floor)?
-        {
-            r.map_cloud("/map", frames[0].stamp, "map", &cloud)?;
-        }
+    if let Some(cloud) = &run.map {
+        r.map_cloud("/map", frames[0].stamp, "map", cloud)?;
     }
-    for (f, row) in frames.iter().zip(rows) {
-        let p = &row["pose"];
-        let v = |k: &str| p[k].as_f64().unwrap_or(0.0);
-        let pose = Isometry3::from_parts(
-            nalgebra::Translation3::new(v("x"), v("y"), v("z")),
-            nalgebra::UnitQuaternion::from_euler_angles(v("roll"), v("pitch"), v("yaw")),
-        );
-        r.transform("/tf", f.stamp, "map", "os_sensor", &pose)?;
+    for ((f, row), pose) in frames.iter().zip(&run.rows).zip(&run.poses) {
+        r.transform("/tf", f.stamp, "map", "os_sensor", pose)?;
         r.point_cloud("/lidar/points", f.stamp, "os_sensor", f.cloud.points())?;
-        r.values("/pose", f.stamp, &[("x", v("x")), ("y", v("y")), ("z", v("z")), ("yaw_deg", v("yaw").to_degrees())])?;
+        let (v, yaw) = (pose.translation.vector, pose.rotation.euler_angles().2);
+        r.values("/pose", f.stamp, &[("x", v.x), ("y", v.y), ("z", v.z), ("yaw_deg", yaw.to_degrees())])?;
         r.log(f.stamp, storey_record::Level::Info, "replay", &format!("frame {}: {row}", f.frame_id))?;
     }
     Ok(r.finish()?)

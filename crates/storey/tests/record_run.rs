@@ -20,7 +20,7 @@ fn a_recorded_ride_opens_in_foxglove_s_reader_with_the_layout_s_topics() {
     h.start_at("305", 0.0).expect("start");
     let tmp = tempfile::tempdir().expect("dir");
     let file = tmp.path().join("ride.mcap");
-    h.record_to(&file, map, storey_record::RecordOptions::default()).expect("record");
+    h.record_to(&file, storey_record::RecordOptions::default()).expect("record");
     let (cycles_before, transitions_before) = (h.step_ms.len(), h.transitions.len());
     h.go_to("102").expect("102");
     let written = h.finish_recording().expect("finish").expect("a recording");
