@@ -10,6 +10,7 @@
 # small_gicp at 2 threads is 3-8x slower and noisy on a 2-core machine (its peer script says).
 set -euo pipefail
 source "$(dirname "$0")/common.sh"
+bench_venv "import small_gicp, numpy" small_gicp numpy
 cd "$root"
 cargo build --release -q -p storey-cloud --example cloud_stages
 ours=$(mktemp) theirs=$(mktemp)

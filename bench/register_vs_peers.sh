@@ -13,6 +13,7 @@
 # ../shared/bench/pcl_peer/build.sh (apt-installs PCL's runtime libraries on first use).
 set -euo pipefail
 source "$(dirname "$0")/common.sh"
+bench_venv "import small_gicp, numpy" small_gicp numpy
 pcl="${TMPDIR:-/tmp}/pcl_peer/pcl_peer"
 [ -x "$pcl" ] || bash "$shared/bench/pcl_peer/build.sh" >&2
 cd "$root"

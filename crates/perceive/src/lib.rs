@@ -1,6 +1,7 @@
 //! storey-perceive: what the robot's sensors say about the space around it (seed paper
 //! IV.C). Today: the drivable region of IV.C.2 (Fig. 8, Fig. 14) from the 2D laser scans,
-//! and a [`Tracker`] that follows people in them for the local planner.
+//! a [`Tracker`] that follows people in them for the local planner, and the docking
+//! markers of IV.D.4: [`apriltag`] detection (tag36h11) and pose.
 //!
 //! [`DrivableOptions`] (the paper's 5 m × 5 m grid of 0.05 m cells) → [`drivable_region`]
 //! registers the laser returns (base frame) as obstacle cells, expands each by eq. (11)
@@ -17,6 +18,7 @@
 //! assert!(r.contains([0.5, 0.0]) && !r.contains([1.2, 0.0]));
 //! ```
 
+pub mod apriltag;
 mod drivable;
 mod error;
 mod track;

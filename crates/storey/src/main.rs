@@ -13,6 +13,7 @@ mod register_cmd;
 mod replay_cmd;
 mod route_cmd;
 mod sim_cmd;
+mod tags_cmd;
 mod teb_cmd;
 
 use clap::{Parser, Subcommand};
@@ -58,6 +59,8 @@ enum Command {
     /// The elevator API: serve a simulated bank (KONE Elevator Call API 2.0 subset), or ride it.
     #[command(subcommand)]
     Elevator(elevator_cmd::ElevatorCommand),
+    /// AprilTag markers (tag36h11) in a PNG or JPEG photo: ids, corners, and poses with --size and --intrinsics.
+    Tags(tags_cmd::TagsArgs),
     /// One local-planner scene (boarding or leaving an elevator car, a corridor with people): outcome, clearance, cycle times, a PNG of the bands.
     Teb(teb_cmd::TebArgs),
 }
@@ -97,6 +100,7 @@ fn main() -> ExitCode {
         Command::Replay(a) => replay_cmd::run(a),
         Command::Route(a) => route_cmd::run(a),
         Command::Sim(c) => sim_cmd::run(c),
+        Command::Tags(a) => tags_cmd::run(a),
         Command::Teb(a) => teb_cmd::run_cmd(&a),
     };
     match result {
