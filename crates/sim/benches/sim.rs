@@ -1,11 +1,13 @@
 //! Simulator speed (`cargo bench -p storey-sim`): one OS1-128 revolution at 1024 columns
 //! (131,072 rays) on a furnished office floor of building B, on 1 and 2 threads (median
 //! over poses along the corridor; target <= 20 ms on one core), and an hour of building
-//! life (people walking and riding, cars moving) without the robot (target >= 200x real time).
+//! life (people walking and riding, cars moving) without the robot (target >= 200x real time),
+//! and a 640 x 480 front-camera image on 1 and 2 threads, in the corridor and facing a
+//! mirror landing door (the target: <= 15 ms on one core).
 #![allow(missing_docs)]
 
 use std::time::Instant;
-use storey_sim::{BuildingSpec, LidarModel, Sim};
+use storey_sim::{BuildingSpec, CameraModel, LidarModel, Sim};
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -34,6 +36,23 @@ fn main() {
             median(times),
             points / 30
         );
+    }
+    let camera = CameraModel::front();
+    for (what, floor, pose) in
+        [("corridor", "3", [4.0, 9.0, 0.0]), ("mirror door", "1", [5.4, 8.6, -std::f64::consts::FRAC_PI_2])]
+    {
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            sim.place_robot(floor, pose).expect("pose");
+            let times: Vec<f64> = (0..15)
+                .map(|_| {
+                    let t = Instant::now();
+                    pool.install(|| sim.camera_image(&camera)).expect("image");
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            println!("camera 640x480, {what}, {threads} thread(s): median {:.2} ms per image", median(times));
+        }
     }
     let mut life = Sim::new(spec);
     let t = Instant::now();

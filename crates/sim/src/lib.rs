@@ -6,12 +6,16 @@
 //! spec's kinematics ([`Elevators`]), people walking and riding ([`Person`]), and the robot
 //! ([`Robot`], a differential-drive base that counts its collisions). Sensors are cast on
 //! the moment's state: a spinning 3D LiDAR ([`LidarModel`], Ouster presets, mirror
-//! reflections and scatter), planar lasers ([`LaserModel`]), wheel odometry and a gyro.
+//! reflections and scatter), planar lasers ([`LaserModel`]), cameras ([`CameraModel`]:
+//! grayscale images with mirrors, the docking markers and label masks), wheel odometry
+//! and a gyro.
 //! [`survey`] writes per-floor maps in their own frames with the graph, as independent
 //! SLAM runs and a person in JOSM would, and the true transforms.
 
 mod bank;
 pub use bank::SharedSim;
+mod camera;
+pub use camera::{BUILDING_LUX, CameraImage, CameraModel, DOOR_HEIGHT_M, Label, MaskErrors, ROBOT_BODY_M};
 mod elevator;
 mod error;
 mod graph;
@@ -26,7 +30,7 @@ mod world;
 pub use elevator::{CarState, DoorPhase, Elevators};
 pub use error::{Error, Result};
 pub use graph::{DOOR_STANDOFF_M, building_graph};
-pub use raycast::{Cylinder, Hit, Scene};
+pub use raycast::{Cylinder, Hit, Scene, Surface};
 pub use sensors::{
     ImuModel, ImuSample, LaserModel, LaserScan, LidarModel, LidarScan, OdometryModel, OdometrySample, cast_laser,
     cast_lidar,

@@ -28,6 +28,23 @@ pub struct Scene<'a> {
     pub people: Vec<Cylinder>,
 }
 
+/// What kind of thing a ray met.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Surface {
+    /// The floor plane.
+    Floor,
+    /// The ceiling plane.
+    Ceiling,
+    /// A static wall: building, room, shaft or car wall.
+    Wall,
+    /// A landing door leaf: the index of the moving wall in [`Scene::dynamic`].
+    LandingDoor(usize),
+    /// Furniture, stairs (boxes).
+    Furniture,
+    /// A person.
+    Person,
+}
+
 /// The first surface a ray meets.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
@@ -37,6 +54,8 @@ pub struct Hit {
     pub normal: [f64; 3],
     /// The surface is a mirror at the hit point.
     pub mirror: bool,
+    /// What was hit.
+    pub surface: Surface,
 }
 
 const EPS: f64 = 1e-7;
@@ -79,7 +98,7 @@ fn walk(g: &Grid, o: [f64; 2], d: [f64; 2], mut visit: impl FnMut(&[u32], f64, f
     }
 }
 
-fn hit_segment(s: &Segment, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
+fn hit_segment(s: &Segment, surface: Surface, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
     // `t` in units of `d`: the 3D distance for a 3D unit ray.
     let Some(t) = seg_t(s, o, [d[0], d[1]]) else { return };
     let limit = best.map_or(tmax, |h| h.t);
@@ -96,17 +115,19 @@ fn hit_segment(s: &Segment, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tm
     if n[0] * d[0] + n[1] * d[1] > 0.0 {
         n = [-n[0], -n[1], 0.0];
     }
-    *best = Some(Hit { t, normal: n, mirror: z >= s.mirror_from });
+    *best = Some(Hit { t, normal: n, mirror: z >= s.mirror_from, surface });
 }
 
-fn hit_box(b: &Aabb, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
+/// Where `o + t·d` enters the box (Kay-Kajiya slabs): `t` and the entry face's outward
+/// normal, `None` when it misses or starts inside.
+pub(crate) fn box_entry(b: &Aabb, o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64; 3])> {
     let mut t0 = f64::NEG_INFINITY;
     let mut t1 = f64::INFINITY;
     let mut axis = 0;
     for k in 0..3 {
         if d[k].abs() < 1e-15 {
             if o[k] < b.min[k] || o[k] > b.max[k] {
-                return;
+                return None;
             }
             continue;
         }
@@ -121,13 +142,19 @@ fn hit_box(b: &Aabb, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64
         }
         t1 = t1.min(c);
     }
-    let limit = best.map_or(tmax, |h| h.t);
-    if t0 > t1 || t0 <= EPS || t0 >= limit {
-        return;
+    if t0 > t1 || t0 <= EPS {
+        return None;
     }
     let mut n = [0.0; 3];
     n[axis] = -d[axis].signum();
-    *best = Some(Hit { t: t0, normal: n, mirror: false });
+    Some((t0, n))
+}
+
+fn hit_box(b: &Aabb, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
+    let Some((t, normal)) = box_entry(b, o, d) else { return };
+    if t < best.map_or(tmax, |h| h.t) {
+        *best = Some(Hit { t, normal, mirror: false, surface: Surface::Furniture });
+    }
 }
 
 fn hit_cylinder(c: &Cylinder, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
@@ -152,7 +179,7 @@ fn hit_cylinder(c: &Cylinder, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, 
         return;
     }
     let (nx, ny) = ((px + t * d[0]) / c.r, (py + t * d[1]) / c.r);
-    *best = Some(Hit { t, normal: [nx, ny, 0.0], mirror: false });
+    *best = Some(Hit { t, normal: [nx, ny, 0.0], mirror: false, surface: Surface::Person });
 }
 
 impl Scene<'_> {
@@ -163,16 +190,16 @@ impl Scene<'_> {
         if d[2] < -1e-12 {
             let t = (f.z0 - o[2]) / d[2];
             if t > EPS && t < tmax {
-                best = Some(Hit { t, normal: [0.0, 0.0, 1.0], mirror: false });
+                best = Some(Hit { t, normal: [0.0, 0.0, 1.0], mirror: false, surface: Surface::Floor });
             }
         } else if d[2] > 1e-12 {
             let t = (f.z1 - o[2]) / d[2];
             if t > EPS && t < tmax {
-                best = Some(Hit { t, normal: [0.0, 0.0, -1.0], mirror: false });
+                best = Some(Hit { t, normal: [0.0, 0.0, -1.0], mirror: false, surface: Surface::Ceiling });
             }
         }
-        for s in &self.dynamic {
-            hit_segment(s, o, d, &mut best, tmax);
+        for (i, s) in self.dynamic.iter().enumerate() {
+            hit_segment(s, Surface::LandingDoor(i), o, d, &mut best, tmax);
         }
         for c in &self.people {
             hit_cylinder(c, o, d, &mut best, tmax);
@@ -182,7 +209,7 @@ impl Scene<'_> {
                 if id >= BOX_BASE {
                     hit_box(&f.boxes[(id - BOX_BASE) as usize], o, d, &mut best, tmax);
                 } else {
-                    hit_segment(&f.segments[id as usize], o, d, &mut best, tmax);
+                    hit_segment(&f.segments[id as usize], Surface::Wall, o, d, &mut best, tmax);
                 }
             }
             let limit = best.map_or(tmax, |h| h.t);
@@ -234,6 +261,10 @@ struct ColumnItem {
     mirror_from: f64,
     /// Boxes can be hit on their top or bottom face.
     solid: bool,
+    /// What it is.
+    surface: Surface,
+    /// Unit normal (in the plane) of the face the fan enters by, facing the fan.
+    normal: [f64; 2],
 }
 
 fn seg_t(s: &Segment, o: [f64; 3], u: [f64; 2]) -> Option<f64> {
@@ -248,8 +279,10 @@ fn seg_t(s: &Segment, o: [f64; 3], u: [f64; 2]) -> Option<f64> {
     (t > EPS && (-1e-9..=1.0 + 1e-9).contains(&v)).then_some(t)
 }
 
-fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64)> {
+/// Where the plane ray enters and leaves the box's footprint, and the entry face's normal.
+fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
     let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut normal = [0.0; 2];
     for k in 0..2 {
         if u[k].abs() < 1e-15 {
             if o[k] < b.min[k] || o[k] > b.max[k] {
@@ -262,10 +295,14 @@ fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64)> {
         if a > c {
             std::mem::swap(&mut a, &mut c);
         }
-        t0 = t0.max(a);
+        if a > t0 {
+            t0 = a;
+            normal = [0.0; 2];
+            normal[k] = -u[k].signum();
+        }
         t1 = t1.min(c);
     }
-    (t0 <= t1 && t1 > EPS).then_some((t0.max(0.0), t1))
+    (t0 <= t1 && t1 > EPS).then_some((t0.max(0.0), t1, normal))
 }
 
 impl Scene<'_> {
@@ -276,10 +313,16 @@ impl Scene<'_> {
         let full = |s: &Segment| s.z0 <= f.z0 + 1e-9 && s.z1 >= f.z1 - 1e-9 && s.mirror_from.is_infinite();
         let mut items = Vec::new();
         let mut stop = reach;
-        let add_seg = |s: &Segment, items: &mut Vec<ColumnItem>, stop: &mut f64| {
+        let add_seg = |s: &Segment, surface: Surface, items: &mut Vec<ColumnItem>, stop: &mut f64| {
             if let Some(t) = seg_t(s, o, u)
                 && t < *stop
             {
+                let e = [s.b[0] - s.a[0], s.b[1] - s.a[1]];
+                let len = (e[0] * e[0] + e[1] * e[1]).sqrt();
+                let mut normal = [-e[1] / len, e[0] / len];
+                if normal[0] * u[0] + normal[1] * u[1] > 0.0 {
+                    normal = [-normal[0], -normal[1]];
+                }
                 items.push(ColumnItem {
                     t_in: t,
                     t_out: t,
@@ -287,14 +330,16 @@ impl Scene<'_> {
                     z1: s.z1,
                     mirror_from: s.mirror_from,
                     solid: false,
+                    surface,
+                    normal,
                 });
                 if full(s) {
                     *stop = t;
                 }
             }
         };
-        for s in &self.dynamic {
-            add_seg(s, &mut items, &mut stop);
+        for (i, s) in self.dynamic.iter().enumerate() {
+            add_seg(s, Surface::LandingDoor(i), &mut items, &mut stop);
         }
         for c in &self.people {
             let (px, py) = (o[0] - c.c[0], o[1] - c.c[1]);
@@ -304,6 +349,7 @@ impl Scene<'_> {
             if disc >= 0.0 && cc >= 0.0 {
                 let (t0, t1) = (-b - disc.sqrt(), -b + disc.sqrt());
                 if t0 > EPS {
+                    let normal = [(o[0] + t0 * u[0] - c.c[0]) / c.r, (o[1] + t0 * u[1] - c.c[1]) / c.r];
                     items.push(ColumnItem {
                         t_in: t0,
                         t_out: t1,
@@ -311,6 +357,8 @@ impl Scene<'_> {
                         z1: c.z1,
                         mirror_from: f64::INFINITY,
                         solid: false,
+                        surface: Surface::Person,
+                        normal,
                     });
                 }
             }
@@ -324,7 +372,7 @@ impl Scene<'_> {
                 seen.push(id);
                 if id >= BOX_BASE {
                     let b = &f.boxes[(id - BOX_BASE) as usize];
-                    if let Some((t0, t1)) = box_t(b, o, u)
+                    if let Some((t0, t1, normal)) = box_t(b, o, u)
                         && t0 < stop
                     {
                         items.push(ColumnItem {
@@ -334,10 +382,12 @@ impl Scene<'_> {
                             z1: b.max[2],
                             mirror_from: f64::INFINITY,
                             solid: true,
+                            surface: Surface::Furniture,
+                            normal,
                         });
                     }
                 } else {
-                    add_seg(&f.segments[id as usize], &mut items, &mut stop);
+                    add_seg(&f.segments[id as usize], Surface::Wall, &mut items, &mut stop);
                 }
             }
             t_exit < stop && t_entry < stop
@@ -357,21 +407,38 @@ impl Scene<'_> {
         range_max: f64,
         bounces: usize,
     ) -> Option<(f64, bool)> {
+        let hit = self.column_cast(column, ce, se, range_max)?;
+        if hit.mirror {
+            let d = [ce * column.u[0], ce * column.u[1], se];
+            return self.trace(column.o, d, range_max, bounces);
+        }
+        Some((hit.t, false))
+    }
+
+    /// The first surface along the beam of elevation `(cos e, sin e)` of `column`, within
+    /// `range_max` (as [`Scene::cast`] gives it: a mirror is a hit, not followed).
+    pub fn column_cast(&self, column: &Column, ce: f64, se: f64, range_max: f64) -> Option<Hit> {
         let f = self.floor;
         let o = column.o;
         let tan = se / ce;
         let z_at = |s: f64| o[2] + s * tan;
         // Plane distance to the floor / ceiling, and the range cap.
-        let mut best = range_max * ce;
-        let mut mirror = false;
-        if se < -1e-12 {
-            best = best.min((f.z0 - o[2]) / tan);
-        } else if se > 1e-12 {
-            best = best.min((f.z1 - o[2]) / tan);
-        }
         let cap = range_max * ce;
-        let plane_hit = best < cap;
-        let mut hit_any = plane_hit;
+        let mut best = cap;
+        let mut hit: Option<(Surface, [f64; 3], bool)> = None;
+        if se < -1e-12 {
+            let s = (f.z0 - o[2]) / tan;
+            if s < best {
+                best = s;
+                hit = Some((Surface::Floor, [0.0, 0.0, 1.0], false));
+            }
+        } else if se > 1e-12 {
+            let s = (f.z1 - o[2]) / tan;
+            if s < best {
+                best = s;
+                hit = Some((Surface::Ceiling, [0.0, 0.0, -1.0], false));
+            }
+        }
         for it in &column.items {
             if it.t_in >= best {
                 break;
@@ -380,37 +447,29 @@ impl Scene<'_> {
             if z >= it.z0 && z <= it.z1 {
                 if it.t_in > EPS {
                     best = it.t_in;
-                    mirror = z >= it.mirror_from;
-                    hit_any = true;
+                    hit = Some((it.surface, [it.normal[0], it.normal[1], 0.0], z >= it.mirror_from));
                 }
                 continue;
             }
             if it.solid {
                 // Through the top (going down) or the bottom (going up) face.
                 let face = if tan < 0.0 && z > it.z1 {
-                    Some(it.z1)
+                    Some((it.z1, 1.0))
                 } else if tan > 0.0 && z < it.z0 {
-                    Some(it.z0)
+                    Some((it.z0, -1.0))
                 } else {
                     None
                 };
-                if let Some(zf) = face {
+                if let Some((zf, nz)) = face {
                     let s = (zf - o[2]) / tan;
                     if s >= it.t_in && s <= it.t_out && s < best && s > EPS {
                         best = s;
-                        mirror = false;
-                        hit_any = true;
+                        hit = Some((it.surface, [0.0, 0.0, nz], false));
                     }
                 }
             }
         }
-        if !hit_any {
-            return None;
-        }
-        if mirror {
-            let d = [ce * column.u[0], ce * column.u[1], se];
-            return self.trace(o, d, range_max, bounces);
-        }
-        Some((best / ce, false))
+        let (surface, normal, mirror) = hit?;
+        Some(Hit { t: best / ce, normal, mirror, surface })
     }
 }

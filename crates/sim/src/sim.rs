@@ -1,6 +1,7 @@
 //! The running building: elevator cars, people and (optionally) the robot, stepped in
 //! fixed increments; sensors are cast against the state of the moment.
 
+use crate::camera::{CameraImage, CameraModel, View};
 use crate::elevator::Elevators;
 use crate::error::{Error, Result};
 use crate::graph::{DOOR_STANDOFF_M, building_graph};
@@ -10,7 +11,7 @@ use crate::sensors::{
     ImuModel, ImuSample, LaserModel, LaserScan, LidarModel, LidarScan, OdometryModel, OdometrySample, cast_laser,
     cast_lidar,
 };
-use crate::spec::BuildingSpec;
+use crate::spec::{BuildingSpec, MarkerSpec};
 use crate::world::{CELL_M, Segment, World, project_on_segment};
 use std::collections::VecDeque;
 use storey_map::{FloorId, Graph, NodeKind};
@@ -296,6 +297,11 @@ impl Sim {
 
     /// The landing-door leaves of floor `k` now (none where a car stands with open doors).
     pub fn doors(&self, k: usize) -> impl Iterator<Item = Segment> + '_ {
+        self.door_leaves(k).map(|(_, s)| s)
+    }
+
+    /// [`Sim::doors`] with the index of each leaf's car, in the same order.
+    pub fn door_leaves(&self, k: usize) -> impl Iterator<Item = (usize, Segment)> + '_ {
         let f = &self.world.floors[k];
         self.world.cars.iter().enumerate().filter(move |(_, c)| c.floors.contains(&k)).flat_map(move |(ci, c)| {
             let open = self.elevators.door_on(ci, k);
@@ -304,7 +310,7 @@ impl Sim {
             let l = [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half];
             let r = [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half];
             let seg = move |a, b| Segment { a, b, z0: f.z0, z1: f.z1, mirror_from: f64::INFINITY };
-            (half > 1e-3).then(|| [seg(p, l), seg(r, q)]).into_iter().flatten()
+            (half > 1e-3).then(|| [(ci, seg(p, l)), (ci, seg(r, q))]).into_iter().flatten()
         })
     }
 
@@ -351,6 +357,38 @@ impl Sim {
         let key = crate::rng::mix(self.world.spec.seed ^ (self.scans << 32) ^ 0x1A5E);
         let (pose, z) = (r.pose, self.world.floors[r.floor].z0);
         Ok(cast_laser(model, &self.scene(r.floor), pose, z, key))
+    }
+
+    /// An image from the robot's `model` camera now, with its true label mask.
+    pub fn camera_image(&mut self, model: &CameraModel) -> Result<CameraImage> {
+        let r = self.robot.as_ref().ok_or_else(|| Error::Request("no robot placed".into()))?;
+        let (pose, k) = (r.pose, r.floor);
+        self.scans += 1;
+        let key = crate::rng::mix(self.world.spec.seed ^ (self.scans << 32) ^ 0xCA3E);
+        let w = &self.world;
+        let leaf_mirror = self.door_leaves(k).map(|(ci, _)| w.spec.elevators[w.cars[ci].bank].mirror).collect();
+        let openings = w
+            .cars
+            .iter()
+            .enumerate()
+            .filter(|(ci, c)| c.floors.contains(&k) && self.elevators.door_on(*ci, k) > 0.02)
+            .map(|(ci, c)| {
+                let [p, q] = c.door(k).ends;
+                let half = 0.5 * (1.0 - self.elevators.door_on(ci, k));
+                [
+                    [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half],
+                    [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half],
+                ]
+            })
+            .collect();
+        let dock = w.spec.dock.as_ref().filter(|d| w.spec.floor_index(&d.floor) == Some(k));
+        let markers: Vec<MarkerSpec> =
+            dock.map(|d| vec![d.marker_outside.clone(), d.marker_inside.clone()]).unwrap_or_default();
+        let dark = dock.map(|d| (d.rect, d.lux_inside));
+        let floor_z = w.floors[k].z0;
+        let view = View::new(self.scene(k), leaf_mirror, openings, &markers, dark, pose, floor_z);
+        let (pixels, labels) = crate::camera::render(model, &view, key)?;
+        Ok(CameraImage { width: model.width, height: model.height, pixels, labels, stamp: self.time })
     }
 
     /// Advances the simulation by `dt` seconds (in steps of [`STEP_S`] with a robot,

@@ -1,0 +1,634 @@
+//! Cameras on the robot: pinhole models rendering 8-bit grayscale images of the world by
+//! ray casting, with the world's light (the docking station's blackout curtains make it
+//! dark), mirrors (the car walls above the kick plate, and the landing doors of mirror
+//! banks, in which the robot sees itself: seed paper Fig. 6), the docking markers as real
+//! tag36h11 bitmaps, blur and sensor noise; and per-pixel label masks, the ground truth a
+//! segmentation network is trained to give, with an error model of what such a network
+//! gets wrong.
+//!
+//! Frames: the camera's x right, y down, z forward (its optical axis, level, at the mount's
+//! yaw on the base). Pixel (u, v) covers [u, u+1) × [v, v+1); its centre's ray is
+//! `((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`.
+
+use crate::raycast::{Hit, Scene, Surface, box_entry};
+use crate::rng::{hash_uniform, mix};
+use crate::spec::MarkerSpec;
+use crate::world::Aabb;
+use rayon::prelude::*;
+
+/// The robot's body as the cameras see it (and its reflection): a box `[length, width,
+/// height]` (m) centred on the base's origin, standing on the floor.
+pub const ROBOT_BODY_M: [f64; 3] = [0.7, 0.5, 1.1];
+/// Illuminance in the building outside the docking station (lx).
+pub const BUILDING_LUX: f64 = 300.0;
+/// Height of the car doorways the labels mark (m).
+pub const DOOR_HEIGHT_M: f64 = 2.1;
+/// Farthest a camera ray goes (m).
+const REACH_M: f64 = 100.0;
+
+/// Per-pixel labels of a [`CameraImage`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Label {
+    /// Anything else.
+    Background = 0,
+    /// The first surface is a landing door of a car, or the ray enters a car through its
+    /// open doorway.
+    ElevatorDoor = 1,
+    /// The ray meets the robot's own body after a mirror bounce.
+    Robot = 2,
+}
+
+/// A pinhole camera on the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraModel {
+    /// Preset name.
+    pub name: String,
+    /// Image width (px).
+    pub width: usize,
+    /// Image height (px).
+    pub height: usize,
+    /// Focal length along x (px).
+    pub fx: f64,
+    /// Focal length along y (px).
+    pub fy: f64,
+    /// Principal point x (px).
+    pub cx: f64,
+    /// Principal point y (px).
+    pub cy: f64,
+    /// Mount `[x forward, y left, z above the floor, yaw]` on the base (m, rad); the
+    /// optical axis is level.
+    pub mount: [f64; 4],
+    /// Illuminance at which a white wall facing the camera reaches full scale at gain 1
+    /// (lx): the base exposure.
+    pub full_scale_lux: f64,
+    /// Auto-exposure: the gain rises until the image's mean reaches `target_mean` (0-1 of
+    /// full scale), but no higher than this; the sensor noise is added after the gain, so
+    /// a dark scene (the docking station) comes out darker and noisier, not black.
+    pub max_gain: f64,
+    /// The mean the auto-exposure aims at (0-1).
+    pub target_mean: f64,
+    /// Sensor noise, 1σ (gray levels).
+    pub noise_sigma: f64,
+    /// Optical blur, Gaussian σ (px; 0: none).
+    pub blur_sigma_px: f64,
+    /// Mirror reflections followed.
+    pub bounces: usize,
+}
+
+impl CameraModel {
+    /// 640 × 480, 90° horizontal field of view, 0.8 m above the floor at the front of the
+    /// body, looking ahead.
+    pub fn front() -> CameraModel {
+        CameraModel {
+            name: "front".into(),
+            width: 640,
+            height: 480,
+            fx: 320.0,
+            fy: 320.0,
+            cx: 320.0,
+            cy: 240.0,
+            mount: [ROBOT_BODY_M[0] / 2.0 + 0.01, 0.0, 0.8, 0.0],
+            full_scale_lux: 400.0,
+            max_gain: 16.0,
+            target_mean: 0.35,
+            noise_sigma: 2.0,
+            blur_sigma_px: 0.5,
+            bounces: 2,
+        }
+    }
+
+    /// The same at the back, looking back.
+    pub fn rear() -> CameraModel {
+        CameraModel {
+            name: "rear".into(),
+            mount: [-(ROBOT_BODY_M[0] / 2.0 + 0.01), 0.0, 0.8, std::f64::consts::PI],
+            ..CameraModel::front()
+        }
+    }
+
+    /// The same on the left side, looking left.
+    pub fn left() -> CameraModel {
+        CameraModel {
+            name: "left".into(),
+            mount: [0.0, ROBOT_BODY_M[1] / 2.0 + 0.01, 0.8, std::f64::consts::FRAC_PI_2],
+            ..CameraModel::front()
+        }
+    }
+
+    /// The same on the right side, looking right.
+    pub fn right() -> CameraModel {
+        CameraModel {
+            name: "right".into(),
+            mount: [0.0, -(ROBOT_BODY_M[1] / 2.0 + 0.01), 0.8, -std::f64::consts::FRAC_PI_2],
+            ..CameraModel::front()
+        }
+    }
+
+    /// The four cameras of the paper's robot: front, rear, left, right.
+    pub fn robot_set() -> [CameraModel; 4] {
+        [CameraModel::front(), CameraModel::rear(), CameraModel::left(), CameraModel::right()]
+    }
+
+    /// Horizontal and vertical field of view (degrees).
+    pub fn fov_deg(&self) -> [f64; 2] {
+        [
+            2.0 * (self.width as f64 / 2.0 / self.fx).atan().to_degrees(),
+            2.0 * (self.height as f64 / 2.0 / self.fy).atan().to_degrees(),
+        ]
+    }
+
+    /// The camera's pose in the building: origin and the world directions of its x, y, z
+    /// axes, for the base at `base` (`[x, y, yaw]`) on a floor at `floor_z`.
+    pub fn frame(&self, base: [f64; 3], floor_z: f64) -> ([f64; 3], [[f64; 3]; 3]) {
+        let (s, c) = base[2].sin_cos();
+        let o = [
+            base[0] + c * self.mount[0] - s * self.mount[1],
+            base[1] + s * self.mount[0] + c * self.mount[1],
+            floor_z + self.mount[2],
+        ];
+        let yaw = base[2] + self.mount[3];
+        let (sy, cy) = yaw.sin_cos();
+        let z = [cy, sy, 0.0];
+        let x = [sy, -cy, 0.0];
+        let y = [0.0, 0.0, -1.0];
+        (o, [x, y, z])
+    }
+
+    /// Where a building point appears in the image (px), or `None` behind the camera.
+    pub fn project(&self, base: [f64; 3], floor_z: f64, p: [f64; 3]) -> Option<[f64; 2]> {
+        let (o, [x, y, z]) = self.frame(base, floor_z);
+        let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+        let dot = |a: [f64; 3]| a[0] * d[0] + a[1] * d[1] + a[2] * d[2];
+        let (cx, cy, cz) = (dot(x), dot(y), dot(z));
+        (cz > 1e-9).then(|| [self.fx * cx / cz + self.cx, self.fy * cy / cz + self.cy])
+    }
+
+    fn validate(&self) -> crate::Result<()> {
+        let ok = self.width > 0
+            && self.height > 0
+            && self.width <= 8192
+            && self.height <= 8192
+            && self.fx > 0.0
+            && self.fy > 0.0
+            && self.cx.is_finite()
+            && self.cy.is_finite()
+            && self.mount.iter().all(|v| v.is_finite())
+            && self.full_scale_lux > 0.0
+            && self.max_gain >= 1.0
+            && self.max_gain <= 1000.0
+            && self.target_mean > 0.0
+            && self.target_mean < 1.0
+            && self.noise_sigma >= 0.0
+            && (0.0..=10.0).contains(&self.blur_sigma_px)
+            && self.bounces <= 8;
+        if ok {
+            Ok(())
+        } else {
+            Err(crate::Error::Request(format!(
+                "camera `{}`: width and height 1-8192, fx, fy, full_scale_lux > 0, max_gain 1-1000, target_mean in (0, 1), noise ≥ 0, blur 0-10 px, bounces ≤ 8 (got {self:?})",
+                self.name
+            )))
+        }
+    }
+}
+
+/// A rendered image with its label mask.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraImage {
+    /// Width (px).
+    pub width: usize,
+    /// Height (px).
+    pub height: usize,
+    /// Gray levels, row-major.
+    pub pixels: Vec<u8>,
+    /// [`Label`]s as `u8`, row-major (the truth; see [`MaskErrors`] for a network's).
+    pub labels: Vec<u8>,
+    /// Simulation time of the exposure (s).
+    pub stamp: f64,
+}
+
+impl CameraImage {
+    /// Mean gray level.
+    pub fn mean(&self) -> f64 {
+        self.pixels.iter().map(|&v| v as f64).sum::<f64>() / self.pixels.len().max(1) as f64
+    }
+
+    /// Pixels with label `l`.
+    pub fn count(&self, l: Label) -> usize {
+        self.labels.iter().filter(|&&v| v == l as u8).count()
+    }
+}
+
+/// What a segmentation network gets wrong, applied to a true mask (seeded, so the same
+/// seed gives the same errors).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MaskErrors {
+    /// Chance that a labelled pixel on the edge of its region is missed (background).
+    pub edge_miss: f64,
+    /// False blobs per image, each a disc of one label where there is none.
+    pub false_blobs: usize,
+    /// Radius of a false blob (px).
+    pub blob_radius_px: f64,
+}
+
+impl Default for MaskErrors {
+    fn default() -> Self {
+        MaskErrors { edge_miss: 0.3, false_blobs: 2, blob_radius_px: 4.0 }
+    }
+}
+
+impl MaskErrors {
+    /// `labels` (`width` × `height`) as a network with these errors would give them.
+    pub fn apply(&self, labels: &[u8], width: usize, height: usize, seed: u64) -> Vec<u8> {
+        let mut out = labels.to_vec();
+        if width == 0 || labels.len() != width * height {
+            return out;
+        }
+        for y in 0..height {
+            for x in 0..width {
+                let i = y * width + x;
+                let l = labels[i];
+                if l == Label::Background as u8 {
+                    continue;
+                }
+                let edge = [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)].iter().any(|&(dx, dy)| {
+                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                    nx < 0
+                        || ny < 0
+                        || nx >= width as i64
+                        || ny >= height as i64
+                        || labels[ny as usize * width + nx as usize] != l
+                });
+                if edge && hash_uniform(mix(seed ^ (i as u64).wrapping_mul(0x9E37_79B9))) < self.edge_miss {
+                    out[i] = Label::Background as u8;
+                }
+            }
+        }
+        for b in 0..self.false_blobs as u64 {
+            let k = mix(seed ^ 0xB10B ^ (b << 40));
+            let cx = hash_uniform(k) * width as f64;
+            let cy = hash_uniform(mix(k ^ 1)) * height as f64;
+            let label = if hash_uniform(mix(k ^ 2)) < 0.5 { Label::ElevatorDoor } else { Label::Robot };
+            let r = self.blob_radius_px;
+            for y in (cy - r).max(0.0) as usize..((cy + r).ceil() as usize).min(height) {
+                for x in (cx - r).max(0.0) as usize..((cx + r).ceil() as usize).min(width) {
+                    if (x as f64 + 0.5 - cx).powi(2) + (y as f64 + 0.5 - cy).powi(2) <= r * r {
+                        let i = y * width + x;
+                        if out[i] == Label::Background as u8 {
+                            out[i] = label as u8;
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A docking marker as the renderer draws it.
+struct Marker {
+    /// Centre of the black square (building frame).
+    c: [f64; 3],
+    /// Unit normal (the way it faces).
+    n: [f64; 3],
+    /// Unit vector along the bitmap's rows (its right, seen from the front).
+    right: [f64; 3],
+    /// One bitmap cell (m): the black square is 8 cells.
+    cell: f64,
+    /// The 10 × 10 bitmap, white = true.
+    bits: [[bool; 10]; 10],
+}
+
+impl Marker {
+    fn new(m: &MarkerSpec, floor_z: f64) -> Option<Marker> {
+        let bits = storey_perceive::apriltag::tag_bitmap(m.id).ok()?;
+        let (s, c) = m.facing_deg.to_radians().sin_cos();
+        // 2 mm in front of the wall it hangs on.
+        let n = [c, s, 0.0];
+        Some(Marker {
+            c: [m.position[0] + 0.002 * c, m.position[1] + 0.002 * s, floor_z + m.position[2]],
+            n,
+            right: [-s, c, 0.0],
+            cell: m.size_m / 8.0,
+            bits,
+        })
+    }
+
+    /// Distance along the ray to the marker and its albedo there.
+    fn hit(&self, o: [f64; 3], d: [f64; 3]) -> Option<(f64, f64)> {
+        let dn = dot(d, self.n);
+        if dn >= -1e-9 {
+            return None;
+        }
+        let t = dot(sub(self.c, o), self.n) / dn;
+        if t <= 1e-6 {
+            return None;
+        }
+        let p = add(o, scale(d, t));
+        let q = sub(p, self.c);
+        let col = dot(q, self.right) / self.cell + 5.0;
+        let row = -q[2] / self.cell + 5.0;
+        if !(0.0..10.0).contains(&col) || !(0.0..10.0).contains(&row) {
+            return None;
+        }
+        Some((t, if self.bits[row as usize][col as usize] { 0.9 } else { 0.04 }))
+    }
+
+    /// Whether the plane ray from `o` along `u` passes under or over the marker.
+    fn in_column(&self, o: [f64; 3], u: [f64; 2]) -> bool {
+        let half = 5.0 * self.cell;
+        let a = [self.c[0] - self.right[0] * half, self.c[1] - self.right[1] * half];
+        let e = [2.0 * self.right[0] * half, 2.0 * self.right[1] * half];
+        let den = u[0] * e[1] - u[1] * e[0];
+        if den.abs() < 1e-12 {
+            return false;
+        }
+        let ao = [a[0] - o[0], a[1] - o[1]];
+        let t = (ao[0] * e[1] - ao[1] * e[0]) / den;
+        let v = (ao[0] * u[1] - ao[1] * u[0]) / den;
+        t > 0.0 && (-1e-6..=1.0 + 1e-6).contains(&v)
+    }
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+/// Everything the renderer needs of one floor at one moment.
+pub(crate) struct View<'a> {
+    pub(crate) scene: Scene<'a>,
+    /// Whether each of `scene.dynamic` (landing door leaves) is a mirror.
+    pub(crate) leaf_mirror: Vec<bool>,
+    /// Open car doorways: the opening between the leaves (building frame).
+    pub(crate) openings: Vec<[[f64; 2]; 2]>,
+    markers: Vec<Marker>,
+    /// The dark area (the docking station) and its light.
+    pub(crate) dark: Option<([f64; 4], f64)>,
+    /// The robot: `[x, y, yaw]`.
+    pub(crate) robot: [f64; 3],
+    /// sin and cos of its yaw.
+    robot_sc: (f64, f64),
+    pub(crate) floor_z: f64,
+}
+
+/// What one ray gives: linear gray (0-1 of full scale) and its label.
+struct Sample {
+    gray: f64,
+    label: Label,
+}
+
+enum Thing {
+    Scene(Hit),
+    Marker(f64, [f64; 3]),
+    Body([f64; 3]),
+}
+
+impl<'a> View<'a> {
+    /// The view of `scene` with its landing doors' mirror flags, open doorways, markers
+    /// and dark area.
+    pub(crate) fn new(
+        scene: Scene<'a>,
+        leaf_mirror: Vec<bool>,
+        openings: Vec<[[f64; 2]; 2]>,
+        markers: &[MarkerSpec],
+        dark: Option<([f64; 4], f64)>,
+        robot: [f64; 3],
+        floor_z: f64,
+    ) -> View<'a> {
+        let markers = markers.iter().filter_map(|m| Marker::new(m, floor_z)).collect();
+        View { scene, leaf_mirror, openings, markers, dark, robot, robot_sc: robot[2].sin_cos(), floor_z }
+    }
+
+    fn lux_at(&self, p: [f64; 3]) -> f64 {
+        match self.dark {
+            Some((r, lux)) if p[0] >= r[0] && p[0] <= r[2] && p[1] >= r[1] && p[1] <= r[3] => lux,
+            _ => BUILDING_LUX,
+        }
+    }
+
+    /// The robot's body: distance and outward normal.
+    fn body_hit(&self, o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64; 3])> {
+        let [x, y, _] = self.robot;
+        let (s, c) = self.robot_sc;
+        // Into the body's frame.
+        let lo = [c * (o[0] - x) + s * (o[1] - y), -s * (o[0] - x) + c * (o[1] - y), o[2] - self.floor_z];
+        let ld = [c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]];
+        let half = [ROBOT_BODY_M[0] / 2.0, ROBOT_BODY_M[1] / 2.0];
+        let body = Aabb { min: [-half[0], -half[1], 0.0], max: [half[0], half[1], ROBOT_BODY_M[2]] };
+        let (t, ln) = box_entry(&body, lo, ld)?;
+        Some((t, [c * ln[0] - s * ln[1], s * ln[0] + c * ln[1], ln[2]]))
+    }
+
+    /// Whether the ray crosses an open car doorway before `t_max`.
+    fn through_doorway(&self, o: [f64; 3], d: [f64; 3], t_max: f64) -> bool {
+        self.openings.iter().any(|[a, b]| {
+            let e = [b[0] - a[0], b[1] - a[1]];
+            let den = d[0] * e[1] - d[1] * e[0];
+            if den.abs() < 1e-12 {
+                return false;
+            }
+            let ao = [a[0] - o[0], a[1] - o[1]];
+            let t = (ao[0] * e[1] - ao[1] * e[0]) / den;
+            let v = (ao[0] * d[1] - ao[1] * d[0]) / den;
+            let z = o[2] + t * d[2] - self.floor_z;
+            t > 1e-6 && t < t_max && (0.0..=1.0).contains(&v) && (0.0..=DOOR_HEIGHT_M).contains(&z)
+        })
+    }
+
+    /// Follows the ray from the camera: `first` is its first scene hit (from the camera's
+    /// column traversal), later bounces are cast.
+    fn trace(&self, o: [f64; 3], d: [f64; 3], first: Option<Hit>, first_markers: &[usize], bounces: usize) -> Sample {
+        let (mut o, mut d) = (o, d);
+        let mut weight = 1.0;
+        let mut gray = 0.0;
+        let mut label = Label::Background;
+        for bounce in 0..=bounces {
+            let scene = if bounce == 0 { first } else { self.scene.cast(o, d, REACH_M) };
+            let mut best = scene.map(|h| (h.t, Thing::Scene(h)));
+            let markers: &mut dyn Iterator<Item = &Marker> = if bounce == 0 {
+                &mut first_markers.iter().map(|&i| &self.markers[i])
+            } else {
+                &mut self.markers.iter()
+            };
+            for m in markers {
+                if let Some((t, albedo)) = m.hit(o, d)
+                    && best.as_ref().is_none_or(|b| t < b.0)
+                {
+                    best = Some((t, Thing::Marker(albedo, m.n)));
+                }
+            }
+            // A camera sits on the body's face looking out: only a reflection meets it.
+            if bounce > 0
+                && let Some((t, n)) = self.body_hit(o, d)
+                && best.as_ref().is_none_or(|b| t < b.0)
+            {
+                best = Some((t, Thing::Body(n)));
+            }
+            let Some((t, thing)) = best else {
+                return Sample { gray, label };
+            };
+            if bounce == 0 {
+                if self.through_doorway(o, d, t) {
+                    label = Label::ElevatorDoor;
+                }
+                if let Thing::Scene(Hit { surface: Surface::LandingDoor(_), .. }) = thing {
+                    label = Label::ElevatorDoor;
+                }
+            } else if matches!(thing, Thing::Body(_)) {
+                // The reflection of the robot wins over the door it is seen in.
+                label = Label::Robot;
+            }
+            let p = add(o, scale(d, t));
+            let (albedo, normal, reflect) = match thing {
+                Thing::Scene(h) => {
+                    let reflect = match h.surface {
+                        Surface::LandingDoor(i) if self.leaf_mirror.get(i).copied().unwrap_or(false) => 0.6,
+                        _ if h.mirror => 0.85,
+                        _ => 0.0,
+                    };
+                    (albedo(h.surface, p, self.floor_z), h.normal, reflect)
+                }
+                Thing::Marker(a, n) => (a, n, 0.0),
+                Thing::Body(n) => (0.55, n, 0.0),
+            };
+            let lambert = 0.35 + 0.65 * dot(normal, d).abs();
+            // The light on the side the ray came from (walls are thin).
+            gray += weight * (1.0 - reflect) * albedo * lambert * self.lux_at(sub(p, scale(d, 0.02)));
+            if reflect == 0.0 || bounce == bounces {
+                return Sample { gray, label };
+            }
+            weight *= reflect;
+            let dn = dot(d, normal);
+            d = sub(d, scale(normal, 2.0 * dn));
+            o = add(p, scale(d, 1e-6));
+        }
+        Sample { gray, label }
+    }
+}
+
+/// The albedo of a surface at building point `p`: tiles on the floor, a dark skirting at
+/// the foot of the walls.
+fn albedo(s: Surface, p: [f64; 3], floor_z: f64) -> f64 {
+    match s {
+        Surface::Floor => {
+            // floor() is a libm call on baseline x86-64: the tile parity by hand.
+            let cell = |v: f64| {
+                let i = v as i64;
+                if (i as f64) > v { i - 1 } else { i }
+            };
+            if (cell(p[0] / 0.6) + cell(p[1] / 0.6)).rem_euclid(2) == 0 { 0.30 } else { 0.38 }
+        }
+        Surface::Ceiling => 0.85,
+        Surface::Wall => {
+            if p[2] - floor_z < 0.1 {
+                0.25
+            } else {
+                0.7
+            }
+        }
+        Surface::LandingDoor(_) => 0.5,
+        Surface::Furniture => 0.45,
+        Surface::Person => 0.22,
+    }
+}
+
+/// Renders `model`'s image of `view` (the robot at `view.robot`), seeded by `key`.
+pub(crate) fn render(model: &CameraModel, view: &View, key: u64) -> crate::Result<(Vec<u8>, Vec<u8>)> {
+    model.validate()?;
+    let (w, h) = (model.width, model.height);
+    let (o, [ax, ay, az]) = model.frame(view.robot, view.floor_z);
+    // A level camera's image column is one azimuth: its rays share one plane traversal
+    // of the scene (as a LiDAR column's beams do), each then only checks heights.
+    let columns: Vec<(Vec<f32>, Vec<u8>)> = (0..w)
+        .into_par_iter()
+        .map(|u| {
+            let px = (u as f64 + 0.5 - model.cx) / model.fx;
+            let horiz = add(scale(ax, px), az);
+            let hn = (horiz[0] * horiz[0] + horiz[1] * horiz[1]).sqrt();
+            let plane = [horiz[0] / hn, horiz[1] / hn];
+            let column = view.scene.column(o, plane, REACH_M);
+            let markers: Vec<usize> =
+                (0..view.markers.len()).filter(|&i| view.markers[i].in_column(o, plane)).collect();
+            let mut g = Vec::with_capacity(h);
+            let mut l = Vec::with_capacity(h);
+            for v in 0..h {
+                let py = (v as f64 + 0.5 - model.cy) / model.fy;
+                let d = add(horiz, scale(ay, py));
+                let n = dot(d, d).sqrt();
+                let d = scale(d, 1.0 / n);
+                let (ce, se) = (hn / n, d[2]);
+                let first = view.scene.column_cast(&column, ce, se, REACH_M);
+                let s = view.trace(o, d, first, &markers, model.bounces);
+                g.push((s.gray / model.full_scale_lux) as f32);
+                l.push(s.label as u8);
+            }
+            (g, l)
+        })
+        .collect();
+    let mut gray = vec![0f32; w * h];
+    let mut labels = vec![0u8; w * h];
+    for (u, (g, l)) in columns.into_iter().enumerate() {
+        for v in 0..h {
+            gray[v * w + u] = g[v];
+            labels[v * w + u] = l[v];
+        }
+    }
+    if model.blur_sigma_px > 0.0 {
+        gray = blur(&gray, w, h, model.blur_sigma_px);
+    }
+    let mean = gray.iter().map(|&g| g as f64).sum::<f64>() / (w * h) as f64;
+    let gain = if mean > 0.0 { (model.target_mean / mean).clamp(1.0, model.max_gain) } else { model.max_gain };
+    let pixels = gray
+        .par_iter()
+        .enumerate()
+        .map(|(i, &g)| {
+            let v = g as f64 * gain * 255.0 + model.noise_sigma * approx_normal(mix(key ^ ((i as u64) << 1)));
+            // round() is a libm call on baseline x86-64.
+            (v.clamp(0.0, 255.0) + 0.5) as u8
+        })
+        .collect();
+    Ok((pixels, labels))
+}
+
+/// A draw of unit variance from a hash: the sum of four uniforms (its 16-bit quarters),
+/// centred and scaled (Irwin-Hall: near-Gaussian, bounded at ±3.5σ), at a tenth of the
+/// cost of Box-Muller per pixel.
+fn approx_normal(h: u64) -> f64 {
+    let q = |k: u32| ((h >> (16 * k)) & 0xFFFF) as f64 / 65536.0;
+    (q(0) + q(1) + q(2) + q(3) - 2.0) * 3f64.sqrt()
+}
+
+/// Separable Gaussian blur, edges clamped.
+fn blur(img: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil() as i64;
+    let k: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+    let sum: f32 = k.iter().sum();
+    let k: Vec<f32> = k.iter().map(|v| v / sum).collect();
+    let mut tmp = vec![0f32; w * h];
+    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
+            *out = (-r..=r)
+                .map(|i| img[y * w + (x as i64 + i).clamp(0, w as i64 - 1) as usize] * k[(i + r) as usize])
+                .sum();
+        }
+    });
+    let mut out = vec![0f32; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, o) in row.iter_mut().enumerate() {
+            *o = (-r..=r)
+                .map(|i| tmp[(y as i64 + i).clamp(0, h as i64 - 1) as usize * w + x] * k[(i + r) as usize])
+                .sum();
+        }
+    });
+    out
+}
