@@ -1,7 +1,9 @@
 //! storey-perceive: what the robot's sensors say about the space around it (seed paper
 //! IV.C). Today: the drivable region of IV.C.2 (Fig. 8, Fig. 14) from the 2D laser scans,
-//! a [`Tracker`] that follows people in them for the local planner, and the docking
-//! markers of IV.D.4: [`apriltag`] detection (tag36h11) and pose.
+//! a [`Tracker`] that follows people in them for the local planner, the elevator's position
+//! from a camera's segmentation fused with the LiDAR ([`elevator`], eq. 9-10, with the
+//! mirror rule), and the docking markers of IV.D.4: [`apriltag`] detection (tag36h11) and
+//! pose.
 //!
 //! [`DrivableOptions`] (the paper's 5 m × 5 m grid of 0.05 m cells) → [`drivable_region`]
 //! registers the laser returns (base frame) as obstacle cells, expands each by eq. (11)
@@ -20,6 +22,7 @@
 
 pub mod apriltag;
 mod drivable;
+pub mod elevator;
 mod error;
 mod track;
 

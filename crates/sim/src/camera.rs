@@ -1,7 +1,7 @@
 //! Cameras on the robot: pinhole models rendering 8-bit grayscale images of the world by
 //! ray casting, with the world's light (the docking station's blackout curtains make it
 //! dark), mirrors (the car walls above the kick plate, and the landing doors of mirror
-//! banks, in which the robot sees itself: seed paper Fig. 6), the docking markers as real
+//! banks and polished walls, in which the robot sees itself: seed paper Fig. 6), the docking markers as real
 //! tag36h11 bitmaps, blur and sensor noise; and per-pixel label masks, the ground truth a
 //! segmentation network is trained to give, with an error model of what such a network
 //! gets wrong.
@@ -367,8 +367,6 @@ fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
 /// Everything the renderer needs of one floor at one moment.
 pub(crate) struct View<'a> {
     pub(crate) scene: Scene<'a>,
-    /// Whether each of `scene.dynamic` (landing door leaves) is a mirror.
-    pub(crate) leaf_mirror: Vec<bool>,
     /// Open car doorways: the opening between the leaves (building frame).
     pub(crate) openings: Vec<[[f64; 2]; 2]>,
     markers: Vec<Marker>,
@@ -394,11 +392,9 @@ enum Thing {
 }
 
 impl<'a> View<'a> {
-    /// The view of `scene` with its landing doors' mirror flags, open doorways, markers
-    /// and dark area.
+    /// The view of `scene` with its open doorways, markers and dark area.
     pub(crate) fn new(
         scene: Scene<'a>,
-        leaf_mirror: Vec<bool>,
         openings: Vec<[[f64; 2]; 2]>,
         markers: &[MarkerSpec],
         dark: Option<([f64; 4], f64)>,
@@ -406,7 +402,7 @@ impl<'a> View<'a> {
         floor_z: f64,
     ) -> View<'a> {
         let markers = markers.iter().filter_map(|m| Marker::new(m, floor_z)).collect();
-        View { scene, leaf_mirror, openings, markers, dark, robot, robot_sc: robot[2].sin_cos(), floor_z }
+        View { scene, openings, markers, dark, robot, robot_sc: robot[2].sin_cos(), floor_z }
     }
 
     fn lux_at(&self, p: [f64; 3]) -> f64 {
@@ -491,10 +487,12 @@ impl<'a> View<'a> {
             let p = add(o, scale(d, t));
             let (albedo, normal, reflect) = match thing {
                 Thing::Scene(h) => {
-                    let reflect = match h.surface {
-                        Surface::LandingDoor(i) if self.leaf_mirror.get(i).copied().unwrap_or(false) => 0.6,
-                        _ if h.mirror => 0.85,
-                        _ => 0.0,
+                    let reflect = if h.mirror {
+                        0.85
+                    } else if h.polished {
+                        0.6
+                    } else {
+                        0.0
                     };
                     (albedo(h.surface, p, self.floor_z), h.normal, reflect)
                 }

@@ -54,6 +54,8 @@ pub struct Hit {
     pub normal: [f64; 3],
     /// The surface is a mirror at the hit point.
     pub mirror: bool,
+    /// Polished metal: a mirror to the cameras only ([`Segment::polished`]).
+    pub polished: bool,
     /// What was hit.
     pub surface: Surface,
 }
@@ -115,7 +117,7 @@ fn hit_segment(s: &Segment, surface: Surface, o: [f64; 3], d: [f64; 3], best: &m
     if n[0] * d[0] + n[1] * d[1] > 0.0 {
         n = [-n[0], -n[1], 0.0];
     }
-    *best = Some(Hit { t, normal: n, mirror: z >= s.mirror_from, surface });
+    *best = Some(Hit { t, normal: n, mirror: z >= s.mirror_from, polished: s.polished, surface });
 }
 
 /// Where `o + t·d` enters the box (Kay-Kajiya slabs): `t` and the entry face's outward
@@ -153,7 +155,7 @@ pub(crate) fn box_entry(b: &Aabb, o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64
 fn hit_box(b: &Aabb, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, tmax: f64) {
     let Some((t, normal)) = box_entry(b, o, d) else { return };
     if t < best.map_or(tmax, |h| h.t) {
-        *best = Some(Hit { t, normal, mirror: false, surface: Surface::Furniture });
+        *best = Some(Hit { t, normal, mirror: false, polished: false, surface: Surface::Furniture });
     }
 }
 
@@ -179,7 +181,7 @@ fn hit_cylinder(c: &Cylinder, o: [f64; 3], d: [f64; 3], best: &mut Option<Hit>, 
         return;
     }
     let (nx, ny) = ((px + t * d[0]) / c.r, (py + t * d[1]) / c.r);
-    *best = Some(Hit { t, normal: [nx, ny, 0.0], mirror: false, surface: Surface::Person });
+    *best = Some(Hit { t, normal: [nx, ny, 0.0], mirror: false, polished: false, surface: Surface::Person });
 }
 
 impl Scene<'_> {
@@ -190,12 +192,19 @@ impl Scene<'_> {
         if d[2] < -1e-12 {
             let t = (f.z0 - o[2]) / d[2];
             if t > EPS && t < tmax {
-                best = Some(Hit { t, normal: [0.0, 0.0, 1.0], mirror: false, surface: Surface::Floor });
+                best =
+                    Some(Hit { t, normal: [0.0, 0.0, 1.0], mirror: false, polished: false, surface: Surface::Floor });
             }
         } else if d[2] > 1e-12 {
             let t = (f.z1 - o[2]) / d[2];
             if t > EPS && t < tmax {
-                best = Some(Hit { t, normal: [0.0, 0.0, -1.0], mirror: false, surface: Surface::Ceiling });
+                best = Some(Hit {
+                    t,
+                    normal: [0.0, 0.0, -1.0],
+                    mirror: false,
+                    polished: false,
+                    surface: Surface::Ceiling,
+                });
             }
         }
         for (i, s) in self.dynamic.iter().enumerate() {
@@ -261,6 +270,8 @@ struct ColumnItem {
     mirror_from: f64,
     /// Boxes can be hit on their top or bottom face.
     solid: bool,
+    /// A mirror to the cameras ([`Segment::polished`]).
+    polished: bool,
     /// What it is.
     surface: Surface,
     /// Unit normal (in the plane) of the face the fan enters by, facing the fan.
@@ -330,6 +341,7 @@ impl Scene<'_> {
                     z1: s.z1,
                     mirror_from: s.mirror_from,
                     solid: false,
+                    polished: s.polished,
                     surface,
                     normal,
                 });
@@ -357,6 +369,7 @@ impl Scene<'_> {
                         z1: c.z1,
                         mirror_from: f64::INFINITY,
                         solid: false,
+                        polished: false,
                         surface: Surface::Person,
                         normal,
                     });
@@ -382,6 +395,7 @@ impl Scene<'_> {
                             z1: b.max[2],
                             mirror_from: f64::INFINITY,
                             solid: true,
+                            polished: false,
                             surface: Surface::Furniture,
                             normal,
                         });
@@ -425,18 +439,18 @@ impl Scene<'_> {
         // Plane distance to the floor / ceiling, and the range cap.
         let cap = range_max * ce;
         let mut best = cap;
-        let mut hit: Option<(Surface, [f64; 3], bool)> = None;
+        let mut hit: Option<(Surface, [f64; 3], bool, bool)> = None;
         if se < -1e-12 {
             let s = (f.z0 - o[2]) / tan;
             if s < best {
                 best = s;
-                hit = Some((Surface::Floor, [0.0, 0.0, 1.0], false));
+                hit = Some((Surface::Floor, [0.0, 0.0, 1.0], false, false));
             }
         } else if se > 1e-12 {
             let s = (f.z1 - o[2]) / tan;
             if s < best {
                 best = s;
-                hit = Some((Surface::Ceiling, [0.0, 0.0, -1.0], false));
+                hit = Some((Surface::Ceiling, [0.0, 0.0, -1.0], false, false));
             }
         }
         for it in &column.items {
@@ -447,7 +461,7 @@ impl Scene<'_> {
             if z >= it.z0 && z <= it.z1 {
                 if it.t_in > EPS {
                     best = it.t_in;
-                    hit = Some((it.surface, [it.normal[0], it.normal[1], 0.0], z >= it.mirror_from));
+                    hit = Some((it.surface, [it.normal[0], it.normal[1], 0.0], z >= it.mirror_from, it.polished));
                 }
                 continue;
             }
@@ -464,12 +478,12 @@ impl Scene<'_> {
                     let s = (zf - o[2]) / tan;
                     if s >= it.t_in && s <= it.t_out && s < best && s > EPS {
                         best = s;
-                        hit = Some((it.surface, [0.0, 0.0, nz], false));
+                        hit = Some((it.surface, [0.0, 0.0, nz], false, false));
                     }
                 }
             }
         }
-        let (surface, normal, mirror) = hit?;
-        Some(Hit { t: best / ce, normal, mirror, surface })
+        let (surface, normal, mirror, polished) = hit?;
+        Some(Hit { t: best / ce, normal, mirror, polished, surface })
     }
 }

@@ -309,7 +309,8 @@ impl Sim {
             let half = 0.5 * (1.0 - open);
             let l = [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half];
             let r = [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half];
-            let seg = move |a, b| Segment { a, b, z0: f.z0, z1: f.z1, mirror_from: f64::INFINITY };
+            let polished = self.world.spec.elevators[c.bank].mirror;
+            let seg = move |a, b| Segment { a, b, z0: f.z0, z1: f.z1, mirror_from: f64::INFINITY, polished };
             (half > 1e-3).then(|| [(ci, seg(p, l)), (ci, seg(r, q))]).into_iter().flatten()
         })
     }
@@ -366,7 +367,6 @@ impl Sim {
         self.scans += 1;
         let key = crate::rng::mix(self.world.spec.seed ^ (self.scans << 32) ^ 0xCA3E);
         let w = &self.world;
-        let leaf_mirror = self.door_leaves(k).map(|(ci, _)| w.spec.elevators[w.cars[ci].bank].mirror).collect();
         let openings = w
             .cars
             .iter()
@@ -386,7 +386,7 @@ impl Sim {
             dock.map(|d| vec![d.marker_outside.clone(), d.marker_inside.clone()]).unwrap_or_default();
         let dark = dock.map(|d| (d.rect, d.lux_inside));
         let floor_z = w.floors[k].z0;
-        let view = View::new(self.scene(k), leaf_mirror, openings, &markers, dark, pose, floor_z);
+        let view = View::new(self.scene(k), openings, &markers, dark, pose, floor_z);
         let (pixels, labels) = crate::camera::render(model, &view, key)?;
         Ok(CameraImage { width: model.width, height: model.height, pixels, labels, stamp: self.time })
     }

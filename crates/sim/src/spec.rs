@@ -115,6 +115,10 @@ pub struct FloorWallSpec {
     /// Height (m); default the floor's height.
     #[serde(default)]
     pub height_m: Option<f64>,
+    /// Polished metal (a wall mirror): the cameras see reflections in it, the lasers a
+    /// plain wall.
+    #[serde(default)]
+    pub polished: bool,
 }
 
 /// A room: a rectangle of walls with a doorway.

@@ -24,6 +24,9 @@ pub struct Segment {
     pub z1: f64,
     /// Above this height the wall is a mirror (`INFINITY`: not a mirror).
     pub mirror_from: f64,
+    /// Polished metal: a mirror to the cameras, a plain surface to the lasers (the
+    /// landing doors of a mirror bank).
+    pub polished: bool,
 }
 
 /// An axis-aligned box.
@@ -322,6 +325,7 @@ impl World {
                 z0,
                 z1: h.map_or(z1, |h| z0 + h),
                 mirror_from: f64::INFINITY,
+                polished: false,
             };
             let mut segments = Vec::new();
             let mut boxes = Vec::new();
@@ -329,7 +333,9 @@ impl World {
                 segments.extend(w.points.windows(2).map(|p| plain(p[0], p[1], w.height_m)));
             }
             for w in spec.walls.iter().filter(|w| w.floor == f.name) {
-                segments.extend(w.points.windows(2).map(|p| plain(p[0], p[1], w.height_m)));
+                segments.extend(
+                    w.points.windows(2).map(|p| Segment { polished: w.polished, ..plain(p[0], p[1], w.height_m) }),
+                );
             }
             let mut rooms = Vec::new();
             for r in spec.rooms_on(k) {
