@@ -9,6 +9,7 @@ mod demo_cmd;
 mod elevator_cmd;
 mod localize_cmd;
 mod map_cmd;
+mod perceive_cmd;
 mod register_cmd;
 mod replay_cmd;
 mod route_cmd;
@@ -59,6 +60,8 @@ enum Command {
     /// The elevator API: serve a simulated bank (KONE Elevator Call API 2.0 subset), or ride it.
     #[command(subcommand)]
     Elevator(elevator_cmd::ElevatorCommand),
+    /// Perception at one simulated pose: drivable region, elevator (cameras + LiDAR, mirror rule), docking markers; PNGs.
+    Perceive(perceive_cmd::PerceiveArgs),
     /// AprilTag markers (tag36h11) in a PNG or JPEG photo: ids, corners, and poses with --size and --intrinsics.
     Tags(tags_cmd::TagsArgs),
     /// One local-planner scene (boarding or leaving an elevator car, a corridor with people): outcome, clearance, cycle times, a PNG of the bands.
@@ -95,6 +98,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo_cmd::run(a),
         Command::Elevator(c) => elevator_cmd::run(c),
         Command::Map(c) => map_cmd::run(c),
+        Command::Perceive(a) => perceive_cmd::run(a),
         Command::Register(a) => register_cmd::run(a),
         Command::Localize(a) => localize_cmd::run(a),
         Command::Replay(a) => replay_cmd::run(a),

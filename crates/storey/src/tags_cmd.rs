@@ -34,15 +34,8 @@ pub struct TagsArgs {
 }
 
 fn intrinsics(s: &str) -> Result<Intrinsics> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--intrinsics {s}: expected FX,FY,CX,CY (numbers)"))?;
-    let [fx, fy, cx, cy] = v[..] else {
-        bail!("--intrinsics {s}: expected 4 numbers FX,FY,CX,CY, got {}", v.len());
-    };
-    Ok(Intrinsics { fx, fy, cx, cy })
+    let v = crate::args::numbers(s, "--intrinsics", "FX,FY,CX,CY in pixels", 4, 4)?;
+    Ok(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] })
 }
 
 pub fn run(a: TagsArgs) -> Result<()> {
