@@ -24,8 +24,10 @@ pub mod apriltag;
 mod drivable;
 pub mod elevator;
 mod error;
+pub mod segment;
 mod track;
 
 pub use drivable::{CostGrid, DrivableOptions, DrivableRegion, drivable_region};
 pub use error::{Error, Result};
+pub use segment::Segmenter;
 pub use track::{Track, Tracker, TrackerOptions};

@@ -2,10 +2,12 @@
 //! (eq. 9-10) in building B's lobby, against the true door centre; the mirror rule on a
 //! polished corridor wall far from the elevators; mask fusion beside box fusion.
 
+use storey_perceive::Segmenter;
+use storey_perceive::apriltag::GrayImage;
 use storey_perceive::elevator::{
     FovCamera, FusionOptions, LABEL_ELEVATOR_DOOR, MapContext, Roi, detect_elevator, locate,
 };
-use storey_sim::{BuildingSpec, CameraModel, FloorWallSpec, LidarModel, MaskErrors, Sim};
+use storey_sim::{BuildingSpec, CameraModel, FloorWallSpec, LidarModel, MaskErrors, Sim, SimSegmenter};
 
 /// The base frame's returns of one sweep (the robot stands still).
 fn sweep(sim: &mut Sim, lidar: &LidarModel) -> Vec<[f64; 3]> {
@@ -51,7 +53,7 @@ fn p_elev_from_1_to_5_m_within_45_degrees() {
             d(a).total_cmp(&d(b))
         })
         .unwrap();
-    let errors = MaskErrors::default();
+    let mut segmenter = SimSegmenter::new(MaskErrors::default(), 3);
     let (mut worst_mask, mut worst_box) = (0f64, 0f64);
     let mut n = 0;
     for dist in [1.0, 2.0, 3.0, 4.0, 5.0] {
@@ -68,7 +70,8 @@ fn p_elev_from_1_to_5_m_within_45_degrees() {
             }
             let img = sim.camera_image(&camera).unwrap();
             let pts = sweep(&mut sim, &lidar);
-            let mask = errors.apply(&img.labels, img.width, img.height, n);
+            segmenter.saw(&img);
+            let mask = segmenter.segment(&GrayImage::new(img.width, img.height, &img.pixels).unwrap()).unwrap();
             let base = [p[0], p[1], yaw];
             // The map (here the simulator's true graph, as a surveyed bundle holds it) knows
             // which car it waits for: of the bank's two doors in view, car A1's.
@@ -117,6 +120,9 @@ fn p_elev_from_1_to_5_m_within_45_degrees() {
     }
     eprintln!("over {n} views: mask fusion worst {worst_mask:.3} m, box fusion worst {worst_box:.3} m");
     assert!(n >= 12, "{n} views");
+    // The segmenter only answers for the image it was shown.
+    let other = vec![0u8; 640 * 480];
+    assert!(segmenter.segment(&GrayImage::new(640, 480, &other).unwrap()).is_err());
     // The paper's argument for masks (IV.C.1), measured: a bounding box takes in wall and
     // floor returns beside the door and drags the centre off.
     assert!(worst_box > 2.0 * worst_mask, "box fusion {worst_box} m vs mask fusion {worst_mask} m");

@@ -74,6 +74,10 @@ pub struct CameraModel {
     pub blur_sigma_px: f64,
     /// Mirror reflections followed.
     pub bounces: usize,
+    /// Rays per pixel side: `n × n` samples averaged over the pixel's area (1: one ray
+    /// through the centre, edges fall on pixel boundaries; 2 or 3: edges at their sub-pixel
+    /// place, as a sensor's pixel integrates light, at n² the cost).
+    pub supersample: usize,
 }
 
 impl CameraModel {
@@ -95,6 +99,7 @@ impl CameraModel {
             noise_sigma: 2.0,
             blur_sigma_px: 0.5,
             bounces: 2,
+            supersample: 1,
         }
     }
 
@@ -181,12 +186,13 @@ impl CameraModel {
             && self.target_mean < 1.0
             && self.noise_sigma >= 0.0
             && (0.0..=10.0).contains(&self.blur_sigma_px)
-            && self.bounces <= 8;
+            && self.bounces <= 8
+            && (1..=8).contains(&self.supersample);
         if ok {
             Ok(())
         } else {
             Err(crate::Error::Request(format!(
-                "camera `{}`: width and height 1-8192, fx, fy, full_scale_lux > 0, max_gain 1-1000, target_mean in (0, 1), noise ≥ 0, blur 0-10 px, bounces ≤ 8 (got {self:?})",
+                "camera `{}`: width and height 1-8192, fx, fy, full_scale_lux > 0, max_gain 1-1000, target_mean in (0, 1), noise ≥ 0, blur 0-10 px, bounces ≤ 8, supersample 1-8 (got {self:?})",
                 self.name
             )))
         }
@@ -283,6 +289,49 @@ impl MaskErrors {
             }
         }
         out
+    }
+}
+
+/// The simulator's segmentation: the true labels of the images it rendered, with a
+/// network's errors ([`MaskErrors`]). Give it each [`CameraImage`] with
+/// [`SimSegmenter::saw`] before asking for that image's labels; an image it did not
+/// render is an error.
+#[derive(Clone, Debug)]
+pub struct SimSegmenter {
+    /// The error model.
+    pub errors: MaskErrors,
+    seed: u64,
+    frames: u64,
+    last: Option<CameraImage>,
+}
+
+impl SimSegmenter {
+    /// A segmenter with `errors`, seeded.
+    pub fn new(errors: MaskErrors, seed: u64) -> SimSegmenter {
+        SimSegmenter { errors, seed, frames: 0, last: None }
+    }
+
+    /// The image the next [`storey_perceive::Segmenter::segment`] call is about.
+    pub fn saw(&mut self, image: &CameraImage) {
+        self.last = Some(image.clone());
+    }
+}
+
+impl storey_perceive::Segmenter for SimSegmenter {
+    fn segment(&mut self, image: &storey_perceive::apriltag::GrayImage) -> storey_perceive::Result<Vec<u8>> {
+        let Some(last) = self
+            .last
+            .as_ref()
+            .filter(|l| l.width == image.width() && l.height == image.height() && l.pixels == image.data())
+        else {
+            return Err(storey_perceive::Error::Setting {
+                name: "image",
+                value: format!("{}×{}", image.width(), image.height()),
+                expected: "the image the simulator rendered last (SimSegmenter::saw)",
+            });
+        };
+        self.frames += 1;
+        Ok(self.errors.apply(&last.labels, last.width, last.height, mix(self.seed ^ (self.frames << 20))))
     }
 }
 
@@ -547,29 +596,49 @@ pub(crate) fn render(model: &CameraModel, view: &View, key: u64) -> crate::Resul
     let (o, [ax, ay, az]) = model.frame(view.robot, view.floor_z);
     // A level camera's image column is one azimuth: its rays share one plane traversal
     // of the scene (as a LiDAR column's beams do), each then only checks heights.
+    let n = model.supersample;
     let columns: Vec<(Vec<f32>, Vec<u8>)> = (0..w)
         .into_par_iter()
         .map(|u| {
-            let px = (u as f64 + 0.5 - model.cx) / model.fx;
-            let horiz = add(scale(ax, px), az);
-            let hn = (horiz[0] * horiz[0] + horiz[1] * horiz[1]).sqrt();
-            let plane = [horiz[0] / hn, horiz[1] / hn];
-            let column = view.scene.column(o, plane, REACH_M);
-            let markers: Vec<usize> =
-                (0..view.markers.len()).filter(|&i| view.markers[i].in_column(o, plane)).collect();
-            let mut g = Vec::with_capacity(h);
-            let mut l = Vec::with_capacity(h);
-            for v in 0..h {
-                let py = (v as f64 + 0.5 - model.cy) / model.fy;
-                let d = add(horiz, scale(ay, py));
-                let n = dot(d, d).sqrt();
-                let d = scale(d, 1.0 / n);
-                let (ce, se) = (hn / n, d[2]);
-                let first = view.scene.column_cast(&column, ce, se, REACH_M);
-                let s = view.trace(o, d, first, &markers, model.bounces);
-                g.push((s.gray / model.full_scale_lux) as f32);
-                l.push(s.label as u8);
+            let mut g = vec![0f32; h];
+            // Votes per label and pixel: the pixel's label is its samples' most common.
+            let mut votes = vec![[0u16; 3]; h];
+            for su in 0..n {
+                let px = (u as f64 + (su as f64 + 0.5) / n as f64 - model.cx) / model.fx;
+                let horiz = add(scale(ax, px), az);
+                let hn = (horiz[0] * horiz[0] + horiz[1] * horiz[1]).sqrt();
+                let plane = [horiz[0] / hn, horiz[1] / hn];
+                let column = view.scene.column(o, plane, REACH_M);
+                let markers: Vec<usize> =
+                    (0..view.markers.len()).filter(|&i| view.markers[i].in_column(o, plane)).collect();
+                for v in 0..h {
+                    for sv in 0..n {
+                        let py = (v as f64 + (sv as f64 + 0.5) / n as f64 - model.cy) / model.fy;
+                        let d = add(horiz, scale(ay, py));
+                        let len = dot(d, d).sqrt();
+                        let d = scale(d, 1.0 / len);
+                        let (ce, se) = (hn / len, d[2]);
+                        let first = view.scene.column_cast(&column, ce, se, REACH_M);
+                        let s = view.trace(o, d, first, &markers, model.bounces);
+                        g[v] += (s.gray / model.full_scale_lux) as f32;
+                        votes[v][s.label as usize] += 1;
+                    }
+                }
             }
+            let samples = (n * n) as f32;
+            g.iter_mut().for_each(|x| *x /= samples);
+            let l = votes
+                .iter()
+                .map(|c| {
+                    let mut best = 0;
+                    for k in 1..3 {
+                        if c[k] > c[best] {
+                            best = k;
+                        }
+                    }
+                    best as u8
+                })
+                .collect();
             (g, l)
         })
         .collect();

@@ -15,7 +15,9 @@
 mod bank;
 pub use bank::SharedSim;
 mod camera;
-pub use camera::{BUILDING_LUX, CameraImage, CameraModel, DOOR_HEIGHT_M, Label, MaskErrors, ROBOT_BODY_M};
+pub use camera::{
+    BUILDING_LUX, CameraImage, CameraModel, DOOR_HEIGHT_M, Label, MaskErrors, ROBOT_BODY_M, SimSegmenter,
+};
 mod elevator;
 mod error;
 mod graph;

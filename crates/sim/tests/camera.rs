@@ -71,6 +71,47 @@ fn docking_markers_project_where_the_pinhole_model_says() {
     }
 }
 
+/// Supersampled (3 × 3 rays a pixel, edges at their sub-pixel place): the outside marker's
+/// distance and bearing, as docking reads them, from 1 to 3 m. At 4 m the 0.16 m tag is
+/// 13 px wide (1.6 px a cell) on the 640 px, 90° camera and is not found; at 3 m the
+/// distance is within 2 % (5 cm measured), nearer within 2 cm; the bearing within 1°.
+#[test]
+fn marker_distance_and_bearing_from_1_to_3_m() {
+    let mut sim = sim_b();
+    let spec = sim.world.spec.dock.clone().unwrap();
+    let floor_z = sim.world.floors[sim.world.spec.floor_index(&spec.floor).unwrap()].z0;
+    let model = CameraModel { supersample: 3, ..CameraModel::front() };
+    let k = Intrinsics { fx: model.fx, fy: model.fy, cx: model.cx, cy: model.cy };
+    let mut det = TagDetector::new(TagOptions::default()).unwrap();
+    let m = &spec.marker_outside;
+    for (dist, side) in [(1.0, 0.0), (1.5, -0.4), (2.0, 0.0), (2.0, 0.5), (3.0, 0.0)] {
+        let pose = [m.position[0] + side, m.position[1] - dist - 0.36, 90.0];
+        let img = shot(&mut sim, &spec.floor, pose, &model);
+        let tags = det.detect(&GrayImage::new(img.width, img.height, &img.pixels).unwrap());
+        let Some(t) = tags.iter().find(|t| t.id == m.id) else {
+            panic!("marker {} not found at {dist} m", m.id);
+        };
+        let p = tag_pose(t, &k, m.size_m).unwrap();
+        let base = [pose[0], pose[1], pose[2].to_radians()];
+        let (o, _) = model.frame(base, floor_z);
+        let c = [m.position[0], m.position[1], floor_z + m.position[2]];
+        let truth = ((c[0] - o[0]).powi(2) + (c[1] - o[1]).powi(2) + (c[2] - o[2]).powi(2)).sqrt();
+        // Positive to the camera's right.
+        let (sy, cy) = base[2].sin_cos();
+        let (dx, dy) = (c[0] - o[0], c[1] - o[1]);
+        let bearing = (dx * sy - dy * cy).atan2(dx * cy + dy * sy).to_degrees();
+        eprintln!(
+            "{dist} m, {side:+} m aside: distance {:.3} m (truth {truth:.3}), bearing {:.2}° (truth {bearing:.2}°), yaw {:.2}°",
+            p.distance_m(),
+            p.bearing_deg(),
+            p.yaw_deg()
+        );
+        let tol = if dist <= 2.0 { 0.02 } else { 0.02 * dist };
+        assert!((p.distance_m() - truth).abs() < tol, "distance {} vs {truth} at {dist} m", p.distance_m());
+        assert!((p.bearing_deg() - bearing).abs() < 1.0, "bearing {} vs {bearing}", p.bearing_deg());
+    }
+}
+
 #[test]
 fn the_dark_station_lowers_brightness() {
     let mut sim = sim_b();
