@@ -222,18 +222,135 @@ fn sqlite_err(path: &Path) -> impl Fn(rusqlite::Error) -> Error + '_ {
     move |e| Error::Sqlite { path: path.display().to_string(), detail: e.to_string() }
 }
 
+/// Longest MCAP record storey reads (bytes): a record inside a chunk may be longer than the
+/// file (a compressed chunk), so 16 times the file, at least 64 MiB, at most 4 GiB.
+fn record_limit(file_len: usize) -> usize {
+    file_len.saturating_mul(16).clamp(64 << 20, 4 << 30)
+}
+
+/// Reads length-prefixed fields of a record.
+struct Fields<'a> {
+    data: &'a [u8],
+    at: usize,
+}
+
+impl Fields<'_> {
+    fn skip(&mut self, n: usize) -> bool {
+        let ok = self.data.len() - self.at >= n;
+        self.at += if ok { n } else { 0 };
+        ok
+    }
+
+    /// A `u32` length and that many bytes, within `end`.
+    fn prefixed(&mut self, end: usize) -> Option<usize> {
+        let head = self.data.get(self.at..self.at + 4)?;
+        let n = u32::from_le_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        self.at += 4;
+        (end - self.at.min(end) >= n).then(|| {
+            self.at += n;
+            n
+        })
+    }
+}
+
+/// Whether the length-prefixed fields of a schema or channel record fit inside it: the `mcap`
+/// crate reserves a prefix's length before it reads the bytes, so a string claiming 2³² bytes
+/// in a short record would allocate 4 GiB (found by `fuzz/fuzz_targets/bag.rs`).
+fn fields_fit(opcode: u8, data: &[u8]) -> bool {
+    use mcap::records::op;
+    let mut f = Fields { data, at: 0 };
+    let end = data.len();
+    match opcode {
+        // id, name, encoding, data.
+        op::SCHEMA => f.skip(2) && f.prefixed(end).is_some() && f.prefixed(end).is_some() && f.prefixed(end).is_some(),
+        // id, schema id, topic, message encoding, then the metadata map: its byte length and
+        // key/value string pairs inside it.
+        op::CHANNEL => {
+            if !(f.skip(4) && f.prefixed(end).is_some() && f.prefixed(end).is_some()) {
+                return false;
+            }
+            let Some(len) = f.prefixed(end) else { return false };
+            let map_end = f.at;
+            f.at -= len;
+            while f.at < map_end {
+                if f.prefixed(map_end).is_none() || f.prefixed(map_end).is_none() {
+                    return false;
+                }
+            }
+            true
+        }
+        _ => true,
+    }
+}
+
 /// Every message of an MCAP file in file order; a truncated or corrupt file is an error
 /// naming how far it read.
+///
+/// This is `mcap::MessageStream`'s reading driven by hand: its chunk reader has no record
+/// length limit, so a record length near 2⁶⁴ overflows inside the crate (mcap 0.26, found by
+/// `fuzz/fuzz_targets/bag.rs`); here the sans-I/O reader runs with [`record_limit`]. As
+/// there, schemas and channels are linked as they come and the summary after the data end
+/// is not read again.
 fn mcap_each(path: &Path, bytes: &[u8], mut each: impl FnMut(mcap::Message) -> Result<()>) -> Result<()> {
+    use mcap::records::Record;
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    use std::borrow::Cow;
     let fail = |n: usize, e: mcap::McapError| Error::Mcap {
         path: path.display().to_string(),
         detail: format!("{e} (after {n} complete messages of the file's {} bytes)", bytes.len()),
     };
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| fail(0, e))?;
-    for (n, m) in stream.enumerate() {
-        each(m.map_err(|e| fail(n, e))?)?;
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default().with_record_length_limit(record_limit(bytes.len())),
+    );
+    let mut channels = mcap::read::ChannelAccumulator::default();
+    let (mut rest, mut n) = (bytes, 0usize);
+    loop {
+        let record = match reader.next_event() {
+            None => return Ok(()),
+            Some(Err(e)) => return Err(fail(n, e)),
+            Some(Ok(LinearReadEvent::ReadRequest(need))) => {
+                let len = need.min(rest.len());
+                reader.insert(len).copy_from_slice(&rest[..len]);
+                reader.notify_read(len);
+                rest = &rest[len..];
+                continue;
+            }
+            Some(Ok(LinearReadEvent::Record { data, opcode })) => {
+                use mcap::records::op;
+                // Only what messages need; the rest (attachments, metadata, indexes) is skipped
+                // unparsed.
+                if ![op::SCHEMA, op::CHANNEL, op::MESSAGE, op::DATA_END].contains(&opcode) {
+                    continue;
+                }
+                if !fields_fit(opcode, data) {
+                    return Err(fail(n, mcap::McapError::UnexpectedEof));
+                }
+                mcap::parse_record(opcode, data).map(Record::into_owned)
+            }
+        };
+        match record.map_err(|e| fail(n, e))? {
+            Record::Schema { header, data } => {
+                channels.add_schema(header, Cow::Owned(data.into_owned())).map_err(|e| fail(n, e))?
+            }
+            Record::Channel(c) => channels.add_channel(c).map_err(|e| fail(n, e))?,
+            Record::Message { header, data } => {
+                let channel = channels
+                    .get(header.channel_id)
+                    .ok_or_else(|| fail(n, mcap::McapError::UnknownChannel(header.sequence, header.channel_id)))?;
+                each(mcap::Message {
+                    channel,
+                    sequence: header.sequence,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    data: Cow::Owned(data.into_owned()),
+                })?;
+                n += 1;
+            }
+            // The summary repeats the schemas and channels: the messages are all read.
+            Record::DataEnd(_) => return Ok(()),
+            _ => {}
+        }
     }
-    Ok(())
 }
 
 fn file_topics(f: &File) -> Result<Vec<Topic>> {
@@ -252,17 +369,9 @@ fn file_topics(f: &File) -> Result<Vec<Topic>> {
                 topics.entry(name.clone()).or_insert(Topic { name, type_name, count: 0 }).count += count;
                 Ok(())
             };
-            // The summary's channels and statistics when the file has them (a complete file
-            // from rosbag2 does): no pass over the data. Else (a file cut off, a writer
-            // without statistics) every message once.
-            match mcap::Summary::read(bytes).ok().flatten().and_then(|s| s.stats.clone().map(|st| (s, st))) {
-                Some((summary, stats)) => {
-                    for (id, c) in &summary.channels {
-                        add(c, stats.channel_message_counts.get(id).copied().unwrap_or(0) as usize)?;
-                    }
-                }
-                None => mcap_each(path, bytes, |m| add(&m.channel, 1))?,
-            }
+            // Every message once: the counts are the data's own (a summary's statistics
+            // could claim any count).
+            mcap_each(path, bytes, |m| add(&m.channel, 1))?;
             Ok(topics.into_values().collect())
         }
         File::Sqlite { path, db } => {
