@@ -98,6 +98,15 @@ impl Graph {
         inc
     }
 
+    /// Positions of the elevator nodes on `floor` (its map frame).
+    pub fn elevator_positions(&self, floor: FloorId) -> Vec<[f64; 2]> {
+        self.nodes
+            .iter()
+            .filter(|n| n.floor == floor && matches!(n.kind, NodeKind::Elevator { .. }))
+            .map(|n| n.position)
+            .collect()
+    }
+
     /// Index of the floor named `name`.
     pub fn floor(&self, name: &str) -> Option<FloorId> {
         self.floors.iter().position(|f| f.name == name).map(|i| FloorId(i as u16))

@@ -72,14 +72,23 @@ impl FovCamera {
     /// Eq. (9)-(10): the point of pixel position `(u, v)` at depth `z_cam` (camera frame).
     pub fn unproject(&self, u: f64, v: f64, z_cam: f64) -> [f64; 3] {
         let (w, h) = (self.width as f64, self.height as f64);
-        let tx = (self.hfov_deg.to_radians() / 2.0).tan();
-        let ty = (self.vfov_deg.to_radians() / 2.0).tan();
+        let (tx, ty) = self.half_tans();
         [tx * (2.0 * u - w) / w * z_cam, ty * (2.0 * v - h) / h * z_cam, z_cam]
+    }
+
+    /// `tan(θ/2)` and `tan(α/2)`.
+    fn half_tans(&self) -> (f64, f64) {
+        ((self.hfov_deg.to_radians() / 2.0).tan(), (self.vfov_deg.to_radians() / 2.0).tan())
     }
 
     /// The inverse of eq. (9)-(10): where a base-frame point lands on the image (pixel
     /// position, continuous), or `None` behind the camera.
     pub fn project(&self, p_base: [f64; 3]) -> Option<[f64; 2]> {
+        self.project_with(p_base, self.half_tans())
+    }
+
+    /// [`FovCamera::project`] with [`FovCamera::half_tans`] computed once for many points.
+    fn project_with(&self, p_base: [f64; 3], (tx, ty): (f64, f64)) -> Option<[f64; 2]> {
         let d = [p_base[0] - self.translation[0], p_base[1] - self.translation[1], p_base[2] - self.translation[2]];
         let r = &self.rotation;
         // Camera = Rᵀ · (p - t).
@@ -88,8 +97,6 @@ impl FovCamera {
             return None;
         }
         let (w, h) = (self.width as f64, self.height as f64);
-        let tx = (self.hfov_deg.to_radians() / 2.0).tan();
-        let ty = (self.vfov_deg.to_radians() / 2.0).tan();
         Some([w / 2.0 * (1.0 + c[0] / (c[2] * tx)), h / 2.0 * (1.0 + c[1] / (c[2] * ty))])
     }
 }
@@ -199,12 +206,13 @@ fn roi_points(
         return (Vec::new(), pixels);
     }
     let t = cam.translation;
+    let tans = cam.half_tans();
     let sel = points
         .iter()
         .filter(|p| p.iter().all(|v| v.is_finite()) && p[2] >= o.min_height_m && p[2] <= o.max_height_m)
         .filter(|p| ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt() <= o.max_range_m)
         .filter(|p| {
-            let Some([u, v]) = cam.project(**p) else {
+            let Some([u, v]) = cam.project_with(**p, tans) else {
                 return false;
             };
             if !(u >= 0.0 && v >= 0.0 && u < w as f64 && v < h as f64) {

@@ -4,24 +4,8 @@
 
 use storey_perceive::Segmenter;
 use storey_perceive::apriltag::GrayImage;
-use storey_perceive::elevator::{
-    FovCamera, FusionOptions, LABEL_ELEVATOR_DOOR, MapContext, Roi, detect_elevator, locate,
-};
+use storey_perceive::elevator::{FusionOptions, LABEL_ELEVATOR_DOOR, MapContext, Roi, detect_elevator, locate};
 use storey_sim::{BuildingSpec, CameraModel, FloorWallSpec, LidarModel, MaskErrors, Sim, SimSegmenter};
-
-/// The base frame's returns of one sweep (the robot stands still).
-fn sweep(sim: &mut Sim, lidar: &LidarModel) -> Vec<[f64; 3]> {
-    let scan = sim.lidar_scan(lidar).unwrap();
-    scan.points
-        .iter()
-        .map(|p| [p[0] as f64 + lidar.mount_x, p[1] as f64 + lidar.mount_y, p[2] as f64 + lidar.mount_z])
-        .collect()
-}
-
-fn fov_camera(m: &CameraModel) -> FovCamera {
-    let [h, v] = m.fov_deg();
-    FovCamera::level(m.width, m.height, h, v, [m.mount[0], m.mount[1], m.mount[2]], m.mount[3])
-}
 
 fn to_building(base: [f64; 3], p: [f64; 3]) -> [f64; 2] {
     let (s, c) = base[2].sin_cos();
@@ -29,12 +13,7 @@ fn to_building(base: [f64; 3], p: [f64; 3]) -> [f64; 2] {
 }
 
 fn elevator_nodes(sim: &Sim, floor: usize) -> Vec<[f64; 2]> {
-    sim.graph
-        .nodes
-        .iter()
-        .filter(|n| matches!(n.kind, storey_map::NodeKind::Elevator { .. }) && n.floor.0 as usize == floor)
-        .map(|n| n.position)
-        .collect()
+    sim.graph.elevator_positions(storey_map::FloorId(floor as u16))
 }
 
 #[test]
@@ -42,7 +21,7 @@ fn p_elev_from_1_to_5_m_within_45_degrees() {
     let mut sim = Sim::new(BuildingSpec::builtin("B").unwrap());
     sim.people.clear();
     let (camera, lidar) = (CameraModel::front(), LidarModel::os1_128(1024));
-    let cam = fov_camera(&camera);
+    let cam = camera.fov_camera();
     let door = *sim.world.cars[0].door(0);
     let nodes = elevator_nodes(&sim, 0);
     // Car A1's node: the elevator node nearest its door.
@@ -69,7 +48,7 @@ fn p_elev_from_1_to_5_m_within_45_degrees() {
                 continue;
             }
             let img = sim.camera_image(&camera).unwrap();
-            let pts = sweep(&mut sim, &lidar);
+            let pts = lidar.to_base(&sim.lidar_scan(&lidar).unwrap());
             segmenter.saw(&img);
             let mask = segmenter.segment(&GrayImage::new(img.width, img.height, &img.pixels).unwrap()).unwrap();
             let base = [p[0], p[1], yaw];
@@ -141,7 +120,7 @@ fn a_polished_wall_far_from_the_elevators_is_no_elevator() {
     let mut sim = Sim::new(spec);
     sim.people.clear();
     let (camera, lidar) = (CameraModel::front(), LidarModel::os1_128(1024));
-    let cam = fov_camera(&camera);
+    let cam = camera.fov_camera();
     let k = sim.world.spec.floor_index("3").unwrap();
     let nodes = elevator_nodes(&sim, k);
     assert!(!nodes.is_empty());
@@ -149,7 +128,7 @@ fn a_polished_wall_far_from_the_elevators_is_no_elevator() {
     sim.place_robot("3", base).unwrap();
     let img = sim.camera_image(&camera).unwrap();
     assert!(img.count(storey_sim::Label::Robot) > 1000, "the robot sees itself in the panel");
-    let pts = sweep(&mut sim, &lidar);
+    let pts = lidar.to_base(&sim.lidar_scan(&lidar).unwrap());
     let map = MapContext { base_in_map: base, elevator_nodes: nodes, mirror_radius_m: 2.0, target: None };
     let det = detect_elevator(&pts, &img.labels, &cam, &FusionOptions::default(), &map).unwrap();
     let r = det.p_reflected_robot.as_ref().expect("the reflection is located on the panel");

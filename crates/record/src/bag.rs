@@ -225,7 +225,8 @@ fn sqlite_err(path: &Path) -> impl Fn(rusqlite::Error) -> Error + '_ {
 /// Longest MCAP record storey reads (bytes): a record inside a chunk may be longer than the
 /// file (a compressed chunk), so 16 times the file, at least 64 MiB, at most 4 GiB.
 fn record_limit(file_len: usize) -> usize {
-    file_len.saturating_mul(16).clamp(64 << 20, 4 << 30)
+    let max = usize::try_from(4u64 << 30).unwrap_or(usize::MAX);
+    file_len.saturating_mul(16).clamp(64 << 20, max)
 }
 
 /// Reads length-prefixed fields of a record.

@@ -10,8 +10,8 @@
 //! yaw on the base). Pixel (u, v) covers [u, u+1) × [v, v+1); its centre's ray is
 //! `((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`.
 
-use crate::raycast::{Hit, Scene, Surface, box_entry};
-use crate::rng::{hash_uniform, mix};
+use crate::raycast::{Hit, Scene, Surface, box_entry, ray_segment};
+use crate::rng::{fast_normal, hash_uniform, mix};
 use crate::spec::MarkerSpec;
 use crate::world::Aabb;
 use rayon::prelude::*;
@@ -158,6 +158,24 @@ impl CameraModel {
         let x = [sy, -cy, 0.0];
         let y = [0.0, 0.0, -1.0];
         (o, [x, y, z])
+    }
+
+    /// The camera as eq. (9)-(10) and the elevator detection see it.
+    pub fn fov_camera(&self) -> storey_perceive::elevator::FovCamera {
+        let [h, v] = self.fov_deg();
+        storey_perceive::elevator::FovCamera::level(
+            self.width,
+            self.height,
+            h,
+            v,
+            [self.mount[0], self.mount[1], self.mount[2]],
+            self.mount[3],
+        )
+    }
+
+    /// Its pinhole intrinsics (for a marker's pose).
+    pub fn intrinsics(&self) -> storey_perceive::apriltag::Intrinsics {
+        storey_perceive::apriltag::Intrinsics { fx: self.fx, fy: self.fy, cx: self.cx, cy: self.cy }
     }
 
     /// Where a building point appears in the image (px), or `None` behind the camera.
@@ -388,15 +406,8 @@ impl Marker {
     fn in_column(&self, o: [f64; 3], u: [f64; 2]) -> bool {
         let half = 5.0 * self.cell;
         let a = [self.c[0] - self.right[0] * half, self.c[1] - self.right[1] * half];
-        let e = [2.0 * self.right[0] * half, 2.0 * self.right[1] * half];
-        let den = u[0] * e[1] - u[1] * e[0];
-        if den.abs() < 1e-12 {
-            return false;
-        }
-        let ao = [a[0] - o[0], a[1] - o[1]];
-        let t = (ao[0] * e[1] - ao[1] * e[0]) / den;
-        let v = (ao[0] * u[1] - ao[1] * u[0]) / den;
-        t > 0.0 && (-1e-6..=1.0 + 1e-6).contains(&v)
+        let b = [self.c[0] + self.right[0] * half, self.c[1] + self.right[1] * half];
+        ray_segment(a, b, o, u).is_some()
     }
 }
 
@@ -476,17 +487,9 @@ impl<'a> View<'a> {
 
     /// Whether the ray crosses an open car doorway before `t_max`.
     fn through_doorway(&self, o: [f64; 3], d: [f64; 3], t_max: f64) -> bool {
-        self.openings.iter().any(|[a, b]| {
-            let e = [b[0] - a[0], b[1] - a[1]];
-            let den = d[0] * e[1] - d[1] * e[0];
-            if den.abs() < 1e-12 {
-                return false;
-            }
-            let ao = [a[0] - o[0], a[1] - o[1]];
-            let t = (ao[0] * e[1] - ao[1] * e[0]) / den;
-            let v = (ao[0] * d[1] - ao[1] * d[0]) / den;
-            let z = o[2] + t * d[2] - self.floor_z;
-            t > 1e-6 && t < t_max && (0.0..=1.0).contains(&v) && (0.0..=DOOR_HEIGHT_M).contains(&z)
+        self.openings.iter().any(|&[a, b]| {
+            ray_segment(a, b, o, [d[0], d[1]])
+                .is_some_and(|t| t < t_max && (0.0..=DOOR_HEIGHT_M).contains(&(o[2] + t * d[2] - self.floor_z)))
         })
     }
 
@@ -659,20 +662,12 @@ pub(crate) fn render(model: &CameraModel, view: &View, key: u64) -> crate::Resul
         .par_iter()
         .enumerate()
         .map(|(i, &g)| {
-            let v = g as f64 * gain * 255.0 + model.noise_sigma * approx_normal(mix(key ^ ((i as u64) << 1)));
+            let v = g as f64 * gain * 255.0 + model.noise_sigma * fast_normal(mix(key ^ ((i as u64) << 1)));
             // round() is a libm call on baseline x86-64.
             (v.clamp(0.0, 255.0) + 0.5) as u8
         })
         .collect();
     Ok((pixels, labels))
-}
-
-/// A draw of unit variance from a hash: the sum of four uniforms (its 16-bit quarters),
-/// centred and scaled (Irwin-Hall: near-Gaussian, bounded at ±3.5σ), at a tenth of the
-/// cost of Box-Muller per pixel.
-fn approx_normal(h: u64) -> f64 {
-    let q = |k: u32| ((h >> (16 * k)) & 0xFFFF) as f64 / 65536.0;
-    (q(0) + q(1) + q(2) + q(3) - 2.0) * 3f64.sqrt()
 }
 
 /// Separable Gaussian blur, edges clamped.

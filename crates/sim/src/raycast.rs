@@ -279,12 +279,18 @@ struct ColumnItem {
 }
 
 fn seg_t(s: &Segment, o: [f64; 3], u: [f64; 2]) -> Option<f64> {
-    let e = [s.b[0] - s.a[0], s.b[1] - s.a[1]];
+    ray_segment(s.a, s.b, o, u)
+}
+
+/// Where the plane ray `o + t·u` (`o`'s x and y) crosses the segment `a`-`b`: `t` in units
+/// of `u` (a 3D distance for the plane part of a 3D unit ray), ahead of `o`.
+pub(crate) fn ray_segment(a: [f64; 2], b: [f64; 2], o: [f64; 3], u: [f64; 2]) -> Option<f64> {
+    let e = [b[0] - a[0], b[1] - a[1]];
     let den = u[0] * e[1] - u[1] * e[0];
     if den.abs() < 1e-12 {
         return None;
     }
-    let ao = [s.a[0] - o[0], s.a[1] - o[1]];
+    let ao = [a[0] - o[0], a[1] - o[1]];
     let t = (ao[0] * e[1] - ao[1] * e[0]) / den;
     let v = (ao[0] * u[1] - ao[1] * u[0]) / den;
     (t > EPS && (-1e-9..=1.0 + 1e-9).contains(&v)).then_some(t)

@@ -60,6 +60,14 @@ impl Rng {
     }
 }
 
+/// A draw of unit variance from a hash: the sum of four uniforms (its 16-bit quarters),
+/// centred and scaled (Irwin-Hall: near-Gaussian, bounded at ±3.5σ), at a tenth of the
+/// cost of [`hash_normal`]'s Box-Muller (the cameras draw one per pixel).
+pub fn fast_normal(h: u64) -> f64 {
+    let q = |k: u32| ((h >> (16 * k)) & 0xFFFF) as f64 / 65536.0;
+    (q(0) + q(1) + q(2) + q(3) - 2.0) * 3f64.sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -76,5 +84,9 @@ mod tests {
         let u: Vec<f64> = (0..n).map(|_| r.uniform()).collect();
         assert!(u.iter().all(|x| (0.0..1.0).contains(x)));
         assert!((u.iter().sum::<f64>() / n as f64 - 0.5).abs() < 0.01);
+        let f: Vec<f64> = (0..n as u64).map(|i| fast_normal(mix(i))).collect();
+        let mean = f.iter().sum::<f64>() / n as f64;
+        let var = f.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.02, "fast_normal: mean {mean}, variance {var}");
     }
 }

@@ -68,6 +68,15 @@ impl LidarModel {
     pub fn sweep_s(&self) -> f64 {
         1.0 / self.rate_hz
     }
+
+    /// `scan`'s returns moved by this sensor's mount into the base frame (m), as they are
+    /// (no deskew: for a robot standing still).
+    pub fn to_base(&self, scan: &LidarScan) -> Vec<[f64; 3]> {
+        scan.points
+            .iter()
+            .map(|p| [p[0] as f64 + self.mount_x, p[1] as f64 + self.mount_y, p[2] as f64 + self.mount_z])
+            .collect()
+    }
 }
 
 /// One LiDAR revolution.

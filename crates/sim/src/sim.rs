@@ -304,15 +304,24 @@ impl Sim {
     pub fn door_leaves(&self, k: usize) -> impl Iterator<Item = (usize, Segment)> + '_ {
         let f = &self.world.floors[k];
         self.world.cars.iter().enumerate().filter(move |(_, c)| c.floors.contains(&k)).flat_map(move |(ci, c)| {
-            let open = self.elevators.door_on(ci, k);
             let [p, q] = c.door(k).ends;
-            let half = 0.5 * (1.0 - open);
-            let l = [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half];
-            let r = [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half];
+            let [l, r] = self.door_gap(ci, k);
             let polished = self.world.spec.elevators[c.bank].mirror;
             let seg = move |a, b| Segment { a, b, z0: f.z0, z1: f.z1, mirror_from: f64::INFINITY, polished };
-            (half > 1e-3).then(|| [(ci, seg(p, l)), (ci, seg(r, q))]).into_iter().flatten()
+            let shut = 0.5 * (1.0 - self.elevators.door_on(ci, k)) > 1e-3;
+            shut.then(|| [(ci, seg(p, l)), (ci, seg(r, q))]).into_iter().flatten()
         })
+    }
+
+    /// The opening between car `ci`'s two landing door leaves on floor `k` now (a point
+    /// twice at the doorway's centre when they are shut).
+    pub fn door_gap(&self, ci: usize, k: usize) -> [[f64; 2]; 2] {
+        let [p, q] = self.world.cars[ci].door(k).ends;
+        let half = 0.5 * (1.0 - self.elevators.door_on(ci, k));
+        [
+            [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half],
+            [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half],
+        ]
     }
 
     /// The scene of floor `k` now: its geometry, landing doors and the people on it.
@@ -372,14 +381,7 @@ impl Sim {
             .iter()
             .enumerate()
             .filter(|(ci, c)| c.floors.contains(&k) && self.elevators.door_on(*ci, k) > 0.02)
-            .map(|(ci, c)| {
-                let [p, q] = c.door(k).ends;
-                let half = 0.5 * (1.0 - self.elevators.door_on(ci, k));
-                [
-                    [p[0] + (q[0] - p[0]) * half, p[1] + (q[1] - p[1]) * half],
-                    [q[0] - (q[0] - p[0]) * half, q[1] - (q[1] - p[1]) * half],
-                ]
-            })
+            .map(|(ci, _)| self.door_gap(ci, k))
             .collect();
         let dock = w.spec.dock.as_ref().filter(|d| w.spec.floor_index(&d.floor) == Some(k));
         let markers: Vec<MarkerSpec> =

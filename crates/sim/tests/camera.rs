@@ -2,7 +2,7 @@
 //! them (and found by storey-perceive's detector, in the dark station too), the robot's
 //! reflection labelled only in a mirror door, and images the same on any thread count.
 
-use storey_perceive::apriltag::{GrayImage, Intrinsics, TagDetector, TagOptions, tag_pose};
+use storey_perceive::apriltag::{GrayImage, TagDetector, TagOptions, tag_pose};
 use storey_sim::{BuildingSpec, CameraImage, CameraModel, Label, MaskErrors, Sim};
 
 fn sim_b() -> Sim {
@@ -32,7 +32,7 @@ fn docking_markers_project_where_the_pinhole_model_says() {
     let spec = sim.world.spec.dock.clone().unwrap();
     let floor_z = sim.world.floors[sim.world.spec.floor_index(&spec.floor).unwrap()].z0;
     let model = CameraModel::front();
-    let k = Intrinsics { fx: model.fx, fy: model.fy, cx: model.cx, cy: model.cy };
+    let k = model.intrinsics();
     let mut det = TagDetector::new(TagOptions::default()).unwrap();
     // The outside marker from the corridor, straight on and from 20° aside; the inside
     // marker from the dock pose's approach, in the dark.
@@ -81,7 +81,7 @@ fn marker_distance_and_bearing_from_1_to_3_m() {
     let spec = sim.world.spec.dock.clone().unwrap();
     let floor_z = sim.world.floors[sim.world.spec.floor_index(&spec.floor).unwrap()].z0;
     let model = CameraModel { supersample: 3, ..CameraModel::front() };
-    let k = Intrinsics { fx: model.fx, fy: model.fy, cx: model.cx, cy: model.cy };
+    let k = model.intrinsics();
     let mut det = TagDetector::new(TagOptions::default()).unwrap();
     let m = &spec.marker_outside;
     for (dist, side) in [(1.0, 0.0), (1.5, -0.4), (2.0, 0.0), (2.0, 0.5), (3.0, 0.0)] {

@@ -8,8 +8,8 @@ use clap::Args;
 use image::{Rgb, RgbImage};
 use serde_json::json;
 use std::path::PathBuf;
-use storey_perceive::apriltag::{GrayImage, Intrinsics, TagDetector, TagOptions, tag_pose};
-use storey_perceive::elevator::{FovCamera, FusionOptions, MapContext, detect_elevator};
+use storey_perceive::apriltag::{GrayImage, TagDetector, TagOptions, tag_pose};
+use storey_perceive::elevator::{FusionOptions, MapContext, detect_elevator};
 use storey_perceive::{DrivableOptions, DrivableRegion, drivable_region};
 use storey_sim::{BuildingSpec, CameraImage, CameraModel, LaserModel, LidarModel, Sim};
 
@@ -133,19 +133,8 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
 
     // The LiDAR in the base frame (the robot stands still).
     let lidar = LidarModel::os1_128(1024);
-    let scan = sim.lidar_scan(&lidar)?;
-    let points: Vec<[f64; 3]> = scan
-        .points
-        .iter()
-        .map(|p| [p[0] as f64 + lidar.mount_x, p[1] as f64 + lidar.mount_y, p[2] as f64 + lidar.mount_z])
-        .collect();
-    let elevator_nodes: Vec<[f64; 2]> = sim
-        .graph
-        .nodes
-        .iter()
-        .filter(|n| matches!(n.kind, storey_map::NodeKind::Elevator { .. }) && n.floor.0 as usize == k)
-        .map(|n| n.position)
-        .collect();
+    let points = lidar.to_base(&sim.lidar_scan(&lidar)?);
+    let elevator_nodes = sim.graph.elevator_positions(storey_map::FloorId(k as u16));
     let to_building = |p: [f64; 3]| {
         let (s, c) = base[2].sin_cos();
         [base[0] + c * p[0] - s * p[1], base[1] + s * p[0] + c * p[1]]
@@ -168,16 +157,7 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
         let file = a.out.join(format!("camera-{}.png", model.name));
         overlay(&img).save(&file).with_context(|| format!("{}", file.display()))?;
         images.push(file.display().to_string());
-        let [h, v] = model.fov_deg();
-        let cam = FovCamera::level(
-            model.width,
-            model.height,
-            h,
-            v,
-            [model.mount[0], model.mount[1], model.mount[2]],
-            model.mount[3],
-        );
-        let det = detect_elevator(&points, &img.labels, &cam, &FusionOptions::default(), &map)?;
+        let det = detect_elevator(&points, &img.labels, &model.fov_camera(), &FusionOptions::default(), &map)?;
         let door_pixels =
             det.p_elev.as_ref().map_or(0, |l| l.pixels) + det.p_reflected_robot.as_ref().map_or(0, |l| l.pixels);
         if door_pixels > best_door_pixels {
@@ -191,7 +171,7 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
                     .and_then(|l| region.nearest([l.centre[0], l.centre[1]])).map(|g| to_building([g[0], g[1], 0.0])),
             }));
         }
-        let k_cam = Intrinsics { fx: model.fx, fy: model.fy, cx: model.cx, cy: model.cy };
+        let k_cam = model.intrinsics();
         for t in detector.detect(&GrayImage::new(img.width, img.height, &img.pixels)?) {
             let size = dock.as_ref().and_then(|d| {
                 [&d.marker_outside, &d.marker_inside].into_iter().find(|m| m.id == t.id).map(|m| m.size_m)

@@ -109,7 +109,8 @@ pub(crate) fn bilinear(im: &[u8], w: usize, h: usize, px: f64, py: f64) -> Optio
     let (fx, fy) = (px - 0.5, py - 0.5);
     let (x1, y1) = (fx.floor(), fy.floor());
     let (x2, y2) = (fx.ceil(), fy.ceil());
-    if x1 < 0.0 || y1 < 0.0 || x2 >= w as f64 || y2 >= h as f64 {
+    // Written so that NaN is outside too.
+    if !(x1 >= 0.0 && y1 >= 0.0 && x2 < w as f64 && y2 < h as f64) {
         return None;
     }
     let (tx, ty) = (fx - x1, fy - y1);

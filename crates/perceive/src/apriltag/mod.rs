@@ -320,12 +320,9 @@ fn refine_edges(q: &mut quad::Quad, im: &GrayImage, decimate: usize) {
         *line = [ex, ey, theta.cos(), theta.sin()];
     }
     for i in 0..4 {
-        let (a, b) = (lines[i], lines[(i + 1) & 3]);
-        let (a00, a01, a10, a11) = (a[3], -b[3], -a[2], b[2]);
-        let det = a00 * a11 - a10 * a01;
-        if det.abs() > 0.001 {
-            let l0 = (a11 * (b[0] - a[0]) - a01 * (b[1] - a[1])) / det;
-            q.p[i] = [a[0] + l0 * a00, a[1] + l0 * a10];
+        // A near-parallel pair leaves the corner where it was.
+        if let Some(c) = quad::crossing(&lines[i], &lines[(i + 1) & 3]) {
+            q.p[i] = c;
         }
     }
 }

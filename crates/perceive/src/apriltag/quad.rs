@@ -394,16 +394,7 @@ fn fit_quad(
     }
     let mut p = [[0f64; 2]; 4];
     for i in 0..4 {
-        let (a, b) = (lines[i], lines[(i + 1) & 3]);
-        // Lines are (point, normal); their directions are the normals turned by 90°.
-        let (a00, a01, a10, a11) = (a[3], -b[3], -a[2], b[2]);
-        let (b0, b1) = (b[0] - a[0], b[1] - a[1]);
-        let det = a00 * a11 - a10 * a01;
-        if det.abs() < 0.001 {
-            return None;
-        }
-        let l0 = (a11 * b0 - a01 * b1) / det;
-        p[i] = [a[0] + l0 * a00, a[1] + l0 * a10];
+        p[i] = crossing(&lines[i], &lines[(i + 1) & 3])?;
     }
     // Too small (two triangles by Heron's formula).
     let area = triangle(p[0], p[1], p[2]) + triangle(p[2], p[3], p[0]);
@@ -421,6 +412,19 @@ fn fit_quad(
         }
     }
     Some(Quad { p })
+}
+
+/// Where two lines `[x, y, nx, ny]` (a point and the unit normal) cross; `None` when they
+/// are near parallel (the reference's 0.001 determinant).
+pub(crate) fn crossing(a: &[f64; 4], b: &[f64; 4]) -> Option<[f64; 2]> {
+    // The directions are the normals turned by 90°.
+    let (a00, a01, a10, a11) = (a[3], -b[3], -a[2], b[2]);
+    let det = a00 * a11 - a10 * a01;
+    if det.abs() < 0.001 {
+        return None;
+    }
+    let l0 = (a11 * (b[0] - a[0]) - a01 * (b[1] - a[1])) / det;
+    Some([a[0] + l0 * a00, a[1] + l0 * a10])
 }
 
 fn triangle(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
