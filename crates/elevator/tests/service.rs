@@ -293,3 +293,40 @@ fn a_call_resent_on_a_resumed_session_is_answered_from_the_first_reply_not_calle
     let _ = frames(&mut svc, c);
     assert_eq!(svc.active_calls(), 2);
 }
+
+/// A client that subscribes after its call (as KONE's examples do) learns the states it
+/// missed, in order — also when the car was fixed before its subscription arrived (the
+/// race the Node client of `cli_elevator.rs` met when allocation took under 100 ms).
+#[test]
+fn a_late_subscriber_learns_every_call_state_so_far() {
+    let mut svc = Service::new(quiet_b(), SiteOptions::default(), 0.0);
+    let conn = svc.open(vec![SCOPE.into()]);
+    // Only `fixed` is watched at first: it marks the moment the others were missed.
+    svc.handle(conn, &monitor("fixed", &["call_state/+/fixed"]));
+    let _ = frames(&mut svc, conn);
+    svc.handle(conn, &action(7, 3000, 7000));
+    let sid = frames(&mut svc, conn)
+        .iter()
+        .find_map(|f| match f {
+            Incoming::Result { call_type, data, .. } if call_type == "action" => data["session_id"].as_u64(),
+            _ => None,
+        })
+        .expect("an action result with a session_id");
+    // Until the call has a car.
+    let log = run(&mut svc, conn, 10.0, |_, _, topic, _| topic == format!("call_state/{sid}/fixed"));
+    assert!(log.iter().any(|(_, t, _)| t.ends_with("/fixed")), "the call got no car within 10 s: {log:#?}");
+    let topics: Vec<String> = ["being_allocated", "being_served", "served_soon", "served"]
+        .iter()
+        .map(|s| format!("call_state/{sid}/{s}"))
+        .collect();
+    let refs: Vec<&str> = topics.iter().map(String::as_str).collect();
+    svc.handle(conn, &monitor("late", &refs));
+    let states: Vec<String> = frames(&mut svc, conn)
+        .into_iter()
+        .filter_map(|f| match f {
+            Incoming::Event { subtopic, .. } => Some(subtopic.rsplit('/').next().unwrap().to_string()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(states, ["being_allocated"]);
+}

@@ -66,8 +66,9 @@ struct Call {
     register_at: f64,
     size: u32,
     allowed: Vec<usize>,
-    /// The last state sent: (topic, data), for new subscribers.
-    last: Option<(String, Value)>,
+    /// Every state sent so far, (topic, data) in order (a call has at most six), for new
+    /// subscribers.
+    states: Vec<(String, Value)>,
 }
 
 #[derive(Clone, Debug)]
@@ -490,7 +491,7 @@ impl<B: Bank> Service<B> {
                 register_at,
                 size: call.group_size,
                 allowed,
-                last: None,
+                states: Vec::new(),
             },
         );
         let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time, "session_id": id }));
@@ -575,11 +576,12 @@ impl<B: Bank> Service<B> {
         }
         let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time }));
         self.answer(cx.conn, &cx.rid.key, vec![ack]);
-        // A new subscriber learns the present state of what it asked for: its
-        // session's calls (a client that subscribes after its call, as KONE's
-        // examples do, still sees `being_allocated`) and the lifts.
+        // A new subscriber learns what it asked for that already happened: its session's
+        // calls' states so far, in order (a client that subscribes after its call, as KONE's
+        // examples do, still sees `being_allocated`, even when the car was fixed before its
+        // subscription arrived), and the lifts' present state.
         let states: Vec<(String, Value)> =
-            self.calls.values().filter(|c| c.session == cx.session).filter_map(|c| c.last.clone()).collect();
+            self.calls.values().filter(|c| c.session == cx.session).flat_map(|c| c.states.iter().cloned()).collect();
         for (topic, data) in states {
             if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
                 self.send(cx.conn, event(&topic, data));
@@ -706,7 +708,7 @@ impl<B: Bank> Service<B> {
         let text = event(&topic, data.clone());
         let session = c.session.clone();
         if let Some(c) = self.calls.get_mut(&id) {
-            c.last = Some((topic.clone(), data.clone()));
+            c.states.push((topic.clone(), data.clone()));
         }
         if let Some(s) = self.sessions.get_mut(&session) {
             s.log.push_back((now, text));
