@@ -157,6 +157,9 @@ pub struct Sim {
     pub robot: Option<Robot>,
     /// Simulation time (s).
     pub time: f64,
+    /// Ids of the docking markers covered (a cloth over them, a fault a test injects):
+    /// the cameras see the wall behind.
+    pub covered_markers: Vec<u32>,
     rng: Rng,
     scans: u64,
 }
@@ -194,7 +197,18 @@ impl Sim {
                 });
             }
         }
-        Sim { world, graph, planner, elevators, people, robot: None, time: 0.0, rng, scans: 0 }
+        Sim {
+            world,
+            graph,
+            planner,
+            elevators,
+            people,
+            robot: None,
+            time: 0.0,
+            covered_markers: Vec::new(),
+            rng,
+            scans: 0,
+        }
     }
 
     /// Puts the robot at `pose` on floor `floor` (by name).
@@ -384,8 +398,12 @@ impl Sim {
             .map(|(ci, _)| self.door_gap(ci, k))
             .collect();
         let dock = w.spec.dock.as_ref().filter(|d| w.spec.floor_index(&d.floor) == Some(k));
-        let markers: Vec<MarkerSpec> =
-            dock.map(|d| vec![d.marker_outside.clone(), d.marker_inside.clone()]).unwrap_or_default();
+        let markers: Vec<MarkerSpec> = dock
+            .map(|d| vec![d.marker_outside.clone(), d.marker_inside.clone()])
+            .unwrap_or_default()
+            .into_iter()
+            .filter(|m| !self.covered_markers.contains(&m.id))
+            .collect();
         let dark = dock.map(|d| (d.rect, d.lux_inside));
         let floor_z = w.floors[k].z0;
         let view = View::new(self.scene(k), openings, &markers, dark, pose, floor_z);

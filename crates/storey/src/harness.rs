@@ -10,6 +10,7 @@
 
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::Isometry3;
+use std::collections::VecDeque;
 use std::path::Path;
 use std::time::Instant;
 use storey_elevator::client::{ClientOptions, Link};
@@ -17,11 +18,12 @@ use storey_elevator::server::{Server, ServerOptions};
 use storey_elevator::{Out, Service, SiteOptions, message};
 use storey_localize::{Confidence, Event, StageTimes};
 use storey_map::{Bundle, FloorId};
-use storey_sim::{LaserModel, LidarModel, SharedSim, Sim};
+use storey_sim::{CameraModel, LaserModel, LidarModel, SharedSim, Sim};
 use storey_task::pose::{Pose2, flatten, planar, wrap};
 use storey_task::{
-    ImuSample, InEvent, LaserMount, LaserScan, LidarSweep, Output, Request, Robot, RobotConfig, RobotEvent,
-    SensorFrame, TaskState, Velocity, WheelOdometry,
+    CameraId, CameraImage, CameraMount, DockPhase, ImuSample, InEvent, LaserMount, LaserScan, LidarSweep, Output,
+    Request, Robot, RobotConfig, RobotEvent, SensorFrame, StationEvent, StationRequest, TaskState, Velocity,
+    WheelOdometry,
 };
 
 /// Bank time 0 as Unix seconds in the elevator API's time stamps (2026-01-05 08:00 UTC,
@@ -42,6 +44,24 @@ pub struct HarnessOptions {
     pub use_imu: bool,
     /// The simulated bank's ids and limits.
     pub site: SiteOptions,
+    /// The docking station's manipulator: seconds from the robot's load request to the
+    /// parcels in its box.
+    pub loading_s: f64,
+}
+
+/// The simulated docking station: parcels waiting to be loaded, trip by trip, and what
+/// it has loaded.
+#[derive(Clone, Debug, Default)]
+pub struct Station {
+    /// Parcels per load, in order: the manipulator loads the first when the robot asks.
+    pub waiting: VecDeque<usize>,
+    /// Every load: the simulation time the parcels were in the box, and how many.
+    pub loads: Vec<(f64, usize)>,
+    /// The load in progress: done at, parcels.
+    pending: Option<(f64, usize)>,
+    /// The robot has asked to be loaded and has not been yet (it waits docked until
+    /// parcels arrive).
+    pub asked: bool,
 }
 
 impl Default for HarnessOptions {
@@ -52,6 +72,7 @@ impl Default for HarnessOptions {
             wheel_odometry: true,
             use_imu: true,
             site: SiteOptions::default(),
+            loading_s: 20.0,
         }
     }
 }
@@ -127,6 +148,12 @@ pub struct Harness {
     pub transitions: Vec<(f64, RobotEvent)>,
     /// Print every sweep on stderr (`STOREY_TRACE` set).
     pub trace: bool,
+    /// The docking station's manipulator.
+    pub station: Station,
+    /// Camera images rendered for the robot (count).
+    pub images: usize,
+    front_camera: CameraModel,
+    rear_camera: CameraModel,
     truth_t_b_m: Vec<Isometry3<f64>>,
     front: LaserModel,
     rear: LaserModel,
@@ -158,6 +185,11 @@ fn laser_mount(m: &LaserModel) -> LaserMount {
     LaserMount { x_m: m.mount[0], y_m: m.mount[1], yaw_rad: m.mount[3] }
 }
 
+fn camera_mount(m: &CameraModel) -> CameraMount {
+    let [x_m, y_m, z_m, yaw_rad] = m.mount;
+    CameraMount { x_m, y_m, z_m, yaw_rad, fx: m.fx, fy: m.fy, cx: m.cx, cy: m.cy }
+}
+
 fn laser(stamp: f64, s: storey_sim::LaserScan) -> LaserScan {
     LaserScan { stamp, angle_min: s.angle_min, angle_increment: s.angle_increment, ranges: s.ranges }
 }
@@ -172,6 +204,8 @@ impl Harness {
         (c.lidar.x_m, c.lidar.y_m, c.lidar.z_m, c.lidar.yaw_rad, c.lidar.rate_hz) =
             (l.mount_x, l.mount_y, l.mount_z, 0.0, l.rate_hz);
         (c.front_laser, c.rear_laser) = (laser_mount(&front), laser_mount(&rear));
+        let (front_camera, rear_camera) = (CameraModel::front(), CameraModel::rear());
+        (c.front_camera, c.rear_camera) = (camera_mount(&front_camera), camera_mount(&rear_camera));
         let robot = Robot::new(&bundle, c.clone())?;
         let truth = read_truth(map)?;
         let mut truth_t_b_m = Vec::new();
@@ -203,6 +237,10 @@ impl Harness {
             step_ms: Vec::new(),
             transitions: Vec::new(),
             trace: std::env::var_os("STOREY_TRACE").is_some(),
+            station: Station::default(),
+            images: 0,
+            front_camera,
+            rear_camera,
             truth_t_b_m,
             front,
             rear,
@@ -409,6 +447,7 @@ impl Harness {
         for r in &out.requests {
             match r {
                 Request::Elevator { id, group, request } => self.send(*id, group, request),
+                Request::Station(StationRequest::Load) => self.station.asked = true,
             }
         }
         self.collect_bank_frames();
@@ -481,8 +520,49 @@ impl Harness {
         })
     }
 
+    /// The manipulator's load, once done, as an event for the robot's next step.
+    fn serve_station(&mut self) {
+        let now = self.sim().time;
+        let st = &mut self.station;
+        if st.asked
+            && st.pending.is_none()
+            && let Some(n) = st.waiting.pop_front()
+        {
+            st.pending = Some((now + self.options.loading_s, n));
+        }
+        if let Some((_, parcels)) = st.pending.filter(|p| p.0 <= now) {
+            st.pending = None;
+            st.asked = false;
+            st.loads.push((now, parcels));
+            self.events.push(InEvent::Station(StationEvent::Loaded { parcels }));
+        }
+    }
+
+    /// Parcels for the next loads at the station (one entry per load).
+    pub fn queue_parcels(&mut self, parcels: usize) {
+        self.station.waiting.push_back(parcels);
+    }
+
+    /// The images the robot asked for in its last step, rendered now.
+    fn camera_images(&mut self) -> Result<Vec<(CameraId, CameraImage)>> {
+        let wanted = self.last.as_ref().map(|o| o.cameras.clone()).unwrap_or_default();
+        let mut out = Vec::new();
+        for id in wanted {
+            let model = match id {
+                CameraId::Front => self.front_camera.clone(),
+                CameraId::Rear => self.rear_camera.clone(),
+            };
+            let im = self.sim.lock().camera_image(&model)?;
+            self.images += 1;
+            out.push((id, CameraImage { stamp: im.stamp, width: im.width, height: im.height, pixels: im.pixels }));
+        }
+        Ok(out)
+    }
+
     /// The sensor output of the sweep that just ended, as a frame (and the cast time, ms).
     fn frame(&mut self) -> Result<(SensorFrame, f64)> {
+        self.serve_station();
+        let cameras = self.camera_images()?;
         let t = Instant::now();
         let (lidar, front, rear) = (self.options.lidar.clone(), self.front.clone(), self.rear.clone());
         let (scan, front, rear, sim_ms, odometry, imu) = {
@@ -507,6 +587,7 @@ impl Harness {
             rear_laser: Some(rear),
             odometry: if self.options.wheel_odometry { odometry } else { Vec::new() },
             imu: if self.options.use_imu { imu } else { Vec::new() },
+            cameras,
             events: std::mem::take(&mut self.events),
         };
         Ok((frame, sim_ms))
@@ -523,6 +604,21 @@ impl Harness {
         self.recorder.take().map(|r| r.finish()).transpose()
     }
 
+    /// Steps until `done` holds for the robot's state; an error when it is blocked or
+    /// `max_s` of simulated time pass.
+    pub fn run_until(&mut self, max_s: f64, done: impl Fn(&TaskState) -> bool) -> Result<()> {
+        let t0 = self.sim().time;
+        while self.sim().time - t0 < max_s {
+            self.cycle()?;
+            match self.robot.state() {
+                s if done(s) => return Ok(()),
+                TaskState::Blocked { reason, .. } => bail!("blocked: {reason:?}"),
+                _ => {}
+            }
+        }
+        bail!("not done in {max_s} s (state {:?})", self.robot.state())
+    }
+
     /// Drives to base node `to` (a room number, `dock`, a node name) on any floor: steps
     /// until the robot has arrived; an error when it is blocked or takes over `max_s`.
     pub fn go_to(&mut self, to: &str) -> Result<()> {
@@ -532,11 +628,14 @@ impl Harness {
     /// [`Harness::go_to`] with a time limit (s of simulated time).
     pub fn go_to_within(&mut self, to: &str, max_s: f64) -> Result<()> {
         self.robot.go_to(to).with_context(|| format!("destination {to}"))?;
+        let node = self.robot.planner().find(to)?;
+        let dock = self.robot.graph().nodes[node].kind == storey_map::NodeKind::Dock;
         let t0 = self.sim().time;
         while self.sim().time - t0 < max_s {
             self.cycle()?;
             match self.robot.state() {
                 TaskState::Arrived { goal } if goal == to => return Ok(()),
+                TaskState::Docking { phase: DockPhase::Loading, .. } if dock => return Ok(()),
                 TaskState::Blocked { reason, .. } => bail!("blocked on the way to {to}: {reason:?}"),
                 _ => {}
             }

@@ -56,6 +56,153 @@ pub struct RobotConfig {
     /// The drivable region from the 2D lasers (seed paper IV.C.2, eq. 11): the boarding
     /// goal and the "aboard and door closed" test.
     pub drivable: DrivableOptions,
+    /// The front camera (docking: the markers ahead).
+    pub front_camera: CameraMount,
+    /// The rear camera (docking: the markers behind, after the 180° turn).
+    pub rear_camera: CameraMount,
+    /// Docking at the station by its two AprilTag markers (seed paper IV.D.4, Table 1,
+    /// Algorithm 2).
+    pub dock: DockOptions,
+}
+
+/// A level camera on the base: where it sits and its pinhole intrinsics (pixels, the
+/// centre of pixel (x, y) at (x + 0.5, y + 0.5)). A file that gives a camera's table
+/// gives every field.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraMount {
+    /// Ahead of the axle centre (m).
+    pub x_m: f64,
+    /// To its left (m).
+    pub y_m: f64,
+    /// Above the floor (m).
+    pub z_m: f64,
+    /// Yaw of its optical axis from the base's x axis (rad): π for one looking back.
+    pub yaw_rad: f64,
+    /// Focal lengths and principal point (px).
+    pub fx: f64,
+    /// See `fx`.
+    pub fy: f64,
+    /// See `fx`.
+    pub cx: f64,
+    /// See `fx`.
+    pub cy: f64,
+}
+
+impl CameraMount {
+    /// The paper's front camera: 640 × 480 with a 90° horizontal field of view, 0.8 m up
+    /// at the front of a 0.7 m body.
+    pub fn front() -> CameraMount {
+        CameraMount { x_m: 0.36, y_m: 0.0, z_m: 0.8, yaw_rad: 0.0, fx: 320.0, fy: 320.0, cx: 320.0, cy: 240.0 }
+    }
+
+    /// The same at the back, looking back.
+    pub fn rear() -> CameraMount {
+        CameraMount { x_m: -0.36, yaw_rad: std::f64::consts::PI, ..CameraMount::front() }
+    }
+
+    /// The intrinsics as the tag pose wants them.
+    pub fn intrinsics(&self) -> storey_perceive::apriltag::Intrinsics {
+        storey_perceive::apriltag::Intrinsics { fx: self.fx, fy: self.fy, cx: self.cx, cy: self.cy }
+    }
+
+    /// A point of the camera frame (x right, y down, z forward) in the base frame's
+    /// plane (m): the camera is level.
+    pub fn to_base(&self, p: [f64; 3]) -> [f64; 2] {
+        let (s, c) = self.yaw_rad.sin_cos();
+        let (ahead, left) = (p[2], -p[0]);
+        [self.x_m + c * ahead - s * left, self.y_m + s * ahead + c * left]
+    }
+}
+
+/// One of the station's markers: its tag36h11 id, its edge length and where it is in the
+/// station's frame (origin at the docking point, x along the station's axis into it,
+/// y to the left; m).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarkerConfig {
+    /// Tag id (tag36h11).
+    pub id: u32,
+    /// Edge length of the tag's black square (m).
+    pub size_m: f64,
+    /// Its centre in the station frame (m).
+    pub xy: [f64; 2],
+}
+
+/// Docking by markers (seed paper IV.D.4, Table 1, Algorithm 2). The station's geometry
+/// (the defaults: building B's rooftop station) is given in its own frame: origin at the
+/// docking point, x along the axis into the station, y to the left. The map gives the
+/// axis's direction (the dock node and the node before it) as the prior; the markers fix
+/// the station's position: first the outside marker, then the inside one.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DockOptions {
+    /// The large marker outside, beside the gate.
+    pub outside_marker: MarkerConfig,
+    /// The marker inside, on the station's back wall.
+    pub inside_marker: MarkerConfig,
+    /// The gate's centre (station frame, m).
+    pub gate_xy: [f64; 2],
+    /// α: state 1 begins when the front camera sees the outside marker this close (m).
+    pub alpha_m: f64,
+    /// β: state 3 (the docking point) when the front camera sees the inside marker this
+    /// close to the base centre (m; 1.38 m at building B's station).
+    pub beta_m: f64,
+    /// γ: a marker seen by the rear camera this long counts (s): the inside one before
+    /// loading, the outside one to leave docking.
+    pub gamma_s: f64,
+    /// Standing time at the docking point before the 180° turn (s; the paper's 3 s).
+    pub stop_s: f64,
+    /// Speed of every docking move (m/s).
+    pub approach_mps: f64,
+    /// Turn rate of every docking turn (rad/s).
+    pub turn_rps: f64,
+    /// The entrance point, this far in front of the gate on the axis (m).
+    pub entrance_m: f64,
+    /// Departing, the base drives at most this far out of the gate while the rear camera
+    /// looks for the outside marker (m).
+    pub exit_m: f64,
+    /// Searching, the base stands on the axis where the outside marker is this far off
+    /// the front camera's axis (degrees) ...
+    pub view_bearing_deg: f64,
+    /// ... and looks this long before it backs off `back_off_m` and looks again (s); a
+    /// marker expected in view and unseen this long is lost.
+    pub look_s: f64,
+    /// Each further search backs off this much more (m).
+    pub back_off_m: f64,
+    /// Searches before the docking fails (a typed failure).
+    pub max_searches: usize,
+    /// Position tolerance of the docking point (m).
+    pub tolerance_m: f64,
+    /// Something in the way (a person in the entrance) this long: a typed failure (s).
+    pub blocked_timeout_s: f64,
+    /// Images are asked for this often while a camera is needed (s).
+    pub camera_period_s: f64,
+}
+
+impl Default for DockOptions {
+    fn default() -> Self {
+        DockOptions {
+            outside_marker: MarkerConfig { id: 0, size_m: 0.16, xy: [-5.62, -1.6] },
+            inside_marker: MarkerConfig { id: 1, size_m: 0.16, xy: [1.38, 0.0] },
+            gate_xy: [-5.6, 0.0],
+            alpha_m: 4.0,
+            beta_m: 1.38,
+            gamma_s: 1.0,
+            stop_s: 3.0,
+            approach_mps: 0.3,
+            turn_rps: 0.6,
+            entrance_m: 0.6,
+            exit_m: 2.8,
+            view_bearing_deg: 36.0,
+            look_s: 2.0,
+            back_off_m: 0.4,
+            max_searches: 3,
+            tolerance_m: 0.03,
+            blocked_timeout_s: 300.0,
+            camera_period_s: 0.2,
+        }
+    }
 }
 
 /// How the robot rides elevators.
@@ -364,6 +511,9 @@ impl Default for RobotConfig {
             localizer: LocalizerOptions::default(),
             elevator: ElevatorOptions::default(),
             drivable: DrivableOptions::default(),
+            front_camera: CameraMount::front(),
+            rear_camera: CameraMount::rear(),
+            dock: DockOptions::default(),
         }
     }
 }
@@ -431,6 +581,22 @@ impl RobotConfig {
             ("elevator.aboard_timeout_s", self.elevator.aboard_timeout_s),
             ("elevator.ride_timeout_s", self.elevator.ride_timeout_s),
             ("elevator.inside_share", self.elevator.inside_share),
+            ("dock.outside_marker.size_m", self.dock.outside_marker.size_m),
+            ("dock.inside_marker.size_m", self.dock.inside_marker.size_m),
+            ("dock.alpha_m", self.dock.alpha_m),
+            ("dock.beta_m", self.dock.beta_m),
+            ("dock.approach_mps", self.dock.approach_mps),
+            ("dock.turn_rps", self.dock.turn_rps),
+            ("dock.exit_m", self.dock.exit_m),
+            ("dock.view_bearing_deg", self.dock.view_bearing_deg),
+            ("dock.look_s", self.dock.look_s),
+            ("dock.tolerance_m", self.dock.tolerance_m),
+            ("dock.blocked_timeout_s", self.dock.blocked_timeout_s),
+            ("dock.camera_period_s", self.dock.camera_period_s),
+            ("front_camera.fx", self.front_camera.fx),
+            ("front_camera.fy", self.front_camera.fy),
+            ("rear_camera.fx", self.rear_camera.fx),
+            ("rear_camera.fy", self.rear_camera.fy),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -453,6 +619,10 @@ impl RobotConfig {
             ("elevator.let_out_s", self.elevator.let_out_s),
             ("elevator.blocked_s", self.elevator.blocked_s),
             ("elevator.retry_backoff_s", self.elevator.retry_backoff_s),
+            ("dock.gamma_s", self.dock.gamma_s),
+            ("dock.stop_s", self.dock.stop_s),
+            ("dock.entrance_m", self.dock.entrance_m),
+            ("dock.back_off_m", self.dock.back_off_m),
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -470,6 +640,24 @@ impl RobotConfig {
             ("rear_laser.x_m", self.rear_laser.x_m),
             ("rear_laser.y_m", self.rear_laser.y_m),
             ("rear_laser.yaw_rad", self.rear_laser.yaw_rad),
+            ("front_camera.x_m", self.front_camera.x_m),
+            ("front_camera.y_m", self.front_camera.y_m),
+            ("front_camera.z_m", self.front_camera.z_m),
+            ("front_camera.yaw_rad", self.front_camera.yaw_rad),
+            ("front_camera.cx", self.front_camera.cx),
+            ("front_camera.cy", self.front_camera.cy),
+            ("rear_camera.x_m", self.rear_camera.x_m),
+            ("rear_camera.y_m", self.rear_camera.y_m),
+            ("rear_camera.z_m", self.rear_camera.z_m),
+            ("rear_camera.yaw_rad", self.rear_camera.yaw_rad),
+            ("rear_camera.cx", self.rear_camera.cx),
+            ("rear_camera.cy", self.rear_camera.cy),
+            ("dock.outside_marker.xy[0]", self.dock.outside_marker.xy[0]),
+            ("dock.outside_marker.xy[1]", self.dock.outside_marker.xy[1]),
+            ("dock.inside_marker.xy[0]", self.dock.inside_marker.xy[0]),
+            ("dock.inside_marker.xy[1]", self.dock.inside_marker.xy[1]),
+            ("dock.gate_xy[0]", self.dock.gate_xy[0]),
+            ("dock.gate_xy[1]", self.dock.gate_xy[1]),
         ];
         for (field, v) in finite {
             if !v.is_finite() {
@@ -516,6 +704,30 @@ impl RobotConfig {
         if self.elevator.settle_scans > 1000 {
             return bad("elevator.settle_scans", self.elevator.settle_scans as f64, "at most 1000 scans");
         }
+        if self.dock.view_bearing_deg >= 89.0 {
+            return bad("dock.view_bearing_deg", self.dock.view_bearing_deg, "less than 89 degrees");
+        }
+        if self.dock.max_searches == 0 || self.dock.max_searches > 100 {
+            return bad("dock.max_searches", self.dock.max_searches as f64, "1 to 100 searches");
+        }
+        if self.dock.outside_marker.id == self.dock.inside_marker.id {
+            return bad(
+                "dock.inside_marker.id",
+                self.dock.inside_marker.id as f64,
+                "a tag id other than the outside marker's",
+            );
+        }
+        for (field, id) in [
+            ("dock.outside_marker.id", self.dock.outside_marker.id),
+            ("dock.inside_marker.id", self.dock.inside_marker.id),
+        ] {
+            if storey_perceive::apriltag::tag_bitmap(id).is_err() {
+                return bad(field, id as f64, "a tag36h11 id (0-586)");
+            }
+        }
+        if self.dock.gate_xy[0] >= 0.0 {
+            return bad("dock.gate_xy[0]", self.dock.gate_xy[0], "behind the docking point (negative x)");
+        }
         if let Err(storey_perceive::Error::Setting { name, value, expected }) = self.drivable.validate() {
             return Err(Error::Config { field: format!("drivable.{name}"), value, expected });
         }
@@ -535,6 +747,17 @@ mod tests {
         assert_eq!(c.planner.speed_mps, c.follower.cruise_mps);
         RobotConfig::default().validate().expect("the paper's robot");
         assert_eq!(c.rear_laser, LaserMount::rear());
+        assert_eq!(c.rear_camera, CameraMount::rear());
+    }
+
+    #[test]
+    fn a_camera_point_ahead_is_ahead_of_the_base() {
+        // 2 m along the front camera's axis, 0.5 m to its right.
+        let f = CameraMount::front().to_base([0.5, 0.3, 2.0]);
+        assert!((f[0] - 2.36).abs() < 1e-12 && (f[1] + 0.5).abs() < 1e-12, "{f:?}");
+        // The same seen by the rear camera is behind the base, to its left.
+        let r = CameraMount::rear().to_base([0.5, 0.3, 2.0]);
+        assert!((r[0] + 2.36).abs() < 1e-12 && (r[1] - 0.5).abs() < 1e-12, "{r:?}");
     }
 
     #[test]
@@ -582,5 +805,20 @@ mod tests {
         assert!(err("[localizer]\nscan_voxel = 1\n").contains("scan_voxel"));
         // A laser's table gives every field.
         assert!(err("[rear_laser]\nx_m = -0.3\n").contains("y_m"));
+        // Docking and the cameras.
+        assert!(err("[dock]\nalpha_m = 0.0\n").contains("dock.alpha_m"));
+        assert!(err("[dock]\ngamma_s = -1.0\n").contains("dock.gamma_s"));
+        assert!(err("[dock]\nview_bearing_deg = 90.0\n").contains("dock.view_bearing_deg"));
+        assert!(err("[dock]\nmax_searches = 0\n").contains("dock.max_searches"));
+        assert!(err("[dock]\ngate_xy = [1.0, 0.0]\n").contains("dock.gate_xy[0]"));
+        assert!(
+            err("[dock.inside_marker]\nid = 0\nsize_m = 0.16\nxy = [1.38, 0.0]\n").contains("dock.inside_marker.id")
+        );
+        assert!(err("[dock.outside_marker]\nid = 600\nsize_m = 0.16\nxy = [-5.6, -1.6]\n").contains("0-586"));
+        assert!(err("[front_camera]\nx_m = 0.3\n").contains("y_m"));
+        let e = err(
+            "[rear_camera]\nx_m = -0.3\ny_m = 0.0\nz_m = 0.8\nyaw_rad = 3.1\nfx = 0.0\nfy = 320.0\ncx = 320.0\ncy = 240.0\n",
+        );
+        assert!(e.contains("rear_camera.fx"), "{e}");
     }
 }

@@ -33,6 +33,9 @@ pub enum Error {
     /// The map cannot carry this robot (no floor clouds, floors the graph does not name).
     #[error("map: {0}")]
     Map(String),
+    /// A call the robot's state does not allow yet (not localized, not at a station).
+    #[error("not now: {0}")]
+    NotReady(String),
     /// A floor the map does not have.
     #[error("no floor {0} in the map")]
     UnknownFloor(String),

@@ -71,6 +71,39 @@ pub struct ImuSample {
     pub gyro_z: f64,
 }
 
+/// The robot's cameras (the paper's four; docking uses the front and the rear one).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum CameraId {
+    /// Looking ahead.
+    Front,
+    /// Looking back.
+    Rear,
+}
+
+/// One 8-bit grayscale image, row-major, as a camera driver gives it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CameraImage {
+    /// Time of the exposure (s).
+    pub stamp: f64,
+    /// Width (px).
+    pub width: usize,
+    /// Height (px).
+    pub height: usize,
+    /// `width × height` intensities.
+    pub pixels: Vec<u8>,
+}
+
+/// What the docking station tells the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StationEvent {
+    /// The manipulator has put `parcels` into the box and closed its cover (the answer to
+    /// [`crate::StationRequest::Load`]).
+    Loaded {
+        /// Parcels put in.
+        parcels: usize,
+    },
+}
+
 /// Something the outside world tells the robot.
 #[derive(Clone, Debug, PartialEq)]
 pub enum InEvent {
@@ -78,6 +111,8 @@ pub enum InEvent {
     /// frames to a bank in the same process) read it: a reply to a
     /// [`crate::Request::Elevator`] (by its id), a refusal, a call-state or lift event.
     Elevator(storey_elevator::Event),
+    /// A message from the docking station.
+    Station(StationEvent),
 }
 
 /// Everything that arrived since the previous step.
@@ -93,6 +128,9 @@ pub struct SensorFrame {
     pub odometry: Vec<WheelOdometry>,
     /// IMU messages, oldest first.
     pub imu: Vec<ImuSample>,
+    /// Camera images asked for by the previous step's [`crate::Output::cameras`]
+    /// (only those: a camera not asked for sends nothing).
+    pub cameras: Vec<(CameraId, CameraImage)>,
     /// Events from outside, in the order they arrived.
     pub events: Vec<InEvent>,
 }

@@ -25,12 +25,18 @@ mod state;
 mod teb_controller;
 
 pub use config::{
-    BaseConfig, ControllerKind, ElevatorOptions, LaserMount, LidarMount, PursuitOptions, RobotConfig, TaskOptions,
+    BaseConfig, CameraMount, ControllerKind, DockOptions, ElevatorOptions, LaserMount, LidarMount, MarkerConfig,
+    PursuitOptions, RobotConfig, TaskOptions,
 };
 pub use controller::{Controller, LocalContext, PurePursuit, Stop};
 pub use error::{Error, Result};
-pub use frame::{ImuSample, InEvent, LaserScan, LidarSweep, SensorFrame, WheelOdometry};
-pub use output::{Diagnostics, ElevatorRequest, FloorPose, Localization, Output, Request, RobotEvent, Velocity};
+pub use frame::{
+    CameraId, CameraImage, ImuSample, InEvent, LaserScan, LidarSweep, SensorFrame, StationEvent, WheelOdometry,
+};
+pub use output::{
+    Diagnostics, ElevatorRequest, FloorPose, Localization, MarkerSighting, Output, Request, RobotEvent, StationRequest,
+    Velocity,
+};
 pub use robot::Robot;
-pub use state::{BlockReason, ElevatorFailure, Reason, RidePhase, StateKind, TaskState};
+pub use state::{BlockReason, DockFailure, DockPhase, ElevatorFailure, Reason, RidePhase, StateKind, TaskState};
 pub use teb_controller::TebController;

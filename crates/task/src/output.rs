@@ -32,9 +32,18 @@ pub struct ElevatorRequest {
     pub exit: usize,
 }
 
+/// What the robot asks of its docking station.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StationRequest {
+    /// Docked with the box's cover open: load the parcels waiting for the robot.
+    Load,
+}
+
 /// A request to the outside world (sent once, when first made).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Request {
+    /// A message to the docking station.
+    Station(StationRequest),
     /// A message to the elevator API: `id` numbers it (unique per robot; replies name
     /// it), `group` is the elevator group (`groupId`) it goes to. The transport (the
     /// elevator client, or a harness) frames it with [`storey_elevator::message::encode`].
@@ -102,9 +111,26 @@ pub enum RobotEvent {
     NonFiniteTime,
 }
 
+/// A station marker seen in a camera image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MarkerSighting {
+    /// The camera.
+    pub camera: crate::CameraId,
+    /// The tag's id.
+    pub id: u32,
+    /// Its centre in the base frame's plane at the image's time (m).
+    pub base_xy: [f64; 2],
+    /// Its horizontal distance from the base centre (m).
+    pub distance_m: f64,
+    /// The image's time (s).
+    pub stamp: f64,
+}
+
 /// Diagnostics of one step.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Diagnostics {
+    /// The station's markers seen in this step's images.
+    pub markers: Vec<MarkerSighting>,
     /// The base's pose now (the estimate propagated to the step's time), once localized.
     pub pose: Option<FloorPose>,
     /// The localization of this step's sweep, if one came.
@@ -120,6 +146,8 @@ pub struct Output {
     pub command: Velocity,
     /// Requests made in this step.
     pub requests: Vec<Request>,
+    /// The cameras whose images the next frame should bring (empty: none needed).
+    pub cameras: Vec<crate::CameraId>,
     /// The state after this step.
     pub state: TaskState,
     /// Diagnostics.

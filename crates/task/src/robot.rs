@@ -6,9 +6,14 @@ use crate::config::ControllerKind;
 use crate::config::RobotConfig;
 use crate::controller::{Controller, LocalContext, PurePursuit, Stop};
 use crate::error::{Error, Result};
+use crate::frame::CameraId;
 use crate::frame::{InEvent, LidarSweep, SensorFrame};
-use crate::output::{Diagnostics, ElevatorRequest, FloorPose, Localization, Output, Request, RobotEvent, Velocity};
+use crate::output::{
+    Diagnostics, ElevatorRequest, FloorPose, Localization, MarkerSighting, Output, Request, RobotEvent, Velocity,
+};
 
+mod dock;
+mod motion;
 mod ride;
 use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
 use crate::state::{BlockReason, Reason, TaskState};
@@ -82,6 +87,14 @@ pub struct Robot {
     book: ride::Book,
     /// Events for the next output.
     events: Vec<RobotEvent>,
+    /// The docking in progress.
+    docking: Option<dock::Docking>,
+    /// The station's markers are found with it.
+    tags: storey_perceive::apriltag::TagDetector,
+    /// Markers seen in this step's images.
+    markers: Vec<MarkerSighting>,
+    /// The cameras the next frame should bring.
+    cameras_wanted: Vec<CameraId>,
 }
 
 impl Robot {
@@ -123,6 +136,8 @@ impl Robot {
             }
             ControllerKind::PurePursuit => Box::new(PurePursuit::new(config.follower.clone(), config.base.clone())),
         };
+        let tags = storey_perceive::apriltag::TagDetector::new(Default::default())
+            .map_err(|e| Error::Map(format!("the marker detector: {e}")))?;
         let l = &config.lidar;
         let t_base_lidar = planar([l.x_m, l.y_m, l.yaw_rad], l.z_m);
         Ok(Robot {
@@ -145,6 +160,10 @@ impl Robot {
             ride: None,
             book: ride::Book::default(),
             events: Vec::new(),
+            docking: None,
+            tags,
+            markers: Vec::new(),
+            cameras_wanted: Vec::new(),
             config,
         })
     }
@@ -232,6 +251,11 @@ impl Robot {
     /// localized is planned once it is.
     pub fn go_to(&mut self, goal: &str) -> Result<()> {
         let goal_node = self.planner.find(goal)?;
+        let now = self.last_step.unwrap_or(0.0);
+        let docking = self.docking.is_some();
+        if docking && self.docking_goal(goal, goal_node, now) {
+            return Ok(());
+        }
         self.active = Some(Active {
             goal: goal.to_owned(),
             goal_node,
@@ -239,8 +263,15 @@ impl Robot {
             leg: 0,
             leg_start: None,
             leg_length_m: 0.0,
-            after_ride: false,
+            // Leaving the station, the route is planned once out of it.
+            after_ride: docking && self.docking.is_some(),
         });
+        if let Some(TaskState::Docking { phase, .. }) = Some(self.state.clone()).filter(|_| self.docking.is_some()) {
+            self.state = TaskState::Docking { phase, goal: Some(goal.to_owned()) };
+        } else if docking {
+            // An approach dropped for another goal: planned from here at the next step.
+            self.transition(TaskState::Idle, Reason::Cancelled);
+        }
         Ok(())
     }
 
@@ -248,6 +279,14 @@ impl Robot {
     pub fn cancel(&mut self) {
         self.active = None;
         self.ride = None;
+        if self.docking_blind()
+            && let Some(p) = self.anchor.map(|a| a.base)
+        {
+            let now = self.last_step.unwrap_or(0.0);
+            self.docking = None;
+            self.resume_registration(p, now);
+        }
+        self.docking = None;
         if !matches!(self.state, TaskState::Lost) {
             self.transition(TaskState::Idle, Reason::Cancelled);
         }
@@ -269,10 +308,11 @@ impl Robot {
             // Nothing can be timed against it: stand, and say why.
             self.events.push(RobotEvent::NonFiniteTime);
             let events = std::mem::take(&mut self.events);
-            let diagnostics = Diagnostics { pose: None, localization: None, events };
+            let diagnostics = Diagnostics { pose: None, localization: None, events, markers: Vec::new() };
             return Output {
                 command: Velocity::default(),
                 requests: Vec::new(),
+                cameras: Vec::new(),
                 state: self.state.clone(),
                 diagnostics,
             };
@@ -298,14 +338,21 @@ impl Robot {
         Output {
             command,
             requests,
+            cameras: std::mem::take(&mut self.cameras_wanted),
             state: self.state.clone(),
-            diagnostics: Diagnostics { pose, localization, events: std::mem::take(&mut self.events) },
+            diagnostics: Diagnostics {
+                pose,
+                localization,
+                events: std::mem::take(&mut self.events),
+                markers: std::mem::take(&mut self.markers),
+            },
         }
     }
 
     fn on_event(&mut self, e: &InEvent, now: f64) {
         match e {
             InEvent::Elevator(e) => self.on_elevator(e, now),
+            InEvent::Station(e) => self.on_station(e, now),
         }
     }
 
@@ -454,6 +501,9 @@ impl Robot {
         if matches!(self.state, TaskState::Elevator { .. }) {
             return self.ride_step(pose.pose, (&front, &rear), now, requests);
         }
+        if matches!(self.state, TaskState::Docking { .. }) {
+            return self.dock_step(pose.pose, frame, (&front, &rear), now, requests);
+        }
         let Some(mut a) = self.active.take() else { return Velocity::default() };
         if a.legs.is_empty() {
             // A new goal, or the rest of the route after a ride.
@@ -485,10 +535,14 @@ impl Robot {
         let path = match a.legs.get(a.leg) {
             Some(Leg::Floor { path, base_nodes, .. }) => {
                 let hall = match a.legs.get(a.leg + 1) {
-                    Some(Leg::Elevator { .. }) => base_nodes.len().checked_sub(2).map(|i| base_nodes[i]),
+                    Some(Leg::Elevator { .. }) => {
+                        base_nodes.len().checked_sub(2).map(|i| self.graph.nodes[base_nodes[i]].position)
+                    }
+                    // A route to the station ends in front of it: docking is by markers.
+                    None if self.is_dock(a.goal_node) => self.dock_approach(a.goal_node),
                     _ => None,
                 };
-                cut_at(path, hall.map(|h| self.graph.nodes[h].position))
+                cut_at(path, hall)
             }
             _ => Vec::new(),
         };
@@ -533,6 +587,7 @@ impl Robot {
                         a.leg_start = None;
                         self.active = Some(a);
                     }
+                    None if self.is_dock(a.goal_node) => self.station_reached(a.goal_node, now),
                     None => {
                         let goal = a.goal.clone();
                         self.transition(TaskState::Arrived { goal }, Reason::GoalReached);
@@ -552,6 +607,18 @@ impl Robot {
         }
         self.active = Some(a);
         command
+    }
+}
+
+impl Robot {
+    /// Drives on to `goal` after a blind stretch (a ride, the station): the rest of the
+    /// route is planned from where the robot stands, in the same drive.
+    fn resume_route(&mut self, goal: String, reason: Reason) {
+        if let Some(a) = &mut self.active {
+            a.legs.clear();
+            a.after_ride = true;
+        }
+        self.transition(TaskState::Driving { goal, leg: 0, legs: 0 }, reason);
     }
 }
 

@@ -26,6 +26,14 @@ pub enum TaskState {
         /// The goal the ride is part of.
         goal: String,
     },
+    /// Docking at the station by its markers (seed paper Table 1): `phase`. After the
+    /// departure, driving on to `goal` if one was given.
+    Docking {
+        /// Where in the docking.
+        phase: DockPhase,
+        /// The goal to drive to once out of the station.
+        goal: Option<String>,
+    },
     /// Within the goal tolerance of `goal`, stopped.
     Arrived {
         /// The goal reached.
@@ -57,6 +65,58 @@ pub enum BlockReason {
     },
     /// The elevator ride failed.
     Elevator(ElevatorFailure),
+    /// Docking failed.
+    Dock(DockFailure),
+}
+
+/// The states of docking, Table 1 of the seed paper (its numbers 1-7), and the search
+/// before state 1 and the way back to it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum DockPhase {
+    /// Algorithm 2's line 2: on the station's axis where the outside marker should be in
+    /// view, looking for it (backing off a little more each time).
+    Searching,
+    /// State 1: the outside marker seen within α: to the entrance, facing the gate (α_f),
+    /// then in through the gate until the inside marker is seen.
+    ApproachFar,
+    /// State 2: the inside marker seen farther than β: to the docking point, steering by
+    /// it (α_s).
+    ApproachNear,
+    /// State 3: at the docking point: standing `dock.stop_s`.
+    Stopping,
+    /// State 4: turning 180° for loading; the rear camera looks for the inside marker.
+    Turning,
+    /// State 5: the rear camera has seen the inside marker for γ: the cover open, waiting
+    /// for the parcels (docked).
+    Loading,
+    /// State 6: loaded (or sent off): out through the gate until the rear camera has seen
+    /// the outside marker for γ.
+    Departing,
+    /// State 7: out of the station: the localizer registers again (or re-initialises)
+    /// before driving.
+    ToDriving,
+    /// A marker lost during the approach: stopped, backing out to the entrance, looking.
+    BackingOff,
+}
+
+/// Why docking failed (the robot stands where it is).
+#[derive(Clone, Debug, PartialEq)]
+pub enum DockFailure {
+    /// The map has no dock node, or the route's dock has no neighbour to give its axis.
+    NoStation,
+    /// The outside marker was not found in `dock.max_searches` searches.
+    MarkerNotFound {
+        /// Searches made.
+        searches: usize,
+    },
+    /// Something stood in the way (a person in the entrance) for `dock.blocked_timeout_s`.
+    Blocked {
+        /// Seconds waited.
+        waited_s: f64,
+    },
+    /// Out of the station, the localizer did not register with confidence, not even
+    /// after a re-initialisation there.
+    NotLocalized,
 }
 
 /// The phases of an elevator ride, in order (Fig. 9), and the one way back.
@@ -128,6 +188,8 @@ pub enum StateKind {
     Driving,
     /// [`TaskState::Elevator`] in this phase.
     Elevator(RidePhase),
+    /// [`TaskState::Docking`] in this phase.
+    Docking(DockPhase),
     /// [`TaskState::Arrived`].
     Arrived,
     /// [`TaskState::Blocked`].
@@ -143,6 +205,7 @@ impl TaskState {
             TaskState::Idle => StateKind::Idle,
             TaskState::Driving { .. } => StateKind::Driving,
             TaskState::Elevator { phase, .. } => StateKind::Elevator(*phase),
+            TaskState::Docking { phase, .. } => StateKind::Docking(*phase),
             TaskState::Arrived { .. } => StateKind::Arrived,
             TaskState::Blocked { .. } => StateKind::Blocked,
             TaskState::Lost => StateKind::Lost,
@@ -193,6 +256,30 @@ pub enum Reason {
     NotConfident,
     /// The elevator ride failed.
     ElevatorFailed,
+    /// A floor leg ended at the station's front: docking by markers begins.
+    StationReached,
+    /// The outside marker seen within α (state 1).
+    OutsideMarkerSeen,
+    /// The inside marker seen by the front camera (state 2).
+    InsideMarkerSeen,
+    /// At the docking point: the inside marker within β (state 3).
+    DockPointReached,
+    /// Stood `dock.stop_s` at the docking point (state 4).
+    Stood,
+    /// The rear camera has seen the inside marker for γ (state 5).
+    InsideMarkerBehind,
+    /// The parcels are loaded, or a goal was given while docked (state 6).
+    Loaded,
+    /// The rear camera has seen the outside marker for γ (state 7).
+    OutsideMarkerBehind,
+    /// The marker the approach steers by was not seen for `dock.look_s`.
+    MarkerLost,
+    /// Backing off from a lost marker ended: searching again.
+    SearchAgain,
+    /// Docking failed.
+    DockFailed,
+    /// Out of the station with the localizer registering: driving.
+    Undocked,
     /// Within tolerance of the goal.
     GoalReached,
     /// No route.

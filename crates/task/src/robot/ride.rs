@@ -16,6 +16,7 @@
 //! with a typed [`ElevatorFailure`].
 
 use super::Robot;
+use super::motion::{Drive, Move, Settle, Settled, straight, turn_to};
 use crate::output::{ElevatorRequest, Request, Velocity};
 use crate::pose::{Pose2, flatten, planar, wrap};
 use crate::state::{BlockReason, ElevatorFailure, Reason, RidePhase, TaskState};
@@ -29,8 +30,6 @@ const TOPICS: [&str; 4] = ["call_state/+/+", "lift_+/doors", "lift_+/position", 
 const RESUBSCRIBE_S: f64 = 240.0;
 /// A `config`/`actions` request unanswered this long is sent again (s).
 const RESEND_S: f64 = 10.0;
-/// Settling gives the localizer this many times `elevator.settle_scans` sweeps.
-const SETTLE_TRIES: usize = 4;
 /// The group the bank's directory is read from before it is known.
 const FIRST_GROUP: &str = "1";
 
@@ -77,44 +76,40 @@ pub(super) struct Ride {
     retry_at: f64,
     blocked_since: Option<f64>,
     target: Option<[f64; 2]>,
-    /// Sweeps left to settle in, and accepted registrations in a row.
-    settle_left: usize,
-    accepted_run: usize,
-    reinitialised: bool,
-}
-
-/// A straight move's outcome.
-enum Move {
-    Arrived,
-    Blocked,
-    Go(Velocity),
+    /// Settling in at the new floor.
+    settle: Settle,
 }
 
 impl Robot {
     /// Whether sweeps are registered to the map now: not from boarding until out of the
     /// car again (the car is not in the map and its walls mirror).
     pub(super) fn registering(&self) -> bool {
-        !self.ride.as_ref().is_some_and(|r| {
-            matches!(
-                r.phase,
-                RidePhase::Boarding | RidePhase::Aboard | RidePhase::Riding | RidePhase::Exiting | RidePhase::Backing
-            )
-        })
+        !self.docking_blind()
+            && !self.ride.as_ref().is_some_and(|r| {
+                matches!(
+                    r.phase,
+                    RidePhase::Boarding
+                        | RidePhase::Aboard
+                        | RidePhase::Riding
+                        | RidePhase::Exiting
+                        | RidePhase::Backing
+                )
+            })
     }
 
     /// Called by a sweep while settling after a ride: counts it down and the accepted
     /// registrations in a row.
     pub(super) fn settle_sweep(&mut self, accepted: bool) {
+        self.dock_settle_sweep(accepted);
         if let Some(r) = self.ride.as_mut().filter(|r| r.phase == RidePhase::Settling) {
-            r.settle_left = r.settle_left.saturating_sub(1);
-            r.accepted_run = if accepted { r.accepted_run + 1 } else { 0 };
+            r.settle.sweep(accepted);
         }
     }
 
     /// Starts the ride of `request` (the floor leg ended at its hall).
     pub(super) fn begin_ride(&mut self, request: ElevatorRequest, goal: String, now: f64) {
         self.prefetch_floor(request.from, request.to);
-        let settle_left = SETTLE_TRIES * self.config.elevator.settle_scans;
+        let settle = Settle::new(self.config.elevator.settle_scans);
         self.ride = Some(Ride {
             request: request.clone(),
             goal: goal.clone(),
@@ -131,9 +126,7 @@ impl Robot {
             retry_at: now,
             blocked_since: None,
             target: None,
-            settle_left,
-            accepted_run: 0,
-            reinitialised: false,
+            settle,
         });
         let state = TaskState::Elevator { phase: RidePhase::Calling, ride: request, goal };
         self.transition(state, Reason::ElevatorReached);
@@ -517,9 +510,9 @@ impl Robot {
                     Move::Blocked => return Velocity::default(),
                     Move::Arrived => {}
                 }
-                let face = wrap((car.centre[1] - pose[1]).atan2(car.centre[0] - pose[0]) - pose[2]);
-                if face.abs() > 0.05 {
-                    return Velocity { v_mps: 0.0, w_rps: (2.0 * face).clamp(-o.align_rps, o.align_rps) };
+                let face = (car.centre[1] - pose[1]).atan2(car.centre[0] - pose[0]);
+                if let Some(turn) = turn_to(pose, face, o.align_rps, 0.05) {
+                    return turn;
                 }
                 if open {
                     self.phase(RidePhase::Boarding, Reason::CarOpen, now);
@@ -663,48 +656,15 @@ impl Robot {
         (along_axis(car, [goal[0], goal[1], 0.0]) >= self.config.elevator.inside_share).then_some(goal)
     }
 
-    /// A straight move to `to` (in reverse when `reverse`), turning on the spot first; stops
-    /// when a return of `ahead` (the laser on the side it moves to, base frame) lies in the
-    /// swept box up to `to` plus the clearance.
+    /// [`straight`] at the elevator's door speed and turn rate.
     fn straight(&self, pose: Pose2, to: [f64; 2], reverse: bool, ahead: &[[f64; 2]], tolerance_m: f64) -> Move {
         let o = &self.config.elevator;
-        let b = &self.config.base;
-        let (dx, dy) = (to[0] - pose[0], to[1] - pose[1]);
-        let dist = dx.hypot(dy);
-        if dist < tolerance_m {
-            return Move::Arrived;
-        }
-        let heading = dy.atan2(dx) + if reverse { std::f64::consts::PI } else { 0.0 };
-        let e = wrap(heading - pose[2]);
-        // Far out: turn to the goal on the spot, then steer on the way; the last 0.25 m
-        // straight on (the goal passed when it falls behind).
-        let near = dist < 0.25;
-        if near && e.cos() < 0.3 {
-            return Move::Arrived;
-        }
-        let w = if near { 0.0 } else { (2.0 * e).clamp(-o.align_rps, o.align_rps) };
-        if !near && e.abs() > 0.2 {
-            return Move::Go(Velocity { v_mps: 0.0, w_rps: w });
-        }
-        let (sign, reach) = if reverse { (-1.0, b.rear_m()) } else { (1.0, b.front_m()) };
-        let half = b.half_width_m() + o.clearance_m;
-        // The box the base sweeps along the segment to the goal (it steers onto it), in
-        // the base frame: along the goal's direction, and across it.
-        let (s, c) = pose[2].sin_cos();
-        let u = [(c * dx + s * dy) / dist, (-s * dx + c * dy) / dist];
-        let blocked = ahead.iter().any(|p| {
-            let along = p[0] * u[0] + p[1] * u[1];
-            let across = (p[0] * u[1] - p[1] * u[0]).abs();
-            along > 0.0 && along < reach + dist.min(1.0) + o.clearance_m && across < half
-        });
-        if blocked {
-            return Move::Blocked;
-        }
-        Move::Go(Velocity { v_mps: sign * o.door_mps.min(dist + 0.05) * e.cos().max(0.0), w_rps: w })
+        let drive = Drive { speed_mps: o.door_mps, turn_rps: o.align_rps, clearance_m: o.clearance_m };
+        straight(&self.config.base, &drive, pose, to, reverse, ahead, tolerance_m)
     }
 
     /// Out of the car: registration resumes from the odometry pose on the new floor.
-    fn resume_registration(&mut self, pose: Pose2, now: f64) {
+    pub(super) fn resume_registration(&mut self, pose: Pose2, now: f64) {
         let Some(anchor) = self.anchor.as_mut() else { return };
         anchor.base = pose;
         anchor.stamp = now;
@@ -717,40 +677,24 @@ impl Robot {
     }
 
     /// Settling at the new floor's hall: on once `elevator.settle_scans` sweeps in a row
-    /// registered (accepted); without that within [`SETTLE_TRIES`] times as many,
-    /// re-initialise around the hall once, then fail.
+    /// registered (accepted); without that, re-initialise around the hall once, then fail
+    /// ([`Settle`]).
     fn settle(&mut self) {
-        let Some(r) = self.ride.as_ref() else { return };
-        let settled = r.accepted_run >= self.config.elevator.settle_scans;
-        if !settled && r.settle_left > 0 {
-            return;
-        }
-        if settled {
-            let goal = r.goal.clone();
-            self.ride = None;
-            if let Some(a) = &mut self.active {
-                // The rest of the route is planned from where the car left the robot.
-                a.legs.clear();
-                a.after_ride = true;
+        let n = self.config.elevator.settle_scans;
+        let Some(r) = self.ride.as_mut() else { return };
+        let verdict = r.settle.verdict(n);
+        let (goal, floor, hall) = (r.goal.clone(), r.request.to, r.car.as_ref().map(|c| c.exit_hall));
+        match verdict {
+            Settled::Wait => {}
+            Settled::Yes => {
+                self.ride = None;
+                self.resume_route(goal, Reason::Carried);
             }
-            self.transition(TaskState::Driving { goal, leg: 0, legs: 0 }, Reason::Carried);
-            return;
-        }
-        let (floor, hall) = (r.request.to, r.car.as_ref().map(|c| c.exit_hall));
-        let again = !r.reinitialised;
-        match (again, hall) {
-            (true, Some(hall)) if self.set_initial_guess(floor, hall, None).is_ok() => {
-                let n = SETTLE_TRIES * self.config.elevator.settle_scans;
-                if let Some(r) = self.ride.as_mut() {
-                    r.reinitialised = true;
-                    r.settle_left = n;
-                    r.accepted_run = 0;
-                }
+            Settled::Reinitialise if hall.is_some_and(|h| self.set_initial_guess(floor, h, None).is_ok()) => {
                 self.before_lost = Some(self.state.clone());
-                let reason = Reason::NotConfident;
-                self.transition(TaskState::Lost, reason);
+                self.transition(TaskState::Lost, Reason::NotConfident);
             }
-            _ => self.fail(ElevatorFailure::NotLocalized),
+            Settled::Reinitialise | Settled::Failed => self.fail(ElevatorFailure::NotLocalized),
         }
     }
 }
