@@ -88,6 +88,11 @@ pub struct DemoArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Run the 15 days of Table 2 (in parallel on the rayon pool's threads, `--threads`)
+    /// and print the whole table beside the paper's, with totals; each day's pictures go
+    /// into `--out`/day-NN.
+    #[arg(long, conflicts_with_all = ["day", "record"])]
+    pub month: bool,
     #[command(flatten)]
     pub record: crate::args::RecordArgs,
 }
@@ -127,38 +132,154 @@ pub fn day_rooms(day: usize) -> Result<Vec<Vec<String>>> {
 /// Runs `storey demo`.
 pub fn run(a: DemoArgs) -> Result<()> {
     let start = Instant::now();
-    let trips = day_rooms(a.day)?;
+    day_rooms(a.day)?;
     let robot = crate::args::robot_config(a.robot.as_deref())?;
     let json_out = a.json;
-    let mut say = |m: &str| {
+    let say = |m: &str| {
         if !json_out {
             eprintln!("[{:6.1} s] {m}", start.elapsed().as_secs_f64());
         }
     };
-    let map = survey_cached(&cache_dir(&a)?, a.fresh, &mut say)?;
+    let map = survey_cached(&cache_dir(&a)?, a.fresh, &mut |m: &str| say(m))?;
+    if a.month {
+        return month(&a, &map, &robot, start);
+    }
+    let (json, text, driven) = run_day(&a, a.day, &a.out, &map, robot, &say, start)?;
+    if a.json {
+        println!("{json}");
+    } else {
+        print!("{text}");
+    }
+    driven
+}
+
+/// `--month`: the 15 days, each on its own simulator, on the rayon pool's threads; the
+/// table beside the paper's and the totals.
+fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, start: Instant) -> Result<()> {
+    use rayon::prelude::*;
+    let say = |m: &str| {
+        if !a.json {
+            eprintln!("[{:6.1} s] {m}", start.elapsed().as_secs_f64());
+        }
+    };
+    let days: Vec<(serde_json::Value, Result<()>)> = (1..=TABLE2_DAYS.len())
+        .into_par_iter()
+        .map(|day| {
+            let out = a.out.join(format!("day-{day:02}"));
+            let tell = |m: &str| say(&format!("day {day}: {m}"));
+            match run_day(a, day, &out, map, robot.clone(), &tell, Instant::now()) {
+                Ok((json, _, driven)) => (json, driven),
+                Err(e) => (json!({"day": TABLE2_DAYS[day - 1].0, "error": format!("{e:#}")}), Err(e)),
+            }
+        })
+        .collect();
+    let sum = |k: &str| days.iter().map(|(d, _)| d[k].as_f64().unwrap_or(0.0)).sum::<f64>();
+    let scans: f64 = days.iter().map(|(d, _)| d["scans"].as_f64().unwrap_or(0.0)).sum();
+    let mean_err = days
+        .iter()
+        .map(|(d, _)| d["mean_err_m"].as_f64().unwrap_or(0.0) * d["scans"].as_f64().unwrap_or(0.0))
+        .sum::<f64>()
+        / scans.max(1.0);
+    let successes = days.iter().filter(|(d, _)| d["docking"] == "success").count();
+    let totals = json!({"boardings": sum("boardings"), "distance_m": sum("distance_m"),
+        "parcels_loaded": sum("parcels_loaded"), "docking_successes": successes, "collisions": sum("collisions"),
+        "mean_err_m": mean_err, "days": days.len(), "seconds": start.elapsed().as_secs_f64()});
+    if a.json {
+        let list: Vec<_> = days.iter().map(|(d, _)| d.clone()).collect();
+        println!("{}", json!({"days": list, "totals": totals}));
+    } else {
+        println!(
+            "date        mean_err_m (paper)   boardings (paper)  floors                 distance_m (paper)  loaded  docking"
+        );
+        for (k, (d, _)) in days.iter().enumerate() {
+            let (m, b, dist) = TABLE2_FIGURES[k];
+            println!(
+                "{}  {:10.4} ({m:.4})  {:9} ({b:5})  {:21}  {:10.1} ({dist:7.1})  {:6}  {}",
+                TABLE2_DAYS[k].0,
+                d["mean_err_m"].as_f64().unwrap_or(f64::NAN),
+                d["boardings"].as_u64().unwrap_or(0),
+                TABLE2_DAYS[k].1,
+                d["distance_m"].as_f64().unwrap_or(f64::NAN),
+                d["parcels_loaded"].as_u64().unwrap_or(0),
+                d["docking"].as_str().or(d["error"].as_str()).unwrap_or("")
+            );
+        }
+        let paper_b: usize = TABLE2_FIGURES.iter().map(|f| f.1).sum();
+        let paper_d: f64 = TABLE2_FIGURES.iter().map(|f| f.2).sum();
+        println!(
+            "totals: mean {mean_err:.4} m (paper 0.1513), {} boardings (paper {paper_b}), {:.1} m (paper {paper_d:.1}), {} parcels loaded, docking {successes}/{} (paper 15/15), {} collisions; {:.0} s",
+            sum("boardings"),
+            sum("distance_m"),
+            sum("parcels_loaded"),
+            days.len(),
+            sum("collisions"),
+            start.elapsed().as_secs_f64()
+        );
+    }
+    match days.into_iter().find_map(|(_, r)| r.err()) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// One day on its own simulator: its JSON object, its text report and how the driving
+/// ended (the figures are measured either way).
+fn run_day(
+    a: &DemoArgs,
+    day: usize,
+    out: &std::path::Path,
+    map: &std::path::Path,
+    robot: storey_task::RobotConfig,
+    say: &dyn Fn(&str),
+    start: Instant,
+) -> Result<(serde_json::Value, String, Result<()>)> {
+    use std::fmt::Write as _;
+    let trips = day_rooms(day)?;
+    let map = map.to_path_buf();
     let sim = Sim::new(BuildingSpec::builtin("B").context("built-in building B")?);
     let mut d = Harness::new(sim, &map, HarnessOptions { robot, ..HarnessOptions::default() })?;
-    let dock_yaw = d.sim().world.dock.as_ref().map_or(0.0, |k| k.pose[2]);
+    // Docked at the station, turned for loading (Table 1's state 5).
+    let dock_yaw = d.sim().world.dock.as_ref().map_or(0.0, |k| k.pose[2]) + std::f64::consts::PI;
     d.start_at("dock", dock_yaw)?;
-    if let Some(path) = &a.record.record {
+    d.robot.start_docked()?;
+    if let Some(path) = a.record.record.as_ref().filter(|_| !a.month) {
         d.record_to(path, a.record.options(5))?;
     }
-    say(&format!("day {} ({}): trips {:?}", a.day, TABLE2_DAYS[a.day - 1].0, trips));
+    say(&format!("day {} ({}): trips {:?}", day, TABLE2_DAYS[day - 1].0, trips));
+    // Each trip: the manipulator loads the trip's parcels, the robot leaves by the
+    // markers, drives to each room and back, and docks by the markers.
+    let mut docked = 0usize;
     let driven = (|| {
         for trip in &trips {
-            for room in trip.iter().map(String::as_str).chain(["dock"]) {
+            d.queue_parcels(trip.len());
+            say(&format!("loading {} parcels", trip.len()));
+            d.run_until(600.0, |s| *s == storey_task::TaskState::Idle)?;
+            for room in trip {
                 say(&format!("driving to {room}"));
                 d.go_to(room)?;
             }
+            say("docking");
+            d.go_to("dock")?;
+            docked += 1;
         }
         anyhow::Ok(())
     })();
+    // `success`, or the docking's failure, or the state the day stopped in before it.
+    let docking = match (&driven, d.robot.state()) {
+        (Ok(()), _) => "success".to_owned(),
+        (Err(_), storey_task::TaskState::Blocked { reason: storey_task::BlockReason::Dock(f), .. }) => {
+            format!("{f:?}")
+        }
+        (Err(_), state) => format!("not reached ({:?})", state.kind()),
+    };
     // A run that failed part way is still recorded up to where it failed.
     if let Some(w) = d.finish_recording()? {
         a.record.report(&w);
     }
-    driven?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    if let Err(e) = &driven {
+        say(&format!("error: {e:#}"));
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let bundle = Bundle::load(&map)?;
     let mut floors = Vec::new();
     let names: Vec<String> = d.sim().world.floors.iter().map(|f| f.name.clone()).collect();
@@ -172,82 +293,81 @@ pub fn run(a: DemoArgs) -> Result<()> {
         let est: Vec<[f64; 2]> = here.iter().map(|s| [s.estimate[0], s.estimate[1]]).collect();
         let cloud = bundle.floor_cloud(name)?.unwrap_or_default();
         let img = render_floor_tracks(&bundle.graph, k, &cloud, &[(&truth, [20, 160, 60]), (&est, [210, 30, 30])]);
-        let png = a.out.join(format!("floor_{name}.png"));
+        let png = out.join(format!("floor_{name}.png"));
         storey_cloud::write_atomic(&png, &png_bytes(&img)?).with_context(|| format!("writing {}", png.display()))?;
         floors.push((name.clone(), d.distance_m[k], s, png));
     }
     let all = stats(d.samples.iter());
     let lost = d.samples.iter().any(|s| s.lost);
-    let loc_ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
+    // Registered sweeps only (in a car and in the station the pose is odometry's).
+    let loc_ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).filter(|&t| t > 0.0).collect();
     let median = quantile(&loc_ms, 0.5);
     let (step_median, step_p99) = (quantile(&d.step_ms, 0.5), quantile(&d.step_ms, 0.99));
     let collisions = d.sim().robot.as_ref().map_or(0, |r| r.collisions);
     let with_people = d.sim().robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
     let distance: f64 = d.distance_m.iter().sum();
-    if a.json {
-        let contacts: Vec<_> = d.sim().robot.as_ref().map_or(Vec::new(), |r| {
-            r.contacts
-                .iter()
-                .map(|c| {
-                    let floor = d.sim().world.spec.floors.get(c.floor).map_or(String::new(), |f| f.name.clone());
-                    json!({"time_s": c.time, "floor": floor, "position": c.position, "person": c.person})
-                })
-                .collect()
-        });
-        let fl: Vec<_> = floors
+    let loaded: usize = d.station.loads.iter().map(|l| l.1).sum();
+    let contacts: Vec<_> = d.sim().robot.as_ref().map_or(Vec::new(), |r| {
+        r.contacts
             .iter()
-            .map(|(name, dist, s, _)| {
-                json!({"name": name, "distance_m": dist, "scans": s.scans, "mean_err_m": s.mean_m,
-                       "max_err_m": s.max_m, "rms_err_m": s.rms_m, "failures": s.failures, "recoveries": s.recoveries})
+            .map(|c| {
+                let floor = d.sim().world.spec.floors.get(c.floor).map_or(String::new(), |f| f.name.clone());
+                json!({"time_s": c.time, "floor": floor, "position": c.position, "person": c.person})
             })
-            .collect();
-        println!(
-            "{}",
-            json!({"day": TABLE2_DAYS[a.day - 1].0, "floors": fl, "mean_err_m": all.mean_m, "max_err_m": all.max_m,
-                   "yaw_mean_err_deg": all.yaw_mean_deg, "lost": lost, "distance_m": distance,
-                   "elevator_rides": d.rides,
-                   "paper": paper_day(a.day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
-                   "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
-                   "simulated_s": d.sim().time,
-                   "timing": {"localization_median_ms": median, "step_median_ms": step_median,
-                              "step_p99_ms": step_p99, "seconds": start.elapsed().as_secs_f64()}})
-        );
-        return Ok(());
-    }
-    println!(
-        "day {} ({}), {:.1} m driven, {} collisions ({} with people)",
-        a.day,
-        TABLE2_DAYS[a.day - 1].0,
-        distance,
-        collisions,
-        with_people
-    );
-    println!("floor  distance_m  scans  mean_err_m  max_err_m  rms_err_m  failures  recoveries");
+            .collect()
+    });
+    let fl: Vec<_> = floors
+        .iter()
+        .map(|(name, dist, s, _)| {
+            json!({"name": name, "distance_m": dist, "scans": s.scans, "mean_err_m": s.mean_m,
+                   "max_err_m": s.max_m, "rms_err_m": s.rms_m, "failures": s.failures, "recoveries": s.recoveries})
+        })
+        .collect();
+    let sim_s = d.sim().time;
+    let value = json!({"day": TABLE2_DAYS[day - 1].0, "floors": fl, "scans": all.scans, "mean_err_m": all.mean_m,
+           "max_err_m": all.max_m, "yaw_mean_err_deg": all.yaw_mean_deg, "lost": lost, "distance_m": distance,
+           "elevator_rides": d.rides, "boardings": d.rides, "docking": docking,
+           "dockings": {"trips": trips.len(), "docked": docked, "loads": d.station.loads.len()},
+           "parcels_loaded": loaded, "sim_time_s": sim_s,
+           "paper": paper_day(day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
+           "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
+           "simulated_s": sim_s,
+           "timing": {"localization_median_ms": median, "step_median_ms": step_median,
+                      "step_p99_ms": step_p99, "seconds": start.elapsed().as_secs_f64()}});
+    let mut t = String::new();
+    let (date, _) = TABLE2_DAYS[day - 1];
+    writeln!(t, "day {day} ({date}), {distance:.1} m driven, {collisions} collisions ({with_people} with people)")?;
+    writeln!(t, "floor  distance_m  scans  mean_err_m  max_err_m  rms_err_m  failures  recoveries")?;
     for (name, dist, s, _) in &floors {
-        println!(
+        writeln!(
+            t,
             "{name:>5}  {dist:10.1}  {:5}  {:10.4}  {:9.4}  {:9.4}  {:8}  {:10}",
             s.scans, s.mean_m, s.max_m, s.rms_m, s.failures, s.recoveries
-        );
+        )?;
     }
-    println!(
-        "overall: mean {:.4} m, max {:.4} m, yaw mean {:.3}°, lost {lost}, {} elevator rides",
-        all.mean_m, all.max_m, all.yaw_mean_deg, d.rides
-    );
-    if let Some(p) = paper_day(a.day) {
-        println!(
-            "paper, Table 2 ({}): mean {:.4} m, {} boardings, {:.1} m (measured in building B; ours is its simulation)",
-            TABLE2_DAYS[a.day - 1].0,
-            p.mean_err_m,
-            p.boardings,
-            p.distance_m
-        );
+    writeln!(
+        t,
+        "overall: mean {:.4} m, max {:.4} m, yaw mean {:.3}°, lost {lost}, {} elevator boardings, {loaded} parcels loaded, docking {docking} ({docked} of {} trips docked by the markers)",
+        all.mean_m,
+        all.max_m,
+        all.yaw_mean_deg,
+        d.rides,
+        trips.len()
+    )?;
+    if let Some(p) = paper_day(day) {
+        writeln!(
+            t,
+            "paper, Table 2 ({date}): mean {:.4} m, {} boardings, {:.1} m (measured in building B; ours is its simulation)",
+            p.mean_err_m, p.boardings, p.distance_m
+        )?;
     }
-    println!(
+    writeln!(
+        t,
         "Robot::step median {step_median:.1} ms, p99 {step_p99:.1} ms (localization median {median:.1} ms); trajectories (green truth, red estimate) in {}; {:.0} s",
-        a.out.display(),
+        out.display(),
         start.elapsed().as_secs_f64()
-    );
-    Ok(())
+    )?;
+    Ok((value, t, driven))
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
 //! `storey demo` end to end on Table 2's shortest day (Nov 24: 8-2-8, one parcel, two
-//! boardings): the figures it prints against bounds from the simulator's truth and the
+//! boardings; from the dock and back into it by the markers): the figures it prints against bounds from the simulator's truth and the
 //! paper, the per-floor pictures, and the same JSON on two threads and on one (apart from
 //! the wall-clock figures under `timing`).
 
@@ -25,6 +25,10 @@ fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
     assert_eq!(two["elevator_rides"], two["paper"]["boardings"]);
     assert_eq!(two["elevator_rides"], 2);
     assert_eq!(two["lost"], false);
+    // It left the station and came back into it by the markers, loaded once.
+    assert_eq!(two["docking"], "success");
+    assert_eq!(two["dockings"], serde_json::json!({"trips": 1, "docked": 1, "loads": 1}));
+    assert_eq!(two["boardings"], two["elevator_rides"]);
     let (mean, max) = (two["mean_err_m"].as_f64().unwrap(), two["max_err_m"].as_f64().unwrap());
     assert!(mean <= 0.05 && max <= 0.25, "localization mean {mean} m, max {max} m against the truth");
     let floors: Vec<&str> = two["floors"].as_array().unwrap().iter().map(|f| f["name"].as_str().unwrap()).collect();

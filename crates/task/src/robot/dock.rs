@@ -38,7 +38,7 @@ use super::Robot;
 use super::motion::{Drive, Move, Settle, Settled, straight, turn_to};
 use crate::frame::{CameraId, SensorFrame};
 use crate::output::{MarkerSighting, Request, RobotEvent, StationRequest, Velocity};
-use crate::pose::{Pose2, compose, wrap};
+use crate::pose::{Pose2, between, compose, wrap};
 use crate::state::{BlockReason, DockFailure, DockPhase, Reason, TaskState};
 use crate::{Error, Result};
 use std::f64::consts::PI;
@@ -100,8 +100,11 @@ impl Fix {
 pub(super) struct Docking {
     phase: DockPhase,
     since: f64,
-    /// The station's axis in the robot's frame (rad, from the map).
+    /// The station's axis in the robot's frame (rad; from the map until the rear camera
+    /// aligns the base with the inside marker).
     yaw: f64,
+    /// The axis in the map frame.
+    map_yaw: f64,
     /// The docking point from the map.
     prior: [f64; 2],
     outside: Fix,
@@ -175,6 +178,7 @@ impl Robot {
             phase,
             since: now,
             yaw,
+            map_yaw: yaw,
             prior,
             outside: Fix::default(),
             inside: Fix::default(),
@@ -531,6 +535,7 @@ impl Robot {
                 }
                 if d.rear_inside_since.is_some_and(|t| now - t >= o.gamma_s) {
                     let loaded = d.loaded;
+                    self.realign(origin);
                     if loaded {
                         self.dock_phase(DockPhase::Departing, Reason::Loaded, now);
                     } else {
@@ -601,6 +606,21 @@ impl Robot {
                 }
             }
         }
+    }
+
+    /// Docked and aligned: the odometry pose is moved so that the station frame the
+    /// markers gave (`origin`, the aligned axis) is where the map has it; the departure
+    /// then steers by the map's station frame, and registration resumes from a pose
+    /// without the approach's and the turn's odometry error (a 180° turn on odometry is
+    /// off by a degree or two).
+    fn realign(&mut self, origin: [f64; 2]) {
+        let (Some(d), Some(a)) = (self.docking.as_mut(), self.anchor.as_mut()) else { return };
+        let seen = [origin[0], origin[1], d.yaw];
+        let map = [d.prior[0], d.prior[1], d.map_yaw];
+        a.base = compose(map, between(seen, a.base));
+        d.yaw = d.map_yaw;
+        d.inside = Fix::default();
+        d.outside = Fix::default();
     }
 
     /// Asks the station to load, once per docking.
