@@ -153,26 +153,43 @@ pub fn run(a: DemoArgs) -> Result<()> {
     driven
 }
 
-/// `--month`: the 15 days, each on its own simulator, on the rayon pool's threads; the
-/// table beside the paper's and the totals.
+/// `--month`: the 15 days, each on its own simulator, on as many threads as the rayon
+/// pool has (`--threads`); the table beside the paper's and the totals. The days run on
+/// plain threads, not as rayon jobs: a day waiting in a parallel stage with its simulator
+/// locked would otherwise steal another day's job onto its own stack (measured: the month
+/// stopped, 0 % CPU, within a minute).
 fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, start: Instant) -> Result<()> {
-    use rayon::prelude::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
     let say = |m: &str| {
         if !a.json {
             eprintln!("[{:6.1} s] {m}", start.elapsed().as_secs_f64());
         }
     };
-    let days: Vec<(serde_json::Value, Result<()>)> = (1..=TABLE2_DAYS.len())
-        .into_par_iter()
-        .map(|day| {
-            let out = a.out.join(format!("day-{day:02}"));
-            let tell = |m: &str| say(&format!("day {day}: {m}"));
-            match run_day(a, day, &out, map, robot.clone(), &tell, Instant::now()) {
-                Ok((json, _, driven)) => (json, driven),
-                Err(e) => (json!({"day": TABLE2_DAYS[day - 1].0, "error": format!("{e:#}")}), Err(e)),
-            }
-        })
-        .collect();
+    let next = AtomicUsize::new(1);
+    let results = std::sync::Mutex::new(Vec::new());
+    let workers = rayon::current_num_threads().clamp(1, TABLE2_DAYS.len());
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| {
+                loop {
+                    let day = next.fetch_add(1, Ordering::Relaxed);
+                    if day > TABLE2_DAYS.len() {
+                        break;
+                    }
+                    let out = a.out.join(format!("day-{day:02}"));
+                    let tell = |m: &str| say(&format!("day {day}: {m}"));
+                    let r = match run_day(a, day, &out, map, robot.clone(), &tell, Instant::now()) {
+                        Ok((json, _, driven)) => (json, driven),
+                        Err(e) => (json!({"day": TABLE2_DAYS[day - 1].0, "error": format!("{e:#}")}), Err(e)),
+                    };
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push((day, r));
+                }
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    results.sort_by_key(|r| r.0);
+    let days: Vec<(serde_json::Value, Result<()>)> = results.into_iter().map(|r| r.1).collect();
     let sum = |k: &str| days.iter().map(|(d, _)| d[k].as_f64().unwrap_or(0.0)).sum::<f64>();
     let scans: f64 = days.iter().map(|(d, _)| d["scans"].as_f64().unwrap_or(0.0)).sum();
     let mean_err = days

@@ -196,3 +196,17 @@ fn no_outside_marker_is_a_typed_failure_after_the_searches() {
     );
     assert_eq!(collisions(&h), 0);
 }
+
+#[test]
+fn a_goal_given_on_the_approach_drops_the_docking_and_drives_there() {
+    let mut h = harness();
+    h.start_at("dock-gate", -90.0_f64.to_radians()).expect("start");
+    h.robot.go_to("dock").expect("goal");
+    h.run_until(60.0, |s| matches!(s, TaskState::Docking { phase: DockPhase::ApproachFar, .. }))
+        .unwrap_or_else(|e| panic!("{e:#}: {:?}", h.transitions));
+    h.go_to_within("808", 120.0).unwrap_or_else(|e| panic!("{e:#}: {:?}", h.transitions));
+    // Registration resumed where the docking was dropped.
+    let last = h.samples.last().expect("samples");
+    assert!(last.accepted && last.err_m < 0.1, "at 808: {last:?}");
+    assert_eq!(collisions(&h), 0);
+}

@@ -252,10 +252,12 @@ impl Robot {
     pub fn go_to(&mut self, goal: &str) -> Result<()> {
         let goal_node = self.planner.find(goal)?;
         let now = self.last_step.unwrap_or(0.0);
-        let docking = self.docking.is_some();
-        if docking && self.docking_goal(goal, goal_node, now) {
+        let was_docking = self.docking.is_some();
+        if was_docking && self.docking_goal(goal, goal_node, now) {
             return Ok(());
         }
+        // Still docking: leaving the station first (the route is planned once out of it).
+        let leaving = self.docking.is_some();
         self.active = Some(Active {
             goal: goal.to_owned(),
             goal_node,
@@ -263,14 +265,15 @@ impl Robot {
             leg: 0,
             leg_start: None,
             leg_length_m: 0.0,
-            // Leaving the station, the route is planned once out of it.
-            after_ride: docking && self.docking.is_some(),
+            after_ride: leaving,
         });
-        if let Some(TaskState::Docking { phase, .. }) = Some(self.state.clone()).filter(|_| self.docking.is_some()) {
-            self.state = TaskState::Docking { phase, goal: Some(goal.to_owned()) };
-        } else if docking {
+        match self.state.clone() {
+            TaskState::Docking { phase, .. } if leaving => {
+                self.state = TaskState::Docking { phase, goal: Some(goal.to_owned()) };
+            }
             // An approach dropped for another goal: planned from here at the next step.
-            self.transition(TaskState::Idle, Reason::Cancelled);
+            _ if was_docking => self.transition(TaskState::Idle, Reason::Cancelled),
+            _ => {}
         }
         Ok(())
     }
