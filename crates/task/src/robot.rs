@@ -282,14 +282,7 @@ impl Robot {
     pub fn cancel(&mut self) {
         self.active = None;
         self.ride = None;
-        if self.docking_blind()
-            && let Some(p) = self.anchor.map(|a| a.base)
-        {
-            let now = self.last_step.unwrap_or(0.0);
-            self.docking = None;
-            self.resume_registration(p, now);
-        }
-        self.docking = None;
+        self.drop_docking(self.last_step.unwrap_or(0.0));
         if !matches!(self.state, TaskState::Lost) {
             self.transition(TaskState::Idle, Reason::Cancelled);
         }
@@ -542,7 +535,7 @@ impl Robot {
                         base_nodes.len().checked_sub(2).map(|i| self.graph.nodes[base_nodes[i]].position)
                     }
                     // A route to the station ends in front of it: docking is by markers.
-                    None if self.is_dock(a.goal_node) => self.dock_approach(a.goal_node),
+                    None if self.is_dock(a.goal_node) => self.station_front(a.goal_node),
                     _ => None,
                 };
                 cut_at(path, hall)

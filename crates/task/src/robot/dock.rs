@@ -141,8 +141,9 @@ impl Robot {
         self.docking.as_ref().is_some_and(|d| d.phase != DockPhase::ToDriving)
     }
 
-    /// The dock node's neighbour on its floor: the node the station is entered from.
-    fn station_front(&self, dock: usize) -> Option<[f64; 2]> {
+    /// The dock node's neighbour on its floor: the node the station is entered from, where
+    /// a route to the dock ends.
+    pub(super) fn station_front(&self, dock: usize) -> Option<[f64; 2]> {
         self.graph
             .edges
             .iter()
@@ -157,11 +158,6 @@ impl Robot {
     /// Whether graph node `n` is a docking station.
     pub(super) fn is_dock(&self, n: usize) -> bool {
         self.graph.nodes.get(n).is_some_and(|n| n.kind == NodeKind::Dock)
-    }
-
-    /// Where a route to dock node `dock` ends: at the node in front of the station.
-    pub(super) fn dock_approach(&self, dock: usize) -> Option<[f64; 2]> {
-        self.station_front(dock)
     }
 
     /// Starts docking at dock node `dock` in `phase` (the route ended in front of it, or
@@ -240,11 +236,7 @@ impl Robot {
                     self.active = None;
                     return true;
                 }
-                let pose = self.pose_at(now).map(|p| p.pose);
-                self.docking = None;
-                if let Some(p) = pose {
-                    self.resume_registration(p, now);
-                }
+                self.drop_docking(now);
                 false
             }
             DockPhase::Stopping | DockPhase::Turning | DockPhase::Loading => {
@@ -294,14 +286,18 @@ impl Robot {
         self.transition(TaskState::Docking { phase, goal }, reason);
     }
 
-    fn dock_fail(&mut self, failure: DockFailure, now: f64) {
-        if let Some(p) = self.pose_at(now).map(|p| p.pose)
-            && self.docking_blind()
-        {
-            self.docking = None;
-            self.resume_registration(p, now);
-        }
+    /// Ends the docking where the robot stands: registration resumes from the odometry
+    /// pose if it was off.
+    pub(super) fn drop_docking(&mut self, now: f64) {
+        let pose = if self.docking_blind() { self.pose_at(now) } else { None };
         self.docking = None;
+        if let Some(p) = pose {
+            self.resume_registration(p.pose, now);
+        }
+    }
+
+    fn dock_fail(&mut self, failure: DockFailure, now: f64) {
+        self.drop_docking(now);
         let reason = BlockReason::Dock(failure);
         self.transition(TaskState::Blocked { goal: "dock".into(), reason }, Reason::DockFailed);
     }
@@ -312,7 +308,7 @@ impl Robot {
             return;
         }
         let o = self.config.dock.clone();
-        // (camera, is the outside marker, base-frame position, distance, stamp, pose then).
+        // (camera, is the outside marker, the marker in the robot's frame, in the base frame, stamp).
         let mut seen = Vec::new();
         let mut rear = Vec::new();
         for (camera, image) in &frame.cameras {
