@@ -97,11 +97,45 @@ struct Shared {
     /// SHA-256 of the operator token.
     operator: String,
     notifier: Arc<dyn Notifier>,
+    clock: Clock,
+}
+
+/// The center's time: the system's, or one its owner sets (a simulation's).
+#[derive(Clone, Debug, Default)]
+pub enum Clock {
+    /// Seconds since 1970; timeouts and notices handled every 250 ms.
+    #[default]
+    Wall,
+    /// Seconds as last [`ManualClock::set`]; timeouts and notices only when the owner
+    /// calls [`CenterServer::housekeeping`] (a simulated day stays deterministic).
+    Manual(ManualClock),
+}
+
+/// A clock its owner sets.
+#[derive(Clone, Debug, Default)]
+pub struct ManualClock(Arc<std::sync::atomic::AtomicU64>);
+
+impl ManualClock {
+    /// Sets the time (s).
+    pub fn set(&self, t: f64) {
+        self.0.store(t.to_bits(), std::sync::atomic::Ordering::SeqCst);
+    }
+    /// The time (s).
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(std::sync::atomic::Ordering::SeqCst))
+    }
 }
 
 impl Shared {
     fn center(&self) -> MutexGuard<'_, Center> {
         self.center.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn now(&self) -> f64 {
+        match &self.clock {
+            Clock::Wall => now_s(),
+            Clock::Manual(c) => c.get(),
+        }
     }
 
     /// Sends the outcome's messages to the robots connected, and tells the dashboards.
@@ -122,17 +156,84 @@ pub struct CenterServer {
     addr: SocketAddr,
     stop: Option<oneshot::Sender<()>>,
     task: tokio::task::JoinHandle<()>,
+    shared: Arc<Shared>,
+}
+
+/// A robot's connection in process (see [`CenterServer::connect_local`]); dropping it
+/// disconnects the robot.
+pub struct LocalRobot {
+    shared: Arc<Shared>,
+    robot: Option<String>,
+    tx: mpsc::UnboundedSender<String>,
+    rx: mpsc::UnboundedReceiver<String>,
+}
+
+impl LocalRobot {
+    /// Hands the center one frame; false once the center refused the hello (closed).
+    pub fn send(&mut self, frame: &str) -> bool {
+        let s = &self.shared;
+        match &self.robot {
+            None => match hello(s, frame) {
+                Ok((robot, welcome)) => {
+                    for t in welcome {
+                        let _ = self.tx.send(t);
+                    }
+                    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), self.tx.clone());
+                    self.robot = Some(robot);
+                    true
+                }
+                Err(refused) => {
+                    let _ = self.tx.send(refused);
+                    false
+                }
+            },
+            Some(robot) => {
+                for t in robot_frame(s, robot, frame) {
+                    let _ = self.tx.send(t);
+                }
+                true
+            }
+        }
+    }
+
+    /// What the center said since the last call, in order.
+    pub fn receive(&mut self) -> Vec<String> {
+        std::iter::from_fn(|| self.rx.try_recv().ok()).collect()
+    }
+}
+
+impl Drop for LocalRobot {
+    fn drop(&mut self) {
+        if let Some(r) = &self.robot {
+            let mut robots = self.shared.robots.lock().unwrap_or_else(|e| e.into_inner());
+            if robots.get(r).is_some_and(|t| t.same_channel(&self.tx)) {
+                robots.remove(r);
+            }
+        }
+    }
 }
 
 impl CenterServer {
     /// Binds `listen` and serves `center` to the operator whose token has the SHA-256
     /// `operator_token_sha256` ([`crate::center::hash_token`]); inside a tokio runtime.
     pub async fn start(
+        center: Center,
+        operator_token_sha256: &str,
+        notifier: Arc<dyn Notifier>,
+        plans: Vec<FloorPlan>,
+        listen: SocketAddr,
+    ) -> std::io::Result<CenterServer> {
+        CenterServer::start_with_clock(center, operator_token_sha256, notifier, plans, listen, Clock::Wall).await
+    }
+
+    /// [`CenterServer::start`] on `clock`.
+    pub async fn start_with_clock(
         mut center: Center,
         operator_token_sha256: &str,
         notifier: Arc<dyn Notifier>,
         plans: Vec<FloorPlan>,
         listen: SocketAddr,
+        clock: Clock,
     ) -> std::io::Result<CenterServer> {
         let listener = tokio::net::TcpListener::bind(listen).await?;
         let addr = listener.local_addr()?;
@@ -147,6 +248,7 @@ impl CenterServer {
             events,
             operator: operator_token_sha256.to_string(),
             notifier,
+            clock,
         });
         let app = Router::new()
             .route("/robot", get(robot_socket))
@@ -170,6 +272,7 @@ impl CenterServer {
             .with_state(shared.clone());
         let (stop, stopped) = oneshot::channel::<()>();
         let worker = shared.clone();
+        let manual = matches!(worker.clock, Clock::Manual(_));
         let task = tokio::spawn(async move {
             let serve = axum::serve(listener, app).with_graceful_shutdown(async {
                 let _ = stopped.await;
@@ -179,7 +282,7 @@ impl CenterServer {
             loop {
                 tokio::select! {
                     _ = &mut serve => break,
-                    _ = tick.tick() => {
+                    _ = tick.tick(), if !manual => {
                         let w = worker.clone();
                         // Timeouts, then the outbox (the notifier may block: off the runtime).
                         let _ = tokio::task::spawn_blocking(move || housekeeping(&w)).await;
@@ -187,7 +290,29 @@ impl CenterServer {
                 }
             }
         });
-        Ok(CenterServer { addr, stop: Some(stop), task })
+        Ok(CenterServer { addr, stop: Some(stop), task, shared })
+    }
+
+    /// Runs `f` on the center (an operator in process: recipients, parcels, robots), then
+    /// tells the dashboards.
+    pub fn with_center<R>(&self, f: impl FnOnce(&mut Center) -> R) -> R {
+        let r = f(&mut self.shared.center());
+        let _ = self.shared.events.send("changed".into());
+        r
+    }
+
+    /// Absent timeouts, then the notices due, now (with a [`Clock::Manual`] this is the
+    /// only time they are handled; blocking: the notifier is called here).
+    pub fn housekeeping(&self) {
+        housekeeping(&self.shared);
+    }
+
+    /// A robot connected in process: the frames it sends are handled as the `/robot`
+    /// WebSocket handles them, synchronously (the first must be `hello`), and what the
+    /// center says to it waits in [`LocalRobot::receive`].
+    pub fn connect_local(&self) -> LocalRobot {
+        let (tx, rx) = mpsc::unbounded_channel();
+        LocalRobot { shared: self.shared.clone(), robot: None, tx, rx }
     }
 
     /// `http://ip:port`.
@@ -210,7 +335,7 @@ impl CenterServer {
 }
 
 fn housekeeping(s: &Shared) {
-    let now = now_s();
+    let now = s.now();
     let out = s.center().tick(now);
     if let Ok(out) = out
         && !out.to_robots.is_empty()
@@ -365,7 +490,7 @@ async fn add_recipient(State(s): State<Arc<Shared>>, headers: HeaderMap, body: S
         Ok(n) => n,
         Err(r) => return r,
     };
-    let r = s.center().add_recipient(&n.name, &n.room, &n.contact, now_s());
+    let r = s.center().add_recipient(&n.name, &n.room, &n.contact, s.now());
     match r {
         Ok(id) => {
             let _ = s.events.send("changed".into());
@@ -388,7 +513,7 @@ async fn add_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Stri
         Ok(n) => n,
         Err(r) => return r,
     };
-    let r = s.center().add_parcel(&n.id, n.recipient, now_s());
+    let r = s.center().add_parcel(&n.id, n.recipient, s.now());
     match r {
         Ok(()) => {
             let _ = s.events.send("changed".into());
@@ -412,7 +537,7 @@ async fn import_csv(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Stri
     if let Err(r) = operator(&s, &headers) {
         return r;
     }
-    let now = now_s();
+    let now = s.now();
     let mut created = 0;
     let mut errors = Vec::new();
     let mut c = s.center();
@@ -456,7 +581,7 @@ async fn cancel_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, Path(id
     if let Err(r) = operator(&s, &headers) {
         return r;
     }
-    let r = s.center().cancel(&id, now_s());
+    let r = s.center().cancel(&id, s.now());
     match r {
         Ok(()) => {
             let _ = s.events.send("changed".into());
@@ -478,7 +603,7 @@ async fn add_robot(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Strin
         Err(r) => return r,
     };
     let Some(token) = crate::random_token() else { return problem(500, "no OS randomness for a token") };
-    let r = s.center().add_robot(&n.id, &token, now_s());
+    let r = s.center().add_robot(&n.id, &token, s.now());
     match r {
         // The token is shown once; the center keeps only its hash.
         Ok(()) => (StatusCode::CREATED, axum::Json(RobotToken { id: n.id, token })).into_response(),
@@ -609,7 +734,7 @@ async fn recipient_page(State(s): State<Arc<Shared>>, Path(token): Path<String>)
     if !valid_token(&token) {
         return (StatusCode::NOT_FOUND, Html("<p>Unknown link.</p>")).into_response();
     }
-    let r = s.center().link_state(&token, now_s());
+    let r = s.center().link_state(&token, s.now());
     match r {
         Err(_) => (StatusCode::NOT_FOUND, Html("<p>Unknown link.</p>".to_string())).into_response(),
         Ok((parcel, usable)) => {
@@ -632,7 +757,7 @@ async fn answer(s: Arc<Shared>, token: String, here: bool) -> Response {
     if !valid_token(&token) {
         return (StatusCode::NOT_FOUND, Html("<p>Unknown link.</p>")).into_response();
     }
-    let r = s.center().recipient_answer(&token, here, now_s());
+    let r = s.center().recipient_answer(&token, here, s.now());
     match r {
         Ok(out) => {
             s.deliver(out);
@@ -668,31 +793,54 @@ fn refusal(seq: u64, status: u16, message: &str) -> String {
     serde_json::to_string(&CenterMsg::Refused { seq, status, message: message.into() }).unwrap_or_default()
 }
 
+/// Checks a connection's first frame: the robot and what to tell it first, or the refusal.
+fn hello(s: &Shared, first: &str) -> Result<(String, Vec<String>), String> {
+    match serde_json::from_str::<Envelope>(first) {
+        Ok(Envelope { robot, msg: RobotMsg::Hello { token }, .. }) => {
+            if !s.center().robot_token_ok(&robot, &token).unwrap_or(false) {
+                return Err(refusal(0, 401, "unknown robot or wrong token"));
+            }
+            let welcome = s.center().welcome(&robot).unwrap_or_default();
+            Ok((robot, welcome.iter().filter_map(|m| serde_json::to_string(m).ok()).collect()))
+        }
+        _ => Err(refusal(0, 400, "the first message must be hello")),
+    }
+}
+
+/// One frame of a connected robot: applied, its outcome delivered; the direct replies
+/// (refusals) returned.
+fn robot_frame(s: &Shared, robot: &str, text: &str) -> Vec<String> {
+    match serde_json::from_str::<Envelope>(text) {
+        Err(e) => vec![refusal(0, 400, &format!("message: {e}"))],
+        Ok(env) if env.robot != robot => vec![refusal(env.seq, 403, "robot id differs from the hello")],
+        Ok(env) => {
+            let r = s.center().robot_message(&env, s.now());
+            match r {
+                Ok(out) => {
+                    s.deliver(out);
+                    Vec::new()
+                }
+                Err(e) => vec![refusal(env.seq, e.status(), &e.to_string())],
+            }
+        }
+    }
+}
+
 async fn run_robot(socket: WebSocket, s: Arc<Shared>) {
     let (mut sink, mut stream) = socket.split();
     // Hello first, within 10 s.
-    let hello = tokio::time::timeout(Duration::from_secs(10), stream.next()).await;
-    let Ok(Some(Ok(Message::Text(first)))) = hello else { return };
-    let robot = match serde_json::from_str::<Envelope>(&first) {
-        Ok(Envelope { robot, msg: RobotMsg::Hello { token }, .. }) => {
-            let ok = s.center().robot_token_ok(&robot, &token).unwrap_or(false);
-            if !ok {
-                let _ = sink.send(Message::Text(refusal(0, 401, "unknown robot or wrong token").into())).await;
-                return;
-            }
-            robot
-        }
-        _ => {
-            let _ = sink.send(Message::Text(refusal(0, 400, "the first message must be hello").into())).await;
+    let hello_frame = tokio::time::timeout(Duration::from_secs(10), stream.next()).await;
+    let Ok(Some(Ok(Message::Text(first)))) = hello_frame else { return };
+    let (robot, welcome) = match hello(&s, &first) {
+        Ok(h) => h,
+        Err(refused) => {
+            let _ = sink.send(Message::Text(refused.into())).await;
             return;
         }
     };
     let (tx, mut rx) = mpsc::unbounded_channel::<String>();
-    let welcome = s.center().welcome(&robot).unwrap_or_default();
-    for m in welcome {
-        if let Ok(t) = serde_json::to_string(&m) {
-            let _ = tx.send(t);
-        }
+    for t in welcome {
+        let _ = tx.send(t);
     }
     // A newer connection of the same robot replaces the older.
     s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), tx.clone());
@@ -709,21 +857,7 @@ async fn run_robot(socket: WebSocket, s: Arc<Shared>) {
             Message::Close(_) => break,
             _ => continue,
         };
-        let reply = match serde_json::from_str::<Envelope>(&text) {
-            Err(e) => vec![refusal(0, 400, &format!("message: {e}"))],
-            Ok(env) if env.robot != robot => vec![refusal(env.seq, 403, "robot id differs from the hello")],
-            Ok(env) => {
-                let r = s.center().robot_message(&env, now_s());
-                match r {
-                    Ok(out) => {
-                        s.deliver(out);
-                        Vec::new()
-                    }
-                    Err(e) => vec![refusal(env.seq, e.status(), &e.to_string())],
-                }
-            }
-        };
-        for t in reply {
+        for t in robot_frame(&s, &robot, &text) {
             let _ = tx.send(t);
         }
     }
