@@ -8,6 +8,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
+use storey::desk::{MapPlanner, floor_plans};
 use storey_center::center::{AsGiven, Center, CenterOptions, TourPlanner, hash_token};
 use storey_center::link::{CenterMsg, RobotLink, RobotMsg};
 use storey_center::server::{CenterServer, FloorPlan, Notifier, PrintNotifier, Webhook};
@@ -65,48 +66,6 @@ struct DemoRobotArgs {
     /// Seconds of driving between stops (position heartbeats each second).
     #[arg(long, default_value_t = 3.0)]
     drive: f64,
-}
-
-/// Orders tours on the building's graph (storey-plan's `order`).
-struct MapPlanner {
-    planner: Planner,
-    station: usize,
-}
-
-impl TourPlanner for MapPlanner {
-    fn order(&self, rooms: &[String]) -> Vec<usize> {
-        let stops: Option<Vec<usize>> = rooms.iter().map(|r| self.planner.find(r).ok()).collect();
-        let Some(stops) = stops else { return (0..rooms.len()).collect() };
-        match self.planner.order(self.station, &stops) {
-            // `order` names graph nodes: map them back to the rooms' positions.
-            Ok(t) => t.order.iter().filter_map(|n| stops.iter().position(|s| s == n)).collect(),
-            Err(_) => (0..rooms.len()).collect(),
-        }
-    }
-
-    fn has_room(&self, room: &str) -> bool {
-        self.planner.find(room).is_ok()
-    }
-}
-
-/// Each floor's top view (cloud thinned to 5 cm, graph) and where map coordinates land.
-fn floor_plans(bundle: &Bundle) -> Result<Vec<FloorPlan>> {
-    let mut plans = Vec::new();
-    for (k, f) in bundle.graph.floors.iter().enumerate() {
-        let cloud = bundle.floor_cloud(&f.name)?.unwrap_or_default();
-        let thin = if cloud.is_empty() { cloud } else { storey_cloud::voxel_downsample(&cloud, 0.05)? };
-        let (img, v) = storey_map::render_floor_view(&bundle.graph, k, &thin);
-        plans.push(FloorPlan {
-            name: f.name.clone(),
-            png: storey_map::png_bytes(&img)?,
-            origin_m: v.origin_m,
-            px_per_m: v.px_per_m,
-            margin_px: v.margin_px,
-            width_px: v.width_px,
-            height_px: v.height_px,
-        });
-    }
-    Ok(plans)
 }
 
 pub fn run(a: CenterArgs) -> Result<()> {

@@ -8,6 +8,7 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 use storey::cache::survey_cached;
+use storey::desk::{Answer, Desk, DeskOptions};
 use storey::harness::{Harness, HarnessOptions, quantile, stats};
 use storey_map::{Bundle, png_bytes, render_floor_tracks};
 use storey_sim::{BuildingSpec, Sim};
@@ -45,6 +46,11 @@ pub const TABLE2_FIGURES: [(f64, usize, f64); 15] = [
 pub fn paper_day(day: usize) -> Option<PaperDay> {
     TABLE2_FIGURES.get(day.wrapping_sub(1)).map(|&(m, b, d)| PaperDay { mean_err_m: m, boardings: b, distance_m: d })
 }
+
+/// Parcels of each day of Table 2 (`parcels_delivered`): one per stop, and on the days
+/// with more parcels than stops (days 4, 11 and 13) a second parcel for the first room of
+/// the day's last trip.
+pub const TABLE2_PARCELS: [usize; 15] = [3, 5, 3, 3, 5, 4, 3, 3, 4, 5, 3, 3, 5, 5, 1];
 
 /// The delivery-floor sequences of the 15 field-test days of the seed paper's Table 2
 /// (`data/field-test/table2.csv`): each trip leaves the 8th-floor dock and returns to it.
@@ -91,8 +97,28 @@ pub struct DemoArgs {
     /// Run the 15 days of Table 2 (in parallel on the rayon pool's threads, `--threads`)
     /// and print the whole table beside the paper's, with totals; each day's pictures go
     /// into `--out`/day-NN.
-    #[arg(long, conflicts_with_all = ["day", "record"])]
+    #[arg(long, conflicts_with_all = ["day", "record", "db", "serve"])]
     pub month: bool,
+    /// The control center's database (default: a new file in a temporary folder).
+    #[arg(long, value_name = "FILE")]
+    pub db: Option<PathBuf>,
+    /// Serve the control center (dashboard, recipient pages) on this address while the
+    /// day runs (default: an ephemeral port on loopback).
+    #[arg(long, value_name = "ADDR")]
+    pub serve: Option<std::net::SocketAddr>,
+    /// Share of recipients not at home (seeded per parcel: half say so on the recipient
+    /// page, half do not answer and the absent timeout decides).
+    #[arg(long, default_value_t = 0.0)]
+    pub absent_share: f64,
+    /// Seconds the robot waits at a door before the center declares the recipient absent.
+    #[arg(long, default_value_t = 60.0)]
+    pub absent_timeout: f64,
+    /// Inject trouble each day: the first elevator call of each trip cancelled
+    /// (`no_lifts_available`), the first recipient of the day silent, the control center
+    /// restarted while the robot waits at the day's first door, a person standing in the
+    /// station's entrance for 20 s on the day's last docking.
+    #[arg(long)]
+    pub faults: bool,
     #[command(flatten)]
     pub record: crate::args::RecordArgs,
 }
@@ -112,6 +138,18 @@ fn cache_dir(a: &DemoArgs) -> Result<PathBuf> {
 
 /// The rooms of a day: one per stop, on its floor, spread over the floor.
 pub fn day_rooms(day: usize) -> Result<Vec<Vec<String>>> {
+    let mut trips = stop_rooms(day)?;
+    let extra = TABLE2_PARCELS[day - 1].saturating_sub(trips.iter().map(Vec::len).sum());
+    if let Some(last) = trips.last_mut()
+        && let Some(first) = last.first().cloned()
+    {
+        last.extend(std::iter::repeat_n(first, extra));
+    }
+    Ok(trips)
+}
+
+/// One room per stop of each trip of a day, on its floor, spread over the floor.
+fn stop_rooms(day: usize) -> Result<Vec<Vec<String>>> {
     let (_, seqs) = TABLE2_DAYS.get(day.wrapping_sub(1)).with_context(|| format!("--day must be 1-15, not {day}"))?;
     let mut n = day * 7;
     Ok(seqs
@@ -133,6 +171,12 @@ pub fn day_rooms(day: usize) -> Result<Vec<Vec<String>>> {
 pub fn run(a: DemoArgs) -> Result<()> {
     let start = Instant::now();
     day_rooms(a.day)?;
+    if !(0.0..=1.0).contains(&a.absent_share) {
+        bail!("--absent-share {}: must be a share in 0..1", a.absent_share);
+    }
+    if !(a.absent_timeout.is_finite() && a.absent_timeout > 0.0) {
+        bail!("--absent-timeout {}: must be a positive number of seconds", a.absent_timeout);
+    }
     let robot = crate::args::robot_config(a.robot.as_deref())?;
     let json_out = a.json;
     let say = |m: &str| {
@@ -198,7 +242,11 @@ fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, 
         .sum::<f64>()
         / scans.max(1.0);
     let successes = days.iter().filter(|(d, _)| d["docking"] == "success").count();
+    let parcel = |k: &str| days.iter().map(|(d, _)| d["parcels"][k].as_f64().unwrap_or(0.0)).sum::<f64>();
+    let (delivered, returned, lost) = (parcel("delivered"), parcel("absent_returned"), parcel("lost"));
     let totals = json!({"boardings": sum("boardings"), "distance_m": sum("distance_m"),
+        "parcels": delivered + returned, "parcels_delivered": delivered, "parcels_absent_returned": returned,
+        "parcels_lost": lost,
         "parcels_loaded": sum("parcels_loaded"), "docking_successes": successes, "collisions": sum("collisions"),
         "mean_err_m": mean_err, "days": days.len(), "seconds": start.elapsed().as_secs_f64()});
     if a.json {
@@ -206,28 +254,30 @@ fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, 
         println!("{}", json!({"days": list, "totals": totals}));
     } else {
         println!(
-            "date        mean_err_m (paper)   boardings (paper)  floors                 distance_m (paper)  loaded  docking"
+            "date        mean_err_m (paper)   boardings (paper)  floors                 distance_m (paper)  parcels (paper)  docking"
         );
         for (k, (d, _)) in days.iter().enumerate() {
             let (m, b, dist) = TABLE2_FIGURES[k];
+            let handled =
+                d["parcels"]["delivered"].as_u64().unwrap_or(0) + d["parcels"]["absent_returned"].as_u64().unwrap_or(0);
             println!(
-                "{}  {:10.4} ({m:.4})  {:9} ({b:5})  {:21}  {:10.1} ({dist:7.1})  {:6}  {}",
+                "{}  {:10.4} ({m:.4})  {:9} ({b:5})  {:21}  {:10.1} ({dist:7.1})  {handled:7} ({:5})  {}",
                 TABLE2_DAYS[k].0,
                 d["mean_err_m"].as_f64().unwrap_or(f64::NAN),
                 d["boardings"].as_u64().unwrap_or(0),
                 TABLE2_DAYS[k].1,
                 d["distance_m"].as_f64().unwrap_or(f64::NAN),
-                d["parcels_loaded"].as_u64().unwrap_or(0),
+                TABLE2_PARCELS[k],
                 d["docking"].as_str().or(d["error"].as_str()).unwrap_or("")
             );
         }
         let paper_b: usize = TABLE2_FIGURES.iter().map(|f| f.1).sum();
         let paper_d: f64 = TABLE2_FIGURES.iter().map(|f| f.2).sum();
         println!(
-            "totals: mean {mean_err:.4} m (paper 0.1513), {} boardings (paper {paper_b}), {:.1} m (paper {paper_d:.1}), {} parcels loaded, docking {successes}/{} (paper 15/15), {} collisions; {:.0} s",
+            "totals: mean {mean_err:.4} m (paper 0.1513), {} boardings (paper {paper_b}), {:.1} m (paper {paper_d:.1}), {} parcels handled (paper 55): {delivered} delivered, {returned} returned (absent), {lost} lost; docking {successes}/{} (paper 15/15), {} collisions; {:.0} s",
             sum("boardings"),
             sum("distance_m"),
-            sum("parcels_loaded"),
+            delivered + returned,
             days.len(),
             sum("collisions"),
             start.elapsed().as_secs_f64()
@@ -237,6 +287,100 @@ fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, 
         Some(e) => Err(e),
         None => Ok(()),
     }
+}
+
+/// The id of parcel `i` of trip `k` (0-based) of `day`.
+fn parcel_id(day: usize, k: usize, i: usize) -> String {
+    format!("D{day:02}-T{}-P{}", k + 1, i + 1)
+}
+
+/// Steps until the robot is back in the station after tour `tours` with every message
+/// acknowledged. With `restart`, the center is stopped for 15 s while the robot waits at
+/// the trip's first door; with `block_gate`, a person stands in the station's entrance for
+/// 20 s when the robot approaches it.
+fn trip_until_docked(
+    d: &mut Harness,
+    tours: usize,
+    restart: bool,
+    block_gate: bool,
+    faults: &mut Vec<String>,
+    say: &dyn Fn(&str),
+) -> Result<()> {
+    use storey_task::{DockPhase, TaskState};
+    let t0 = d.sim().time;
+    let (mut restarted, mut person): (bool, Option<(usize, f64)>) = (!restart, None);
+    let mut at_door: Option<f64> = None;
+    let mut state = d.robot.state().kind();
+    while d.sim().time - t0 < 3600.0 {
+        d.cycle()?;
+        let now = d.sim().time;
+        if d.robot.state().kind() != state {
+            state = d.robot.state().kind();
+            if matches!(state, storey_task::StateKind::Delivering(storey_task::DeliveryPhase::AtDoor)) {
+                let parcel = match d.robot.state() {
+                    TaskState::Delivering { parcel, .. } => parcel.clone(),
+                    _ => String::new(),
+                };
+                say(&format!("at the door with {parcel}"));
+            }
+        }
+        if matches!(d.robot.state(), TaskState::Delivering { .. }) {
+            at_door.get_or_insert(now);
+        }
+        if !restarted && at_door.is_some_and(|t| now - t > 1.0) {
+            d.desk.as_mut().context("desk")?.restart(now, 15.0)?;
+            faults.push(format!("the control center restarted at {now:.0} s (down 15 s)"));
+            say("fault: the control center restarts");
+            restarted = true;
+        }
+        let approaching = matches!(d.robot.state(), TaskState::Docking { phase: DockPhase::ApproachFar, .. });
+        if block_gate && person.is_none() && approaching {
+            let (floor, gate) = {
+                let sim = d.sim();
+                let k = sim.robot.as_ref().map_or(0, |r| r.floor);
+                (k, sim.world.dock.as_ref().map(|k| k.gate))
+            };
+            if let Some(g) = gate {
+                let i = d.sim_mut().add_person(floor, g);
+                person = Some((i, now));
+                faults.push(format!("a person in the station's entrance at {now:.0} s for 20 s"));
+                say("fault: a person stands in the station's entrance");
+            }
+        }
+        if let Some((i, since)) = person
+            && now - since >= 20.0
+        {
+            // ... and steps aside into a corner of the bay.
+            let corner = {
+                let sim = d.sim();
+                sim.world.dock.as_ref().map(|k| aside(k.rect, k.gate, [k.pose[0], k.pose[1]]))
+            };
+            if let Some(c) = corner {
+                d.sim_mut().people[i].position = c;
+            }
+            person = Some((i, f64::INFINITY));
+        }
+        let docked = matches!(d.robot.state(), TaskState::Docking { phase: DockPhase::Loading, .. });
+        if docked && d.robot.deliveries().tours >= tours && d.robot.center_pending() == 0 {
+            return Ok(());
+        }
+        if let TaskState::Blocked { reason, .. } = d.robot.state() {
+            bail!("blocked on trip {tours}: {reason:?}");
+        }
+    }
+    bail!("trip {tours} not back in the station within an hour (state {:?})", d.robot.state())
+}
+
+/// The corner of the bay `rect` farthest from the gate and the docking point, 0.4 m in.
+fn aside(rect: [f64; 4], gate: [f64; 2], dock: [f64; 2]) -> [f64; 2] {
+    let corners = [
+        [rect[0] + 0.4, rect[1] + 0.4],
+        [rect[2] - 0.4, rect[1] + 0.4],
+        [rect[0] + 0.4, rect[3] - 0.4],
+        [rect[2] - 0.4, rect[3] - 0.4],
+    ];
+    let d = |c: &[f64; 2], p: [f64; 2]| (c[0] - p[0]).hypot(c[1] - p[1]);
+    corners.into_iter().max_by(|a, b| d(a, gate).min(d(a, dock)).total_cmp(&d(b, gate).min(d(b, dock)))).unwrap_or(gate)
 }
 
 /// One day on its own simulator: its JSON object, its text report and how the driving
@@ -263,20 +407,56 @@ fn run_day(
         d.record_to(path, a.record.options(5))?;
     }
     say(&format!("day {} ({}): trips {:?}", day, TABLE2_DAYS[day - 1].0, trips));
-    // Each trip: the manipulator loads the trip's parcels, the robot leaves by the
-    // markers, drives to each room and back, and docks by the markers.
+    // The control center, in process with its real database and HTTP server.
+    let plans = match a.serve {
+        Some(_) => storey::desk::floor_plans(&Bundle::load(&map)?)?,
+        None => Vec::new(),
+    };
+    let options = DeskOptions {
+        db: a.db.clone(),
+        listen: a.serve.unwrap_or(std::net::SocketAddr::from(([127, 0, 0, 1], 0))),
+        absent_timeout_s: a.absent_timeout,
+        seed: day as u64,
+        absent_share: a.absent_share,
+        ..DeskOptions::default()
+    };
+    let mut desk = Desk::start(d.robot.graph(), "dock", plans, options).context("the control center")?;
+    if a.serve.is_some() {
+        eprintln!(
+            "control center at {} (database {}); dashboard: {}/dashboard?token={}",
+            desk.url(),
+            desk.db().display(),
+            desk.url(),
+            desk.operator_token
+        );
+    }
+    let mut faults: Vec<String> = Vec::new();
+    if a.faults
+        && let Some(first) = trips.first().and_then(|t| t.first())
+    {
+        desk.force(&parcel_id(day, 0, 0), Answer::Silent);
+        faults.push(format!("the recipient of {} in {first} does not answer", parcel_id(day, 0, 0)));
+        say(&format!("fault: the recipient in {first} does not answer"));
+    }
+    d.attach_desk(desk);
+    // Each trip: the parcels arrive at the station (the operator enters them), the
+    // manipulator loads them, the robot reports its departure, leaves by the markers with
+    // the tour the center planned, delivers, returns and docks by the markers.
     let mut docked = 0usize;
     let driven = (|| {
-        for trip in &trips {
-            d.queue_parcels(trip.len());
-            say(&format!("loading {} parcels", trip.len()));
-            d.run_until(600.0, |s| *s == storey_task::TaskState::Idle)?;
-            for room in trip {
-                say(&format!("driving to {room}"));
-                d.go_to(room)?;
+        for (k, trip) in trips.iter().enumerate() {
+            let now = d.sim().time;
+            for (i, room) in trip.iter().enumerate() {
+                d.desk.as_mut().context("desk")?.add_parcel(&parcel_id(day, k, i), room, now)?;
             }
-            say("docking");
-            d.go_to("dock")?;
+            d.queue_parcels(trip.len());
+            if a.faults {
+                d.with_service(|s| s.inject(storey_elevator::Fault::CancelNextCall));
+                faults.push(format!("trip {}: the first elevator call cancelled", k + 1));
+            }
+            say(&format!("trip {}: {} parcels for {:?}", k + 1, trip.len(), trip));
+            let last = k + 1 == trips.len();
+            trip_until_docked(&mut d, k + 1, a.faults && k == 0, a.faults && last, &mut faults, say)?;
             docked += 1;
         }
         anyhow::Ok(())
@@ -324,6 +504,12 @@ fn run_day(
     let with_people = d.sim().robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
     let distance: f64 = d.distance_m.iter().sum();
     let loaded: usize = d.station.loads.iter().map(|l| l.1).sum();
+    let tally = match &d.desk {
+        Some(k) => k.tally()?,
+        None => storey::desk::ParcelTally::default(),
+    };
+    let center_log: Vec<_> =
+        d.desk.as_ref().map_or(Vec::new(), |k| k.log.iter().map(|(t, m)| json!({"time_s": t, "what": m})).collect());
     let contacts: Vec<_> = d.sim().robot.as_ref().map_or(Vec::new(), |r| {
         r.contacts
             .iter()
@@ -346,11 +532,19 @@ fn run_day(
            "elevator_rides": d.rides, "boardings": d.rides, "docking": docking,
            "dockings": {"trips": trips.len(), "docked": docked, "loads": d.station.loads.len()},
            "parcels_loaded": loaded, "sim_time_s": sim_s,
+           "parcels": {"delivered": tally.delivered, "absent_returned": tally.absent_returned, "lost": tally.lost},
+           "faults": faults, "center_log": center_log,
            "paper": paper_day(day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
            "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
            "simulated_s": sim_s,
            "timing": {"localization_median_ms": median, "step_median_ms": step_median,
                       "step_p99_ms": step_p99, "seconds": start.elapsed().as_secs_f64()}});
+    let pictures: Vec<String> =
+        floors.iter().filter_map(|f| f.3.file_name().map(|n| n.to_string_lossy().into_owned())).collect();
+    let report = day_report(day, &d, json_summary(&value), &pictures);
+    let report_path = out.join("report.html");
+    storey_cloud::write_atomic(&report_path, report.as_bytes())
+        .with_context(|| format!("writing {}", report_path.display()))?;
     let mut t = String::new();
     let (date, _) = TABLE2_DAYS[day - 1];
     writeln!(t, "day {day} ({date}), {distance:.1} m driven, {collisions} collisions ({with_people} with people)")?;
@@ -364,13 +558,19 @@ fn run_day(
     }
     writeln!(
         t,
-        "overall: mean {:.4} m, max {:.4} m, yaw mean {:.3}°, lost {lost}, {} elevator boardings, {loaded} parcels loaded, docking {docking} ({docked} of {} trips docked by the markers)",
+        "overall: mean {:.4} m, max {:.4} m, yaw mean {:.3}°, lost {lost}, {} elevator boardings, {loaded} parcels loaded: {} delivered, {} returned (recipient absent), {} lost; docking {docking} ({docked} of {} trips docked by the markers)",
         all.mean_m,
         all.max_m,
         all.yaw_mean_deg,
         d.rides,
+        tally.delivered,
+        tally.absent_returned,
+        tally.lost,
         trips.len()
     )?;
+    for f in &faults {
+        writeln!(t, "fault: {f}")?;
+    }
     if let Some(p) = paper_day(day) {
         writeln!(
             t,
@@ -380,11 +580,89 @@ fn run_day(
     }
     writeln!(
         t,
-        "Robot::step median {step_median:.1} ms, p99 {step_p99:.1} ms (localization median {median:.1} ms); trajectories (green truth, red estimate) in {}; {:.0} s",
+        "Robot::step median {step_median:.1} ms, p99 {step_p99:.1} ms (localization median {median:.1} ms); trajectories (green truth, red estimate) and report.html in {}; {:.0} s",
         out.display(),
         start.elapsed().as_secs_f64()
     )?;
     Ok((value, t, driven))
+}
+
+/// The table rows of a day's JSON object beside the paper's.
+fn json_summary(v: &serde_json::Value) -> Vec<crate::report::Row> {
+    use crate::report::Row;
+    let p = &v["paper"];
+    let f = |x: &serde_json::Value, d: usize| x.as_f64().map_or(String::new(), |x| format!("{x:.d$}"));
+    let parcels = &v["parcels"];
+    vec![
+        Row {
+            what: "date".into(),
+            ours: v["day"].as_str().unwrap_or("").into(),
+            paper: v["day"].as_str().unwrap_or("").into(),
+        },
+        Row { what: "mean localization error (m)".into(), ours: f(&v["mean_err_m"], 4), paper: f(&p["mean_err_m"], 4) },
+        Row { what: "elevator boardings".into(), ours: f(&v["boardings"], 0), paper: f(&p["boardings"], 0) },
+        Row { what: "daily distance (m)".into(), ours: f(&v["distance_m"], 1), paper: f(&p["distance_m"], 2) },
+        Row {
+            what: "parcels delivered / returned (absent) / lost".into(),
+            ours: format!("{} / {} / {}", parcels["delivered"], parcels["absent_returned"], parcels["lost"]),
+            paper: String::new(),
+        },
+        Row { what: "docking".into(), ours: v["docking"].as_str().unwrap_or("").into(), paper: "success".into() },
+        Row { what: "collisions".into(), ours: f(&v["collisions"], 0), paper: String::new() },
+        Row { what: "simulated time (s)".into(), ours: f(&v["sim_time_s"], 0), paper: String::new() },
+    ]
+}
+
+/// A day's `report.html`: the table, the error along the day, the speed, the time per task.
+fn day_report(day: usize, d: &Harness, rows: Vec<crate::report::Row>, pictures: &[String]) -> String {
+    use storey_task::{RobotEvent, StateKind};
+    let error: Vec<(f64, f64)> = d.samples.iter().map(|s| (s.time, s.err_m)).collect();
+    let speed: Vec<(f64, f64)> = d
+        .samples
+        .windows(2)
+        .filter(|w| w[0].floor == w[1].floor && w[1].time > w[0].time)
+        .map(|w| {
+            let step = (w[1].truth[0] - w[0].truth[0]).hypot(w[1].truth[1] - w[0].truth[1]);
+            (w[1].time, step / (w[1].time - w[0].time))
+        })
+        .collect();
+    // Time in each task: from each transition to the next (the last until the day's end).
+    let task = |k: StateKind| match k {
+        StateKind::Driving | StateKind::Arrived => "driving",
+        StateKind::Elevator(_) => "elevator",
+        StateKind::Delivering(_) => "delivering",
+        StateKind::Docking(_) => "docking",
+        StateKind::Idle => "idle",
+        StateKind::Blocked => "blocked",
+        StateKind::Lost => "lost",
+    };
+    let changes: Vec<(f64, StateKind)> = d
+        .transitions
+        .iter()
+        .filter_map(|(t, e)| match e {
+            RobotEvent::Transition { to, .. } => Some((*t, *to)),
+            _ => None,
+        })
+        .collect();
+    let end = d.sim().time;
+    let mut tasks: Vec<(String, f64)> = Vec::new();
+    for (i, (t, k)) in changes.iter().enumerate() {
+        let until = changes.get(i + 1).map_or(end, |n| n.0);
+        let name = task(*k);
+        match tasks.iter_mut().find(|x| x.0 == name) {
+            Some(x) => x.1 += until - t,
+            None => tasks.push((name.to_owned(), until - t)),
+        }
+    }
+    let r = crate::report::Report {
+        title: format!("storey demo: day {day} ({})", TABLE2_DAYS[day - 1].0),
+        rows,
+        error: &error,
+        speed: &speed,
+        tasks: &tasks,
+        pictures,
+    };
+    crate::report::html(&r)
 }
 
 #[cfg(test)]
@@ -399,16 +677,26 @@ mod tests {
             let trips = day_rooms(day).expect("day");
             let (_, seqs) = TABLE2_DAYS[day - 1];
             assert_eq!(trips.len(), seqs.split_whitespace().count());
+            assert_eq!(trips.iter().map(Vec::len).sum::<usize>(), TABLE2_PARCELS[day - 1], "day {day}");
             for (trip, seq) in trips.iter().zip(seqs.split_whitespace()) {
                 let floors: Vec<&str> = seq.split('-').collect();
-                assert_eq!(trip.len(), floors.len() - 2, "day {day}: {trip:?} for {seq}");
-                for (room, floor) in trip.iter().zip(&floors[1..]) {
+                // One room per stop (a second parcel goes to a room already visited).
+                let mut stops: Vec<&String> = Vec::new();
+                for r in trip {
+                    if !stops.contains(&r) {
+                        stops.push(r);
+                    }
+                }
+                assert_eq!(stops.len(), floors.len() - 2, "day {day}: {trip:?} for {seq}");
+                for (room, floor) in stops.iter().zip(&floors[1..]) {
                     assert!(room.starts_with(floor), "day {day}: {room} not on floor {floor}");
                     assert!(rooms.contains(&room.as_str()), "day {day}: no room {room} in building B");
                 }
             }
         }
         assert!(day_rooms(0).is_err() && day_rooms(16).is_err());
+        // The month's 55 parcels (Table 2's `parcels_delivered`).
+        assert_eq!(TABLE2_PARCELS.iter().sum::<usize>(), 55);
         assert_eq!(paper_day(1).map(|p| p.boardings), Some(5));
     }
 }

@@ -21,8 +21,8 @@ use storey_map::{Bundle, FloorId};
 use storey_sim::{CameraModel, LaserModel, LidarModel, SharedSim, Sim};
 use storey_task::pose::{Pose2, flatten, planar, wrap};
 use storey_task::{
-    CameraId, CameraImage, CameraMount, DockPhase, ImuSample, InEvent, LaserMount, LaserScan, LidarSweep, Output,
-    Request, Robot, RobotConfig, RobotEvent, SensorFrame, StationEvent, StationRequest, TaskState, Velocity,
+    BoxRequest, CameraId, CameraImage, CameraMount, DockPhase, ImuSample, InEvent, LaserMount, LaserScan, LidarSweep,
+    Output, Request, Robot, RobotConfig, RobotEvent, SensorFrame, StationEvent, StationRequest, TaskState, Velocity,
     WheelOdometry,
 };
 
@@ -152,6 +152,8 @@ pub struct Harness {
     pub station: Station,
     /// Camera images rendered for the robot (count).
     pub images: usize,
+    /// The control center and the recipients, once attached ([`Harness::attach_desk`]).
+    pub desk: Option<crate::desk::Desk>,
     front_camera: CameraModel,
     rear_camera: CameraModel,
     truth_t_b_m: Vec<Isometry3<f64>>,
@@ -239,6 +241,7 @@ impl Harness {
             trace: std::env::var_os("STOREY_TRACE").is_some(),
             station: Station::default(),
             images: 0,
+            desk: None,
             front_camera,
             rear_camera,
             truth_t_b_m,
@@ -434,6 +437,9 @@ impl Harness {
         let out = self.robot.step(&frame.0, now);
         let step_ms = t.elapsed().as_secs_f64() * 1e3;
         self.step_ms.push(step_ms);
+        if let Some(d) = &mut self.desk {
+            d.send(&out.center);
+        }
         self.command = out.command;
         let time = self.sim().time;
         for e in &out.diagnostics.events {
@@ -448,6 +454,10 @@ impl Harness {
             match r {
                 Request::Elevator { id, group, request } => self.send(*id, group, request),
                 Request::Station(StationRequest::Load) => self.station.asked = true,
+                Request::ParcelBox(BoxRequest::Open { parcel }) => match &mut self.desk {
+                    Some(d) => d.box_opened(parcel, time),
+                    None => bail!("the robot opened its box for {parcel} with no control center attached"),
+                },
             }
         }
         self.collect_bank_frames();
@@ -538,6 +548,14 @@ impl Harness {
         }
     }
 
+    /// Attaches the control center: the robot delivers the tours it gives (its link
+    /// connects at the next step).
+    pub fn attach_desk(&mut self, mut desk: crate::desk::Desk) {
+        self.robot.connect_center(&desk.robot_id, &desk.token);
+        desk.connect_robot();
+        self.desk = Some(desk);
+    }
+
     /// Parcels for the next loads at the station (one entry per load).
     pub fn queue_parcels(&mut self, parcels: usize) {
         self.station.waiting.push_back(parcels);
@@ -562,6 +580,10 @@ impl Harness {
     /// The sensor output of the sweep that just ended, as a frame (and the cast time, ms).
     fn frame(&mut self) -> Result<(SensorFrame, f64)> {
         self.serve_station();
+        if let Some(d) = &mut self.desk {
+            let now = self.sim.lock().time;
+            self.events.extend(d.poll(now)?);
+        }
         let cameras = self.camera_images()?;
         let t = Instant::now();
         let (lidar, front, rear) = (self.options.lidar.clone(), self.front.clone(), self.rear.clone());

@@ -6,6 +6,7 @@
 //! estimate against the simulator's truth.
 
 pub mod cache;
+pub mod desk;
 pub mod harness;
 pub mod record;
 pub mod scenes;

@@ -12,6 +12,7 @@ mod map_cmd;
 mod perceive_cmd;
 mod register_cmd;
 mod replay_cmd;
+mod report;
 mod route_cmd;
 mod sim_cmd;
 mod tags_cmd;

@@ -1,7 +1,7 @@
 //! `storey demo` end to end on Table 2's shortest day (Nov 24: 8-2-8, one parcel, two
 //! boardings; from the dock and back into it by the markers): the figures it prints against bounds from the simulator's truth and the
 //! paper, the per-floor pictures, and the same JSON on two threads and on one (apart from
-//! the wall-clock figures under `timing`).
+//! the wall-clock figures under `timing`); then with `--faults`: no parcel lost.
 
 mod common;
 use common::storey;
@@ -41,6 +41,10 @@ fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
         let png = std::fs::read(out.join(format!("floor_{f}.png"))).expect("a picture per floor");
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     }
+    // The parcel went through the control center: delivered, the day's report written.
+    assert_eq!(two["parcels"], serde_json::json!({"delivered": 1, "absent_returned": 0, "lost": 0}));
+    let report = std::fs::read_to_string(out.join("report.html")).expect("report.html");
+    assert!(report.contains("<table id=table2>") && report.matches("<polyline").count() == 2, "{report}");
     let step = two["timing"]["step_median_ms"].as_f64().unwrap();
     assert!(step > 0.0, "the step times are measured");
     // One thread, recorded: the same day to the bit, apart from the wall clock.
@@ -51,4 +55,29 @@ fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
     assert_eq!(one, two, "one thread (recording) and two differ");
     let head = std::fs::read(&mcap).expect("the recording");
     assert!(head.starts_with(b"\x89MCAP0\r\n") && head.ends_with(b"\x89MCAP0\r\n"), "a complete MCAP file");
+    faults_lose_no_parcel(&data, dir.path());
+}
+
+/// The same day with `--faults` (on the survey cache in `data`).
+fn faults_lose_no_parcel(data: &std::path::Path, dir: &std::path::Path) {
+    let (out, db) = (dir.join("faults"), dir.join("center.sqlite"));
+    let day = demo(data, &out, "2", &["--faults", "--db", db.to_str().expect("utf-8")]);
+    // The day's one recipient does not answer: the parcel comes back and is returned; the
+    // elevator call cancelled, the center restarted, the station's entrance blocked.
+    assert_eq!(day["parcels"], serde_json::json!({"delivered": 0, "absent_returned": 1, "lost": 0}), "{day}");
+    assert_eq!(day["faults"].as_array().map(Vec::len), Some(4), "{}", day["faults"]);
+    assert_eq!(day["docking"], "success");
+    assert_eq!(day["boardings"], 2);
+    assert_eq!(day["collisions"], 0);
+    // The center's own record (the --db file): arrived, absent, returned, each once.
+    let store = storey_center::store::SqliteStore::open(&db).expect("the database");
+    let audit = storey_center::store::Store::audit(&store, 0).expect("audit");
+    for to in ["en_route", "arrived", "absent", "returned"] {
+        let n = audit.iter().filter(|e| e.entity == "parcel" && e.to == to).count();
+        assert_eq!(n, 1, "{to}: {audit:?}");
+    }
+    assert!(audit.iter().any(|e| e.to == "absent" && e.cause == "absent timeout"), "{audit:?}");
+    // Bad input names the flag.
+    let r = storey(&["demo", "--day", "15", "--absent-share", "2"]);
+    assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("--absent-share"));
 }

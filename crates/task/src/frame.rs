@@ -104,6 +104,29 @@ pub enum StationEvent {
     },
 }
 
+/// What the transport of the control-center link tells the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CenterEvent {
+    /// A connection is up: the robot's next output says hello and resends what was not
+    /// acknowledged.
+    Connected,
+    /// The connection is gone (what the robot sends meanwhile waits for the next).
+    Disconnected,
+    /// A frame from the center (JSON, [`storey_center::link::CenterMsg`]).
+    Frame(String),
+}
+
+/// What the parcel box tells the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BoxEvent {
+    /// The box was opened for `parcel` ([`crate::BoxRequest::Open`]) and the parcel taken
+    /// out; the cover is closed again.
+    Taken {
+        /// The parcel.
+        parcel: String,
+    },
+}
+
 /// Something the outside world tells the robot.
 #[derive(Clone, Debug, PartialEq)]
 pub enum InEvent {
@@ -113,6 +136,10 @@ pub enum InEvent {
     Elevator(storey_elevator::Event),
     /// A message from the docking station.
     Station(StationEvent),
+    /// The control center's link.
+    Center(CenterEvent),
+    /// The parcel box.
+    ParcelBox(BoxEvent),
 }
 
 /// Everything that arrived since the previous step.

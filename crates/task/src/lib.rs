@@ -31,12 +31,16 @@ pub use config::{
 pub use controller::{Controller, LocalContext, PurePursuit, Stop};
 pub use error::{Error, Result};
 pub use frame::{
-    CameraId, CameraImage, ImuSample, InEvent, LaserScan, LidarSweep, SensorFrame, StationEvent, WheelOdometry,
+    BoxEvent, CameraId, CameraImage, CenterEvent, ImuSample, InEvent, LaserScan, LidarSweep, SensorFrame, StationEvent,
+    WheelOdometry,
 };
 pub use output::{
-    Diagnostics, ElevatorRequest, FloorPose, Localization, MarkerSighting, Output, Request, RobotEvent, StationRequest,
-    Velocity,
+    BoxRequest, Diagnostics, ElevatorRequest, FloorPose, Localization, MarkerSighting, Output, Request, RobotEvent,
+    StationRequest, Velocity,
 };
 pub use robot::Robot;
-pub use state::{BlockReason, DockFailure, DockPhase, ElevatorFailure, Reason, RidePhase, StateKind, TaskState};
+pub use robot::{Deliveries, HEARTBEAT_S, Tour};
+pub use state::{
+    BlockReason, DeliveryPhase, DockFailure, DockPhase, ElevatorFailure, Reason, RidePhase, StateKind, TaskState,
+};
 pub use teb_controller::TebController;

@@ -39,11 +39,23 @@ pub enum StationRequest {
     Load,
 }
 
+/// What the robot asks of its parcel box.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum BoxRequest {
+    /// Open the cover for the recipient of `parcel` ([`crate::BoxEvent::Taken`] answers).
+    Open {
+        /// The parcel.
+        parcel: String,
+    },
+}
+
 /// A request to the outside world (sent once, when first made).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Request {
     /// A message to the docking station.
     Station(StationRequest),
+    /// A request to the parcel box.
+    ParcelBox(BoxRequest),
     /// A message to the elevator API: `id` numbers it (unique per robot; replies name
     /// it), `group` is the elevator group (`groupId`) it goes to. The transport (the
     /// elevator client, or a harness) frames it with [`storey_elevator::message::encode`].
@@ -148,6 +160,9 @@ pub struct Output {
     pub requests: Vec<Request>,
     /// The cameras whose images the next frame should bring (empty: none needed).
     pub cameras: Vec<crate::CameraId>,
+    /// Frames for the control center's link (JSON, in order; see
+    /// [`crate::Robot::connect_center`]).
+    pub center: Vec<String>,
     /// The state after this step.
     pub state: TaskState,
     /// Diagnostics.

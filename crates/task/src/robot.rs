@@ -12,8 +12,10 @@ use crate::output::{
     Diagnostics, ElevatorRequest, FloorPose, Localization, MarkerSighting, Output, Request, RobotEvent, Velocity,
 };
 
+mod deliver;
 mod dock;
 mod motion;
+pub use deliver::{Deliveries, HEARTBEAT_S, Tour};
 mod ride;
 use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
 use crate::state::{BlockReason, Reason, TaskState};
@@ -95,6 +97,12 @@ pub struct Robot {
     markers: Vec<MarkerSighting>,
     /// The cameras the next frame should bring.
     cameras_wanted: Vec<CameraId>,
+    /// The control center's link, once connected.
+    center: Option<deliver::CenterLink>,
+    /// The tour being delivered.
+    tour: Option<Tour>,
+    /// What the tours came to.
+    deliveries: Deliveries,
 }
 
 impl Robot {
@@ -164,6 +172,9 @@ impl Robot {
             tags,
             markers: Vec::new(),
             cameras_wanted: Vec::new(),
+            center: None,
+            tour: None,
+            deliveries: Deliveries::default(),
             config,
         })
     }
@@ -309,6 +320,7 @@ impl Robot {
                 command: Velocity::default(),
                 requests: Vec::new(),
                 cameras: Vec::new(),
+                center: self.center_frames(),
                 state: self.state.clone(),
                 diagnostics,
             };
@@ -326,6 +338,7 @@ impl Robot {
             Some(p) => self.drive(p, frame, now, dt, &mut requests),
             None => Velocity::default(),
         };
+        self.deliver_step(now, &mut requests);
         let b = &self.config.base;
         let command = Velocity {
             v_mps: command.v_mps.clamp(-b.v_max_mps, b.v_max_mps),
@@ -335,6 +348,7 @@ impl Robot {
             command,
             requests,
             cameras: std::mem::take(&mut self.cameras_wanted),
+            center: self.center_frames(),
             state: self.state.clone(),
             diagnostics: Diagnostics {
                 pose,
@@ -349,6 +363,8 @@ impl Robot {
         match e {
             InEvent::Elevator(e) => self.on_elevator(e, now),
             InEvent::Station(e) => self.on_station(e, now),
+            InEvent::Center(e) => self.on_center(e, now),
+            InEvent::ParcelBox(e) => self.on_box(e, now),
         }
     }
 

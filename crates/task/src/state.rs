@@ -34,6 +34,14 @@ pub enum TaskState {
         /// The goal to drive to once out of the station.
         goal: Option<String>,
     },
+    /// At a tour stop's door with `parcel` (seed paper IV.D.3): waiting for the control
+    /// center's answer, or for the recipient to take it.
+    Delivering {
+        /// The parcel.
+        parcel: String,
+        /// Where in the handover.
+        phase: DeliveryPhase,
+    },
     /// Within the goal tolerance of `goal`, stopped.
     Arrived {
         /// The goal reached.
@@ -49,6 +57,15 @@ pub enum TaskState {
     /// The localizer does not know where the robot is (not yet initialised, or lost):
     /// stopped until it does.
     Lost,
+}
+
+/// The handover of a parcel at its door.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum DeliveryPhase {
+    /// The arrival is reported: waiting for the center (recipient at the door, or absent).
+    AtDoor,
+    /// The recipient is at the door: the box is open until the parcel is taken.
+    BoxOpen,
 }
 
 /// Why a robot is [`TaskState::Blocked`].
@@ -190,6 +207,8 @@ pub enum StateKind {
     Elevator(RidePhase),
     /// [`TaskState::Docking`] in this phase.
     Docking(DockPhase),
+    /// [`TaskState::Delivering`].
+    Delivering(DeliveryPhase),
     /// [`TaskState::Arrived`].
     Arrived,
     /// [`TaskState::Blocked`].
@@ -206,6 +225,7 @@ impl TaskState {
             TaskState::Driving { .. } => StateKind::Driving,
             TaskState::Elevator { phase, .. } => StateKind::Elevator(*phase),
             TaskState::Docking { phase, .. } => StateKind::Docking(*phase),
+            TaskState::Delivering { phase, .. } => StateKind::Delivering(*phase),
             TaskState::Arrived { .. } => StateKind::Arrived,
             TaskState::Blocked { .. } => StateKind::Blocked,
             TaskState::Lost => StateKind::Lost,
@@ -218,6 +238,14 @@ impl TaskState {
 pub enum Reason {
     /// The localizer found the robot (initialised or re-initialised).
     Localized,
+    /// At a tour stop's door: the arrival reported.
+    AtDoor,
+    /// The center says the recipient is at the door.
+    RecipientHere,
+    /// The recipient took the parcel.
+    ParcelTaken,
+    /// The center says the recipient is absent: the parcel stays aboard.
+    RecipientAbsent,
     /// The localizer declared itself lost.
     LocalizationLost,
     /// A goal was given.

@@ -98,6 +98,8 @@ impl Fix {
 
 /// A docking in progress.
 pub(super) struct Docking {
+    /// The dock node (graph index).
+    pub(super) node: usize,
     phase: DockPhase,
     since: f64,
     /// The station's axis in the robot's frame (rad; from the map until the rear camera
@@ -171,6 +173,7 @@ impl Robot {
         let yaw = (prior[1] - front[1]).atan2(prior[0] - front[0]);
         let settle = Settle::new(self.config.elevator.settle_scans);
         self.docking = Some(Docking {
+            node: dock,
             phase,
             since: now,
             yaw,
@@ -263,6 +266,11 @@ impl Robot {
             return;
         };
         tracing::info!(parcels, "loaded");
+        if self.center.is_some() {
+            // Out only with a tour: the center gives it in answer to the departure.
+            self.report_departure();
+            return;
+        }
         d.loaded = true;
         if d.phase == DockPhase::Loading {
             self.dock_phase(DockPhase::Departing, Reason::Loaded, now);
