@@ -1,6 +1,7 @@
-//! `storey demo`: the first main job. Surveys the built-in building B (cached), stacks
-//! the integrated navigation map, and drives the simulated robot on a multi-floor tour of
-//! a Table 2 day (dock on floor 8 → the day's floors → back), localizing all the way.
+//! `storey demo`: the main job. Surveys the built-in building B (cached), stacks the
+//! integrated navigation map, and runs a Table 2 day: the robot, docked on floor 8, takes
+//! each trip's tour from the control center (in process, [`storey::desk`]), delivers to the
+//! day's floors by elevator, returns and docks by the markers, localizing all the way.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -538,6 +539,8 @@ fn run_day(
            "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
            "simulated_s": sim_s,
            "timing": {"localization_median_ms": median, "step_median_ms": step_median,
+                      "robot_s": d.step_ms.iter().sum::<f64>() / 1e3, "cast_s": d.cast_s,
+                      "camera_s": d.camera_s, "camera_images": d.images,
                       "step_p99_ms": step_p99, "seconds": start.elapsed().as_secs_f64()}});
     let pictures: Vec<String> =
         floors.iter().filter_map(|f| f.3.file_name().map(|n| n.to_string_lossy().into_owned())).collect();

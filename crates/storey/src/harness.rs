@@ -152,6 +152,10 @@ pub struct Harness {
     pub station: Station,
     /// Camera images rendered for the robot (count).
     pub images: usize,
+    /// Wall time spent rendering them (s).
+    pub camera_s: f64,
+    /// Wall time spent casting the LiDAR and the lasers (s).
+    pub cast_s: f64,
     /// The control center and the recipients, once attached ([`Harness::attach_desk`]).
     pub desk: Option<crate::desk::Desk>,
     front_camera: CameraModel,
@@ -241,6 +245,8 @@ impl Harness {
             trace: std::env::var_os("STOREY_TRACE").is_some(),
             station: Station::default(),
             images: 0,
+            camera_s: 0.0,
+            cast_s: 0.0,
             desk: None,
             front_camera,
             rear_camera,
@@ -570,7 +576,9 @@ impl Harness {
                 CameraId::Front => self.front_camera.clone(),
                 CameraId::Rear => self.rear_camera.clone(),
             };
+            let t = Instant::now();
             let im = self.sim.lock().camera_image(&model)?;
+            self.camera_s += t.elapsed().as_secs_f64();
             self.images += 1;
             out.push((id, CameraImage { stamp: im.stamp, width: im.width, height: im.height, pixels: im.pixels }));
         }
@@ -594,6 +602,7 @@ impl Harness {
             let front = laser(now, sim.laser_scan(&front)?);
             let rear = laser(now, sim.laser_scan(&rear)?);
             let sim_ms = t.elapsed().as_secs_f64() * 1e3;
+            self.cast_s += sim_ms / 1e3;
             let odometry: Vec<WheelOdometry> = sim
                 .take_odometry()
                 .into_iter()

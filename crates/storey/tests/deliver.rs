@@ -102,6 +102,21 @@ fn a_tour_delivers_to_the_recipient_at_the_door_and_brings_back_the_absent_ones(
     };
     let silent_wait = at(Reason::RecipientAbsent, 1).expect("second absence") - at(Reason::AtDoor, 2).expect("door 3");
     assert!((40.0..42.0).contains(&silent_wait), "waited {silent_wait:.1} s for the silent recipient");
+    // Waiting at the silent recipient's door the robot registers a sweep about once a
+    // second (task.update_*), the pose held by odometry in between, within 5 cm of the truth.
+    let (from, to) = (at(Reason::AtDoor, 2).expect("door 3"), at(Reason::RecipientAbsent, 1).expect("absent"));
+    let waiting: Vec<_> = h.samples.iter().filter(|s| s.time > from + 0.5 && s.time < to - 0.5).collect();
+    let registered = waiting.iter().filter(|s| s.times.total() > 0.0).count();
+    eprintln!(
+        "waiting: {} sweeps, {registered} registered, {} accepted, {} high",
+        waiting.len(),
+        waiting.iter().filter(|s| s.accepted).count(),
+        waiting.iter().filter(|s| s.high_confidence).count()
+    );
+    let span = to - from;
+    assert!(waiting.len() as f64 > span * 5.0, "{} sweeps in {span:.0} s", waiting.len());
+    assert!((registered as f64) < span * 1.2 + 2.0, "{registered} of {} sweeps registered", waiting.len());
+    assert!(waiting.iter().all(|s| s.err_m < 0.05), "{:?}", waiting.iter().map(|s| s.err_m).fold(0.0, f64::max));
     assert_eq!(h.robot.deliveries().delivered, 1);
     assert_eq!(h.robot.deliveries().returned, 2);
     assert_eq!(collisions(&h), 0);

@@ -476,6 +476,14 @@ pub struct TaskOptions {
     pub init_radius_m: f64,
     /// Odometry and IMU samples older than this (s) are dropped from the robot's buffer.
     pub odometry_history_s: f64,
+    /// Standing still (waiting at a door, at a hall, idle), a sweep is registered against
+    /// the map only once the base has moved this far since the last registered sweep (m)
+    /// ... (as AMCL's `update_min_d`; the pose moves on by odometry meanwhile)
+    pub update_min_d_m: f64,
+    /// ... or turned this much (degrees; AMCL's `update_min_a`) ...
+    pub update_min_a_deg: f64,
+    /// ... or this long after it (s; 0: every sweep is registered).
+    pub update_max_s: f64,
 }
 
 impl Default for TaskOptions {
@@ -487,6 +495,9 @@ impl Default for TaskOptions {
             patience_extra_s: 60.0,
             init_radius_m: 1.5,
             odometry_history_s: 2.0,
+            update_min_d_m: 0.02,
+            update_min_a_deg: 1.0,
+            update_max_s: 1.0,
         }
     }
 }
@@ -614,6 +625,9 @@ impl RobotConfig {
             ("follower.backing_mps", self.follower.backing_mps),
             ("follower.rear_clear_m", self.follower.rear_clear_m),
             ("task.patience_extra_s", self.task.patience_extra_s),
+            ("task.update_min_d_m", self.task.update_min_d_m),
+            ("task.update_min_a_deg", self.task.update_min_a_deg),
+            ("task.update_max_s", self.task.update_max_s),
             ("elevator.hold_renew_s", self.elevator.hold_renew_s),
             ("elevator.clearance_m", self.elevator.clearance_m),
             ("elevator.let_out_s", self.elevator.let_out_s),

@@ -18,7 +18,7 @@ mod motion;
 pub use deliver::{Deliveries, HEARTBEAT_S, Tour};
 mod ride;
 use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
-use crate::state::{BlockReason, Reason, TaskState};
+use crate::state::{BlockReason, Reason, RidePhase, TaskState};
 use crate::teb_controller::TebController;
 use nalgebra::Isometry3;
 use storey_localize::{Confidence, Estimate, Event, FloorMap, Localizer, ScanInput, Twist};
@@ -99,6 +99,8 @@ pub struct Robot {
     cameras_wanted: Vec<CameraId>,
     /// The control center's link, once connected.
     center: Option<deliver::CenterLink>,
+    /// The last registered sweep: its stamp and whether it was accepted.
+    registered: Option<(f64, bool)>,
     /// The tour being delivered.
     tour: Option<Tour>,
     /// What the tours came to.
@@ -173,6 +175,7 @@ impl Robot {
             markers: Vec::new(),
             cameras_wanted: Vec::new(),
             center: None,
+            registered: None,
             tour: None,
             deliveries: Deliveries::default(),
             config,
@@ -250,6 +253,7 @@ impl Robot {
         self.localizer.set_floor(k, planar(pose, 0.0) * self.t_base_lidar)?;
         self.anchor = Some(Anchor { floor, stamp, base: pose, velocity: (0.0, 0.0) });
         self.guess = None;
+        self.registered = None;
         if self.state == TaskState::Lost {
             let back = self.before_lost.take().unwrap_or(TaskState::Idle);
             self.transition(back, Reason::Localized);
@@ -394,10 +398,12 @@ impl Robot {
             return self.initialise(g, &input);
         }
         let anchor = self.anchor?;
-        if !self.registering() {
+        if !self.registering() || self.standing_by(sweep.stamp) {
             return self.dead_reckon(anchor, sweep.stamp);
         }
         let est = self.localizer.update(&input);
+        let good = est.accepted && !est.lost;
+        self.registered = Some((sweep.stamp, good));
         let floor = self.loc_floor.get(est.floor).copied().unwrap_or(anchor.floor);
         let base = flatten(&(est.pose * mount.inverse()));
         let gap = sweep.stamp - anchor.stamp;
@@ -420,8 +426,28 @@ impl Robot {
         Some(self.report(&est, floor, base))
     }
 
-    /// A sweep not registered (in an elevator car): the anchor moves on by odometry and the
-    /// report says so (not accepted, low confidence).
+    /// Waiting (at a door, at a hall, idle) after an accepted registration less than
+    /// `task.update_max_s` ago, with the base, to the sweep's end, within `update_min_d_m`
+    /// and `update_min_a_deg` of where it was then (AMCL's update thresholds): the sweep
+    /// need not be registered. Never without wheel odometry (nothing would say it moved).
+    fn standing_by(&self, stamp: f64) -> bool {
+        let t = &self.config.task;
+        let Some((last, true)) = self.registered else { return false };
+        let waiting = match &self.state {
+            TaskState::Idle | TaskState::Arrived { .. } | TaskState::Delivering { .. } => true,
+            TaskState::Elevator { phase, .. } => matches!(phase, RidePhase::Calling | RidePhase::Waiting),
+            _ => false,
+        };
+        if !waiting || stamp - last >= t.update_max_s {
+            return false;
+        }
+        self.motion
+            .motion(last, stamp + self.config.lidar.sweep_s())
+            .is_some_and(|m| m[0].hypot(m[1]) < t.update_min_d_m && m[2].abs() < t.update_min_a_deg.to_radians())
+    }
+
+    /// A sweep not registered (in an elevator car, standing by): the anchor moves on by
+    /// odometry and the report says so (not accepted, low confidence).
     fn dead_reckon(&mut self, anchor: Anchor, stamp: f64) -> Option<Localization> {
         let at = self.pose_at(stamp)?;
         self.anchor = Some(Anchor { stamp, base: at.pose, ..anchor });

@@ -665,6 +665,7 @@ impl Robot {
 
     /// Out of the car: registration resumes from the odometry pose on the new floor.
     pub(super) fn resume_registration(&mut self, pose: Pose2, now: f64) {
+        self.registered = None;
         let Some(anchor) = self.anchor.as_mut() else { return };
         anchor.base = pose;
         anchor.stamp = now;
