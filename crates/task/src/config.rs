@@ -476,7 +476,7 @@ pub struct TaskOptions {
     pub init_radius_m: f64,
     /// Odometry and IMU samples older than this (s) are dropped from the robot's buffer.
     pub odometry_history_s: f64,
-    /// Standing still (waiting at a door, at a hall, idle), a sweep is registered against
+    /// Standing still (waiting at a door, idle), a sweep is registered against
     /// the map only once the base has moved this far since the last registered sweep (m)
     /// ... (as AMCL's `update_min_d`; the pose moves on by odometry meanwhile)
     pub update_min_d_m: f64,

@@ -18,7 +18,7 @@ mod motion;
 pub use deliver::{Deliveries, HEARTBEAT_S, Tour};
 mod ride;
 use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
-use crate::state::{BlockReason, Reason, RidePhase, TaskState};
+use crate::state::{BlockReason, Reason, TaskState};
 use crate::teb_controller::TebController;
 use nalgebra::Isometry3;
 use storey_localize::{Confidence, Estimate, Event, FloorMap, Localizer, ScanInput, Twist};
@@ -426,18 +426,16 @@ impl Robot {
         Some(self.report(&est, floor, base))
     }
 
-    /// Waiting (at a door, at a hall, idle) after an accepted registration less than
+    /// Waiting (at a door, idle) after an accepted registration less than
     /// `task.update_max_s` ago, with the base, to the sweep's end, within `update_min_d_m`
     /// and `update_min_a_deg` of where it was then (AMCL's update thresholds): the sweep
     /// need not be registered. Never without wheel odometry (nothing would say it moved).
     fn standing_by(&self, stamp: f64) -> bool {
         let t = &self.config.task;
         let Some((last, true)) = self.registered else { return false };
-        let waiting = match &self.state {
-            TaskState::Idle | TaskState::Arrived { .. } | TaskState::Delivering { .. } => true,
-            TaskState::Elevator { phase, .. } => matches!(phase, RidePhase::Calling | RidePhase::Waiting),
-            _ => false,
-        };
+        // Not at a hall: the look into the car needs every sweep (skipping there changed
+        // which car a seeded ride met full, and a ride failed with ten calls).
+        let waiting = matches!(self.state, TaskState::Idle | TaskState::Arrived { .. } | TaskState::Delivering { .. });
         if !waiting || stamp - last >= t.update_max_s {
             return false;
         }
