@@ -178,6 +178,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
     if !(a.absent_timeout.is_finite() && a.absent_timeout > 0.0) {
         bail!("--absent-timeout {}: must be a positive number of seconds", a.absent_timeout);
     }
+    if let Some(db) = a.db.as_ref().filter(|p| p.exists()) {
+        bail!(
+            "--db {}: the file exists; give a new one (the day's robot and parcels are entered into it)",
+            db.display()
+        );
+    }
     let robot = crate::args::robot_config(a.robot.as_deref())?;
     let json_out = a.json;
     let say = |m: &str| {
@@ -448,7 +454,12 @@ fn run_day(
         for (k, trip) in trips.iter().enumerate() {
             let now = d.sim().time;
             for (i, room) in trip.iter().enumerate() {
-                d.desk.as_mut().context("desk")?.add_parcel(&parcel_id(day, k, i), room, now)?;
+                let id = parcel_id(day, k, i);
+                d.desk
+                    .as_mut()
+                    .context("desk")?
+                    .add_parcel(&id, room, now)
+                    .with_context(|| format!("entering parcel {id} for {room} at the control center"))?;
             }
             d.queue_parcels(trip.len());
             if a.faults {
@@ -535,7 +546,7 @@ fn run_day(
            "parcels_loaded": loaded, "sim_time_s": sim_s,
            "parcels": {"delivered": tally.delivered, "absent_returned": tally.absent_returned, "lost": tally.lost},
            "faults": faults, "center_log": center_log,
-           "paper": paper_day(day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m})),
+           "paper": paper_day(day).map(|p| json!({"mean_err_m": p.mean_err_m, "boardings": p.boardings, "distance_m": p.distance_m, "parcels": TABLE2_PARCELS[day - 1]})),
            "collisions": collisions, "collisions_with_people": with_people, "contacts": contacts,
            "simulated_s": sim_s,
            "timing": {"localization_median_ms": median, "step_median_ms": step_median,

@@ -43,6 +43,7 @@ fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
     }
     // The parcel went through the control center: delivered, the day's report written.
     assert_eq!(two["parcels"], serde_json::json!({"delivered": 1, "absent_returned": 0, "lost": 0}));
+    assert_eq!(two["paper"]["parcels"], 1);
     let report = std::fs::read_to_string(out.join("report.html")).expect("report.html");
     assert!(report.contains("<table id=table2>") && report.matches("<polyline").count() == 2, "{report}");
     let step = two["timing"]["step_median_ms"].as_f64().unwrap();
@@ -77,7 +78,10 @@ fn faults_lose_no_parcel(data: &std::path::Path, dir: &std::path::Path) {
         assert_eq!(n, 1, "{to}: {audit:?}");
     }
     assert!(audit.iter().any(|e| e.to == "absent" && e.cause == "absent timeout"), "{audit:?}");
-    // Bad input names the flag.
+    // Bad input names the flag: a share above 1, a database that exists (its robot and
+    // parcels would collide with the day's).
     let r = storey(&["demo", "--day", "15", "--absent-share", "2"]);
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("--absent-share"));
+    let r = storey(&["demo", "--day", "15", "--db", db.to_str().expect("utf-8")]);
+    assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("the file exists"));
 }
