@@ -117,6 +117,9 @@ pub struct DeskOptions {
     pub take_s: f64,
     /// Seconds before a recipient whose request failed (the center down) tries again.
     pub retry_s: f64,
+    /// The center's clock at simulation time 0 (s since 1970; its records and the
+    /// dashboard show dates).
+    pub epoch_unix_s: f64,
 }
 
 impl Default for DeskOptions {
@@ -131,6 +134,7 @@ impl Default for DeskOptions {
             answer_s: (5.0, 30.0),
             take_s: 4.0,
             retry_s: 5.0,
+            epoch_unix_s: crate::harness::EPOCH_UNIX_S,
         }
     }
 }
@@ -253,9 +257,11 @@ impl Desk {
             operator_token: String::new(),
             log: Vec::new(),
         };
+        d.clock.set(d.options.epoch_unix_s);
         d.serve()?;
         let (id, tok) = (d.robot_id.clone(), d.token.clone());
-        d.center(|c| c.add_robot(&id, &tok, 0.0))?.context("registering the robot")?;
+        let t = d.options.epoch_unix_s;
+        d.center(|c| c.add_robot(&id, &tok, t))?.context("registering the robot")?;
         d.operator_token = operator;
         Ok(d)
     }
@@ -310,18 +316,21 @@ impl Desk {
         }
     }
 
-    /// A parcel for the recipient in `room` arrived at the station (an operator enters it).
+    /// A parcel for the recipient in `room` arrived at the station (an operator enters it)
+    /// at simulation time `now`.
     pub fn add_parcel(&mut self, id: &str, room: &str, now: f64) -> Result<()> {
         let recipient = match self.rooms.get(room) {
             Some(&r) => r,
             None => {
                 let (name, contact) = (format!("Resident of {room}"), format!("room-{room}@example.org"));
-                let r = self.center(|c| c.add_recipient(&name, room, &contact, now))??;
+                let t = self.options.epoch_unix_s + now;
+                let r = self.center(|c| c.add_recipient(&name, room, &contact, t))??;
                 self.rooms.insert(room.to_owned(), r);
                 r
             }
         };
-        self.center(|c| c.add_parcel(id, recipient, now))??;
+        let t = self.options.epoch_unix_s + now;
+        self.center(|c| c.add_parcel(id, recipient, t))??;
         Ok(())
     }
 
@@ -373,10 +382,10 @@ impl Desk {
         Ok(())
     }
 
-    /// Everything due by `now`: the center's timeouts and notices, the recipients'
+    /// Everything due by simulation time `now`: the center's timeouts and notices, the recipients'
     /// answers, parcels taken, the restart's end; the events for the robot's next frame.
     pub fn poll(&mut self, now: f64) -> Result<Vec<InEvent>> {
-        self.clock.set(now);
+        self.clock.set(self.options.epoch_unix_s + now);
         if self.reconnect_at.is_some_and(|t| t <= now) {
             self.reconnect_at = None;
             self.serve()?;

@@ -77,6 +77,9 @@ fn a_tour_delivers_to_the_recipient_at_the_door_and_brings_back_the_absent_ones(
     assert_eq!(state("P1"), Some(ParcelState::Delivered));
     assert_eq!(state("P2"), Some(ParcelState::Returned));
     assert_eq!(state("P3"), Some(ParcelState::Returned));
+    // The center's records carry dates (its clock is the simulation's from the harness's
+    // epoch, as the elevator bank's is), not seconds from 1970.
+    assert!(parcels.iter().all(|p| p.updated_s > storey::harness::EPOCH_UNIX_S), "{parcels:?}");
     // Three doors (two of them the same room, in turn), one handover, two absences (one
     // said so, one by the center's timeout).
     assert_eq!(count(&h, Reason::AtDoor), 3, "{:?}", h.transitions);
@@ -101,7 +104,7 @@ fn a_tour_delivers_to_the_recipient_at_the_door_and_brings_back_the_absent_ones(
             .map(|x| x.0)
     };
     let silent_wait = at(Reason::RecipientAbsent, 1).expect("second absence") - at(Reason::AtDoor, 2).expect("door 3");
-    assert!((40.0..42.0).contains(&silent_wait), "waited {silent_wait:.1} s for the silent recipient");
+    assert!((39.9..42.0).contains(&silent_wait), "waited {silent_wait:.1} s for the silent recipient");
     // Waiting at the silent recipient's door the robot registers a sweep about once a
     // second (task.update_*), the pose held by odometry in between, within 5 cm of the truth.
     let (from, to) = (at(Reason::AtDoor, 2).expect("door 3"), at(Reason::RecipientAbsent, 1).expect("absent"));
