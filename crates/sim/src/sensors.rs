@@ -3,7 +3,7 @@
 //! number of threads is the same.
 
 use crate::raycast::Scene;
-use crate::rng::{hash_normal, hash_uniform, mix};
+use crate::rng::{fast_normal, hash_normal, hash_uniform, mix};
 use rayon::prelude::*;
 
 /// A spinning multi-beam 3D LiDAR.
@@ -21,7 +21,9 @@ pub struct LidarModel {
     pub range_min: f64,
     /// Longest range (m).
     pub range_max: f64,
-    /// Range noise, one standard deviation (m).
+    /// Range noise, one standard deviation (m): near-Gaussian, bounded at ±3.5σ
+    /// ([`crate::rng::fast_normal`]; one draw per ray is the sweep's costliest line with
+    /// Box-Muller's logarithm and cosine).
     pub range_sigma: f64,
     /// Revolutions per second.
     pub rate_hz: f64,
@@ -133,7 +135,7 @@ pub fn cast_lidar(
                     continue;
                 };
                 let k = mix(key ^ ((c as u64) << 20 | r as u64));
-                let mut range = range + model.range_sigma * hash_normal(k);
+                let mut range = range + model.range_sigma * fast_normal(k);
                 if mirrored && hash_uniform(k ^ 0xA5A5) < model.mirror_scatter {
                     range *= 0.2 + 0.8 * hash_uniform(k ^ 0x5A5A);
                 }
