@@ -91,8 +91,8 @@ pub struct Robot {
     events: Vec<RobotEvent>,
     /// The docking in progress.
     docking: Option<dock::Docking>,
-    /// The station's markers are found with it.
-    tags: storey_perceive::apriltag::TagDetector,
+    /// The station's markers are found with them.
+    eyes: dock::MarkerEyes,
     /// Markers seen in this step's images.
     markers: Vec<MarkerSighting>,
     /// The cameras the next frame should bring.
@@ -146,8 +146,7 @@ impl Robot {
             }
             ControllerKind::PurePursuit => Box::new(PurePursuit::new(config.follower.clone(), config.base.clone())),
         };
-        let tags = storey_perceive::apriltag::TagDetector::new(Default::default())
-            .map_err(|e| Error::Map(format!("the marker detector: {e}")))?;
+        let eyes = dock::MarkerEyes::new()?;
         let l = &config.lidar;
         let t_base_lidar = planar([l.x_m, l.y_m, l.yaw_rad], l.z_m);
         Ok(Robot {
@@ -171,7 +170,7 @@ impl Robot {
             book: ride::Book::default(),
             events: Vec::new(),
             docking: None,
-            tags,
+            eyes,
             markers: Vec::new(),
             cameras_wanted: Vec::new(),
             center: None,

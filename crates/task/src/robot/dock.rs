@@ -43,7 +43,7 @@ use crate::state::{BlockReason, DockFailure, DockPhase, Reason, TaskState};
 use crate::{Error, Result};
 use std::f64::consts::PI;
 use storey_map::{FloorId, NodeKind};
-use storey_perceive::apriltag::{GrayImage, tag_pose};
+use storey_perceive::apriltag::{GrayImage, TagDetection, TagDetector, TagOptions, tag_pose};
 
 /// A sighting with a larger corner reprojection error is not used (px).
 const MAX_RMS_PX: f64 = 1.5;
@@ -53,6 +53,10 @@ const TURN_TOLERANCE_RAD: f64 = 0.02;
 /// simulator's 640 × 480 frames: 0.16 m tags within 3.2 m); farther, in some, and a
 /// marker unseen there is not lost.
 const RELIABLE_PX: f64 = 16.0;
+/// A camera whose last image showed every station marker in it with sides of at least
+/// this many pixels finds quads in its next image on every second pixel (px): in the
+/// simulator's station, every second pixel finds 0.16 m tags down to 15 px (2.2 m).
+const NEAR_SIDE_PX: f64 = 20.0;
 /// The final alignment by the inside marker behind ends within this (rad).
 const ALIGN_TOLERANCE_RAD: f64 = 0.006;
 /// Positions on the way (not the docking point) are reached within this (m).
@@ -67,6 +71,43 @@ const INSIDE_EXPECTED_M: f64 = 1.5;
 const NEAR_SHARE: f64 = 1.25;
 /// Sightings kept per marker (the nearest).
 const KEPT: usize = 64;
+
+/// The marker detectors. Most of a docking's images are taken in its last metres, where
+/// the markers are large: a camera whose last image showed the station's markers with
+/// sides of [`NEAR_SIDE_PX`] or more searches its next one for quads on every second
+/// pixel (`quad_decimate` 2, a quarter of the pixels; the corners are refined and the
+/// bits decoded on the full image, so the pose is as precise); one that saw a small
+/// marker or none searches the full image, where a 16 px tag is still found.
+pub(super) struct MarkerEyes {
+    full: TagDetector,
+    near: TagDetector,
+    /// Per camera (front, rear): the last image's markers were all large.
+    near_for: [bool; 2],
+}
+
+impl MarkerEyes {
+    pub(super) fn new() -> Result<MarkerEyes> {
+        let err = |e| Error::Map(format!("the marker detector: {e}"));
+        let full = TagDetector::new(TagOptions::default()).map_err(err)?;
+        let near = TagDetector::new(TagOptions { quad_decimate: 2, ..TagOptions::default() }).map_err(err)?;
+        Ok(MarkerEyes { full, near, near_for: [false; 2] })
+    }
+
+    /// The tags in `camera`'s image whose ids are among `ids`.
+    fn detect(&mut self, camera: CameraId, gray: &GrayImage, ids: [u32; 2]) -> Vec<TagDetection> {
+        let slot = camera as usize;
+        let detector = if self.near_for[slot] { &mut self.near } else { &mut self.full };
+        let found: Vec<TagDetection> = detector.detect(gray).into_iter().filter(|d| ids.contains(&d.id)).collect();
+        let side =
+            |d: &TagDetection| (0..4).map(|i| dist(d.corners[i], d.corners[(i + 1) % 4])).fold(f64::INFINITY, f64::min);
+        self.near_for[slot] = !found.is_empty() && found.iter().all(|d| side(d) >= NEAR_SIDE_PX);
+        found
+    }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
 
 /// One marker's sightings: its position in the robot's frame each gives, and its
 /// distance.
@@ -333,11 +374,8 @@ impl Robot {
             };
             let Some(at) = self.pose_at(image.stamp).map(|p| p.pose) else { continue };
             let (mut saw_outside, mut saw_inside) = (false, false);
-            for det in self.tags.detect(&gray) {
+            for det in self.eyes.detect(*camera, &gray, [o.outside_marker.id, o.inside_marker.id]) {
                 let outside = det.id == o.outside_marker.id;
-                if !outside && det.id != o.inside_marker.id {
-                    continue;
-                }
                 let marker = if outside { &o.outside_marker } else { &o.inside_marker };
                 let Ok(p) = tag_pose(&det, &mount.intrinsics(), marker.size_m) else { continue };
                 if !(p.rms_px < MAX_RMS_PX && p.translation[2] > 0.0) {
