@@ -71,6 +71,11 @@ pub struct Person {
     stuck_s: f64,
     /// Where the person was when `stuck_s` started counting.
     stuck_at: [f64; 2],
+    /// Time (s) the person has been walking within [`STUCK_RADIUS_M`] of `held_at`,
+    /// stepping aside or not: past [`GIVE_UP_S`] they give up the walk.
+    held_s: f64,
+    /// Where `held_s` started counting.
+    held_at: [f64; 2],
 }
 
 /// Limits of the differential-drive base.
@@ -194,6 +199,8 @@ impl Sim {
                     next_ride: None,
                     stuck_s: 0.0,
                     stuck_at: n.position,
+                    held_s: 0.0,
+                    held_at: n.position,
                 });
             }
         }
@@ -289,6 +296,8 @@ impl Sim {
             next_ride: None,
             stuck_s: 0.0,
             stuck_at: position,
+            held_s: 0.0,
+            held_at: position,
         });
         self.people.len() - 1
     }
@@ -920,6 +929,20 @@ impl Sim {
         if p.stuck_s == 0.0 {
             p.stuck_at = p.position;
         }
+        // Pinned for good (between the robot, a wall and another person, each waiting for
+        // the other): the person gives up the walk, as people change their minds: they
+        // wait for their car where they stand, or pause and then go somewhere else.
+        if (p.position[0] - p.held_at[0]).hypot(p.position[1] - p.held_at[1]) < STUCK_RADIUS_M {
+            p.held_s += h;
+        } else {
+            p.held_s = 0.0;
+            p.held_at = p.position;
+        }
+        if p.held_s > GIVE_UP_S {
+            p.waypoints.clear();
+            p.held_s = 0.0;
+            p.held_at = p.position;
+        }
     }
 }
 
@@ -929,6 +952,9 @@ const STUCK_RADIUS_M: f64 = 0.3;
 const STUCK_S: f64 = 2.0;
 /// ... for this long (s).
 const ASIDE_S: f64 = 1.0;
+/// A walking person held within [`STUCK_RADIUS_M`] this long (s), stepping aside or not,
+/// gives up the walk.
+const GIVE_UP_S: f64 = 10.0;
 
 /// A room's door front (in the corridor) and a spot 1.5 m inside it.
 fn room_spots(r: &crate::world::Room) -> ([f64; 2], [f64; 2]) {

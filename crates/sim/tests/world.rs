@@ -1,6 +1,6 @@
 //! Ray casting, mirrors, doors, people, cars and the base against hand-computed answers.
 
-use storey_sim::{BuildingSpec, LaserModel, LidarModel, Sim};
+use storey_sim::{Activity, BuildingSpec, LaserModel, LidarModel, Sim};
 
 /// A 20 m x 20 m two-floor test building: one car at [8, 8, 10, 10] with its door on the
 /// south side (x 8.5..9.5) and mirror walls; a corridor along y = 6.
@@ -376,4 +376,31 @@ fn a_person_sent_to_a_room_walks_there_and_bad_requests_are_errors() {
     // The route runs through the node (at the room's door) into the room.
     assert!(d0 > 5.0 && closest < 1.5, "from {d0:.1} m to {closest:.1} m of 313");
     assert_eq!(s.people[i].floor, floor);
+}
+
+/// Building B's lobby on floor 2 where a simulated day deadlocked (issue 23's day 2): the
+/// robot waits at the hall node, a person walking past it is pinned between the robot,
+/// the wall and their way, and both waited for good (the robot let ten cars go). A
+/// person held this way gives up the walk after 10 s.
+#[test]
+fn a_person_pinned_beside_the_waiting_robot_gives_up_the_walk() {
+    for (start, room) in [([7.27, 7.15], "213"), ([8.3, 7.0], "501")] {
+        let mut s = Sim::new(BuildingSpec::builtin("B").expect("built-in"));
+        s.people.clear();
+        s.place_robot("2", [7.823, 7.589, -1.606]).expect("robot");
+        let i = s.add_person(1, start);
+        s.send_person(i, room).expect("route");
+        let (mut held, mut longest, mut at) = (0.0f64, 0.0f64, s.people[i].position);
+        for _ in 0..600 {
+            s.step(0.1);
+            let p = &s.people[i];
+            if matches!(p.activity, Activity::Walking) && (p.position[0] - at[0]).hypot(p.position[1] - at[1]) < 0.3 {
+                held += 0.1;
+            } else {
+                (held, at) = (0.0, p.position);
+            }
+            longest = longest.max(held);
+        }
+        assert!(longest < 11.0, "from {start:?} to {room}: held walking in one spot for {longest:.1} s");
+    }
 }
