@@ -12,7 +12,7 @@ use storey::cache::survey_cached;
 use storey::desk::{Answer, Desk, DeskOptions};
 use storey::harness::{Harness, HarnessOptions, quantile, stats};
 use storey_map::{Bundle, png_bytes, render_floor_tracks};
-use storey_sim::{BuildingSpec, Sim};
+use storey_sim::{BuildingSpec, LidarModel, Sim};
 
 /// The paper's measured figures of one day.
 pub struct PaperDay {
@@ -405,7 +405,10 @@ fn run_day(
     let trips = day_rooms(day)?;
     let map = map.to_path_buf();
     let sim = Sim::new(BuildingSpec::builtin("B").context("built-in building B")?);
-    let mut d = Harness::new(sim, &map, HarnessOptions { robot, ..HarnessOptions::default() })?;
+    // The OS1's 512 × 10 Hz mode (as the ride and delivery tests): the sweep is voxelised
+    // at 0.25 m for registration either way, and a day costs a fifth less than at 1024.
+    let options = HarnessOptions { lidar: LidarModel::os1_64(512), robot, ..HarnessOptions::default() };
+    let mut d = Harness::new(sim, &map, options)?;
     // Docked at the station, turned for loading (Table 1's state 5).
     let dock_yaw = d.sim().world.dock.as_ref().map_or(0.0, |k| k.pose[2]) + std::f64::consts::PI;
     d.start_at("dock", dock_yaw)?;
@@ -511,6 +514,7 @@ fn run_day(
     // Registered sweeps only (in a car and in the station the pose is odometry's).
     let loc_ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).filter(|&t| t > 0.0).collect();
     let median = quantile(&loc_ms, 0.5);
+    let stage_s = |f: fn(&storey_localize::StageTimes) -> f64| d.samples.iter().map(|s| f(&s.times)).sum::<f64>() / 1e3;
     let (step_median, step_p99) = (quantile(&d.step_ms, 0.5), quantile(&d.step_ms, 0.99));
     let collisions = d.sim().robot.as_ref().map_or(0, |r| r.collisions);
     let with_people = d.sim().robot.as_ref().map_or(0, |r| r.contacts.iter().filter(|c| c.person).count());
@@ -551,6 +555,9 @@ fn run_day(
            "simulated_s": sim_s,
            "timing": {"localization_median_ms": median, "step_median_ms": step_median,
                       "robot_s": d.step_ms.iter().sum::<f64>() / 1e3, "cast_s": d.cast_s,
+                      "localization_s": {"preprocess": stage_s(|t| t.preprocess), "odometry": stage_s(|t| t.odometry),
+                                         "window": stage_s(|t| t.window), "registration": stage_s(|t| t.registration),
+                                         "recovery": stage_s(|t| t.recovery)},
                       "camera_s": d.camera_s, "camera_images": d.images,
                       "step_p99_ms": step_p99, "seconds": start.elapsed().as_secs_f64()}});
     let pictures: Vec<String> =

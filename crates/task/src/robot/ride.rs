@@ -170,6 +170,7 @@ impl Robot {
         let group = self.group_id().unwrap_or_else(|| FIRST_GROUP.to_owned());
         let backoff = self.config.elevator.retry_backoff_s;
         let Some(r) = self.ride.as_mut() else { return };
+        tracing::debug!(now, since = ?r.blocked_since, ?reason, "letting the car go");
         let (session, car, phase) = (r.session.take(), r.car.clone(), r.phase);
         r.call_id = None;
         r.open = false;
@@ -506,7 +507,7 @@ impl Robot {
                 // To the allocated car's hall, then face its centre.
                 match self.straight(pose, car.hall, false, front, 0.08) {
                     Move::Go(v) => return v,
-                    Move::Blocked if open => return self.wait_blocked(now, requests),
+                    Move::Blocked if open => return self.wait_blocked(now, requests, "the hall"),
                     Move::Blocked => return Velocity::default(),
                     Move::Arrived => {}
                 }
@@ -538,7 +539,7 @@ impl Robot {
                     None => self.boarding_goal(pose, &car, front, rear),
                 };
                 let Some(target) = target else {
-                    return self.wait_blocked(now, requests);
+                    return self.wait_blocked(now, requests, "no room in the car");
                 };
                 if let Some(r) = self.ride.as_mut() {
                     r.target = Some(target);
@@ -550,7 +551,7 @@ impl Robot {
                         }
                         v
                     }
-                    Move::Blocked => self.wait_blocked(now, requests),
+                    Move::Blocked => self.wait_blocked(now, requests, "something on the way in"),
                     Move::Arrived => {
                         self.release(requests, &car);
                         self.phase(RidePhase::Aboard, Reason::Inside, now);
@@ -629,9 +630,12 @@ impl Robot {
     }
 
     /// Stands while the way in is blocked; lets the car go after `elevator.blocked_s`.
-    fn wait_blocked(&mut self, now: f64, requests: &mut Vec<Request>) -> Velocity {
+    fn wait_blocked(&mut self, now: f64, requests: &mut Vec<Request>, why: &'static str) -> Velocity {
         let limit = self.config.elevator.blocked_s;
         let Some(r) = self.ride.as_mut() else { return Velocity::default() };
+        if r.blocked_since.is_none() {
+            tracing::debug!(why, now, "the way into the car is blocked");
+        }
         let since = *r.blocked_since.get_or_insert(now);
         if now - since > limit {
             self.let_go(now, Reason::WayBlocked, requests);
