@@ -314,20 +314,14 @@ fn trip_until_docked(
     say: &dyn Fn(&str),
 ) -> Result<()> {
     use storey_task::{DockPhase, TaskState};
-    let t0 = d.sim().time;
     let (mut restarted, mut person): (bool, Option<(usize, f64)>) = (!restart, None);
     let mut at_door: Option<f64> = None;
     let mut state = d.robot.state().kind();
-    while d.sim().time - t0 < 3600.0 {
-        d.cycle()?;
+    d.run_tours(tours, 3600.0, |d| {
         let now = d.sim().time;
         if d.robot.state().kind() != state {
             state = d.robot.state().kind();
-            if matches!(state, storey_task::StateKind::Delivering(storey_task::DeliveryPhase::AtDoor)) {
-                let parcel = match d.robot.state() {
-                    TaskState::Delivering { parcel, .. } => parcel.clone(),
-                    _ => String::new(),
-                };
+            if let TaskState::Delivering { parcel, phase: storey_task::DeliveryPhase::AtDoor } = d.robot.state() {
                 say(&format!("at the door with {parcel}"));
             }
         }
@@ -367,15 +361,8 @@ fn trip_until_docked(
             }
             person = Some((i, f64::INFINITY));
         }
-        let docked = matches!(d.robot.state(), TaskState::Docking { phase: DockPhase::Loading, .. });
-        if docked && d.robot.deliveries().tours >= tours && d.robot.center_pending() == 0 {
-            return Ok(());
-        }
-        if let TaskState::Blocked { reason, .. } = d.robot.state() {
-            bail!("blocked on trip {tours}: {reason:?}");
-        }
-    }
-    bail!("trip {tours} not back in the station within an hour (state {:?})", d.robot.state())
+        Ok(())
+    })
 }
 
 /// The corner of the bay `rect` farthest from the gate and the docking point, 0.4 m in.

@@ -650,6 +650,31 @@ impl Harness {
         bail!("not done in {max_s} s (state {:?})", self.robot.state())
     }
 
+    /// Steps until the robot is back in the station after its `tours`-th tour: docked
+    /// (loading), the tours reported, nothing left to send to the control center; `on_step`
+    /// runs after every cycle (a test's or the demo's injected trouble). An error when the
+    /// robot is blocked, `on_step` fails, or `max_s` of simulated time pass.
+    pub fn run_tours(
+        &mut self,
+        tours: usize,
+        max_s: f64,
+        mut on_step: impl FnMut(&mut Harness) -> Result<()>,
+    ) -> Result<()> {
+        let t0 = self.sim().time;
+        while self.sim().time - t0 < max_s {
+            self.cycle()?;
+            on_step(self)?;
+            let docked = matches!(self.robot.state(), TaskState::Docking { phase: DockPhase::Loading, .. });
+            if docked && self.robot.deliveries().tours >= tours && self.robot.center_pending() == 0 {
+                return Ok(());
+            }
+            if let TaskState::Blocked { reason, .. } = self.robot.state() {
+                bail!("blocked on trip {tours}: {reason:?}");
+            }
+        }
+        bail!("trip {tours} not back in the station within {max_s} s (state {:?})", self.robot.state())
+    }
+
     /// Drives to base node `to` (a room number, `dock`, a node name) on any floor: steps
     /// until the robot has arrived; an error when it is blocked or takes over `max_s`.
     pub fn go_to(&mut self, to: &str) -> Result<()> {

@@ -9,7 +9,7 @@ use storey::desk::{Answer, Desk, DeskOptions, ParcelTally};
 use storey::harness::{Harness, HarnessOptions};
 use storey_center::domain::ParcelState;
 use storey_sim::{BuildingSpec, LidarModel, Sim};
-use storey_task::{DeliveryPhase, DockPhase, Reason, RobotConfig, RobotEvent, StateKind, TaskState};
+use storey_task::{DeliveryPhase, Reason, RobotConfig, RobotEvent, StateKind, TaskState};
 
 mod common;
 
@@ -33,18 +33,9 @@ fn desk(h: &Harness, absent_timeout_s: f64) -> Desk {
 
 /// Steps until the robot is back in the station after `tours` tours.
 fn run_tours(h: &mut Harness, tours: usize, max_s: f64) {
-    let t0 = h.sim().time;
-    while h.sim().time - t0 < max_s {
-        h.cycle().expect("cycle");
-        let docked = matches!(h.robot.state(), TaskState::Docking { phase: DockPhase::Loading, .. });
-        if docked && h.robot.deliveries().tours >= tours && h.robot.center_pending() == 0 {
-            return;
-        }
-        if let TaskState::Blocked { reason, .. } = h.robot.state() {
-            panic!("blocked: {reason:?}; {:?}", h.transitions);
-        }
+    if let Err(e) = h.run_tours(tours, max_s, |_| Ok(())) {
+        panic!("{e:#}; {:?}; {:?}", h.transitions, h.desk.as_ref().map(|d| &d.log));
     }
-    panic!("not back after {max_s} s: {:?}; {:?}", h.robot.state(), h.desk.as_ref().map(|d| &d.log));
 }
 
 fn count(h: &Harness, reason: Reason) -> usize {
@@ -136,10 +127,8 @@ fn a_center_restart_while_the_robot_waits_at_a_door_loses_nothing() {
     d.force("Q2", Answer::Here(3.0));
     h.attach_desk(d);
     h.queue_parcels(2);
-    let t0 = h.sim().time;
     let (mut restarted, mut at_door) = (false, None);
-    while h.sim().time - t0 < 900.0 {
-        h.cycle().expect("cycle");
+    h.run_tours(1, 900.0, |h| {
         let now = h.sim().time;
         if at_door.is_none() && matches!(h.robot.state(), TaskState::Delivering { .. }) {
             at_door = Some(now);
@@ -147,14 +136,12 @@ fn a_center_restart_while_the_robot_waits_at_a_door_loses_nothing() {
         if !restarted && at_door.is_some_and(|t| now - t > 1.0) {
             // Down for 15 s from 1 s after the arrival: the recipient's press (3 s after
             // the notice) fails and is tried again, the robot's messages wait.
-            h.desk.as_mut().expect("desk").restart(now, 15.0).expect("restart");
+            h.desk.as_mut().expect("desk").restart(now, 15.0)?;
             restarted = true;
         }
-        let docked = matches!(h.robot.state(), TaskState::Docking { phase: DockPhase::Loading, .. });
-        if docked && h.robot.deliveries().tours == 1 && h.robot.center_pending() == 0 {
-            break;
-        }
-    }
+        Ok(())
+    })
+    .expect("back in the station");
     assert!(restarted);
     let desk = h.desk.as_ref().expect("desk");
     assert_eq!(
