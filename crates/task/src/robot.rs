@@ -366,8 +366,8 @@ impl Robot {
         match e {
             InEvent::Elevator(e) => self.on_elevator(e, now),
             InEvent::Station(e) => self.on_station(e, now),
-            InEvent::Center(e) => self.on_center(e, now),
-            InEvent::ParcelBox(e) => self.on_box(e, now),
+            InEvent::Center(e) => self.on_center(e),
+            InEvent::ParcelBox(e) => self.on_box(e),
         }
     }
 

@@ -114,7 +114,7 @@ impl Robot {
         self.tell(RobotMsg::Departure);
     }
 
-    pub(super) fn on_center(&mut self, e: &CenterEvent, now: f64) {
+    pub(super) fn on_center(&mut self, e: &CenterEvent) {
         let Some(c) = self.center.as_mut() else {
             self.events.push(RobotEvent::Unexpected(InEvent::Center(e.clone())));
             return;
@@ -126,13 +126,13 @@ impl Robot {
             }
             CenterEvent::Disconnected => c.connected = false,
             CenterEvent::Frame(f) => match c.link.receive(f) {
-                Some(m) => self.on_center_msg(m, now),
+                Some(m) => self.on_center_msg(m),
                 None => self.events.push(RobotEvent::Unexpected(InEvent::Center(e.clone()))),
             },
         }
     }
 
-    fn on_center_msg(&mut self, m: CenterMsg, now: f64) {
+    fn on_center_msg(&mut self, m: CenterMsg) {
         match m {
             CenterMsg::Welcome { .. } | CenterMsg::Ack { .. } => {}
             CenterMsg::Refused { seq, status, message } => {
@@ -146,7 +146,7 @@ impl Robot {
                 let station = self.station_goal();
                 tracing::info!(tour, stops = stops.len(), %station, "tour received");
                 self.tour = Some(Tour { id: tour, stops, next: 0, delivered: Vec::new(), kept: Vec::new(), station });
-                self.drive_to_stop(now);
+                self.drive_to_stop();
             }
             CenterMsg::OpenBox { parcel } => {
                 if self.at_door(&parcel, DeliveryPhase::AtDoor) {
@@ -164,13 +164,13 @@ impl Robot {
                     if let Some(t) = self.tour.as_mut() {
                         t.kept.push(parcel);
                     }
-                    self.next_stop(Reason::RecipientAbsent, now);
+                    self.next_stop(Reason::RecipientAbsent);
                 }
             }
         }
     }
 
-    pub(super) fn on_box(&mut self, e: &BoxEvent, now: f64) {
+    pub(super) fn on_box(&mut self, e: &BoxEvent) {
         let BoxEvent::Taken { parcel } = e;
         if !self.at_door(parcel, DeliveryPhase::BoxOpen) {
             self.events.push(RobotEvent::Unexpected(InEvent::ParcelBox(e.clone())));
@@ -181,7 +181,7 @@ impl Robot {
             t.delivered.push(parcel.clone());
         }
         self.deliveries.delivered += 1;
-        self.next_stop(Reason::ParcelTaken, now);
+        self.next_stop(Reason::ParcelTaken);
     }
 
     fn at_door(&self, parcel: &str, phase: DeliveryPhase) -> bool {
@@ -199,7 +199,7 @@ impl Robot {
 
     /// Drives to the current stop's room, or back to the station after the last; a room
     /// the map does not have is skipped (its parcel kept aboard).
-    fn drive_to_stop(&mut self, now: f64) {
+    fn drive_to_stop(&mut self) {
         loop {
             let Some(t) = self.tour.as_ref() else { return };
             let goal = match t.stops.get(t.next) {
@@ -219,7 +219,7 @@ impl Robot {
                         }
                         None => {
                             // No station to return to: the tour ends where the robot is.
-                            self.end_tour(now);
+                            self.end_tour();
                             return;
                         }
                     }
@@ -229,7 +229,7 @@ impl Robot {
     }
 
     /// On to the next stop: at the same door at once, else driving there.
-    fn next_stop(&mut self, reason: Reason, now: f64) {
+    fn next_stop(&mut self, reason: Reason) {
         let Some(t) = self.tour.as_mut() else { return };
         let here = t.stops.get(t.next).map(|s| s.room.clone());
         t.next += 1;
@@ -238,7 +238,7 @@ impl Robot {
         if same {
             self.arrive_at_stop();
         } else {
-            self.drive_to_stop(now);
+            self.drive_to_stop();
         }
     }
 
@@ -252,7 +252,7 @@ impl Robot {
     }
 
     /// Back at the station: the parcels brought back are returned, the tour is over.
-    fn end_tour(&mut self, _now: f64) {
+    fn end_tour(&mut self) {
         let Some(t) = self.tour.take() else { return };
         let unvisited = t.stops.iter().skip(t.next).map(|s| s.parcel.clone());
         let back: Vec<String> = t.kept.iter().cloned().chain(unvisited).collect();
@@ -270,21 +270,28 @@ impl Robot {
         if self.center.is_none() {
             return;
         }
-        let stop_room = self.tour.as_ref().and_then(|t| t.stops.get(t.next)).map(|s| s.room.clone());
-        match self.state.clone() {
-            TaskState::Arrived { goal } if stop_room.as_deref() == Some(goal.as_str()) => self.arrive_at_stop(),
-            TaskState::Delivering { parcel, phase: DeliveryPhase::BoxOpen } => {
-                if let Some(c) = self.center.as_mut().filter(|c| !c.box_asked) {
-                    c.box_asked = true;
-                    requests.push(Request::ParcelBox(BoxRequest::Open { parcel }));
-                }
-            }
-            TaskState::Docking { phase: DockPhase::Loading, .. }
-                if self.tour.as_ref().is_some_and(|t| t.next >= t.stops.len()) =>
+        // Read without cloning the state (this runs every step).
+        let next_room = self.tour.as_ref().and_then(|t| t.stops.get(t.next)).map(|s| s.room.as_str());
+        let at_stop = matches!(&self.state, TaskState::Arrived { goal } if next_room == Some(goal.as_str()));
+        let open_box = match &self.state {
+            TaskState::Delivering { parcel, phase: DeliveryPhase::BoxOpen }
+                if self.center.as_ref().is_some_and(|c| !c.box_asked) =>
             {
-                self.end_tour(now);
+                Some(parcel.clone())
             }
-            _ => {}
+            _ => None,
+        };
+        let tour_done = matches!(self.state, TaskState::Docking { phase: DockPhase::Loading, .. })
+            && self.tour.as_ref().is_some_and(|t| t.next >= t.stops.len());
+        if at_stop {
+            self.arrive_at_stop();
+        } else if let Some(parcel) = open_box {
+            if let Some(c) = self.center.as_mut() {
+                c.box_asked = true;
+            }
+            requests.push(Request::ParcelBox(BoxRequest::Open { parcel }));
+        } else if tour_done {
+            self.end_tour();
         }
         self.heartbeat(now);
     }
