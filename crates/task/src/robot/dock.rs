@@ -57,6 +57,13 @@ const RELIABLE_PX: f64 = 16.0;
 /// this many pixels finds quads in its next image on every second pixel (px): in the
 /// simulator's station, every second pixel finds 0.16 m tags down to 15 px (2.2 m).
 const NEAR_SIDE_PX: f64 = 20.0;
+/// In the 180° turn the rear camera is asked for images once the turn left is below this
+/// (rad): the inside marker is straight behind at the end, and the camera sees 45° to
+/// each side.
+const TURN_VIEW_RAD: f64 = std::f64::consts::FRAC_PI_3;
+/// Leaving, the rear camera is asked for images once it is this close to the outside
+/// marker's wall, along the axis (m).
+const WALL_VIEW_M: f64 = 0.5;
 /// The final alignment by the inside marker behind ends within this (rad).
 const ALIGN_TOLERANCE_RAD: f64 = 0.006;
 /// Positions on the way (not the docking point) are reached within this (m).
@@ -437,19 +444,6 @@ impl Robot {
         self.see_markers(frame);
         let o = self.config.dock.clone();
         let Some(d) = self.docking.as_mut() else { return Velocity::default() };
-        let camera = match d.phase {
-            DockPhase::Searching | DockPhase::ApproachFar | DockPhase::ApproachNear | DockPhase::BackingOff => {
-                Some(CameraId::Front)
-            }
-            DockPhase::Turning | DockPhase::Departing => Some(CameraId::Rear),
-            DockPhase::Stopping | DockPhase::Loading | DockPhase::ToDriving => None,
-        };
-        if let Some(c) = camera
-            && now + 1e-9 >= d.next_image
-        {
-            self.cameras_wanted.push(c);
-            d.next_image = now + o.camera_period_s;
-        }
         // The station frame in the robot's: its origin from the nearest marker seen.
         let (s, c) = d.yaw.sin_cos();
         let from = |m: [f64; 2], xy: [f64; 2]| [m[0] - (c * xy[0] - s * xy[1]), m[1] - (s * xy[0] + c * xy[1])];
@@ -460,6 +454,25 @@ impl Robot {
         };
         let to_frame = |p: [f64; 2]| [origin[0] + c * p[0] - s * p[1], origin[1] + s * p[0] + c * p[1]];
         let along = c * (pose[0] - origin[0]) + s * (pose[1] - origin[1]);
+        // A camera is asked for only where a marker can be in its view: in the turn, once
+        // the rear camera's axis is within 60° of the way in (its field is 90°); leaving,
+        // once the rear camera is within 0.5 m of the outside marker's wall (the marker
+        // faces out: from inside the station its back is to the camera).
+        let rear_along = along + self.config.rear_camera.x_m * wrap(pose[2] - d.yaw).cos();
+        let camera = match d.phase {
+            DockPhase::Searching | DockPhase::ApproachFar | DockPhase::ApproachNear | DockPhase::BackingOff => {
+                Some(CameraId::Front)
+            }
+            DockPhase::Turning => (wrap(d.yaw + PI - pose[2]).abs() < TURN_VIEW_RAD).then_some(CameraId::Rear),
+            DockPhase::Departing => (rear_along < o.outside_marker.xy[0] + WALL_VIEW_M).then_some(CameraId::Rear),
+            DockPhase::Stopping | DockPhase::Loading | DockPhase::ToDriving => None,
+        };
+        if let Some(c) = camera
+            && now + 1e-9 >= d.next_image
+        {
+            self.cameras_wanted.push(c);
+            d.next_image = now + o.camera_period_s;
+        }
         let yaw = d.yaw;
         let (front, rear) = lasers;
         let drive =
