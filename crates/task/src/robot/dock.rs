@@ -102,7 +102,10 @@ impl MarkerEyes {
 
     /// The tags in `camera`'s image whose ids are among `ids`.
     fn detect(&mut self, camera: CameraId, gray: &GrayImage, ids: [u32; 2]) -> Vec<TagDetection> {
-        let slot = camera as usize;
+        let slot = match camera {
+            CameraId::Front => 0,
+            CameraId::Rear => 1,
+        };
         let detector = if self.near_for[slot] { &mut self.near } else { &mut self.full };
         let found: Vec<TagDetection> = detector.detect(gray).into_iter().filter(|d| ids.contains(&d.id)).collect();
         let side =

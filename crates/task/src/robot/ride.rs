@@ -505,11 +505,15 @@ impl Robot {
                     self.renew_hold(requests, now, from_area);
                 }
                 // To the allocated car's hall, then face its centre.
+                // (A way that was blocked and is free again starts the wait afresh.)
                 match self.straight(pose, car.hall, false, front, 0.08) {
-                    Move::Go(v) => return v,
+                    Move::Go(v) => {
+                        self.unblocked();
+                        return v;
+                    }
                     Move::Blocked if open => return self.wait_blocked(now, requests, "the hall"),
                     Move::Blocked => return Velocity::default(),
-                    Move::Arrived => {}
+                    Move::Arrived => self.unblocked(),
                 }
                 let face = (car.centre[1] - pose[1]).atan2(car.centre[0] - pose[0]);
                 if let Some(turn) = turn_to(pose, face, o.align_rps, 0.05) {
@@ -546,9 +550,7 @@ impl Robot {
                 }
                 match self.straight(pose, target, false, front, 0.05) {
                     Move::Go(v) => {
-                        if let Some(r) = self.ride.as_mut() {
-                            r.blocked_since = None;
-                        }
+                        self.unblocked();
                         v
                     }
                     Move::Blocked => self.wait_blocked(now, requests, "something on the way in"),
@@ -627,6 +629,13 @@ impl Robot {
         }
         self.phase(RidePhase::Calling, Reason::CarLost, now);
         Velocity::default()
+    }
+
+    /// The way in is free (again): a later block waits `elevator.blocked_s` afresh.
+    fn unblocked(&mut self) {
+        if let Some(r) = self.ride.as_mut() {
+            r.blocked_since = None;
+        }
     }
 
     /// Stands while the way in is blocked; lets the car go after `elevator.blocked_s`.
