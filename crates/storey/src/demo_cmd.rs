@@ -530,7 +530,7 @@ fn run_day(
         })
         .collect();
     let sim_s = d.sim().time;
-    let value = json!({"day": TABLE2_DAYS[day - 1].0, "floors": fl, "scans": all.scans, "mean_err_m": all.mean_m,
+    let value = json!({"day": TABLE2_DAYS[day - 1].0, "floors": fl, "scans": all.scans, "scans_registered": loc_ms.len(), "mean_err_m": all.mean_m,
            "max_err_m": all.max_m, "yaw_mean_err_deg": all.yaw_mean_deg, "lost": lost, "distance_m": distance,
            "elevator_rides": d.rides, "boardings": d.rides, "docking": docking,
            "dockings": {"trips": trips.len(), "docked": docked, "loads": d.station.loads.len()},

@@ -152,6 +152,8 @@ pub struct Harness {
     pub station: Station,
     /// Camera images rendered for the robot (count).
     pub images: usize,
+    /// LiDAR sweeps cast (the robot declines those it would not register).
+    pub sweeps: usize,
     /// Wall time spent rendering them (s).
     pub camera_s: f64,
     /// Wall time spent casting the LiDAR and the lasers (s).
@@ -245,6 +247,7 @@ impl Harness {
             trace: std::env::var_os("STOREY_TRACE").is_some(),
             station: Station::default(),
             images: 0,
+            sweeps: 0,
             camera_s: 0.0,
             cast_s: 0.0,
             desk: None,
@@ -595,9 +598,12 @@ impl Harness {
         let cameras = self.camera_images()?;
         let t = Instant::now();
         let (lidar, front, rear) = (self.options.lidar.clone(), self.front.clone(), self.rear.clone());
+        // A sweep the robot declined is not cast (a real driver's would be dropped).
+        let wanted = self.last.as_ref().is_none_or(|o| o.lidar);
         let (scan, front, rear, sim_ms, odometry, imu) = {
             let mut sim = self.sim.lock();
-            let scan = sim.lidar_scan(&lidar)?;
+            let scan = if wanted { Some(sim.lidar_scan(&lidar)?) } else { None };
+            self.sweeps += usize::from(wanted);
             let now = sim.time;
             let front = laser(now, sim.laser_scan(&front)?);
             let rear = laser(now, sim.laser_scan(&rear)?);
@@ -613,7 +619,7 @@ impl Harness {
             (scan, front, rear, sim_ms, odometry, imu)
         };
         let frame = SensorFrame {
-            lidar: Some(LidarSweep { stamp: scan.stamp, points: scan.points, t: scan.t }),
+            lidar: scan.map(|s| LidarSweep { stamp: s.stamp, points: s.points, t: s.t }),
             front_laser: Some(front),
             rear_laser: Some(rear),
             odometry: if self.options.wheel_odometry { odometry } else { Vec::new() },

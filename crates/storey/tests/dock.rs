@@ -51,6 +51,16 @@ fn dock_error(h: &Harness) -> (f64, f64) {
     ((r[0] - d.pose[0]).hypot(r[1] - d.pose[1]), e.sin().atan2(e.cos()).to_degrees().abs())
 }
 
+/// The last sweep registered against the map (the robot declines sweeps between
+/// registrations while driving and standing by: those are dead-reckoned, not accepted),
+/// checked to be of the last second.
+fn last_registered(h: &Harness) -> &storey::harness::Sample {
+    let last = h.samples.iter().rev().find(|s| s.times.registration > 0.0).expect("a registered sweep");
+    let end = h.samples.last().expect("samples").time;
+    assert!(end - last.time <= 1.0, "no sweep registered since {:.1} s (end {end:.1} s)", last.time);
+    last
+}
+
 fn collisions(h: &Harness) -> usize {
     h.sim().robot.as_ref().map_or(usize::MAX, |r| r.collisions)
 }
@@ -89,7 +99,7 @@ fn the_robot_docks_by_the_markers_is_loaded_leaves_and_drives_on() {
     all.extend([DockPhase::Departing, DockPhase::ToDriving]);
     assert_eq!(phases(&h), all);
     // Out of the station the map registration has taken over again.
-    let last = h.samples.last().expect("samples");
+    let last = last_registered(&h);
     assert!(last.accepted && last.err_m < 0.1, "after the departure: {last:?}");
     h.go_to_within("805", 300.0).unwrap_or_else(|e| panic!("{e:#}: {:?}", h.transitions));
     assert_eq!(collisions(&h), 0);
@@ -206,7 +216,7 @@ fn a_goal_given_on_the_approach_drops_the_docking_and_drives_there() {
         .unwrap_or_else(|e| panic!("{e:#}: {:?}", h.transitions));
     h.go_to_within("808", 120.0).unwrap_or_else(|e| panic!("{e:#}: {:?}", h.transitions));
     // Registration resumed where the docking was dropped.
-    let last = h.samples.last().expect("samples");
+    let last = last_registered(&h);
     assert!(last.accepted && last.err_m < 0.1, "at 808: {last:?}");
     assert_eq!(collisions(&h), 0);
 }

@@ -44,6 +44,12 @@ fn an_ordinary_drive_with_people_in_building_b_is_accurate() {
     assert!(s.max_m <= 0.25, "max {:.3} m", s.max_m);
     assert!(s.yaw_mean_deg <= 0.5, "yaw {:.3}°", s.yaw_mean_deg);
     assert_eq!(s.lost_scans, 0, "lost on an ordinary drive");
+    // Driving, one sweep in two is registered (task.drive_register_s, 0.2 s); the others
+    // are declined, and the harness does not cast them.
+    let registered = d.samples.iter().filter(|s| s.times.registration > 0.0).count();
+    eprintln!("{registered} of {} steps registered, {} sweeps cast", d.samples.len(), d.sweeps);
+    assert!(registered <= d.sweeps && d.sweeps * 10 <= d.samples.len() * 6, "{} sweeps cast", d.sweeps);
+    assert!(registered * 10 >= d.samples.len() * 4, "{registered} registered");
 }
 
 #[test]

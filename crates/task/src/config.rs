@@ -484,6 +484,11 @@ pub struct TaskOptions {
     pub update_min_a_deg: f64,
     /// ... or this long after it (s; 0: every sweep is registered).
     pub update_max_s: f64,
+    /// Driving a floor leg with wheel odometry and a confident pose, a sweep is
+    /// registered at most this often (s): the robot declines the sweeps between (it says
+    /// so in [`crate::Output::lidar`]) and its pose runs on by odometry, as AMCL updates
+    /// only every `update_min_d` of travel. 0 (or one sweep period): every sweep.
+    pub drive_register_s: f64,
 }
 
 impl Default for TaskOptions {
@@ -498,6 +503,7 @@ impl Default for TaskOptions {
             update_min_d_m: 0.02,
             update_min_a_deg: 1.0,
             update_max_s: 1.0,
+            drive_register_s: 0.2,
         }
     }
 }
@@ -628,6 +634,7 @@ impl RobotConfig {
             ("task.update_min_d_m", self.task.update_min_d_m),
             ("task.update_min_a_deg", self.task.update_min_a_deg),
             ("task.update_max_s", self.task.update_max_s),
+            ("task.drive_register_s", self.task.drive_register_s),
             ("elevator.hold_renew_s", self.elevator.hold_renew_s),
             ("elevator.clearance_m", self.elevator.clearance_m),
             ("elevator.let_out_s", self.elevator.let_out_s),

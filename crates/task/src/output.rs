@@ -160,6 +160,9 @@ pub struct Output {
     pub requests: Vec<Request>,
     /// The cameras whose images the next frame should bring (empty: none needed).
     pub cameras: Vec<crate::CameraId>,
+    /// Whether the next frame should bring a LiDAR sweep (`false`: the robot would not
+    /// register it, see `task.drive_register_s`; a sweep sent anyway is dead-reckoned over).
+    pub lidar: bool,
     /// Frames for the control center's link (JSON, in order; see
     /// [`crate::Robot::connect_center`]).
     pub center: Vec<String>,

@@ -18,7 +18,7 @@ mod motion;
 pub use deliver::{Deliveries, HEARTBEAT_S, Tour};
 mod ride;
 use crate::pose::{MotionTrack, Pose2, arc, between, compose, flatten, planar};
-use crate::state::{BlockReason, Reason, TaskState};
+use crate::state::{BlockReason, Reason, RidePhase, TaskState};
 use crate::teb_controller::TebController;
 use nalgebra::Isometry3;
 use storey_localize::{Confidence, Estimate, Event, FloorMap, Localizer, ScanInput, Twist};
@@ -101,6 +101,15 @@ pub struct Robot {
     center: Option<deliver::CenterLink>,
     /// The last registered sweep: its stamp and whether it was accepted.
     registered: Option<(f64, bool)>,
+    /// The time the localizer's pose is for (its last scan, or a pose put there): the
+    /// start of the wheel odometry its next scan is given.
+    loc_stamp: Option<f64>,
+    /// Whether this step's frame was to bring a LiDAR sweep (the last output's `lidar`).
+    sweep_wanted: bool,
+    /// The front and rear laser ranges at the last registered sweep ...
+    lasers_registered: [Option<Vec<f32>>; 2],
+    /// ... and whether this step's differ from them (the scene moved: no standing by).
+    scene_moved: bool,
     /// The tour being delivered.
     tour: Option<Tour>,
     /// What the tours came to.
@@ -175,6 +184,10 @@ impl Robot {
             cameras_wanted: Vec::new(),
             center: None,
             registered: None,
+            loc_stamp: None,
+            sweep_wanted: true,
+            lasers_registered: [None, None],
+            scene_moved: false,
             tour: None,
             deliveries: Deliveries::default(),
             config,
@@ -251,6 +264,7 @@ impl Robot {
         let k = self.loc_index(floor)?;
         self.localizer.set_floor(k, planar(pose, 0.0) * self.t_base_lidar)?;
         self.anchor = Some(Anchor { floor, stamp, base: pose, velocity: (0.0, 0.0) });
+        self.loc_stamp = Some(stamp);
         self.guess = None;
         self.registered = None;
         if self.state == TaskState::Lost {
@@ -323,6 +337,7 @@ impl Robot {
                 command: Velocity::default(),
                 requests: Vec::new(),
                 cameras: Vec::new(),
+                lidar: true,
                 center: self.center_frames(),
                 state: self.state.clone(),
                 diagnostics,
@@ -335,7 +350,23 @@ impl Robot {
         for e in &frame.events {
             self.on_event(e, now);
         }
-        let localization = frame.lidar.as_ref().and_then(|s| self.localize(s));
+        let lasers = [&frame.front_laser, &frame.rear_laser];
+        self.scene_moved = lasers.iter().zip(&self.lasers_registered).any(|(now, then)| match (now, then) {
+            (Some(now), Some(then)) => ranges_differ(&now.ranges, then),
+            _ => false,
+        });
+        let registered = self.registered;
+        let localization = match &frame.lidar {
+            Some(s) => self.localize(s),
+            // Declined: the pose runs on by odometry to where the sweep would have started.
+            None if !self.sweep_wanted => {
+                self.anchor.and_then(|a| self.dead_reckon(a, now - self.config.lidar.sweep_s()))
+            }
+            None => None,
+        };
+        if self.registered != registered {
+            self.lasers_registered = lasers.map(|l| l.as_ref().map(|l| l.ranges.clone()));
+        }
         let pose = self.pose_at(now);
         let command = match pose {
             Some(p) => self.drive(p, frame, now, dt, &mut requests),
@@ -347,10 +378,12 @@ impl Robot {
             v_mps: command.v_mps.clamp(-b.v_max_mps, b.v_max_mps),
             w_rps: command.w_rps.clamp(-b.w_max_rps, b.w_max_rps),
         };
+        self.sweep_wanted = !self.declines_next_sweep(now);
         Output {
             command,
             requests,
             cameras: std::mem::take(&mut self.cameras_wanted),
+            lidar: self.sweep_wanted,
             center: self.center_frames(),
             state: self.state.clone(),
             diagnostics: Diagnostics {
@@ -386,7 +419,7 @@ impl Robot {
         let sweep_s = self.config.lidar.sweep_s();
         let mount = self.t_base_lidar;
         let in_sensor = |m: Pose2| mount.inverse() * planar(m, 0.0) * mount;
-        let previous = self.anchor.map(|a| a.stamp);
+        let previous = self.loc_stamp.or(self.anchor.map(|a| a.stamp));
         let odometry = previous.and_then(|p| self.motion.motion(p, sweep.stamp)).map(in_sensor);
         let twist =
             self.motion.motion(sweep.stamp, sweep.stamp + sweep_s).map(|m| Twist::from_motion(&in_sensor(m), sweep_s));
@@ -397,10 +430,11 @@ impl Robot {
             return self.initialise(g, &input);
         }
         let anchor = self.anchor?;
-        if !self.registering() || self.standing_by(sweep.stamp) {
+        if !self.registering() || !self.sweep_wanted || self.standing_by(sweep.stamp) {
             return self.dead_reckon(anchor, sweep.stamp);
         }
         let est = self.localizer.update(&input);
+        self.loc_stamp = Some(sweep.stamp);
         let good = est.accepted && !est.lost;
         self.registered = Some((sweep.stamp, good));
         let floor = self.loc_floor.get(est.floor).copied().unwrap_or(anchor.floor);
@@ -425,17 +459,26 @@ impl Robot {
         Some(self.report(&est, floor, base))
     }
 
-    /// Waiting (at a door, idle) after an accepted registration less than
-    /// `task.update_max_s` ago, with the base, to the sweep's end, within `update_min_d_m`
-    /// and `update_min_a_deg` of where it was then (AMCL's update thresholds): the sweep
-    /// need not be registered. Never without wheel odometry (nothing would say it moved).
+    /// Waiting (at a door, idle, at a hall for a car) after an accepted registration less
+    /// than `task.update_max_s` ago, with the base, to the sweep's end, within
+    /// `update_min_d_m` and `update_min_a_deg` of where it was then (AMCL's update
+    /// thresholds), and with the lasers seeing what they saw then: the sweep need not be
+    /// registered. Never without wheel odometry (nothing would say it moved), nor when the
+    /// scene moved (a car's door opening at the hall: registered sweep by sweep, the
+    /// overlap falls gradually; a second later at once, which is how a kidnapping looks).
     fn standing_by(&self, stamp: f64) -> bool {
         let t = &self.config.task;
         let Some((last, true)) = self.registered else { return false };
-        // Not at a hall: the look into the car needs every sweep (skipping there changed
-        // which car a seeded ride met full, and a ride failed with ten calls).
-        let waiting = matches!(self.state, TaskState::Idle | TaskState::Arrived { .. } | TaskState::Delivering { .. });
-        if !waiting || stamp - last >= t.update_max_s {
+        // At a hall too, calling and waiting for the car (the walk to the car's hall and
+        // the turn to face it move the base, and are registered).
+        let waiting = matches!(
+            self.state,
+            TaskState::Idle
+                | TaskState::Arrived { .. }
+                | TaskState::Delivering { .. }
+                | TaskState::Elevator { phase: RidePhase::Calling | RidePhase::Waiting, .. }
+        );
+        if !waiting || self.scene_moved || stamp - last >= t.update_max_s {
             return false;
         }
         self.motion
@@ -443,8 +486,26 @@ impl Robot {
             .is_some_and(|m| m[0].hypot(m[1]) < t.update_min_d_m && m[2].abs() < t.update_min_a_deg.to_radians())
     }
 
-    /// A sweep not registered (in an elevator car, standing by): the anchor moves on by
-    /// odometry and the report says so (not accepted, low confidence).
+    /// Whether the sweep that starts at `next` would not be registered: not registering
+    /// now (in a car, docking by the markers), standing by (as far as the newest wheel
+    /// velocities say), or driving a floor leg with wheel odometry less than
+    /// `task.drive_register_s` after an accepted registration.
+    fn declines_next_sweep(&self, next: f64) -> bool {
+        if self.anchor.is_none() || self.guess.is_some() {
+            return false;
+        }
+        if !self.registering() || self.standing_by(next) {
+            return true;
+        }
+        let Some((last, true)) = self.registered else { return false };
+        let half = 0.5 * self.config.lidar.sweep_s();
+        matches!(self.state, TaskState::Driving { .. })
+            && next - last < self.config.task.drive_register_s - half
+            && self.motion.motion(last, next).is_some()
+    }
+
+    /// A sweep not registered (in an elevator car, standing by, declined): the anchor
+    /// moves on by odometry and the report says so (not accepted, low confidence).
     fn dead_reckon(&mut self, anchor: Anchor, stamp: f64) -> Option<Localization> {
         let at = self.pose_at(stamp)?;
         self.anchor = Some(Anchor { stamp, base: at.pose, ..anchor });
@@ -476,6 +537,7 @@ impl Robot {
                 let pose = self.localizer.pose();
                 let base = flatten(&(pose * self.t_base_lidar.inverse()));
                 self.anchor = Some(Anchor { floor: g.floor, stamp: input.stamp, base, velocity: (0.0, 0.0) });
+                self.loc_stamp = Some(input.stamp);
                 self.guess = None;
                 let back = self.before_lost.take().unwrap_or(TaskState::Idle);
                 self.transition(back, Reason::Localized);
@@ -663,4 +725,49 @@ fn cut_at(path: &[[f64; 2]], at: Option<[f64; 2]>) -> Vec<[f64; 2]> {
     let d = |p: &[f64; 2]| (p[0] - h[0]).powi(2) + (p[1] - h[1]).powi(2);
     let cut = (0..path.len()).min_by(|&a, &b| d(&path[a]).total_cmp(&d(&path[b]))).unwrap_or(0);
     path[..=cut].to_vec()
+}
+
+/// A laser's beams moved by more than this (m) ...
+const MOVED_BEAM_M: f32 = 0.1;
+/// ... in more than this share of its beams (and at least three): the scene moved.
+const MOVED_SHARE: f64 = 0.01;
+
+/// Whether two scans of one laser see different scenes (a beam moved, appeared or went).
+fn ranges_differ(now: &[f32], then: &[f32]) -> bool {
+    if now.len() != then.len() {
+        return true;
+    }
+    let moved = now
+        .iter()
+        .zip(then)
+        .filter(|(a, b)| match (a.is_finite(), b.is_finite()) {
+            (true, true) => (**a - **b).abs() > MOVED_BEAM_M,
+            (x, y) => x != y,
+        })
+        .count();
+    moved > 3.max((MOVED_SHARE * now.len() as f64) as usize)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ranges_differ;
+
+    #[test]
+    fn a_scene_moves_when_a_door_opens_not_with_range_noise() {
+        let then: Vec<f32> = (0..720).map(|i| 2.0 + (i % 7) as f32 * 0.1).collect();
+        // Range noise of a few centimetres on every beam: the same scene.
+        let noisy: Vec<f32> = then.iter().enumerate().map(|(i, r)| r + 0.03 * ((i % 5) as f32 - 2.0) / 2.0).collect();
+        assert!(!ranges_differ(&noisy, &then));
+        // A door 1 m wide at 2 m opens: ~30 beams now reach 2 m further into the car.
+        let mut open = then.clone();
+        open[340..370].iter_mut().for_each(|r| *r += 2.0);
+        assert!(ranges_differ(&open, &then));
+        // Three beams (a passing hand) are not enough; beams that vanish count.
+        let mut few = then.clone();
+        few[10..13].iter_mut().for_each(|r| *r = f32::INFINITY);
+        assert!(!ranges_differ(&few, &then));
+        few[13..20].iter_mut().for_each(|r| *r = f32::NAN);
+        assert!(ranges_differ(&few, &then));
+        assert!(ranges_differ(&then[1..], &then), "another scanner's scan");
+    }
 }

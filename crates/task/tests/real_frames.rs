@@ -48,6 +48,9 @@ fn robot(f: &[PointCloud]) -> Robot {
     };
     // The sensor is the map's origin: no mount offset, no height.
     config.lidar.z_m = 0.0;
+    // Every sweep registered (driving, the robot would register one every 0.2 s and
+    // dead-reckon over the others): the frames are 0.1 s apart and each is checked.
+    config.task.drive_register_s = 0.0;
     let floors = vec![FloorMap { name: "scene".into(), points: map, t_b_m: nalgebra::Isometry3::identity() }];
     Robot::from_maps(graph, floors, config).expect("robot")
 }
