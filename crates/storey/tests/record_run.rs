@@ -21,13 +21,16 @@ fn a_recorded_ride_opens_in_foxglove_s_reader_with_the_layout_s_topics() {
     let tmp = tempfile::tempdir().expect("dir");
     let file = tmp.path().join("ride.mcap");
     h.record_to(&file, storey_record::RecordOptions::default()).expect("record");
-    let (cycles_before, transitions_before) = (h.step_ms.len(), h.transitions.len());
+    let (cycles_before, transitions_before, sweeps_before) = (h.step_ms.len(), h.transitions.len(), h.sweeps);
     h.go_to("102").expect("102");
     let written = h.finish_recording().expect("finish").expect("a recording");
     assert_eq!(h.rides, 1);
     let cycles = (h.step_ms.len() - cycles_before) as u64;
     let n = |topic: &str| written.messages.get(topic).copied().unwrap_or(0);
-    assert_eq!(n("/lidar/points"), cycles.div_ceil(5), "every 5th sweep by default");
+    // Of the sweeps the robot took (it declines those it would not register).
+    let sweeps = (h.sweeps - sweeps_before) as u64;
+    assert!(sweeps < cycles, "{sweeps} sweeps in {cycles} cycles");
+    assert_eq!(n("/lidar/points"), sweeps.div_ceil(5), "every 5th sweep by default");
     assert_eq!((n("/laser/front"), n("/laser/rear"), n("/localization")), (cycles, cycles, cycles));
     assert_eq!(n("/map"), 2, "floor 3's map, then floor 1's after the ride");
     let transitions =
