@@ -34,17 +34,21 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
-#[test]
-fn real_photos_match_the_reference_detections() {
-    let Some(dir) = storey_testdata::dir("apriltag/apriltag_test") else {
-        return;
-    };
+/// The real photos of `apriltag/apriltag_test` (JPEGs, in name order), if present.
+fn photos() -> Option<Vec<std::path::PathBuf>> {
+    let dir = storey_testdata::dir("apriltag/apriltag_test")?;
     let mut photos: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
         .collect();
     photos.sort();
+    Some(photos)
+}
+
+#[test]
+fn real_photos_match_the_reference_detections() {
+    let Some(photos) = photos() else { return };
     assert_eq!(photos.len(), 3);
     // The ground truth was made without edge refinement (the upstream test's settings).
     // The reference C library (pyapriltags 3.4.3) finds 46 of the 47 with these settings.
@@ -60,6 +64,45 @@ fn real_photos_match_the_reference_detections() {
     assert!(found >= 45, "found {found} of 47 with edge refinement");
     assert_eq!(false_pos, 0);
     assert!(mean < 0.5, "mean corner {mean} px with edge refinement");
+}
+
+/// Searching only the rows below the middle of each real photo finds the tags the whole
+/// search finds there, with the same corners (edges refined and bits decoded on the whole
+/// image), and none above; at 1 and 2 decimation.
+#[test]
+fn a_band_of_rows_finds_the_tags_in_it_as_the_whole_search_does() {
+    let Some(photos) = photos() else { return };
+    let mut compared = 0;
+    for decimate in [1, 2] {
+        let mut det = TagDetector::new(TagOptions { quad_decimate: decimate, ..TagOptions::default() }).unwrap();
+        for photo in &photos {
+            let (w, h, px) = load_gray(photo);
+            let im = GrayImage::new(w, h, &px).unwrap();
+            let first = h / 2;
+            let all = det.detect(&im);
+            let band = det.detect_below(&im, first);
+            let top =
+                |t: &storey_perceive::apriltag::TagDetection| t.corners.iter().map(|c| c[1]).fold(f64::MAX, f64::min);
+            // The band starts on the threshold's tile grid, at or above `first`.
+            let inside: Vec<_> = all.iter().filter(|t| top(t) >= first as f64 + 2.0).collect();
+            for t in &inside {
+                let m = band.iter().find(|b| b.id == t.id && dist(b.center, t.center) < 1.0);
+                let m = m.unwrap_or_else(|| {
+                    panic!("{}: tag {} at {:?} not found in the band", photo.display(), t.id, t.center)
+                });
+                for (a, b) in m.corners.iter().zip(&t.corners) {
+                    assert!(dist(*a, *b) < 0.05, "{}: tag {} corner {a:?} vs {b:?}", photo.display(), t.id);
+                }
+                compared += 1;
+            }
+            assert!(
+                band.iter().all(|b| top(b) >= (first - first % (4 * decimate)) as f64 - 1.0),
+                "a tag above the band"
+            );
+        }
+    }
+    eprintln!("{compared} tags below the middle compared");
+    assert!(compared >= 20, "only {compared} tags below the middle compared");
 }
 
 /// (found, false positives, worst corner px, mean corner px) over the photos.

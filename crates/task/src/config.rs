@@ -127,6 +127,11 @@ pub struct MarkerConfig {
     pub size_m: f64,
     /// Its centre in the station frame (m).
     pub xy: [f64; 2],
+    /// Its centre's height above the floor (m), if known. With both markers' heights
+    /// known and both below the level cameras, no camera row above the horizon is
+    /// searched for them (half the image).
+    #[serde(default)]
+    pub z_m: Option<f64>,
 }
 
 /// Docking by markers (seed paper IV.D.4, Table 1, Algorithm 2). The station's geometry
@@ -183,8 +188,8 @@ pub struct DockOptions {
 impl Default for DockOptions {
     fn default() -> Self {
         DockOptions {
-            outside_marker: MarkerConfig { id: 0, size_m: 0.16, xy: [-5.62, -1.6] },
-            inside_marker: MarkerConfig { id: 1, size_m: 0.16, xy: [1.38, 0.0] },
+            outside_marker: MarkerConfig { id: 0, size_m: 0.16, xy: [-5.62, -1.6], z_m: Some(0.6) },
+            inside_marker: MarkerConfig { id: 1, size_m: 0.16, xy: [1.38, 0.0], z_m: Some(0.5) },
             gate_xy: [-5.6, 0.0],
             alpha_m: 4.0,
             beta_m: 1.38,
@@ -645,7 +650,11 @@ impl RobotConfig {
             ("dock.entrance_m", self.dock.entrance_m),
             ("dock.back_off_m", self.dock.back_off_m),
         ];
-        for (field, v) in non_negative {
+        let heights = [
+            ("dock.outside_marker.z_m", self.dock.outside_marker.z_m),
+            ("dock.inside_marker.z_m", self.dock.inside_marker.z_m),
+        ];
+        for (field, v) in non_negative.into_iter().chain(heights.into_iter().filter_map(|(f, z)| z.map(|z| (f, z)))) {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, v, "a finite number, 0 or more");
             }
@@ -829,6 +838,11 @@ mod tests {
         // Docking and the cameras.
         assert!(err("[dock]\nalpha_m = 0.0\n").contains("dock.alpha_m"));
         assert!(err("[dock]\ngamma_s = -1.0\n").contains("dock.gamma_s"));
+        let e = err("[dock]\noutside_marker = { id = 0, size_m = 0.16, xy = [0.0, 0.0], z_m = -0.6 }\n");
+        assert!(e.contains("dock.outside_marker.z_m"), "{e}");
+        // A marker given without its height is searched for in the whole image.
+        let ok = RobotConfig::from_toml("[dock]\ninside_marker = { id = 1, size_m = 0.16, xy = [1.0, 0.0] }\n", "r");
+        assert_eq!(ok.expect("loads").dock.inside_marker.z_m, None);
         assert!(err("[dock]\nview_bearing_deg = 90.0\n").contains("dock.view_bearing_deg"));
         assert!(err("[dock]\nmax_searches = 0\n").contains("dock.max_searches"));
         assert!(err("[dock]\ngate_xy = [1.0, 0.0]\n").contains("dock.gate_xy[0]"));

@@ -211,13 +211,25 @@ impl TagDetector {
 
     /// The tags in `im`, sorted by id and then by centre (row, then column).
     pub fn detect(&mut self, im: &GrayImage) -> Vec<TagDetection> {
+        self.detect_below(im, 0)
+    }
+
+    /// The tags whose quads lie in rows `first_row..` of `im` (where tags of known height
+    /// can appear to a level camera above them): only those rows are searched for quads,
+    /// while the edges are refined and the bits decoded on the whole image, so a tag found
+    /// is found exactly as [`TagDetector::detect`] finds it.
+    pub fn detect_below(&mut self, im: &GrayImage, first_row: usize) -> Vec<TagDetection> {
         let (w, h) = (im.width, im.height);
+        // On the threshold's tile grid (4 pixels, of the decimated image): the band's tiles
+        // are the whole image's.
+        let top = (first_row.min(h) / (4 * self.options.quad_decimate)) * (4 * self.options.quad_decimate);
+        let (band, bh) = (&im.data[top * w..], h - top);
         let f = self.options.quad_decimate;
         let mut quads = if f > 1 {
-            let (dw, dh) = (w / f, h / f);
+            let (dw, dh) = (w / f, bh / f);
             self.decimated.clear();
             for y in 0..dh {
-                self.decimated.extend((0..dw).map(|x| im.data[y * f * w + x * f]));
+                self.decimated.extend((0..dw).map(|x| band[y * f * w + x * f]));
             }
             let mut q = self.stage.quads(&self.decimated, dw, dh, &self.options);
             for quad in &mut q {
@@ -229,8 +241,13 @@ impl TagDetector {
             }
             q
         } else {
-            self.stage.quads(im.data, w, h, &self.options)
+            self.stage.quads(band, w, bh, &self.options)
         };
+        for quad in &mut quads {
+            for p in &mut quad.p {
+                p[1] += top as f64;
+            }
+        }
         let mut out: Vec<TagDetection> = Vec::new();
         for mut q in quads.drain(..) {
             if self.options.refine_edges {

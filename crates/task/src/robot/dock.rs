@@ -36,6 +36,7 @@
 
 use super::Robot;
 use super::motion::{Drive, Move, Settle, Settled, straight, turn_to};
+use crate::config::{CameraMount, DockOptions, MarkerConfig};
 use crate::frame::{CameraId, SensorFrame};
 use crate::output::{MarkerSighting, Request, RobotEvent, StationRequest, Velocity};
 use crate::pose::{Pose2, between, compose, wrap};
@@ -100,18 +101,36 @@ impl MarkerEyes {
         Ok(MarkerEyes { full, near, near_for: [false; 2] })
     }
 
-    /// The tags in `camera`'s image whose ids are among `ids`.
-    fn detect(&mut self, camera: CameraId, gray: &GrayImage, ids: [u32; 2]) -> Vec<TagDetection> {
+    /// The tags in `camera`'s image whose ids are among `ids`, searched for in rows
+    /// `first_row..` (see [`marker_rows`]).
+    fn detect(&mut self, camera: CameraId, gray: &GrayImage, ids: [u32; 2], first_row: usize) -> Vec<TagDetection> {
         let slot = match camera {
             CameraId::Front => 0,
             CameraId::Rear => 1,
         };
         let detector = if self.near_for[slot] { &mut self.near } else { &mut self.full };
-        let found: Vec<TagDetection> = detector.detect(gray).into_iter().filter(|d| ids.contains(&d.id)).collect();
+        let found: Vec<TagDetection> =
+            detector.detect_below(gray, first_row).into_iter().filter(|d| ids.contains(&d.id)).collect();
         let side =
             |d: &TagDetection| (0..4).map(|i| dist(d.corners[i], d.corners[(i + 1) % 4])).fold(f64::INFINITY, f64::min);
         self.near_for[slot] = !found.is_empty() && found.iter().all(|d| side(d) >= NEAR_SIDE_PX);
         found
+    }
+}
+
+/// Rows above a marker's projection searched all the same (px): the quad's white border
+/// and a camera a little off level.
+const ROW_MARGIN_PX: f64 = 8.0;
+
+/// The first image row of `mount` where the station's markers can appear: a level camera
+/// sees a point below its height below the horizon row `cy`, at any distance. So with
+/// both markers' heights known and their tops (the white border included: a tag36h11 is
+/// 10/8 of its black square) below the camera, the rows from `cy` less a margin; else 0.
+pub(super) fn marker_rows(mount: &CameraMount, dock: &DockOptions) -> usize {
+    let top = |m: &MarkerConfig| m.z_m.map(|z| z + 0.5 * 1.25 * m.size_m);
+    match (top(&dock.outside_marker), top(&dock.inside_marker)) {
+        (Some(a), Some(b)) if a.max(b) < mount.z_m => (mount.cy - ROW_MARGIN_PX).floor().max(0.0) as usize,
+        _ => 0,
     }
 }
 
@@ -384,7 +403,8 @@ impl Robot {
             };
             let Some(at) = self.pose_at(image.stamp).map(|p| p.pose) else { continue };
             let (mut saw_outside, mut saw_inside) = (false, false);
-            for det in self.eyes.detect(*camera, &gray, [o.outside_marker.id, o.inside_marker.id]) {
+            let first_row = marker_rows(&mount, &o);
+            for det in self.eyes.detect(*camera, &gray, [o.outside_marker.id, o.inside_marker.id], first_row) {
                 let outside = det.id == o.outside_marker.id;
                 let marker = if outside { &o.outside_marker } else { &o.inside_marker };
                 let Ok(p) = tag_pose(&det, &mount.intrinsics(), marker.size_m) else { continue };
@@ -745,5 +765,28 @@ impl Robot {
             }
             Settled::Reinitialise | Settled::Failed => self.dock_fail(DockFailure::NotLocalized, now),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::marker_rows;
+    use crate::config::{CameraMount, DockOptions};
+
+    #[test]
+    fn markers_below_a_level_camera_are_searched_for_below_its_horizon() {
+        let (cam, mut dock) = (CameraMount::front(), DockOptions::default());
+        // Building B's markers (tops at 0.70 and 0.60 m) below the camera at 0.8 m: from
+        // the horizon row 240, less the margin.
+        assert_eq!(marker_rows(&cam, &dock), 232);
+        // Their projections are below it at any distance: 0.1 m below the camera at 20 m
+        // is 1.6 px below the horizon.
+        let v_top_far = cam.cy + cam.fy * (cam.z_m - 0.7) / 20.0;
+        assert!(v_top_far > marker_rows(&cam, &dock) as f64);
+        // A marker at or above the camera, or of unknown height: the whole image.
+        dock.inside_marker.z_m = Some(0.75);
+        assert_eq!(marker_rows(&cam, &dock), 0);
+        dock.inside_marker.z_m = None;
+        assert_eq!(marker_rows(&cam, &dock), 0);
     }
 }
