@@ -85,3 +85,64 @@ fn faults_lose_no_parcel(data: &std::path::Path, dir: &std::path::Path) {
     let r = storey(&["demo", "--day", "15", "--db", db.to_str().expect("utf-8")]);
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("the file exists"));
 }
+
+/// `--serve`: the control center's dashboard and API answer on the given address while the
+/// day runs (the page, a floor plan, the day's parcel listed, the token required), and the
+/// day ends as without it.
+#[test]
+fn the_dashboard_can_be_opened_while_the_day_runs() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (data, out) = (dir.path().join("cache"), dir.path().join("out"));
+    let args = ["--threads", "2", "demo", "--day", "15", "--serve", "127.0.0.1:0", "--json"];
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_storey"))
+        .args(args)
+        .args(["--data", data.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("storey demo starts");
+    let stdout = child.stdout.take().expect("stdout");
+    let json = std::thread::spawn(move || std::io::read_to_string(stdout).expect("stdout"));
+    let mut lines = BufReader::new(child.stderr.take().expect("stderr")).lines();
+    let mut child = common::Proc(child);
+    // "control center at URL (database FILE); dashboard: URL/dashboard?token=T"
+    let dashboard = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| l.split("dashboard: ").nth(1).map(str::to_string))
+        .expect("the dashboard's address on stderr");
+    let (url, token) = dashboard.split_once("/dashboard?token=").expect("url and token");
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let mut page = agent.get(&dashboard).call().expect("the dashboard");
+    assert_eq!(page.status().as_u16(), 200);
+    let html = page.body_mut().read_to_string().expect("html");
+    assert!(html.contains("<title>storey control center</title>"), "the dashboard page: {html}");
+    // The floor plans the dashboard draws the robot on.
+    let mut plan = agent.get(format!("{url}/plans/8?token={token}")).call().expect("a floor plan");
+    assert_eq!(plan.status().as_u16(), 200);
+    assert!(plan.body_mut().read_to_vec().expect("png").starts_with(b"\x89PNG"), "floor 8's plan, a PNG");
+    // The day's parcel is entered before the robot leaves: wait for it in the API.
+    let auth = format!("Bearer {token}");
+    let mut listed = String::new();
+    for _ in 0..600 {
+        let mut r = agent.get(format!("{url}/api/parcels")).header("Authorization", &auth).call().expect("parcels");
+        assert_eq!(r.status().as_u16(), 200);
+        listed = r.body_mut().read_to_string().expect("json");
+        if listed.contains("D15-T1-P1") {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    assert!(listed.contains("D15-T1-P1"), "the day's parcel is not listed: {listed}");
+    let anonymous = agent.get(format!("{url}/api/parcels")).call().expect("parcels");
+    assert_eq!(anonymous.status().as_u16(), 401, "the operator API without the token");
+    // The rest of stderr drained, so the day never blocks on a full pipe.
+    let drain = std::thread::spawn(move || lines.map_while(Result::ok).count());
+    let status = child.0.wait().expect("the day ends");
+    assert!(status.success(), "storey demo --serve failed");
+    drain.join().expect("stderr");
+    let day: serde_json::Value = serde_json::from_str(&json.join().expect("stdout")).expect("one JSON object");
+    assert_eq!(day["parcels"], serde_json::json!({"delivered": 1, "absent_returned": 0, "lost": 0}), "{day}");
+    assert_eq!(day["docking"], "success");
+}
