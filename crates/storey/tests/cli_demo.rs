@@ -37,6 +37,7 @@ fn the_shortest_day_of_table_2_is_measured_and_reproducible() {
     let distance = two["distance_m"].as_f64().unwrap();
     assert!((per_floor - distance).abs() < 1e-6 && distance > 50.0, "{distance} m, floors sum to {per_floor}");
     assert_eq!(two["contacts"].as_array().unwrap().len() as u64, two["collisions"].as_u64().unwrap());
+    assert_eq!(two["collisions"], 0, "the base touched something: {}", two["contacts"]);
     for f in floors {
         let png = std::fs::read(out.join(format!("floor_{f}.png"))).expect("a picture per floor");
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
