@@ -489,7 +489,7 @@ pub struct TaskOptions {
     pub update_min_a_deg: f64,
     /// ... or this long after it (s; 0: every sweep is registered).
     pub update_max_s: f64,
-    /// Driving a floor leg with wheel odometry and a confident pose, a sweep is
+    /// Driving a floor leg with wheel odometry after an accepted registration, a sweep is
     /// registered at most this often (s): the robot declines the sweeps between (it says
     /// so in [`crate::Output::lidar`]) and its pose runs on by odometry, as AMCL updates
     /// only every `update_min_d` of travel. 0 (or one sweep period): every sweep.

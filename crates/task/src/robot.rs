@@ -262,9 +262,8 @@ impl Robot {
     /// the next sweeps converge from it.
     pub fn set_pose(&mut self, floor: FloorId, pose: Pose2, stamp: f64) -> Result<()> {
         let k = self.loc_index(floor)?;
-        self.localizer.set_floor(k, planar(pose, 0.0) * self.t_base_lidar)?;
+        self.put_localizer(k, planar(pose, 0.0) * self.t_base_lidar, stamp)?;
         self.anchor = Some(Anchor { floor, stamp, base: pose, velocity: (0.0, 0.0) });
-        self.loc_stamp = Some(stamp);
         self.guess = None;
         self.registered = None;
         if self.state == TaskState::Lost {
@@ -457,6 +456,13 @@ impl Robot {
         }
         self.settle_sweep(est.accepted && !est.lost);
         Some(self.report(&est, floor, base))
+    }
+
+    /// Puts the localizer on floor `k` at the sensor pose `pose` of time `stamp` (the
+    /// start of the wheel odometry its next scan is given).
+    fn put_localizer(&mut self, k: usize, pose: Isometry3<f64>, stamp: f64) -> Result<()> {
+        self.loc_stamp = Some(stamp);
+        Ok(self.localizer.set_floor(k, pose)?)
     }
 
     /// Waiting (at a door, idle, at a hall for a car) after an accepted registration less

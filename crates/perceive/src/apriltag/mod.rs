@@ -219,12 +219,11 @@ impl TagDetector {
     /// while the edges are refined and the bits decoded on the whole image, so a tag found
     /// is found exactly as [`TagDetector::detect`] finds it.
     pub fn detect_below(&mut self, im: &GrayImage, first_row: usize) -> Vec<TagDetection> {
-        let (w, h) = (im.width, im.height);
+        let (w, h, f) = (im.width, im.height, self.options.quad_decimate);
         // On the threshold's tile grid (4 pixels, of the decimated image): the band's tiles
         // are the whole image's.
-        let top = (first_row.min(h) / (4 * self.options.quad_decimate)) * (4 * self.options.quad_decimate);
+        let top = first_row.min(h) / (4 * f) * (4 * f);
         let (band, bh) = (&im.data[top * w..], h - top);
-        let f = self.options.quad_decimate;
         let mut quads = if f > 1 {
             let (dw, dh) = (w / f, bh / f);
             self.decimated.clear();

@@ -404,8 +404,8 @@ impl Robot {
         anchor.floor = to;
         anchor.base = flatten(&(carried * self.t_base_lidar.inverse()));
         anchor.velocity = (0.0, 0.0);
-        self.loc_stamp = Some(anchor.stamp);
-        self.localizer.set_floor(b, carried)?;
+        let stamp = anchor.stamp;
+        self.put_localizer(b, carried, stamp)?;
         Ok(())
     }
 
@@ -683,10 +683,9 @@ impl Robot {
         let Some(anchor) = self.anchor.as_mut() else { return };
         anchor.base = pose;
         anchor.stamp = now;
-        self.loc_stamp = Some(now);
         let floor = anchor.floor;
         if let Ok(k) = self.loc_index(floor)
-            && let Err(e) = self.localizer.set_floor(k, planar(pose, 0.0) * self.t_base_lidar)
+            && let Err(e) = self.put_localizer(k, planar(pose, 0.0) * self.t_base_lidar, now)
         {
             tracing::warn!(%e, "resuming registration after the ride");
         }
