@@ -213,4 +213,96 @@ mod tests {
         eprintln!("2-opt above Held-Karp: mean {:.2} %, worst {:.2} %", 100.0 * mean, 100.0 * worst);
         assert!(worst <= 0.15 && mean <= 0.02, "mean {:.3}, worst {:.3}", mean, worst);
     }
+    /// TSPLIB's `GEO` distance (its documentation's formula: degrees.minutes coordinates, the
+    /// idealised sphere of radius 6378.388 km, whole kilometres rounded up).
+    fn geo(pts: &[[f64; 2]]) -> Vec<Vec<f64>> {
+        let rad = |x: f64| {
+            let deg = x.trunc();
+            std::f64::consts::PI * (deg + 5.0 * (x - deg) / 3.0) / 180.0
+        };
+        let ll: Vec<[f64; 2]> = pts.iter().map(|p| [rad(p[0]), rad(p[1])]).collect();
+        ll.iter()
+            .map(|a| {
+                ll.iter()
+                    .map(|b| {
+                        let (q1, q2, q3) = ((a[1] - b[1]).cos(), (a[0] - b[0]).cos(), (a[0] + b[0]).cos());
+                        let d = 6378.388 * (0.5 * ((1.0 + q1) * q2 - (1.0 - q1) * q3)).clamp(-1.0, 1.0).acos();
+                        if a == b { 0.0 } else { (d + 1.0).trunc() }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// TSPLIB's `ATT` (pseudo-Euclidean) distance.
+    fn att(pts: &[[f64; 2]]) -> Vec<Vec<f64>> {
+        pts.iter()
+            .map(|a| {
+                pts.iter()
+                    .map(|b| {
+                        let r = (((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)) / 10.0).sqrt();
+                        let t = r.round();
+                        if t < r { t + 1.0 } else { t }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Three public TSPLIB instances with their proven optima (TSPLIB95's list of optimal
+    /// tour lengths): burma14 3323, ulysses16 6859 (GEO), att48 10628 (ATT). City 1 is the
+    /// start, the others the stops. Held-Karp must find the optimum exactly; the heuristic
+    /// alone (nearest neighbour + 2-opt, what runs above 12 stops) is bounded by what it
+    /// measured when written: burma14 +1.4 %, ulysses16 +0.7 %, att48 +3.1 % (bound 5 %).
+    #[test]
+    fn public_tsplib_instances_against_their_optima() {
+        #[rustfmt::skip]
+        let burma14 = [
+            [16.47, 96.10], [16.47, 94.44], [20.09, 92.54], [22.39, 93.37], [25.23, 97.24], [22.00, 96.05],
+            [20.47, 97.02], [17.20, 96.29], [16.30, 97.38], [14.05, 98.12], [16.53, 97.38], [21.52, 95.59],
+            [19.41, 97.13], [20.09, 94.55],
+        ];
+        #[rustfmt::skip]
+        let ulysses16 = [
+            [38.24, 20.42], [39.57, 26.15], [40.56, 25.32], [36.26, 23.12], [33.48, 10.54], [37.56, 12.19],
+            [38.42, 13.11], [37.52, 20.44], [41.23, 9.10], [41.17, 13.05], [36.08, -5.21], [38.47, 15.13],
+            [38.15, 15.35], [37.51, 15.17], [35.49, 14.32], [39.36, 19.56],
+        ];
+        #[rustfmt::skip]
+        let att48 = [
+            [6734., 1453.], [2233., 10.], [5530., 1424.], [401., 841.], [3082., 1644.], [7608., 4458.],
+            [7573., 3716.], [7265., 1268.], [6898., 1885.], [1112., 2049.], [5468., 2606.], [5989., 2873.],
+            [4706., 2674.], [4612., 2035.], [6347., 2683.], [6107., 669.], [7611., 5184.], [7462., 3590.],
+            [7732., 4723.], [5900., 3561.], [4483., 3369.], [6101., 1110.], [5199., 2182.], [1633., 2809.],
+            [4307., 2322.], [675., 1006.], [7555., 4819.], [7541., 3981.], [3177., 756.], [7352., 4506.],
+            [7545., 2801.], [3245., 3305.], [6426., 3173.], [4608., 1198.], [23., 2216.], [7248., 3779.],
+            [7762., 4595.], [7392., 2244.], [3484., 2829.], [6271., 2135.], [4985., 140.], [1916., 1569.],
+            [7280., 4899.], [7509., 3239.], [10., 2676.], [6807., 2993.], [5185., 3258.], [3023., 1942.],
+        ];
+        // att48's optimal tour (TSPLIB's att48.opt.tour, from city 1): checks the distance.
+        #[rustfmt::skip]
+        let att48_tour = [
+            8, 38, 31, 44, 18, 7, 28, 6, 37, 19, 27, 17, 43, 30, 36, 46, 33, 20, 47, 21, 32, 39, 48, 5, 42, 24,
+            10, 45, 35, 4, 26, 2, 29, 34, 41, 16, 22, 3, 23, 14, 25, 13, 11, 12, 15, 40, 9,
+        ];
+        let t = att(&att48);
+        let stops: Vec<usize> = att48_tour.iter().map(|c| c - 2).collect();
+        assert_eq!(tour_time(&t, &stops), 10628.0, "att48's optimal tour under the ATT distance");
+        for (name, t, optimum, exact) in [
+            ("burma14", geo(&burma14), 3323.0, true),
+            ("ulysses16", geo(&ulysses16), 6859.0, true),
+            ("att48", t, 10628.0, false),
+        ] {
+            let n = t.len() - 1;
+            if exact {
+                assert_eq!(tour_time(&t, &held_karp(&t, n)), optimum, "{name}: Held-Karp");
+            }
+            let h = tour_time(&t, &heuristic(&t, n));
+            eprintln!(
+                "{name}: the heuristic {h} against the optimum {optimum} (+{:.1} %)",
+                100.0 * (h / optimum - 1.0)
+            );
+            assert!(h >= optimum && h <= 1.05 * optimum, "{name}: the heuristic's {h} against {optimum}");
+        }
+    }
 }
