@@ -21,7 +21,10 @@ impl Drop for Proc {
 }
 
 /// Built-in building `name` (`A` or `B`) surveyed and stacked once per test binary: the
-/// map bundle's folder (with the survey's `truth.json`).
+/// map bundle's folder (with the survey's `truth.json`). It lives under cargo's
+/// `CARGO_TARGET_TMPDIR` as `surveyed-NAME-PID` (a static is never dropped, so the folder
+/// outlives the process); each new one removes those of processes that have ended, so
+/// test runs do not pile surveys up.
 #[allow(dead_code)]
 pub fn surveyed(name: &str) -> &'static std::path::Path {
     use std::path::PathBuf;
@@ -30,7 +33,21 @@ pub fn surveyed(name: &str) -> &'static std::path::Path {
     static B: OnceLock<PathBuf> = OnceLock::new();
     let cell = if name == "A" { &A } else { &B };
     cell.get_or_init(|| {
-        let dir = tempfile::tempdir().expect("temp dir").keep();
+        let root = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
+        for entry in std::fs::read_dir(root).into_iter().flatten().flatten() {
+            let file = entry.file_name();
+            let pid = file.to_str().and_then(|f| f.strip_prefix("surveyed-")).and_then(|f| f.rsplit_once('-'));
+            if let Some((_, pid)) = pid
+                && pid.parse::<u32>().is_ok()
+                && !std::path::Path::new("/proc").join(pid).exists()
+                && std::path::Path::new("/proc/self").exists()
+            {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+        let dir = root.join(format!("surveyed-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("survey folder");
         let spec = storey_sim::BuildingSpec::builtin(name).expect("built-in");
         storey_sim::survey(spec, &dir, &storey_sim::SurveyOptions::default(), &mut |_| {}).expect("survey");
         let mut bundle = storey_map::Bundle::load(&dir).expect("bundle");
