@@ -5,7 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::floor_stack::{FloorInput, FloorStack, StackOptions, merge, stack_floors};
-use crate::graph::Graph;
+use crate::graph::{Graph, NodeKind};
 use crate::osm::{read_osm, write_osm};
 use crate::osm_graph::{Projection, graph_from_osm, osm_from_graph};
 use crate::render::{png_bytes, render_floor, render_floor_svg, render_side};
@@ -267,20 +267,34 @@ impl Bundle {
         Ok(stacks)
     }
 
-    /// Nodes of floor `name` named `SOMETHING@FLOOR` (elevator nodes `A1@3`, their hall
-    /// nodes `A1-hall@3`), keyed `SOMETHING`: such a node stands at the same place on every
-    /// floor, which seeds stacking (`docs/osm-tagging.md`).
+    /// Points of floor `name` that stand at the same place on every floor, which seeds
+    /// stacking: each car's stop (keyed `car CAR`, from the graph's data) and its hall
+    /// (`hall CAR`); and any other node named `SOMETHING@FLOOR` (a stair landing
+    /// `stairs@3`), keyed `SOMETHING` (`docs/osm-tagging.md`).
     fn anchors(&self, name: &str) -> Vec<(String, [f64; 2])> {
-        let Some(k) = self.graph.floor(name) else { return Vec::new() };
-        self.graph
-            .nodes
-            .iter()
-            .filter(|n| n.floor == k)
-            .filter_map(|n| {
-                let (key, floor) = n.name.as_deref()?.rsplit_once('@')?;
-                (floor == name && !key.is_empty()).then(|| (key.to_owned(), n.position))
-            })
-            .collect()
+        let g = &self.graph;
+        let Some(k) = g.floor(name) else { return Vec::new() };
+        let mut out = Vec::new();
+        let mut taken = vec![false; g.nodes.len()];
+        for (i, n) in g.nodes.iter().enumerate().filter(|(_, n)| n.floor == k) {
+            if let NodeKind::Elevator { car, .. } = &n.kind {
+                out.push((format!("car {car}"), n.position));
+                taken[i] = true;
+                if let Some(h) = g.hall_of(i) {
+                    out.push((format!("hall {car}"), g.nodes[h].position));
+                    taken[h] = true;
+                }
+            }
+        }
+        for (i, n) in g.nodes.iter().enumerate().filter(|(i, n)| n.floor == k && !taken[*i]) {
+            if let Some((key, floor)) = n.name.as_deref().and_then(|s| s.rsplit_once('@'))
+                && floor == name
+                && !key.is_empty()
+            {
+                out.push((key.to_owned(), g.nodes[i].position));
+            }
+        }
+        out
     }
 
     /// Loads a bundle folder, checking that every file it names exists.

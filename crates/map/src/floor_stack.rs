@@ -35,8 +35,8 @@ pub struct FloorInput {
     /// guess comes from `anchors` the floor shares with the floor below, else identity.
     pub guess: Option<Isometry3<f64>>,
     /// Named points of this floor in `M_k` that stand at the same place in the building on
-    /// every floor (elevator cars: `storey map build` uses the elevator nodes' `CAR@FLOOR`
-    /// names). Two or more shared with the floor below give the in-plane guess.
+    /// every floor (elevator cars: `storey map build` uses each car's stop and hall on the
+    /// floor). Two or more shared with the floor below give the in-plane guess.
     pub anchors: Vec<(String, [f64; 2])>,
 }
 

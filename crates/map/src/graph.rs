@@ -30,10 +30,16 @@ pub enum NodeKind {
     },
     /// A node with two directions.
     Ordinary,
-    /// A point on an elevator: the car's stop on this floor.
+    /// A point on an elevator: the car's stop on this floor. The car's hall (where a
+    /// robot waits in front of its door) is the stop's nearest neighbour on the floor
+    /// ([`Graph::hall_of`]).
     Elevator {
         /// The bank (or lift) it belongs to.
         bank: String,
+        /// The car (lift) of the bank whose stop this is: the name the elevator API gives
+        /// the lift (OSM `storey:car`). A ride stays in one car. A map that names no car
+        /// gives the bank's id (the bank is one lift).
+        car: String,
     },
     /// A delivery destination.
     Destination {
@@ -107,6 +113,36 @@ impl Graph {
             .collect()
     }
 
+    /// The stop of car `car` on `floor` (an elevator node's index).
+    pub fn car_stop(&self, car: &str, floor: FloorId) -> Option<usize> {
+        self.nodes
+            .iter()
+            .position(|n| n.floor == floor && matches!(&n.kind, NodeKind::Elevator { car: c, .. } if c == car))
+    }
+
+    /// The hall of elevator node `stop`: its nearest neighbour on the same floor that is not
+    /// an elevator node (where a robot waits in front of the door). `None` for a node that
+    /// is not an elevator's or has no such neighbour.
+    pub fn hall_of(&self, stop: usize) -> Option<usize> {
+        let s = self.nodes.get(stop)?;
+        if !matches!(s.kind, NodeKind::Elevator { .. }) {
+            return None;
+        }
+        let d = |i: usize| {
+            let p = self.nodes[i].position;
+            (p[0] - s.position[0]).hypot(p[1] - s.position[1])
+        };
+        self.edges
+            .iter()
+            .filter_map(|e| match (e.from == stop, e.to == stop) {
+                (true, false) => Some(e.to),
+                (false, true) => Some(e.from),
+                _ => None,
+            })
+            .filter(|&i| self.nodes[i].floor == s.floor && !matches!(self.nodes[i].kind, NodeKind::Elevator { .. }))
+            .min_by(|&a, &b| d(a).total_cmp(&d(b)))
+    }
+
     /// Index of the floor named `name`.
     pub fn floor(&self, name: &str) -> Option<FloorId> {
         self.floors.iter().position(|f| f.name == name).map(|i| FloorId(i as u16))
@@ -144,7 +180,7 @@ impl Graph {
         if through_elevators {
             let mut first_of_bank: BTreeMap<&str, usize> = BTreeMap::new();
             for (i, n) in self.nodes.iter().enumerate() {
-                if let NodeKind::Elevator { bank } = &n.kind {
+                if let NodeKind::Elevator { bank, .. } = &n.kind {
                     let f = *first_of_bank.entry(bank.as_str()).or_insert(i);
                     union(f, i, &mut parent);
                 }

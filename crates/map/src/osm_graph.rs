@@ -164,7 +164,7 @@ pub fn graph_from_osm(doc: &OsmDoc, src: &str, projection: Option<Projection>) -
     let degree: Vec<usize> = g.incidence().iter().map(Vec::len).collect();
     for (i, o) in pending {
         g.nodes[i].kind = kind_of(src, o, degree[i], &bank_of_node)?;
-        if let NodeKind::Elevator { bank } = &g.nodes[i].kind {
+        if let NodeKind::Elevator { bank, .. } = &g.nodes[i].kind {
             let claimed = tag(&o.tags, "levels").unwrap_or("");
             let entry = g.banks.entry(bank.clone()).or_default();
             for l in claimed.split(';').map(str::trim).filter(|l| !l.is_empty()) {
@@ -191,6 +191,11 @@ fn kind_of(src: &str, o: &OsmNode, degree: usize, banks: &BTreeMap<i64, String>)
             .or_else(|| banks.get(&o.id).cloned())
             .unwrap_or_else(|| format!("elevator {}", o.id))
     };
+    let elevator = || {
+        let bank = bank();
+        let car = tag(&o.tags, "storey:car").map_or_else(|| bank.clone(), str::to_owned);
+        NodeKind::Elevator { bank, car }
+    };
     let room = || tag(&o.tags, "ref").map(str::to_owned);
     let bad = |m: String| Error::Element { file: src.into(), element: format!("node {}", o.id), message: m };
     Ok(match tag(&o.tags, "storey:kind") {
@@ -201,13 +206,13 @@ fn kind_of(src: &str, o: &OsmNode, degree: usize, banks: &BTreeMap<i64, String>)
                 .map_or(Ok(degree), |v| v.parse().map_err(|_| bad(format!("storey:branches `{v}` is not a count"))))?;
             NodeKind::Intersection { branches: b }
         }
-        Some("elevator") => NodeKind::Elevator { bank: bank() },
+        Some("elevator") => elevator(),
         Some("destination") => {
             NodeKind::Destination { room: room().ok_or_else(|| bad("destination without ref (room number)".into()))? }
         }
         Some("dock") => NodeKind::Dock,
         Some(other) => return Err(bad(format!("unknown storey:kind `{other}`"))),
-        None if tag(&o.tags, "highway") == Some("elevator") => NodeKind::Elevator { bank: bank() },
+        None if tag(&o.tags, "highway") == Some("elevator") => elevator(),
         None if tag(&o.tags, "amenity") == Some("charging_station") => NodeKind::Dock,
         None if room().is_some() => NodeKind::Destination { room: room().unwrap_or_default() },
         None => match degree {
@@ -250,9 +255,14 @@ pub fn osm_from_graph(g: &Graph, proj: &Projection) -> OsmDoc {
             NodeKind::Intersection { branches } => {
                 ("intersection", vec![("storey:branches".into(), branches.to_string())])
             }
-            NodeKind::Elevator { bank } => {
-                ("elevator", vec![("highway".into(), "elevator".into()), ("storey:bank".into(), bank.clone())])
-            }
+            NodeKind::Elevator { bank, car } => (
+                "elevator",
+                vec![
+                    ("highway".into(), "elevator".into()),
+                    ("storey:bank".into(), bank.clone()),
+                    ("storey:car".into(), car.clone()),
+                ],
+            ),
             NodeKind::Destination { room } => ("destination", vec![("ref".into(), room.clone())]),
             NodeKind::Dock => ("dock", vec![]),
         };

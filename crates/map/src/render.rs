@@ -208,7 +208,7 @@ pub fn render_floor_svg(g: &Graph, floor: usize, cloud: &[Point]) -> String {
         let label = match (&n.name, &n.kind) {
             (Some(name), _) => Some(name.clone()),
             (None, NodeKind::Destination { room }) => Some(room.clone()),
-            (None, NodeKind::Elevator { bank }) => Some(bank.clone()),
+            (None, NodeKind::Elevator { car, .. }) => Some(car.clone()),
             _ => None,
         };
         if let Some(l) = label {

@@ -135,7 +135,7 @@ pub fn import_rmf_with(text: &str, src: &str, o: &RmfOptions) -> Result<Graph> {
             let name = vert.get(3).and_then(Value::as_str).filter(|s| !s.is_empty()).map(str::to_owned);
             let params = vert.get(4);
             let kind = if let Some(bank) = param(params, "lift_cabin").and_then(Value::as_str) {
-                NodeKind::Elevator { bank: bank.to_owned() }
+                NodeKind::Elevator { bank: bank.to_owned(), car: bank.to_owned() }
             } else if param(params, "is_charger").and_then(Value::as_bool) == Some(true) {
                 NodeKind::Dock
             } else if let Some(n) = &name {

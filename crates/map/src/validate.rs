@@ -1,7 +1,7 @@
 //! Checks a graph the way a person editing it in JOSM needs: every message names the
 //! node ids involved.
 
-use crate::graph::{Graph, NodeKind};
+use crate::graph::{FloorId, Graph, NodeKind};
 use std::collections::BTreeMap;
 
 /// Problems found, as sentences naming node ids.
@@ -13,8 +13,8 @@ pub struct Report {
     pub warnings: Vec<String>,
 }
 
-/// Checks `g`: components, branch counts, end-points, elevator banks, room numbers and
-/// edges across floors.
+/// Checks `g`: components, branch counts, end-points, elevator banks and cars, room numbers
+/// and edges across floors.
 pub fn validate(g: &Graph) -> Report {
     let mut r = Report::default();
     if g.nodes.is_empty() {
@@ -57,8 +57,10 @@ pub fn validate(g: &Graph) -> Report {
     }
     for (bank, floors) in &g.banks {
         for f in floors {
-            let has =
-                g.nodes.iter().any(|n| n.floor == *f && matches!(&n.kind, NodeKind::Elevator { bank: b } if b == bank));
+            let has = g
+                .nodes
+                .iter()
+                .any(|n| n.floor == *f && matches!(&n.kind, NodeKind::Elevator { bank: b, .. } if b == bank));
             if !has {
                 let name = g.floors.get(f.0 as usize).map_or("?", |fl| fl.name.as_str());
                 r.errors.push(format!("elevator bank {bank} claims floor {name} but has no elevator node there"));
@@ -66,11 +68,35 @@ pub fn validate(g: &Graph) -> Report {
         }
     }
     for n in &g.nodes {
-        if let NodeKind::Elevator { bank } = &n.kind
+        if let NodeKind::Elevator { bank, .. } = &n.kind
             && !g.banks.contains_key(bank)
         {
             r.warnings.push(format!("node {}: elevator of bank {bank}, which no bank entry declares", n.id));
         }
+    }
+    // A car stops once per floor, belongs to one bank, and has a hall to wait at.
+    let mut stops: BTreeMap<(&str, FloorId), Vec<i64>> = BTreeMap::new();
+    let mut bank_of_car: BTreeMap<&str, &str> = BTreeMap::new();
+    for (i, n) in g.nodes.iter().enumerate() {
+        let NodeKind::Elevator { bank, car } = &n.kind else { continue };
+        stops.entry((car.as_str(), n.floor)).or_default().push(n.id);
+        match bank_of_car.insert(car.as_str(), bank.as_str()) {
+            Some(other) if other != bank => {
+                r.errors.push(format!("node {}: car {car} is of bank {bank} here and of bank {other} elsewhere", n.id))
+            }
+            _ => {}
+        }
+        if g.hall_of(i).is_none() && !inc[i].is_empty() {
+            r.warnings.push(format!("node {}: car {car}'s stop has no hall (no neighbour on its floor)", n.id));
+        }
+    }
+    for ((car, f), ids) in stops.iter().filter(|(_, v)| v.len() > 1) {
+        let name = g.floors.get(f.0 as usize).map_or("?", |fl| fl.name.as_str());
+        let ids: Vec<String> = ids.iter().map(|i| i.to_string()).collect();
+        r.errors.push(format!(
+            "car {car} has several stops on floor {name}: nodes {} (tag each car's stops with its storey:car)",
+            ids.join(", ")
+        ));
     }
     let mut rooms: BTreeMap<&str, Vec<i64>> = BTreeMap::new();
     for n in &g.nodes {

@@ -66,7 +66,7 @@ fn ropod_imports_as_levels_0_and_2_joined_by_the_elevator() {
     assert_eq!(names, ["0", "2"]);
     let elevators: Vec<&Node> = g.nodes.iter().filter(|n| matches!(n.kind, NodeKind::Elevator { .. })).collect();
     assert_eq!(elevators.len(), 2, "the elevator's topology node on each level");
-    assert!(elevators.iter().all(|n| n.id == 1307 && n.kind == NodeKind::Elevator { bank: "BRSU_A_E1".into() }));
+    assert!(elevators.iter().all(|n| n.id == 1307 && n.kind == NodeKind::Elevator { bank: "BRSU_A_E1".into(), car: "BRSU_A_E1".into() }));
     assert_eq!(g.banks.get("BRSU_A_E1"), Some(&vec![FloorId(0), FloorId(1)]), "claims 0;1;2, mapped floors 0 and 2");
     // The elevator's component spans level 0 and level 2: the floors are joined through it.
     let comps = g.components();
@@ -118,10 +118,80 @@ fn the_documented_example_reads_as_documented() {
     assert_eq!(kind(-1), &NodeKind::EndPoint);
     assert_eq!(kind(-2), &NodeKind::Intersection { branches: 4 });
     assert_eq!(kind(-3), &NodeKind::Destination { room: "201".into() });
-    assert_eq!(kind(-5), &NodeKind::Elevator { bank: "A".into() });
+    assert_eq!(kind(-5), &NodeKind::Elevator { bank: "A".into(), car: "A1".into() });
     let r = validate(&g);
     assert!(r.errors.is_empty(), "{:?}", r.errors);
     // 0.00014 deg of longitude at 50 deg N is 10.0 m.
     let x = |id: i64| g.nodes.iter().find(|n| n.id == id).unwrap().position[0];
     assert!(((x(-3) - x(-1)) - 20.02).abs() < 0.05, "{}", x(-3) - x(-1));
+}
+
+/// A car is data (`storey:car`), not a naming convention: two cars of one bank on two
+/// levels, their stops named anything; each stop's hall is its neighbour; the car is
+/// written back; a car with two stops on one floor or in two banks is an error.
+#[test]
+fn elevator_cars_are_data_read_written_and_checked() {
+    let node = |id: i64, lat: f64, level: u16, tags: &str| {
+        format!("<node id='{id}' lat='{lat}' lon='7'><tag k='level' v='{level}'/>{tags}</node>")
+    };
+    let lift = |car: &str| {
+        format!(
+            "<tag k='highway' v='elevator'/><tag k='storey:bank' v='East'/><tag k='storey:car' v='{car}'/><tag k='name' v='the lift on the left'/>"
+        )
+    };
+    let way = |id: i64, a: i64, b: i64, level: u16| {
+        format!(
+            "<way id='{id}'><nd ref='{a}'/><nd ref='{b}'/><tag k='highway' v='corridor'/><tag k='level' v='{level}'/></way>"
+        )
+    };
+    let mut xml = String::from("<osm version='0.6'>");
+    for level in 0..2u16 {
+        let b = 100 * (level as i64 + 1);
+        xml += &node(b + 1, 50.0, level, &lift("E1"));
+        xml += &node(b + 2, 50.00002, level, "");
+        xml += &node(b + 3, 50.0001, level, &lift("E2"));
+        xml += &node(b + 4, 50.00008, level, "");
+        xml += &node(b + 5, 50.00005, level, "<tag k='ref' v='room'/>");
+        xml += &way(b + 10, b + 1, b + 2, level);
+        xml += &way(b + 11, b + 2, b + 5, level);
+        xml += &way(b + 12, b + 5, b + 4, level);
+        xml += &way(b + 13, b + 4, b + 3, level);
+    }
+    xml += "</osm>";
+    let xml = xml.replacen("<tag k='ref' v='room'/>", "<tag k='ref' v='101'/>", 1).replacen(
+        "<tag k='ref' v='room'/>",
+        "<tag k='ref' v='201'/>",
+        1,
+    );
+    let (g, proj) = graph_from_osm(&read_osm(&xml, "cars.osm").unwrap(), "cars.osm", None).unwrap();
+    let at = |id: i64| g.nodes.iter().position(|n| n.id == id).unwrap();
+    assert_eq!(g.nodes[at(203)].kind, NodeKind::Elevator { bank: "East".into(), car: "E2".into() });
+    let f1 = g.nodes[at(201)].floor;
+    assert_eq!(g.car_stop("E1", f1), Some(at(201)));
+    assert_eq!(g.car_stop("E3", f1), None);
+    assert_eq!(g.hall_of(at(201)), Some(at(202)));
+    assert_eq!(g.hall_of(at(203)), Some(at(204)));
+    assert_eq!(g.hall_of(at(202)), None, "not an elevator node");
+    assert!(validate(&g).errors.is_empty(), "{:?}", validate(&g).errors);
+    // Written back with the car, read again the same.
+    let text = write_osm(&osm_from_graph(&g, &proj));
+    assert!(text.contains("storey:car"), "{text}");
+    let (back, _) = graph_from_osm(&read_osm(&text, "again.osm").unwrap(), "again.osm", Some(proj)).unwrap();
+    let kinds = |g: &Graph| g.nodes.iter().map(|n| (n.id, n.kind.clone())).collect::<Vec<_>>();
+    assert_eq!(kinds(&back), kinds(&g));
+    // Without `storey:car` the bank is the car.
+    let plain = xml.replace("<tag k='storey:car' v='E1'/>", "").replace("<tag k='storey:car' v='E2'/>", "");
+    let (p, _) = graph_from_osm(&read_osm(&plain, "plain.osm").unwrap(), "plain.osm", None).unwrap();
+    assert_eq!(p.nodes[at(101)].kind, NodeKind::Elevator { bank: "East".into(), car: "East".into() });
+    assert!(
+        validate(&p).errors.iter().any(|e| e.contains("car East has several stops on floor")),
+        "two cars named alike: {:?}",
+        validate(&p).errors
+    );
+    // One car in two banks.
+    let mut two = g.clone();
+    two.nodes[at(103)].kind = NodeKind::Elevator { bank: "West".into(), car: "E1".into() };
+    two.banks.insert("West".into(), vec![f1]);
+    let errors = validate(&two).errors;
+    assert!(errors.iter().any(|e| e.contains("car E1 is of bank")), "{errors:?}");
 }

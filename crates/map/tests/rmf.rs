@@ -20,8 +20,11 @@ fn hotel_has_three_floors_two_lifts_75_nodes_122_edges() {
     assert_eq!(g.banks.get("Lift2"), Some(&all));
     for bank in ["Lift1", "Lift2"] {
         for f in &all {
-            let n =
-                g.nodes.iter().filter(|n| n.floor == *f && n.kind == NodeKind::Elevator { bank: bank.into() }).count();
+            let n = g
+                .nodes
+                .iter()
+                .filter(|n| n.floor == *f && n.kind == NodeKind::Elevator { bank: bank.into(), car: bank.into() })
+                .count();
             assert_eq!(n, 1, "{bank} on floor {f:?}");
         }
     }
@@ -88,7 +91,7 @@ fn validation_catches_what_the_issue_lists() {
             node(11, 0, 1.0, NodeKind::Intersection { branches: 3 }),
             node(12, 0, 2.0, NodeKind::Destination { room: "201".into() }),
             node(13, 1, 0.0, NodeKind::Destination { room: "201".into() }),
-            node(14, 1, 5.0, NodeKind::Elevator { bank: "A".into() }),
+            node(14, 1, 5.0, NodeKind::Elevator { bank: "A".into(), car: "A".into() }),
             node(15, 0, 9.0, NodeKind::EndPoint),
         ],
         edges: vec![

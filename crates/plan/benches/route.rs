@@ -21,7 +21,7 @@ fn building(floors: u16, side: usize) -> Graph {
         let base = g.nodes.len();
         for i in 0..side * side {
             let kind = match corners.iter().position(|&c| c == i) {
-                Some(b) => NodeKind::Elevator { bank: format!("bank{b}") },
+                Some(b) => NodeKind::Elevator { bank: format!("bank{b}"), car: format!("bank{b}") },
                 None => NodeKind::Ordinary,
             };
             g.nodes.push(Node {

@@ -204,9 +204,8 @@ pub struct Planner {
     portals: Vec<u32>,
     portal_of: Vec<u32>,
     portal_bank: Vec<u32>,
-    /// Car of each portal (index into `cars`): nodes named `CAR@FLOOR` (the simulator's
-    /// and storey's convention) belong to car `CAR` of their bank, a ride stays in one
-    /// car; other elevator nodes of a bank share one car (named "").
+    /// Car of each portal (index into `cars`, the elevator nodes' `car`): a ride stays in
+    /// one car.
     portal_car: Vec<u32>,
     cars: Vec<String>,
     portal_closed: Vec<bool>,
@@ -259,10 +258,10 @@ impl Planner {
             }
         }
         let component = graph.component_ids(false);
-        let mut by_bank: BTreeMap<&str, Vec<u32>> = BTreeMap::new();
+        let mut by_bank: BTreeMap<&str, Vec<(u32, &str)>> = BTreeMap::new();
         for (i, node) in graph.nodes.iter().enumerate() {
-            if let NodeKind::Elevator { bank } = &node.kind {
-                by_bank.entry(bank.as_str()).or_default().push(i as u32);
+            if let NodeKind::Elevator { bank, car } = &node.kind {
+                by_bank.entry(bank.as_str()).or_default().push((i as u32, car.as_str()));
             }
         }
         let (mut banks, mut models, mut portals, mut portal_bank, mut bank_portals, mut portal_car) =
@@ -274,13 +273,11 @@ impl Planner {
             banks.push(bank.to_owned());
             models.push(o.banks.get(bank).copied().unwrap_or(o.elevator));
             let mut members = Vec::new();
-            for node in nodes {
+            for (node, car) in nodes {
                 portal_of[node as usize] = portals.len() as u32;
                 members.push(portals.len() as u32);
                 portals.push(node);
                 portal_bank.push(bi);
-                let name = graph.nodes[node as usize].name.as_deref().unwrap_or("");
-                let car = name.split_once('@').map_or("", |(car, _)| car);
                 let id = cars.iter().position(|c| c == car).unwrap_or_else(|| {
                     cars.push(car.to_owned());
                     cars.len() - 1
@@ -378,10 +375,10 @@ impl Planner {
         Ok(())
     }
 
-    /// Marks one car out of service (or back in): every elevator node named `CAR@FLOOR`.
+    /// Marks one car out of service (or back in): every elevator node of car `car`.
     /// An error when no elevator node is of that car.
     pub fn set_car_closed(&mut self, car: &str, closed: bool) -> Result<usize> {
-        let id = self.cars.iter().position(|c| c == car && !car.is_empty()).map(|i| i as u32);
+        let id = self.cars.iter().position(|c| c == car).map(|i| i as u32);
         let mut n = 0;
         for (q, c) in self.portal_car.iter().enumerate() {
             if Some(*c) == id {
@@ -390,7 +387,7 @@ impl Planner {
             }
         }
         if n == 0 {
-            return Err(PlanError::UnknownNode(format!("{car} (no elevator node named {car}@FLOOR)")));
+            return Err(PlanError::UnknownNode(format!("{car} (no elevator node of that car)")));
         }
         Ok(n)
     }

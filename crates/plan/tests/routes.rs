@@ -197,7 +197,7 @@ fn check_route(planner: &Planner, r: &Route) -> std::result::Result<(), TestCase
                 prop_assert_eq!(g.nodes[*entry].floor, *from);
                 prop_assert_eq!(g.nodes[*exit].floor, *to);
                 for i in [entry, exit] {
-                    let same_bank = matches!(&g.nodes[*i].kind, NodeKind::Elevator { bank: b } if b == bank);
+                    let same_bank = matches!(&g.nodes[*i].kind, NodeKind::Elevator { bank: b, .. } if b == bank);
                     prop_assert!(same_bank, "node {} is not of bank {}", i, bank);
                 }
                 time += time_s;
@@ -232,7 +232,8 @@ fn random_building(
         });
     }
     for &(i, bank) in lifts {
-        g.nodes[i % n].kind = NodeKind::Elevator { bank: format!("bank{}", bank % 2) };
+        g.nodes[i % n].kind =
+            NodeKind::Elevator { bank: format!("bank{}", bank % 2), car: format!("bank{}", bank % 2) };
     }
     for &(a, b, one_way) in picks {
         let (a, b) = (a % n, b % n);
@@ -364,12 +365,12 @@ fn transfer_building(
         }
         let lift = |k: usize| base + lifts[(f as usize * 3 + k) % lifts.len()] % m;
         if f <= split {
-            g.nodes[lift(0)].kind = NodeKind::Elevator { bank: "low".into() };
+            g.nodes[lift(0)].kind = NodeKind::Elevator { bank: "low".into(), car: "low".into() };
         }
         if f >= split {
-            g.nodes[lift(1)].kind = NodeKind::Elevator { bank: "high".into() };
+            g.nodes[lift(1)].kind = NodeKind::Elevator { bank: "high".into(), car: "high".into() };
         }
-        g.nodes[lift(2)].kind = NodeKind::Elevator { bank: "slow".into() };
+        g.nodes[lift(2)].kind = NodeKind::Elevator { bank: "slow".into(), car: "slow".into() };
     }
     g.banks.insert("low".into(), (0..=split).map(FloorId).collect());
     g.banks.insert("high".into(), (split..floors).map(FloorId).collect());
@@ -489,14 +490,13 @@ fn a_car_out_of_service_is_avoided() {
         r.legs
             .iter()
             .find_map(|l| match l {
-                Leg::Elevator { entry, .. } => p.graph().nodes[*entry].name.clone(),
+                Leg::Elevator { entry, .. } => match &p.graph().nodes[*entry].kind {
+                    NodeKind::Elevator { car, .. } => Some(car.clone()),
+                    _ => None,
+                },
                 _ => None,
             })
             .unwrap()
-            .split('@')
-            .next()
-            .unwrap()
-            .to_owned()
     };
     let best = planner.route(dock, room).unwrap();
     let car = car_of(&planner, &best);

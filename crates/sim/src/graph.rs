@@ -1,8 +1,8 @@
 //! The building's topological graph as a person would draw it over the floor plans (in
 //! JOSM): nodes along the corridor centre lines at their ends (end-points), where they meet
 //! (intersections with their branch counts) and in front of every door; a destination node
-//! in front of each room, an elevator node inside each car on every floor it serves (named
-//! `CAR@FLOOR`, with a hall node in front of the door) and the dock behind the station's
+//! in front of each room, an elevator node inside each car on every floor it serves (of its
+//! car, named `CAR@FLOOR` for people, with a hall node `CAR-hall@FLOOR` in front of the door) and the dock behind the station's
 //! gate. Positions are in the building frame.
 
 use crate::world::{World, project_on_segment};
@@ -102,7 +102,7 @@ pub fn building_graph(world: &World) -> Graph {
                     (front, NodeKind::Ordinary, Some(format!("{}-hall@{}", c.name, fl.name))),
                     (
                         centre,
-                        NodeKind::Elevator { bank: world.banks[c.bank].name.clone() },
+                        NodeKind::Elevator { bank: world.banks[c.bank].name.clone(), car: c.name.clone() },
                         Some(format!("{}@{}", c.name, fl.name)),
                     ),
                 ],

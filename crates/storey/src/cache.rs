@@ -8,7 +8,7 @@ use storey_sim::{BuildingSpec, SurveyOptions, survey};
 
 /// Version of the cached survey: bump when the simulator or survey changes its output
 /// (a change of the built-in spec changes the key by itself).
-pub const CACHE_VERSION: &str = "building-B survey v2 (os1-64x512, 0.75 m steps, 0.1 m voxels, seed 1)";
+pub const CACHE_VERSION: &str = "building-B survey v3 (os1-64x512, 0.75 m steps, 0.1 m voxels, seed 1)";
 
 /// The cache key of the current simulator and spec.
 pub fn cache_key() -> String {

@@ -149,6 +149,47 @@ fn a_ride_from_8_to_4_in_an_empty_building_b() {
     assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
 }
 
+/// Issue 17: which car a node is of is the map's data (`storey:car`), not its name. The
+/// survey's bundle with the names that carry a car and a floor (`A1@8`, `A1-hall@8`)
+/// renamed to another convention (`Lift A1, level 8`) and the halls unnamed: the robot
+/// rides 8 -> 4 as on the original map.
+#[test]
+fn a_map_whose_names_follow_another_convention_still_rides() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for entry in std::fs::read_dir(common::surveyed("B")).expect("bundle") {
+        let path = entry.expect("entry").path();
+        std::fs::copy(&path, dir.path().join(path.file_name().expect("name"))).expect("copy");
+    }
+    let osm = dir.path().join("graph.osm");
+    let text = std::fs::read_to_string(&osm).expect("graph.osm");
+    let (mut halls, mut stops) = (0, 0);
+    let renamed: Vec<String> = text
+        .lines()
+        .filter_map(|l| {
+            let Some(v) = l.trim().strip_prefix("<tag k=\"name\" v=\"").and_then(|v| v.strip_suffix("\"/>")) else {
+                return Some(l.to_owned());
+            };
+            let Some((car, floor)) = v.split_once('@') else { return Some(l.to_owned()) };
+            if car.ends_with("-hall") {
+                halls += 1;
+                None
+            } else {
+                stops += 1;
+                Some(l.replace(v, &format!("Lift {car}, level {floor}")))
+            }
+        })
+        .collect();
+    assert_eq!((halls, stops), (16, 16), "two cars on eight floors");
+    std::fs::write(&osm, renamed.join("\n")).expect("write graph.osm");
+    let mut sim = Sim::new(BuildingSpec::builtin("B").expect("built-in"));
+    sim.people.clear();
+    let options = HarnessOptions { lidar: LidarModel::os1_64(512), ..HarnessOptions::default() };
+    let mut h = Harness::new(sim, dir.path(), options).expect("harness on the renamed map");
+    h.start_at("805", 0.0).expect("start");
+    h.go_to("404").expect("404");
+    assert_one_ride_to_floor_4(&h);
+}
+
 #[test]
 fn a_ride_from_3_to_1_in_building_a() {
     let mut h = harness("A", false);

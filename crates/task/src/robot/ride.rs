@@ -227,9 +227,19 @@ impl Robot {
         self.book.directory.as_ref()?.area(&self.floor_name(floor))
     }
 
-    /// The graph position of node `name` on `floor`.
-    fn node_at(&self, name: &str, floor: FloorId) -> Option<[f64; 2]> {
-        self.graph.nodes.iter().find(|n| n.floor == floor && n.name.as_deref() == Some(name)).map(|n| n.position)
+    /// The graph positions of car `car`'s stop on `floor` and of its hall (the map's data:
+    /// the elevator node of that car, and its nearest neighbour on the floor).
+    fn car_nodes(&self, car: &str, floor: FloorId) -> Result<([f64; 2], [f64; 2]), String> {
+        let name = self.floor_name(floor);
+        let stop = self
+            .graph
+            .car_stop(car, floor)
+            .ok_or_else(|| format!("the map has no stop of car {car} on floor {name}"))?;
+        let hall = self
+            .graph
+            .hall_of(stop)
+            .ok_or_else(|| format!("car {car}'s stop on floor {name} has no hall (no neighbour on the floor)"))?;
+        Ok((self.graph.nodes[stop].position, self.graph.nodes[hall].position))
     }
 
     /// An elevator API event.
@@ -373,7 +383,7 @@ impl Robot {
     }
 
     /// The car of deck area `deck`: its names from the bank's directory, its nodes from
-    /// the map (`CAR@FLOOR` inside, `CAR-hall@FLOOR` in front of the door).
+    /// the map (the stop of the car the API names, its hall in front of the door).
     fn car_of(&self, deck: u64) -> Result<Car, String> {
         let r = self.ride.as_ref().ok_or("no ride")?;
         let lift = self
@@ -382,16 +392,9 @@ impl Robot {
             .as_ref()
             .and_then(|d| d.lift_of_deck(deck))
             .ok_or_else(|| format!("the bank's config has no car with deck {deck}"))?;
-        let (from, to) = (self.floor_name(r.request.from), self.floor_name(r.request.to));
-        let find =
-            |name: String, floor| self.node_at(&name, floor).ok_or_else(|| format!("the map has no node {name}"));
-        Ok(Car {
-            lift_id: lift.lift_id,
-            deck,
-            hall: find(format!("{}-hall@{from}", lift.name), r.request.from)?,
-            centre: find(format!("{}@{from}", lift.name), r.request.from)?,
-            exit_hall: find(format!("{}-hall@{to}", lift.name), r.request.to)?,
-        })
+        let (centre, hall) = self.car_nodes(&lift.name, r.request.from)?;
+        let (_, exit_hall) = self.car_nodes(&lift.name, r.request.to)?;
+        Ok(Car { lift_id: lift.lift_id, deck, hall, centre, exit_hall })
     }
 
     /// Moves the pose held by the anchor (odometry's, in the car) onto floor `to` through
