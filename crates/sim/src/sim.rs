@@ -71,8 +71,8 @@ pub struct Person {
     stuck_s: f64,
     /// Where the person was when `stuck_s` started counting.
     stuck_at: [f64; 2],
-    /// Time (s) the person has been walking within [`STUCK_RADIUS_M`] of `held_at`,
-    /// stepping aside or not: past [`GIVE_UP_S`] they give up the walk.
+    /// Time (s) the person has been walking within `people.walk.stuck_radius_m` of
+    /// `held_at`, stepping aside or not: past `people.walk.give_up_s` they give up the walk.
     held_s: f64,
     /// Where `held_s` started counting.
     held_at: [f64; 2],
@@ -804,6 +804,7 @@ impl Sim {
     }
 
     fn walk(&mut self, i: usize, h: f64, sp: &crate::spec::PeopleSpec) {
+        let walk = &sp.walk;
         let p = &self.people[i];
         let Some(&w) = p.waypoints.front() else {
             let p = &mut self.people[i];
@@ -830,7 +831,7 @@ impl Sim {
                     && dist < r.limits.radius + sp.radius_m + 2.0 * sp.personal_space_m + 0.3
                     && p.waypoints.len() > 1
             });
-        if dist < 0.25 || taken {
+        if dist < walk.waypoint_reached_m || taken {
             self.people[i].waypoints.pop_front();
             return;
         }
@@ -842,14 +843,14 @@ impl Sim {
         let mut push = |q: [f64; 2], r_sum: f64| {
             let e = [p.position[0] - q[0], p.position[1] - q[1]];
             let n = (e[0] * e[0] + e[1] * e[1]).sqrt().max(1e-6);
-            if n < 2.0 {
-                let s = 0.8 * ((r_sum - n) / 0.3).exp();
+            if n < walk.repulsion_reach_m {
+                let s = walk.repulsion_mps * ((r_sum - n) / walk.repulsion_range_m).exp();
                 f[0] += s * e[0] / n;
                 f[1] += s * e[1] / n;
             }
             let ahead = -(e[0] * dir[0] + e[1] * dir[1]);
-            if ahead > 0.0 && n < 3.0 {
-                let s = 1.0 * (-(n - r_sum).max(0.0) / 1.0).exp();
+            if ahead > 0.0 && n < walk.sidestep_reach_m {
+                let s = walk.sidestep_mps * (-(n - r_sum).max(0.0) / walk.sidestep_range_m).exp();
                 f[0] += s * right[0];
                 f[1] += s * right[1];
             }
@@ -865,12 +866,12 @@ impl Sim {
         // Walls push too (people keep off them).
         let wall = self.nearest_obstacle(p.floor, p.position, 1.0);
         if let Some((d, away)) = wall {
-            let s = 1.0 * ((sp.radius_m - d) / 0.2).exp();
+            let s = walk.wall_mps * ((sp.radius_m - d) / walk.wall_range_m).exp();
             f[0] += s * away[0];
             f[1] += s * away[1];
         }
         let speed = (f[0] * f[0] + f[1] * f[1]).sqrt();
-        let cap = 1.3 * sp.speed_mps;
+        let cap = walk.max_speed_ratio * sp.speed_mps;
         if speed > cap {
             f = [f[0] / speed * cap, f[1] / speed * cap];
         }
@@ -904,7 +905,7 @@ impl Sim {
         ];
         // Held in place by the forces (face to face with the robot, which waits for them):
         // a person steps aside, to the right first, as people do.
-        let aside = p.stuck_s < 0.0 || p.stuck_s > STUCK_S;
+        let aside = p.stuck_s < 0.0 || p.stuck_s > walk.stuck_s;
         if aside {
             candidates.rotate_left(1);
         }
@@ -920,10 +921,10 @@ impl Sim {
         p.velocity = v;
         let away = (p.position[0] - p.stuck_at[0]).hypot(p.position[1] - p.stuck_at[1]);
         p.stuck_s = match (aside, p.stuck_s) {
-            // Stepping aside for `ASIDE_S` (counted up from -ASIDE_S to 0).
-            (true, t) if t > 0.0 => -ASIDE_S,
+            // Stepping aside for `aside_s` (counted up from -aside_s to 0).
+            (true, t) if t > 0.0 => -walk.aside_s,
             (true, t) => (t + h).min(0.0),
-            (false, t) if away < STUCK_RADIUS_M => t + h,
+            (false, t) if away < walk.stuck_radius_m => t + h,
             (false, _) => 0.0,
         };
         if p.stuck_s == 0.0 {
@@ -932,29 +933,19 @@ impl Sim {
         // Pinned for good (between the robot, a wall and another person, each waiting for
         // the other): the person gives up the walk, as people change their minds: they
         // wait for their car where they stand, or pause and then go somewhere else.
-        if (p.position[0] - p.held_at[0]).hypot(p.position[1] - p.held_at[1]) < STUCK_RADIUS_M {
+        if (p.position[0] - p.held_at[0]).hypot(p.position[1] - p.held_at[1]) < walk.stuck_radius_m {
             p.held_s += h;
         } else {
             p.held_s = 0.0;
             p.held_at = p.position;
         }
-        if p.held_s > GIVE_UP_S {
+        if p.held_s > walk.give_up_s {
             p.waypoints.clear();
             p.held_s = 0.0;
             p.held_at = p.position;
         }
     }
 }
-
-/// A walking person who stays within this distance (m) of one spot ...
-const STUCK_RADIUS_M: f64 = 0.3;
-/// ... for this long (s) steps aside ...
-const STUCK_S: f64 = 2.0;
-/// ... for this long (s).
-const ASIDE_S: f64 = 1.0;
-/// A walking person held within [`STUCK_RADIUS_M`] this long (s), stepping aside or not,
-/// gives up the walk.
-const GIVE_UP_S: f64 = 10.0;
 
 /// A room's door front (in the corridor) and a spot 1.5 m inside it.
 fn room_spots(r: &crate::world::Room) -> ([f64; 2], [f64; 2]) {

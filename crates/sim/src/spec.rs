@@ -314,6 +314,68 @@ pub struct PeopleSpec {
     /// hours, lunch); outside them they stay where they are. Empty: always.
     #[serde(default)]
     pub schedule: Vec<[f64; 2]>,
+    /// How people walk: the social force and what a held person does (`[people.walk]`).
+    #[serde(default)]
+    pub walk: WalkSpec,
+}
+
+/// The walking model of the simulated people: a social force (Helbing & Molnar 1995, in
+/// velocities: each term adds m/s to the walking velocity) and the rule for a person held
+/// in place. The defaults are the simulator's tuned values.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WalkSpec {
+    /// Repulsion from another person or the robot at contact (m/s), decaying as
+    /// `exp((r_sum − d) / repulsion_range_m)` with the distance `d` between centres.
+    pub repulsion_mps: f64,
+    /// Its decay length (m).
+    pub repulsion_range_m: f64,
+    /// Beyond this distance between centres (m) there is no repulsion.
+    pub repulsion_reach_m: f64,
+    /// The sidestep to the right of someone ahead, at contact (m/s): people pass on one side.
+    pub sidestep_mps: f64,
+    /// Its decay length (m), over the gap between bodies.
+    pub sidestep_range_m: f64,
+    /// Beyond this distance ahead (m) nobody sidesteps.
+    pub sidestep_reach_m: f64,
+    /// Repulsion from the nearest wall at contact (m/s) ...
+    pub wall_mps: f64,
+    /// ... and its decay length (m); walls farther than 1 m do not push.
+    pub wall_range_m: f64,
+    /// The fastest a pushed person walks, as a share of `speed_mps`.
+    pub max_speed_ratio: f64,
+    /// A waypoint within this (m) is reached.
+    pub waypoint_reached_m: f64,
+    /// A person within this distance (m) of one spot ...
+    pub stuck_radius_m: f64,
+    /// ... for this long (s) steps aside ...
+    pub stuck_s: f64,
+    /// ... for this long (s).
+    pub aside_s: f64,
+    /// A person held within `stuck_radius_m` this long (s), stepping aside or not, gives
+    /// up the walk (waits for a car where they stand, or pauses and goes elsewhere).
+    pub give_up_s: f64,
+}
+
+impl Default for WalkSpec {
+    fn default() -> Self {
+        WalkSpec {
+            repulsion_mps: 0.8,
+            repulsion_range_m: 0.3,
+            repulsion_reach_m: 2.0,
+            sidestep_mps: 1.0,
+            sidestep_range_m: 1.0,
+            sidestep_reach_m: 3.0,
+            wall_mps: 1.0,
+            wall_range_m: 0.2,
+            max_speed_ratio: 1.3,
+            waypoint_reached_m: 0.25,
+            stuck_radius_m: 0.3,
+            stuck_s: 2.0,
+            aside_s: 1.0,
+            give_up_s: 10.0,
+        }
+    }
 }
 
 fn default_walk() -> f64 {
@@ -343,6 +405,7 @@ impl Default for PeopleSpec {
             pause_s: default_pause(),
             personal_space_m: default_personal_space(),
             schedule: Vec::new(),
+            walk: WalkSpec::default(),
         }
     }
 }
@@ -507,6 +570,31 @@ impl BuildingSpec {
         let non_negative = [("pause_s", p.pause_s), ("personal_space_m", p.personal_space_m)];
         if let Some((name, v)) = non_negative.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
             return Err(err(format!("people.{name}"), format!("{v} must be 0 or more")));
+        }
+        let w = &p.walk;
+        let walk_positive = [
+            ("repulsion_range_m", w.repulsion_range_m),
+            ("repulsion_reach_m", w.repulsion_reach_m),
+            ("sidestep_range_m", w.sidestep_range_m),
+            ("sidestep_reach_m", w.sidestep_reach_m),
+            ("wall_range_m", w.wall_range_m),
+            ("max_speed_ratio", w.max_speed_ratio),
+            ("waypoint_reached_m", w.waypoint_reached_m),
+            ("stuck_radius_m", w.stuck_radius_m),
+            ("give_up_s", w.give_up_s),
+        ];
+        if let Some((name, v)) = walk_positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+            return Err(err(format!("people.walk.{name}"), format!("{v} must be positive")));
+        }
+        let walk_non_negative = [
+            ("repulsion_mps", w.repulsion_mps),
+            ("sidestep_mps", w.sidestep_mps),
+            ("wall_mps", w.wall_mps),
+            ("stuck_s", w.stuck_s),
+            ("aside_s", w.aside_s),
+        ];
+        if let Some((name, v)) = walk_non_negative.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return Err(err(format!("people.walk.{name}"), format!("{v} must be 0 or more")));
         }
         if !(0.0..=1.0).contains(&p.elevator_trip_chance) {
             return Err(err(

@@ -29,6 +29,17 @@ fn specs_that_ask_for_huge_worlds_are_rejected_with_the_item() {
     assert!(err(&slow).contains("people.speed_mps"));
     let rude = BUILDING_A.replacen("pause_s = 10.0", "pause_s = 10.0\npersonal_space_m = -0.1", 1);
     assert!(err(&rude).contains("people.personal_space_m"));
+    // The walking model's options (issue 17: the people's constants as options).
+    let walk = format!("{BUILDING_A}\n[people.walk]\ngive_up_s = 0.0\n");
+    let e = err(&walk);
+    assert!(e.contains("people.walk.give_up_s") && e.contains("must be positive"), "{e}");
+    let walk = format!("{BUILDING_A}\n[people.walk]\nrepulsion_mps = -1.0\n");
+    assert!(err(&walk).contains("people.walk.repulsion_mps"));
+    let typo = format!("{BUILDING_A}\n[people.walk]\ngive_up = 3.0\n");
+    assert!(err(&typo).contains("give_up"), "{}", err(&typo));
+    let fine = format!("{BUILDING_A}\n[people.walk]\ngive_up_s = 4.0\n");
+    let spec = BuildingSpec::parse(&fine, "spec.toml").expect("a walk option");
+    assert_eq!((spec.people.walk.give_up_s, spec.people.walk.stuck_s), (4.0, 2.0));
 }
 
 /// Issue 17.7: `teleport_robot` to a floor index the building does not have was taken, and

@@ -381,11 +381,16 @@ fn a_person_sent_to_a_room_walks_there_and_bad_requests_are_errors() {
 /// Building B's lobby on floor 2 where a simulated day deadlocked (issue 23's day 2): the
 /// robot waits at the hall node, a person walking past it is pinned between the robot,
 /// the wall and their way, and both waited for good (the robot let ten cars go). A
-/// person held this way gives up the walk after 10 s.
+/// person held this way gives up the walk after `people.walk.give_up_s` (10 s; and 4 s
+/// when the spec says so).
 #[test]
 fn a_person_pinned_beside_the_waiting_robot_gives_up_the_walk() {
-    for (start, room) in [([7.27, 7.15], "213"), ([8.3, 7.0], "501")] {
-        let mut s = Sim::new(BuildingSpec::builtin("B").expect("built-in"));
+    for ((start, room), give_up_s) in
+        [([7.27, 7.15], "213"), ([8.3, 7.0], "501")].into_iter().flat_map(|c| [(c, 10.0), (c, 4.0)])
+    {
+        let mut spec = BuildingSpec::builtin("B").expect("built-in");
+        spec.people.walk.give_up_s = give_up_s;
+        let mut s = Sim::new(spec);
         s.people.clear();
         s.place_robot("2", [7.823, 7.589, -1.606]).expect("robot");
         let i = s.add_person(1, start);
@@ -401,6 +406,10 @@ fn a_person_pinned_beside_the_waiting_robot_gives_up_the_walk() {
             }
             longest = longest.max(held);
         }
-        assert!(longest < 11.0, "from {start:?} to {room}: held walking in one spot for {longest:.1} s");
+        eprintln!("from {start:?} to {room}, giving up after {give_up_s} s: held {longest:.1} s");
+        assert!(
+            longest < give_up_s + 1.0,
+            "from {start:?} to {room}: held walking in one spot for {longest:.1} s (gives up after {give_up_s} s)"
+        );
     }
 }
