@@ -66,8 +66,10 @@ fn anchor_transform(from: &[(String, [f64; 2])], to: &[(String, [f64; 2])]) -> O
     ))
 }
 
-/// Stacking settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Stacking settings (deserialisable: `storey map build --options FILE` names only what
+/// it changes, e.g. `score_threshold = 0.3` or `[ndt_map] resolution_m = 0.5`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct StackOptions {
     /// A registration is accepted when its fitness (PCL's score, m²) is below this
     /// (the paper's convergence score: 0.2).
@@ -81,6 +83,32 @@ pub struct StackOptions {
     /// [`crate::Bundle::build`] writes a stack in which a floor failed (its transform
     /// flagged in the manifest) instead of refusing it.
     pub allow_failed_floors: bool,
+}
+
+impl StackOptions {
+    /// Reads a TOML file of stacking settings: the fields it names replace the defaults;
+    /// an unknown field, a wrong type or a value out of range is an error naming the file
+    /// and the field.
+    pub fn from_toml(text: &str, src: &str) -> std::result::Result<StackOptions, String> {
+        let o: StackOptions = toml::from_str(text).map_err(|e| format!("{src}: {e}"))?;
+        let bad = |field: &str, v: f64, want: &str| Err(format!("{src}: {field} = {v}: {want}"));
+        if !(o.score_threshold.is_finite() && o.score_threshold > 0.0) {
+            return bad("score_threshold", o.score_threshold, "must be a positive fitness (m²)");
+        }
+        if !(o.voxel_m.is_finite() && o.voxel_m > 0.0) {
+            return bad("voxel_m", o.voxel_m as f64, "must be a positive voxel leaf (m)");
+        }
+        if !(o.ndt_map.resolution_m.is_finite() && o.ndt_map.resolution_m > 0.0) {
+            return bad("ndt_map.resolution_m", o.ndt_map.resolution_m, "must be a positive cell edge (m)");
+        }
+        if !(0.0..1.0).contains(&o.ndt.outlier_ratio) {
+            return bad("ndt.outlier_ratio", o.ndt.outlier_ratio, "must be a share in [0, 1)");
+        }
+        if o.ndt.optimizer.max_iterations == 0 {
+            return bad("ndt.optimizer.max_iterations", 0.0, "must be at least 1");
+        }
+        Ok(o)
+    }
 }
 
 impl Default for StackOptions {
@@ -225,4 +253,42 @@ pub fn merge(floors: &[FloorInput], stacks: &[FloorStack], voxel_m: f32) -> Resu
         element: "merge".into(),
         message: e.to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use storey_register::{Method, VoxelNeighbors};
+
+    /// A file names only what it changes; a nested `[ndt.optimizer]` table keeps NDT's own
+    /// defaults (Levenberg-Marquardt, 35 iterations), not the generic optimizer's.
+    #[test]
+    fn stack_options_from_a_file_keep_the_defaults_they_do_not_name() {
+        assert_eq!(StackOptions::from_toml("", "s.toml"), Ok(StackOptions::default()));
+        let o = StackOptions::from_toml(
+            "voxel_m = 0.5\n[ndt_map]\nneighbors = \"seven\"\n[ndt.optimizer]\ntranslation_eps_m = 1e-4\n",
+            "s.toml",
+        )
+        .expect("valid");
+        let d = StackOptions::default();
+        assert_eq!((o.voxel_m, o.score_threshold), (0.5, d.score_threshold));
+        assert_eq!((o.ndt_map.neighbors, o.ndt_map.coarse_neighbors), (VoxelNeighbors::Seven, VoxelNeighbors::One));
+        assert_eq!(o.ndt.optimizer.translation_eps_m, 1e-4);
+        assert_eq!(o.ndt.optimizer.max_iterations, d.ndt.optimizer.max_iterations);
+        assert!(matches!(o.ndt.optimizer.method, Method::LevenbergMarquardt { .. }), "{:?}", o.ndt.optimizer);
+        let gn = StackOptions::from_toml("[ndt.optimizer]\nmethod = \"gauss_newton\"\n", "s.toml").expect("valid");
+        assert_eq!(gn.ndt.optimizer.method, Method::GaussNewton);
+        let lm = "[ndt.optimizer.method.levenberg_marquardt]\ninitial_lambda = 0.01\n";
+        let lm = StackOptions::from_toml(lm, "s.toml").expect("valid");
+        assert_eq!(lm.ndt.optimizer.method, Method::LevenbergMarquardt { initial_lambda: 0.01 });
+        for (text, says) in [
+            ("voxel_m = 0.0\n", "voxel_m"),
+            ("[ndt.optimizer]\nmax_iterations = 0\n", "max_iterations"),
+            ("[ndt.optimizer]\nmax_iteration = 9\n", "max_iteration"),
+            ("[ndt_map]\nneighbors = \"eight\"\n", "eight"),
+        ] {
+            let e = StackOptions::from_toml(text, "s.toml").expect_err(text);
+            assert!(e.contains("s.toml") && e.contains(says), "{text}: {e}");
+        }
+    }
 }

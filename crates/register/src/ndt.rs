@@ -18,7 +18,8 @@ use rayon::prelude::*;
 use storey_cloud::{KdTree, Point, symmetric_eigen, voxel_centroids};
 
 /// How the NDT target grids are built (PCL's defaults, plus coarse layers).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct NdtMapOptions {
     /// Voxel edge of the finest grid (m).
     pub resolution_m: f64,
@@ -185,7 +186,8 @@ impl NdtLayer {
 }
 
 /// NDT settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct NdtOptions {
     /// Share of outliers in the mixture (PCL: 0.55).
     pub outlier_ratio: f64,
@@ -208,8 +210,15 @@ pub struct NdtOptions {
     /// starts that need no large turn (odometry, the identity guess on the pair) pay
     /// nothing.
     pub resweep_deg: f64,
-    /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule.
+    /// Iterations (PCL's peer run: 35 at most) and the damped-Newton step rule. In a file,
+    /// the fields given replace these defaults' (not [`OptimizerOptions::default`]'s).
+    #[serde(deserialize_with = "ndt_optimizer")]
     pub optimizer: OptimizerOptions,
+}
+
+fn ndt_optimizer<'de, D: serde::Deserializer<'de>>(d: D) -> Result<OptimizerOptions, D::Error> {
+    use serde::Deserialize;
+    Ok(crate::optimize::OptimizerPatch::deserialize(d)?.over(NdtOptions::default().optimizer))
 }
 
 impl Default for NdtOptions {

@@ -6,8 +6,10 @@ use crate::sym::{self, Sym3};
 use nalgebra::{Isometry3, Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 use rayon::prelude::*;
 
-/// How each iteration steps.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// How each iteration steps (in a file: `method = "gauss_newton"` or
+/// `method = { levenberg_marquardt = { initial_lambda = 1e-4 } }`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Method {
     /// Full Gauss-Newton (or Newton, for NDT) steps: fastest when started close.
     GaussNewton,
@@ -20,7 +22,8 @@ pub enum Method {
 }
 
 /// Iteration settings (defaults from small_gicp's `RegistrationSetting`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct OptimizerOptions {
     /// Most outer iterations.
     pub max_iterations: usize,
@@ -50,6 +53,36 @@ impl Default for OptimizerOptions {
             max_step_m: 1.0,
             degenerate_ratio: 1e-2,
             parallel: true,
+        }
+    }
+}
+
+/// The fields of an [`OptimizerOptions`] a file names, laid over a method's own defaults
+/// (NDT's optimizer is not [`OptimizerOptions::default`]: a `[ndt.optimizer]` table that
+/// names only `max_iterations` keeps NDT's Levenberg-Marquardt).
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct OptimizerPatch {
+    max_iterations: Option<usize>,
+    rotation_eps_rad: Option<f64>,
+    translation_eps_m: Option<f64>,
+    method: Option<Method>,
+    max_step_m: Option<f64>,
+    degenerate_ratio: Option<f64>,
+    parallel: Option<bool>,
+}
+
+impl OptimizerPatch {
+    /// `base` with the named fields replaced.
+    pub(crate) fn over(self, base: OptimizerOptions) -> OptimizerOptions {
+        OptimizerOptions {
+            max_iterations: self.max_iterations.unwrap_or(base.max_iterations),
+            rotation_eps_rad: self.rotation_eps_rad.unwrap_or(base.rotation_eps_rad),
+            translation_eps_m: self.translation_eps_m.unwrap_or(base.translation_eps_m),
+            method: self.method.unwrap_or(base.method),
+            max_step_m: self.max_step_m.unwrap_or(base.max_step_m),
+            degenerate_ratio: self.degenerate_ratio.unwrap_or(base.degenerate_ratio),
+            parallel: self.parallel.unwrap_or(base.parallel),
         }
     }
 }

@@ -4,7 +4,8 @@ use nalgebra::Vector3;
 use storey_cloud::{VoxelKeyMap, floor_i64, voxel_key};
 
 /// Which voxels a transformed source point is compared with.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum VoxelNeighbors {
     /// The voxel that holds the point (fast_gicp / ndt_omp `DIRECT1`).
     One,

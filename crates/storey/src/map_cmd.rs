@@ -38,6 +38,10 @@ pub enum MapCommand {
         /// guess, flagged in the manifest); otherwise that is an error and nothing is written.
         #[arg(long)]
         allow_failed_floors: bool,
+        /// Stacking settings (TOML, the fields of `StackOptions`: score_threshold, voxel_m,
+        /// [ndt_map], [ndt], [ndt.optimizer]); what it does not name keeps its default.
+        #[arg(long, value_name = "FILE")]
+        options: Option<PathBuf>,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -95,9 +99,17 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             }
             Ok(())
         }
-        MapCommand::Build { dir, voxel, allow_failed_floors, json } => {
+        MapCommand::Build { dir, voxel, allow_failed_floors, options, json } => {
+            let mut o = match &options {
+                None => StackOptions::default(),
+                Some(p) => {
+                    let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                    StackOptions::from_toml(&text, &p.display().to_string()).map_err(anyhow::Error::msg)?
+                }
+            };
+            o.allow_failed_floors |= allow_failed_floors;
             let mut b = Bundle::load(&dir)?;
-            let stacks = b.build(&StackOptions { allow_failed_floors, ..StackOptions::default() }, voxel)?;
+            let stacks = b.build(&o, voxel)?;
             let rows: Vec<_> = stacks
                 .iter()
                 .map(|s| {

@@ -147,6 +147,30 @@ fn map_build_stacks_the_floor_clouds() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let written = std::fs::read_to_string(&path).unwrap();
     assert_eq!(written.matches("stack_warning").count(), 1, "{written}");
+    std::fs::write(&path, &good).unwrap();
+    // Issue 17: stacking settings from a file (`--options`). A threshold no real fitness
+    // meets fails floors L2 and L3; a field out of range or unknown is an error naming it.
+    let opts = dir.path().join("stack.toml");
+    let build_with = |text: &str| {
+        std::fs::write(&opts, text).unwrap();
+        storey(&["map", "build", out.to_str().unwrap(), "--options", opts.to_str().unwrap()])
+    };
+    let r = build_with("score_threshold = 1e-9\n[ndt.optimizer]\nmax_iterations = 50\n");
+    assert_eq!(r.status.code(), Some(1), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("floor L2"), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), good, "nothing written");
+    let r = build_with("[ndt_map]\nresolution_m = 1.0\ncoarse_layers = 3\n");
+    assert!(r.status.success(), "the defaults spelled out: {}", String::from_utf8_lossy(&r.stderr));
+    for (text, says) in [
+        ("score_threshold = -1.0\n", "score_threshold = -1"),
+        ("[ndt]\noutlier_ratio = 2.0\n", "ndt.outlier_ratio"),
+        ("scor_threshold = 0.2\n", "scor_threshold"),
+        ("[ndt.optimizer]\nmethod = \"newton\"\n", "newton"),
+    ] {
+        let r = build_with(text);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success() && err.contains("stack.toml") && err.contains(says), "{text}: {err}");
+    }
     std::fs::write(&path, good).unwrap();
     let png = dir.path().join("png");
     let r = storey(&["map", "render", out.to_str().unwrap(), "--out", png.to_str().unwrap()]);
