@@ -274,27 +274,30 @@ impl Bundle {
     fn anchors(&self, name: &str) -> Vec<(String, [f64; 2])> {
         let g = &self.graph;
         let Some(k) = g.floor(name) else { return Vec::new() };
-        let mut out = Vec::new();
-        let mut taken = vec![false; g.nodes.len()];
+        // By node index, whatever gave the key: the same points in the same order give the
+        // same guess to the last bit.
+        let mut keyed: Vec<(usize, String)> = Vec::new();
         for (i, n) in g.nodes.iter().enumerate().filter(|(_, n)| n.floor == k) {
             if let NodeKind::Elevator { car, .. } = &n.kind {
-                out.push((format!("car {car}"), n.position));
-                taken[i] = true;
+                keyed.push((i, format!("car {car}")));
                 if let Some(h) = g.hall_of(i) {
-                    out.push((format!("hall {car}"), g.nodes[h].position));
-                    taken[h] = true;
+                    keyed.push((h, format!("hall {car}")));
                 }
             }
         }
-        for (i, n) in g.nodes.iter().enumerate().filter(|(i, n)| n.floor == k && !taken[*i]) {
+        for (i, n) in g.nodes.iter().enumerate().filter(|(_, n)| n.floor == k) {
+            if keyed.iter().any(|(j, _)| *j == i) {
+                continue;
+            }
             if let Some((key, floor)) = n.name.as_deref().and_then(|s| s.rsplit_once('@'))
                 && floor == name
                 && !key.is_empty()
             {
-                out.push((key.to_owned(), g.nodes[i].position));
+                keyed.push((i, key.to_owned()));
             }
         }
-        out
+        keyed.sort_by_key(|(i, _)| *i);
+        keyed.into_iter().map(|(i, key)| (key, g.nodes[i].position)).collect()
     }
 
     /// Loads a bundle folder, checking that every file it names exists.
