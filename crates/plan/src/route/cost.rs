@@ -1,0 +1,72 @@
+//! Eq. 6's elevator cost and the planner's settings.
+
+use std::collections::BTreeMap;
+
+/// Elevator timing (eq. 6's `cost`), per bank.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ElevatorModel {
+    /// Expected wait for a car after the call (s).
+    pub expected_wait_s: f64,
+    /// Doors opening and closing, at both ends together (s).
+    pub doors_s: f64,
+    /// Boarding and leaving the car (s).
+    pub boarding_s: f64,
+    /// Rated car speed (m/s).
+    pub speed_mps: f64,
+    /// Car acceleration (m/s²).
+    pub accel_mps2: f64,
+    /// `w_elevator` of eq. 6.
+    pub weight: f64,
+}
+
+impl Default for ElevatorModel {
+    /// Measured on the simulator (issue 22): the robot's real rides in building B with its
+    /// people took 72 s more than the car's travel on average over 20 seeded rides (19 s in
+    /// an empty building); boarding (2 s letting people out, about 6 s in) and backing out
+    /// (about 6 s) take 14 s, the doors 8 s, the rest is the wait for a car that has room.
+    fn default() -> Self {
+        ElevatorModel {
+            expected_wait_s: 50.0,
+            doors_s: 8.0,
+            boarding_s: 14.0,
+            speed_mps: 1.5,
+            accel_mps2: 0.8,
+            weight: 1.0,
+        }
+    }
+}
+
+impl ElevatorModel {
+    /// Expected time (s) to ride `height_m` (trapezoidal speed profile) including the fixed parts.
+    pub fn time_s(&self, height_m: f64) -> f64 {
+        let (v, a, h) = (self.speed_mps, self.accel_mps2, height_m.abs());
+        let ride = if h >= v * v / a { h / v + v / a } else { 2.0 * (h / a).sqrt() };
+        self.weight * (self.expected_wait_s + self.doors_s + self.boarding_s + ride) // eq. (6): w_elevator · cost(n_i, n_j)
+    }
+}
+
+/// Planner settings (deserialisable: a robot's TOML names only what it changes).
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerOptions {
+    /// Driving speed where an edge has no limit (m/s).
+    pub speed_mps: f64,
+    /// Spacing of the dense nodes (m).
+    pub spacing_m: f64,
+    /// Elevator timing for banks not listed in `banks`.
+    pub elevator: ElevatorModel,
+    /// Per-bank timing.
+    pub banks: BTreeMap<String, ElevatorModel>,
+}
+
+impl Default for PlannerOptions {
+    fn default() -> Self {
+        PlannerOptions {
+            speed_mps: 1.0,
+            spacing_m: storey_map::DEFAULT_SPACING_M,
+            elevator: ElevatorModel::default(),
+            banks: BTreeMap::new(),
+        }
+    }
+}
