@@ -14,6 +14,15 @@ pub enum Error {
         /// What it must be.
         expected: &'static str,
     },
+    /// An image that cannot be decoded (not PNG or JPEG, truncated, or larger than
+    /// [`crate::apriltag::MAX_IMAGE_SIDE`] pixels a side).
+    #[error("{src}: {message}")]
+    Image {
+        /// The file (or what the bytes came from).
+        src: String,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 /// Shorthand for results of this crate.

@@ -3,13 +3,14 @@
 //! and on the family's clean bitmaps.
 
 use storey_perceive::apriltag::{
-    GrayImage, Intrinsics, TagDetection, TagDetector, TagOptions, luma_601, render_tag, tag_pose,
+    GrayImage, Intrinsics, TagDetection, TagDetector, TagOptions, decode_gray, luma_601, render_tag, tag_pose,
 };
 
-/// The photo's luma as the reference test reads it (JPEG's Y: ITU-R 601 weights).
+/// The photo's luma as the reference test reads it (JPEG's Y: ITU-R 601 weights), through
+/// the reader `storey tags` uses.
 fn load_gray(path: &std::path::Path) -> (usize, usize, Vec<u8>) {
-    let img = image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_rgb8();
-    (img.width() as usize, img.height() as usize, luma_601(img.as_raw()))
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    decode_gray(&bytes, &path.display().to_string()).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// `id, (x0 y0), (x1 y1), (x2 y2), (x3 y3)` lines.
@@ -314,4 +315,70 @@ fn arbitrary_images_never_panic() {
         }
     }
     assert!(GrayImage::new(40_000, 1, &vec![0; 40_000]).is_err());
+}
+
+/// The CRC-32 of PNG chunks (ISO 3309), for hand-made headers.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    for &b in bytes {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// A PNG signature and IHDR chunk of a `w` × `h` 8-bit gray image, and no pixels.
+fn png_header(w: u32, h: u32) -> Vec<u8> {
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend(w.to_be_bytes());
+    ihdr.extend(h.to_be_bytes());
+    ihdr.extend([8, 0, 0, 0, 0]);
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    out.extend(13u32.to_be_bytes());
+    out.extend(&ihdr);
+    out.extend(crc32(&ihdr).to_be_bytes());
+    // An empty IDAT, so the header is read in full, and IEND.
+    for name in [b"IDAT", b"IEND"] {
+        out.extend(0u32.to_be_bytes());
+        out.extend(name);
+        out.extend(crc32(name).to_be_bytes());
+    }
+    out
+}
+
+/// Issue 17 (fuzzing the `storey tags` image path): the reader decodes the real photos as
+/// JPEG's luma (a gray image is its own luma), and refuses from the header alone an image
+/// too wide, too tall or too large, without allocating it; other bytes, and the photos cut
+/// short, are errors naming the file.
+#[test]
+fn images_are_read_with_bounds_and_bad_ones_are_errors() {
+    let Some(photos) = photos() else { return };
+    let bytes = std::fs::read(&photos[0]).unwrap();
+    let (w, h, gray) = decode_gray(&bytes, "photo.jpg").expect("a real photo");
+    let rgb = image::load_from_memory(&bytes).unwrap().to_rgb8();
+    assert_eq!((w, h), (rgb.width() as usize, rgb.height() as usize));
+    assert_eq!(gray, luma_601(rgb.as_raw()), "BT.601 luma");
+    // A gray PNG comes back as is.
+    let page: Vec<u8> = (0..64 * 48).map(|i| (i * 7 % 256) as u8).collect();
+    let mut png = Vec::new();
+    image::GrayImage::from_raw(64, 48, page.clone())
+        .unwrap()
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    assert_eq!(decode_gray(&png, "page.png").unwrap(), (64, 48, page));
+    // Headers asking for too much: refused before any pixel is read.
+    for (w, h, says) in [(100_000, 10, "limit"), (10, 100_000, "limit"), (16_000, 16_000, "at most")] {
+        let e = decode_gray(&png_header(w, h), "page.png").expect_err("too large").to_string();
+        eprintln!("{w} x {h}: {e}");
+        assert!(e.contains("page.png") && e.contains(says), "{w} x {h}: {e}");
+    }
+    let e = decode_gray(b"id,x,y\n1,2,3\n", "tags.csv").expect_err("text").to_string();
+    assert!(e.contains("tags.csv") && e.contains("not a PNG or JPEG"), "{e}");
+    for cut in [0, 2, 100, 1000, bytes.len() / 2, bytes.len() - 10] {
+        if let Err(e) = decode_gray(&bytes[..cut], "photo.jpg") {
+            assert!(e.to_string().contains("photo.jpg"), "{e}");
+        }
+    }
 }

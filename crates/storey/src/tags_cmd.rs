@@ -6,7 +6,7 @@ use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
-use storey_perceive::apriltag::{GrayImage, Intrinsics, TagDetector, TagOptions, luma_601, tag_pose};
+use storey_perceive::apriltag::{GrayImage, Intrinsics, TagDetector, TagOptions, decode_gray, tag_pose};
 
 /// `storey tags` arguments.
 #[derive(Args, Debug)]
@@ -47,9 +47,9 @@ pub fn run(a: TagsArgs) -> Result<()> {
         (None, None) => None,
         _ => bail!("--size and --intrinsics go together (a pose needs both)"),
     };
-    let img = image::open(&a.image).with_context(|| format!("{}", a.image.display()))?.to_rgb8();
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let gray = luma_601(img.as_raw());
+    let src = a.image.display().to_string();
+    let bytes = std::fs::read(&a.image).with_context(|| src.clone())?;
+    let (w, h, gray) = decode_gray(&bytes, &src)?;
     let im = GrayImage::new(w, h, &gray)?;
     let options =
         TagOptions { quad_decimate: a.quad_decimate, refine_edges: !a.no_refine_edges, ..TagOptions::default() };

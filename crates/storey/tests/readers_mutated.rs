@@ -168,3 +168,30 @@ fn bag_readers_survive_cut_and_mutated_bags() {
         }
     }
 }
+
+/// The image reader of `storey tags` (`storey_perceive::apriltag::decode_gray`) on a real
+/// photo of the AprilTag test set (JPEG) and a tag of the family's bitmaps (PNG), cut and
+/// mutated: an error naming the file, or an image whose pixels fill its size.
+#[test]
+fn image_reader_survives_cut_and_mutated_real_images() {
+    use storey_perceive::apriltag::{MAX_IMAGE_PIXELS, decode_gray};
+    let (Some(jpg), Some(png)) = (
+        data("apriltag/apriltag_test", "33369213973_9d9bb4cc96_c.jpg"),
+        data("apriltag/tag36h11", "tag36_11_00000.png"),
+    ) else {
+        return;
+    };
+    for (file, bytes) in [("photo.jpg", jpg), ("tag.png", png)] {
+        let mut decoded = 0;
+        for v in variants(&bytes) {
+            match decode_gray(&v, file) {
+                Ok((w, h, px)) => {
+                    assert!(px.len() == w * h && (w * h) as u64 <= MAX_IMAGE_PIXELS, "{file}: {w} x {h}");
+                    decoded += 1;
+                }
+                Err(e) => assert!(e.to_string().contains(file), "{e}"),
+            }
+        }
+        assert!(decoded > 0, "{file}: some variants still decode");
+    }
+}

@@ -90,6 +90,49 @@ impl<'a> GrayImage<'a> {
     }
 }
 
+/// The widest and tallest image [`decode_gray`] accepts (pixels).
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+
+/// The most pixels [`decode_gray`] accepts (64 Mpx, e.g. 8192 × 8192; a camera's
+/// frame is a few).
+pub const MAX_IMAGE_PIXELS: u64 = 64 << 20;
+
+/// Most bytes the decoder may allocate for one image (64 Mpx of 16-bit RGBA).
+pub const MAX_IMAGE_BYTES: u64 = 512 << 20;
+
+/// A PNG or JPEG (the bytes of a file named `src`) as 8-bit gray, by [`luma_601`]:
+/// `(width, height, pixels)`. An image wider or taller than [`MAX_IMAGE_SIDE`], larger
+/// than [`MAX_IMAGE_PIXELS`] or decoding into more than [`MAX_IMAGE_BYTES`] is an error
+/// read from its header, before anything that large is allocated; so are other formats
+/// and broken files, each naming `src`.
+pub fn decode_gray(bytes: &[u8], src: &str) -> crate::Result<(usize, usize, Vec<u8>)> {
+    let bad = |message: String| crate::Error::Image { src: src.to_owned(), message };
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| bad(format!("reading: {e}")))?;
+    if reader.format().is_none() {
+        return Err(bad("not a PNG or JPEG image".into()));
+    }
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits.max_alloc = Some(MAX_IMAGE_BYTES);
+    use image::ImageDecoder;
+    let mut decoder = reader.into_decoder().map_err(|e| bad(e.to_string()))?;
+    decoder.set_limits(limits).map_err(|e| bad(e.to_string()))?;
+    let (w, h) = decoder.dimensions();
+    if w as u64 * h as u64 > MAX_IMAGE_PIXELS {
+        return Err(bad(format!("{w} x {h} pixels; at most {MAX_IMAGE_PIXELS}")));
+    }
+    let img = image::DynamicImage::from_decoder(decoder).map_err(|e| bad(e.to_string()))?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let gray = match img {
+        image::DynamicImage::ImageLuma8(g) => g.into_raw(),
+        other => luma_601(other.to_rgb8().as_raw()),
+    };
+    Ok((w, h, gray))
+}
+
 /// The luma of packed RGB pixels by ITU-R BT.601 (0.299 R + 0.587 G + 0.114 B, rounded):
 /// the Y a JPEG stores, which the reference library's own test reads from its photos.
 /// A trailing partial pixel is ignored.
