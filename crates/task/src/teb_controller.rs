@@ -195,4 +195,53 @@ mod tests {
             "the band takes the base's limit"
         );
     }
+
+    /// A person standing still on the path, `at` metres along it, with the goal `beyond`
+    /// metres past their centre: the base drives at cruise from 0 and must stop clear of
+    /// them (their laser returns are what it sees: the near half of a 0.25 m circle).
+    /// Returns the closest approach between the base's centre and the person's.
+    fn standing_person(at: f64, beyond: f64, lateral: f64) -> f64 {
+        let c = RobotConfig::default();
+        let mut t = TebController::new(c.teb, c.tracker, &c.base).unwrap();
+        let end = at + beyond;
+        let path: Vec<[f64; 2]> = (0..=(end / 0.1).round() as usize).map(|i| [i as f64 * 0.1, 0.0]).collect();
+        t.set_path(&path);
+        let person = [at, lateral];
+        let mut pose = [0.0f64, 0.0, 0.0];
+        let mut closest = f64::INFINITY;
+        for _ in 0..200 {
+            let (s, co) = pose[2].sin_cos();
+            let pts: Vec<[f64; 2]> = (0..180)
+                .map(|k| {
+                    let a = k as f64 * 2f64.to_radians();
+                    let w = [person[0] + 0.25 * a.cos(), person[1] + 0.25 * a.sin()];
+                    let (dx, dy) = (w[0] - pose[0], w[1] - pose[1]);
+                    [co * dx + s * dy, -s * dx + co * dy]
+                })
+                .filter(|b| b[0] > 0.0)
+                .collect();
+            let ctx = LocalContext { pose, front: &pts, rear: &[], dt: 0.1, goal_tolerance_m: 0.2 };
+            let v = t.compute(&ctx).unwrap_or_default();
+            let yaw = pose[2] + v.w_rps * 0.05;
+            pose = [pose[0] + v.v_mps * 0.1 * yaw.cos(), pose[1] + v.v_mps * 0.1 * yaw.sin(), pose[2] + v.w_rps * 0.1];
+            closest = closest.min((pose[0] - person[0]).hypot(pose[1] - person[1]));
+        }
+        closest
+    }
+
+    #[test]
+    fn a_person_standing_at_the_goal_is_not_driven_into() {
+        let c = RobotConfig::default();
+        let fp = storey_plan::teb::Footprint::new(&c.base.footprint).unwrap();
+        let touch = fp.radius_m().min(c.base.front_m()) + 0.25;
+        for (at, beyond, lateral) in
+            [(3.0, 0.3, 0.0), (3.0, 0.0, 0.0), (3.0, -0.3, 0.0), (2.0, 0.2, 0.1), (4.0, 0.5, -0.1)]
+        {
+            let closest = standing_person(at, beyond, lateral);
+            eprintln!(
+                "person at {at} m (goal {beyond:+} m past, {lateral:+} m aside): closest {closest:.3} m, touching below {touch:.3}"
+            );
+            assert!(closest > touch, "drove into a standing person: {closest:.3} m");
+        }
+    }
 }

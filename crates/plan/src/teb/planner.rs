@@ -145,7 +145,10 @@ impl Teb {
             return Err(TebStop::NoPath);
         }
         let grid = PointGrid::new(p.obstacles);
-        let (local, goal, at_end) = self.local_goal(p, &grid);
+        let Some((local, goal, at_end)) = self.local_goal(p, &grid) else {
+            self.reset();
+            return Err(TebStop::Blocked);
+        };
         // Line 2: update the bands of the last cycle, or initialise.
         if self.reverse != p.reverse {
             self.reset();
@@ -239,11 +242,13 @@ impl Teb {
     }
 
     /// The route's points from the one nearest the robot up to `lookahead_m` along it,
-    /// the local goal pose at their end, and whether that is the route's end.
+    /// the local goal pose at their end, and whether the band stops there (the route's
+    /// end, or a goal held back before an obstacle).
     /// The local goal is moved on along the route past an obstacle that covers it (up to
     /// [`GOAL_SHIFT_M`] further), else back before it: a goal the footprint cannot stand
-    /// on makes every band end in a collision.
-    fn local_goal(&self, p: &TebProblem, grid: &PointGrid) -> (Vec<[f64; 2]>, Pose, bool) {
+    /// on makes every band end in a collision. `None` when the goal touches something and
+    /// no point between the robot and it stands clear.
+    fn local_goal(&self, p: &TebProblem, grid: &PointGrid) -> Option<(Vec<[f64; 2]>, Pose, bool)> {
         let d2 = |q: &[f64; 2]| (q[0] - p.start[0]).powi(2) + (q[1] - p.start[1]).powi(2);
         let near = (0..p.path.len()).min_by(|&a, &b| d2(&p.path[a]).total_cmp(&d2(&p.path[b]))).unwrap_or(0);
         let mut end = near;
@@ -273,6 +278,9 @@ impl Teb {
                 .all(|o| self.footprint.clearance(pose, o).distance_m >= self.o.min_obstacle_dist_m)
                 && p.people.iter().all(|q| self.footprint.clearance(pose, q.position).distance_m >= q.radius_m)
         };
+        // The goal moved back before an obstacle is where the band stops (as at the
+        // route's end), not a point it passes through at speed.
+        let mut held = false;
         if !clear(end) {
             let mut ahead = end;
             let mut extra = 0.0;
@@ -284,12 +292,26 @@ impl Teb {
                 end = ahead;
             } else if let Some(back) = (near + 1..end).rev().find(|&i| clear(i)) {
                 end = back;
+                held = true;
             }
+        }
+        // A goal where the footprint itself would touch something (a person standing at
+        // the route's end, not only nearer than `min_obstacle_dist_m`) ends the band at the
+        // last point before it where the footprint stands clear; with none left between
+        // the robot and it, there is no goal to drive to: the way is blocked.
+        let flip = if p.reverse { std::f64::consts::PI } else { 0.0 };
+        let touches = |i: usize| {
+            let pose = [p.path[i][0], p.path[i][1], wrap(heading_at(i) + flip)];
+            grid.near(p.path[i], self.footprint.radius_m()).any(|o| self.footprint.clearance(pose, o).distance_m < 0.0)
+                || p.people.iter().any(|q| self.footprint.clearance(pose, q.position).distance_m < q.radius_m)
+        };
+        if touches(end) {
+            end = (near + 1..end).rev().find(|&i| !touches(i))?;
+            held = true;
         }
         let local: Vec<[f64; 2]> = p.path[near..=end].to_vec();
         let at_end = end + 1 == p.path.len();
         let g = p.path[end];
-        let flip = if p.reverse { std::f64::consts::PI } else { 0.0 };
         let along_route = if end > 0 {
             let a = p.path[end - 1];
             Some((g[1] - a[1]).atan2(g[0] - a[0]))
@@ -308,7 +330,7 @@ impl Teb {
                 if (g[0] - p.start[0]).hypot(g[1] - p.start[1]) > 1e-6 { wrap(h + flip) } else { p.start[2] }
             }
         };
-        (local, [g[0], g[1], heading], at_end)
+        Some((local, [g[0], g[1], heading], at_end || held))
     }
 
     /// A new band from the robot along `local` (its last point the local goal) to `goal`.
