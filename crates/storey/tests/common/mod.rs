@@ -34,13 +34,14 @@ pub fn surveyed(name: &str) -> &'static std::path::Path {
     let cell = if name == "A" { &A } else { &B };
     cell.get_or_init(|| {
         let root = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
-        for entry in std::fs::read_dir(root).into_iter().flatten().flatten() {
+        // Which processes live is read from /proc (Linux); elsewhere nothing is removed.
+        let procfs = std::path::Path::new("/proc/self").exists();
+        for entry in std::fs::read_dir(root).into_iter().flatten().flatten().filter(|_| procfs) {
             let file = entry.file_name();
             let pid = file.to_str().and_then(|f| f.strip_prefix("surveyed-")).and_then(|f| f.rsplit_once('-'));
             if let Some((_, pid)) = pid
                 && pid.parse::<u32>().is_ok()
                 && !std::path::Path::new("/proc").join(pid).exists()
-                && std::path::Path::new("/proc/self").exists()
             {
                 let _ = std::fs::remove_dir_all(entry.path());
             }
