@@ -92,17 +92,22 @@ impl Localizer {
         let Ok(source) = GaussianCloud::new(loc, &cov, "scan") else { return Ok(false) };
         match self.search(&source, xy, z, yaw, radius) {
             Some(r) => {
-                self.last_overlap = Some(r.overlap);
-                self.pose = r.transform;
-                self.last_good = r.transform;
-                self.failures = 0;
-                self.lost = false;
-                self.velocity = Isometry3::identity();
+                self.adopt(&r);
                 self.last_stamp = Some(scan.stamp);
                 self.odometry.restart(&odo);
                 Ok(true)
             }
             None => Ok(false),
         }
+    }
+
+    /// Takes a search's registration as the pose: found, not lost, standing still.
+    pub(super) fn adopt(&mut self, r: &Registration) {
+        self.last_overlap = Some(r.overlap);
+        self.pose = r.transform;
+        self.last_good = r.transform;
+        self.failures = 0;
+        self.lost = false;
+        self.velocity = Isometry3::identity();
     }
 }

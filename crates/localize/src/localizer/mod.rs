@@ -294,12 +294,7 @@ impl Localizer {
             let t = Instant::now();
             let lg = self.last_good.translation.vector;
             if let Some(r) = self.search(src, [lg.x, lg.y], lg.z, None, self.o.recover_radius_m) {
-                self.last_overlap = Some(r.overlap);
-                self.pose = r.transform;
-                self.last_good = r.transform;
-                self.failures = 0;
-                self.lost = false;
-                self.velocity = Isometry3::identity();
+                self.adopt(&r);
                 events.push(Event::Recovered);
             }
             times.recovery = t.elapsed().as_secs_f64() * 1e3;

@@ -271,13 +271,15 @@ impl Teb {
             };
             (b[1] - a[1]).atan2(b[0] - a[0])
         };
-        let reach = self.footprint.radius_m() + self.o.min_obstacle_dist_m;
-        let clear = |i: usize| {
-            let pose = [p.path[i][0], p.path[i][1], heading_at(i)];
-            grid.near(p.path[i], reach)
-                .all(|o| self.footprint.clearance(pose, o).distance_m >= self.o.min_obstacle_dist_m)
+        // The footprint on route point `i` facing `heading` keeps `margin` from every
+        // static point and stays off every person.
+        let fits = |i: usize, heading: f64, margin: f64| {
+            let pose = [p.path[i][0], p.path[i][1], heading];
+            grid.near(p.path[i], self.footprint.radius_m() + margin)
+                .all(|o| self.footprint.clearance(pose, o).distance_m >= margin)
                 && p.people.iter().all(|q| self.footprint.clearance(pose, q.position).distance_m >= q.radius_m)
         };
+        let clear = |i: usize| fits(i, heading_at(i), self.o.min_obstacle_dist_m);
         // The goal moved back before an obstacle is where the band stops (as at the
         // route's end), not a point it passes through at speed.
         let mut held = false;
@@ -300,11 +302,7 @@ impl Teb {
         // last point before it where the footprint stands clear; with none left between
         // the robot and it, there is no goal to drive to: the way is blocked.
         let flip = if p.reverse { std::f64::consts::PI } else { 0.0 };
-        let touches = |i: usize| {
-            let pose = [p.path[i][0], p.path[i][1], wrap(heading_at(i) + flip)];
-            grid.near(p.path[i], self.footprint.radius_m()).any(|o| self.footprint.clearance(pose, o).distance_m < 0.0)
-                || p.people.iter().any(|q| self.footprint.clearance(pose, q.position).distance_m < q.radius_m)
-        };
+        let touches = |i: usize| !fits(i, wrap(heading_at(i) + flip), 0.0);
         if touches(end) {
             end = (near + 1..end).rev().find(|&i| !touches(i))?;
             held = true;
