@@ -10,7 +10,7 @@
 //! ([`Link::send`]) and drains events ([`Link::poll`]), so it never blocks.
 
 use crate::error::{Error, Result};
-use crate::message::typed_event;
+use crate::message::{CUT_SHORT_S, SUBSCRIPTION_S, typed_event};
 pub use crate::message::{Event, LiftEvent, Request, encode};
 use crate::protocol::{Incoming, read_incoming};
 use futures_util::{SinkExt, StreamExt};
@@ -98,7 +98,8 @@ impl ClientOptions {
 }
 
 enum Cmd {
-    Send(u64, Request),
+    /// A request, to the group given or the options' group.
+    Send(u64, Option<String>, Request),
     Stop,
 }
 
@@ -136,17 +137,25 @@ impl Link {
     /// Queues a request; returns its id (echoed in [`Event::Reply`] and the others).
     pub fn send(&self, request: Request) -> Result<u64> {
         let id = self.next.fetch_add(1, Ordering::Relaxed);
-        self.cmd.send(Cmd::Send(id, request)).map_err(|_| Error::Closed)?;
+        self.cmd.send(Cmd::Send(id, None, request)).map_err(|_| Error::Closed)?;
         Ok(id)
     }
 
     /// Queues a request under the caller's id `id` (a robot that numbers its own requests;
     /// ids must be unique per link and below 2⁴⁸, and not mixed with [`Link::send`]'s).
     pub fn send_as(&self, id: u64, request: Request) -> Result<()> {
+        self.send_in(id, None, request)
+    }
+
+    /// [`Link::send_as`] to group `group` (`None`: [`ClientOptions::group`]): a robot that
+    /// rides several banks names each request's group, as the robot's
+    /// `Request::Elevator { group, .. }` does. The token's scopes must cover every group
+    /// ([`ClientOptions::scopes`]); subscriptions are kept and renewed per group.
+    pub fn send_in(&self, id: u64, group: Option<&str>, request: Request) -> Result<()> {
         if id >= INTERNAL {
             return Err(Error::Protocol(format!("request id {id} is not below 2^48")));
         }
-        self.cmd.send(Cmd::Send(id, request)).map_err(|_| Error::Closed)
+        self.cmd.send(Cmd::Send(id, group.map(str::to_owned), request)).map_err(|_| Error::Closed)
     }
 
     /// Every event since the last poll.
@@ -204,8 +213,9 @@ struct Worker {
     building: Option<String>,
     session: Option<String>,
     pending: BTreeMap<u64, Pending>,
-    subs: Vec<String>,
-    queued: Vec<(u64, Request)>,
+    /// Subscribed topics by group, renewed until cut short.
+    subs: BTreeMap<String, Vec<String>>,
+    queued: Vec<(u64, Option<String>, Request)>,
     internal: u64,
 }
 
@@ -220,7 +230,7 @@ impl Worker {
             building,
             session: None,
             pending: BTreeMap::new(),
-            subs: Vec::new(),
+            subs: BTreeMap::new(),
             queued: Vec::new(),
             internal: INTERNAL,
         }
@@ -259,17 +269,28 @@ impl Worker {
                     _ = &mut sleep => break,
                     c = self.rx.recv() => match c {
                         None | Some(Cmd::Stop) => return,
-                        Some(Cmd::Send(id, r)) => self.queued.push((id, r)),
+                        Some(Cmd::Send(id, g, r)) => self.queued.push((id, g, r)),
                     },
                 }
             }
         }
     }
 
-    fn frame(&self, id: u64, r: &Request) -> String {
+    fn frame(&self, id: u64, group: Option<&str>, r: &Request) -> String {
         let b = format!("building:{}", self.building.as_deref().unwrap_or_default());
         let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64());
-        encode(id, r, &b, &self.o.group, now.unwrap_or(0.0))
+        encode(id, r, &b, group.unwrap_or(&self.o.group), now.unwrap_or(0.0))
+    }
+
+    /// The frames that renew every group's subscriptions.
+    fn renewals(&mut self) -> Vec<String> {
+        let subs: Vec<(String, Vec<String>)> = self.subs.iter().map(|(g, t)| (g.clone(), t.clone())).collect();
+        subs.into_iter()
+            .map(|(g, subtopics)| {
+                let id = self.next_internal();
+                self.frame(id, Some(&g), &Request::Monitor { subtopics, duration_s: SUBSCRIPTION_S })
+            })
+            .collect()
     }
 
     fn next_internal(&mut self) -> u64 {
@@ -352,18 +373,14 @@ impl Worker {
             }
         }
         // Renew subscriptions, then resend what was not answered (same ids: idempotent).
-        let mut out: Vec<String> = Vec::new();
-        if !self.subs.is_empty() {
-            let id = self.next_internal();
-            out.push(self.frame(id, &Request::Monitor { subtopics: self.subs.clone() }));
-        }
+        let mut out: Vec<String> = self.renewals();
         let now = Instant::now();
         for p in self.pending.values_mut() {
             out.push(p.frame.clone());
             p.deadline = p.deadline.max(now + Duration::from_secs_f64(self.o.request_timeout_s));
         }
-        for (id, r) in std::mem::take(&mut self.queued) {
-            out.push(self.track(id, &r));
+        for (id, g, r) in std::mem::take(&mut self.queued) {
+            out.push(self.track(id, g.as_deref(), &r));
         }
         for f in out {
             sink.send(Message::Text(f.into())).await.map_err(|e| format!("send: {e}"))?;
@@ -378,8 +395,8 @@ impl Worker {
                         let _ = sink.send(Message::Close(None)).await;
                         return Ok(End::Stop);
                     }
-                    Some(Cmd::Send(id, r)) => {
-                        let f = self.track(id, &r);
+                    Some(Cmd::Send(id, g, r)) => {
+                        let f = self.track(id, g.as_deref(), &r);
                         sink.send(Message::Text(f.into())).await.map_err(|e| format!("send: {e}"))?;
                         last_sent = Instant::now();
                     }
@@ -421,13 +438,12 @@ impl Worker {
                     }
                     let mut extra = Vec::new();
                     if !self.subs.is_empty() && last_sub.elapsed().as_secs_f64() >= self.o.resubscribe_every_s {
-                        let id = self.next_internal();
-                        extra.push(self.frame(id, &Request::Monitor { subtopics: self.subs.clone() }));
+                        extra.extend(self.renewals());
                         last_sub = now;
                     }
                     if last_sent.elapsed().as_secs_f64() >= self.o.ping_every_s {
                         let id = self.next_internal();
-                        extra.push(self.frame(id, &Request::Ping));
+                        extra.push(self.frame(id, None, &Request::Ping));
                     }
                     if self.token.as_ref().is_some_and(|t| t.expires <= now + Duration::from_secs(30)) {
                         // Reconnect with a fresh token before this one runs out.
@@ -443,16 +459,26 @@ impl Worker {
         }
     }
 
-    /// Frames `r`, remembers it until answered, and keeps subscriptions for renewal.
-    fn track(&mut self, id: u64, r: &Request) -> String {
-        if let Request::Monitor { subtopics } = r {
-            for t in subtopics {
-                if !self.subs.contains(t) {
-                    self.subs.push(t.clone());
+    /// Frames `r`, remembers it until answered, and keeps subscriptions for renewal (a
+    /// subscription cut short is dropped from them).
+    fn track(&mut self, id: u64, group: Option<&str>, r: &Request) -> String {
+        if let Request::Monitor { subtopics, duration_s } = r {
+            let g = group.unwrap_or(&self.o.group).to_owned();
+            let kept = self.subs.entry(g.clone()).or_default();
+            if *duration_s <= CUT_SHORT_S {
+                kept.retain(|t| !subtopics.contains(t));
+            } else {
+                for t in subtopics {
+                    if !kept.contains(t) {
+                        kept.push(t.clone());
+                    }
                 }
             }
+            if kept.is_empty() {
+                self.subs.remove(&g);
+            }
         }
-        let frame = self.frame(id, r);
+        let frame = self.frame(id, group, r);
         let deadline = Instant::now() + Duration::from_secs_f64(self.o.request_timeout_s);
         self.pending.insert(id, Pending { frame: frame.clone(), deadline });
         frame

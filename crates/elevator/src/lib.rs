@@ -33,6 +33,6 @@ mod site;
 pub use bank::{Bank, CarView, DoorState, GroupLayout, Layout, LiftLayout, Motion};
 pub use error::{Error, Result};
 pub use fault::{Fault, parse_fault};
-pub use message::{Directory, Event, LiftEvent, Request};
+pub use message::{CUT_SHORT_S, Directory, Event, LiftEvent, Request, SUBSCRIPTION_S};
 pub use service::{Out, Service};
 pub use site::{Site, SiteOptions};

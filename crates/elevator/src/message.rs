@@ -8,6 +8,11 @@
 use crate::protocol::{Incoming, iso8601, read_incoming};
 use serde_json::{Value, json};
 
+/// The longest subscription KONE allows (s): what a caller asks for and renews.
+pub const SUBSCRIPTION_S: f64 = 300.0;
+/// A subscription this short (s, KONE's least) ends the caller's interest in the topics.
+pub const CUT_SHORT_S: f64 = 1.0;
+
 /// What the robot asks of the bank.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Request {
@@ -44,10 +49,14 @@ pub enum Request {
         /// The call's `session_id`.
         session_id: u64,
     },
-    /// Subscribe (renewed by the client until the link closes).
+    /// Subscribe to the request's group for `duration_s` (the socket client renews a
+    /// subscription until the link closes, unless it was cut short: a subscription of
+    /// [`CUT_SHORT_S`] or less is how a caller leaves a group's topics).
     Monitor {
         /// Topics, `+` wildcards allowed.
         subtopics: Vec<String>,
+        /// How long (s): KONE allows 1 to 300 ([`SUBSCRIPTION_S`]).
+        duration_s: f64,
     },
 }
 
@@ -191,9 +200,9 @@ pub fn encode(id: u64, r: &Request, building_id: &str, group: &str, unix_s: f64)
                 "hard_time": hard_s, "soft_time": soft_s }),
         ),
         Request::Delete { session_id } => call("delete", json!({ "request_id": id, "session_id": session_id })),
-        Request::Monitor { subtopics } => json!({
+        Request::Monitor { subtopics, duration_s } => json!({
             "type": "site-monitoring", "requestId": id, "buildingId": b, "groupId": g, "callType": "monitor",
-            "payload": { "sub": "storey", "duration": 300, "subtopics": subtopics },
+            "payload": { "sub": "storey", "duration": duration_s, "subtopics": subtopics },
         }),
     };
     v.to_string()

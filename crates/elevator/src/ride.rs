@@ -6,7 +6,7 @@
 
 use crate::client::{Event, LiftEvent, Link, Request};
 use crate::error::{Error, Result};
-use crate::message::Directory;
+use crate::message::{Directory, SUBSCRIPTION_S};
 use crate::protocol::parse_iso8601;
 use serde::Serialize;
 use serde_json::Value;
@@ -115,7 +115,10 @@ pub fn ride(
     let actions = wait_reply(link, link.send(Request::Actions)?, deadline, Some("actions"), &mut early)?;
     let ids = ids(&config, &actions, from, to)?;
     let topics = ["lift_+/position", "lift_+/doors", "lift_+/status", "lift_+/stopping", "call_state/+/+"];
-    let sub = link.send(Request::Monitor { subtopics: topics.iter().map(|t| t.to_string()).collect() })?;
+    let sub = link.send(Request::Monitor {
+        subtopics: topics.iter().map(|t| t.to_string()).collect(),
+        duration_s: SUBSCRIPTION_S,
+    })?;
     wait_reply(link, sub, deadline, None, &mut early)?;
     let call = Request::Call { area: ids.from, destination: ids.to, action: ids.action, terminal: ids.terminal };
     let accepted = wait_reply(link, link.send(call)?, deadline, Some("action"), &mut early)?;

@@ -330,3 +330,67 @@ fn a_late_subscriber_learns_every_call_state_so_far() {
         .collect();
     assert_eq!(states, ["being_allocated"]);
 }
+
+/// Two banks (groups) name their lifts by the same ids (`lift_1` in each): a subscription
+/// hears its own group's lifts and calls, never the other's.
+#[test]
+fn a_subscription_hears_its_own_group_only() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../sim/buildings/two-banks.toml");
+    let mut spec = BuildingSpec::load(std::path::Path::new(path)).expect("the two-bank building");
+    spec.people.per_floor = 0;
+    let mut svc = Service::new(Sim::new(spec), SiteOptions::default(), 0.0);
+    let scopes = vec!["callgiving/group:storey:1".into(), "callgiving/group:storey:2".into()];
+    let (one, two) = (svc.open(scopes.clone()), svc.open(scopes));
+    let sub = |g: &str| {
+        json!({"type":"site-monitoring","requestId":"m","buildingId":"building:storey","groupId":g,
+            "callType":"monitor","payload":{"sub":"t","duration":300,"subtopics":["lift_+/status","lift_+/doors","call_state/+/+"]}})
+        .to_string()
+    };
+    svc.handle(one, &sub("1"));
+    svc.handle(two, &sub("2"));
+    // Deck areas say whose lift an event is: group g's lift n has 1 000 000 g + 1000 n + 10.
+    let decks = |frames: &[Incoming]| -> Vec<u64> {
+        let mut d: Vec<u64> = frames
+            .iter()
+            .filter_map(|f| match f {
+                Incoming::Event { subtopic, data } if subtopic.ends_with("/status") => {
+                    data["decks"][0]["area"].as_u64()
+                }
+                Incoming::Event { data, .. } => data["area"].as_u64(),
+                _ => None,
+            })
+            .collect();
+        d.dedup();
+        d
+    };
+    let out = svc.take();
+    let of = |conn: u64| -> Vec<Incoming> {
+        out.iter()
+            .filter_map(|o| match o {
+                Out::Frame { conn: c, text } if *c == conn => read_incoming(text),
+                _ => None,
+            })
+            .collect()
+    };
+    assert_eq!((decks(&of(one)), decks(&of(two))), (vec![1_001_010], vec![2_001_010]), "the lifts' present state");
+    // L1 (group 1) goes out of service and a call is made in group 1: group 2 hears nothing.
+    svc.inject(Fault::OutOfService { lift: 0 });
+    svc.inject(Fault::BackInService { lift: 0 });
+    svc.handle(one, &action(7, 1000, 3000));
+    let (mut log_one, mut heard) = (Vec::new(), Vec::new());
+    let served = |log: &[(String, Value)]| log.iter().any(|(t, _)| t.ends_with("/being_served"));
+    while !served(&log_one) && storey_elevator::Bank::now(svc.bank()) < 60.0 {
+        for o in svc.take() {
+            if let Out::Frame { conn, text } = o
+                && let Some(Incoming::Event { subtopic, data }) = read_incoming(&text)
+            {
+                if conn == one { log_one.push((subtopic, data)) } else { heard.push((subtopic, data)) }
+            }
+        }
+        svc.advance(0.05);
+    }
+    assert!(served(&log_one), "{log_one:?}");
+    assert!(log_one.iter().any(|(t, d)| t == "lift_1/status" && d["lift_mode"] == -1), "{log_one:?}");
+    assert!(log_one.iter().any(|(t, _)| t.ends_with("/fixed")), "{log_one:?}");
+    assert!(heard.is_empty(), "group 2 heard group 1: {heard:?}");
+}

@@ -155,7 +155,7 @@ fn every_injected_fault_reaches_the_client_as_its_typed_event() {
     let mut seen = Vec::new();
     assert!(wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Connected { resumed: false, .. })).is_some());
     let topics = ["lift_+/doors", "lift_+/status", "call_state/+/+"].map(String::from).to_vec();
-    let mon = link.send(Request::Monitor { subtopics: topics }).unwrap();
+    let mon = link.send(Request::Monitor { subtopics: topics, duration_s: storey_elevator::SUBSCRIPTION_S }).unwrap();
     assert!(
         wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Reply { request_id, .. } if *request_id == mon))
             .is_some()
@@ -384,4 +384,58 @@ fn an_idle_socket_is_closed_with_a_reason() {
         }
     });
     rt.block_on(server.shutdown());
+}
+
+/// One link rides two banks: each request names its group, subscriptions are kept and
+/// renewed per group (the token covers both), and a subscription cut short is not renewed.
+/// Group 1's L1 is out of service and group 2's M1 is not, so a `lift_1/status` event says
+/// whose lift it is.
+#[test]
+fn one_link_serves_two_groups_and_drops_a_group_cut_short() {
+    use storey_elevator::{CUT_SHORT_S, SUBSCRIPTION_S};
+    let rt = runtime();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../sim/buildings/two-banks.toml");
+    let mut spec = BuildingSpec::load(std::path::Path::new(path)).expect("the two-bank building");
+    spec.people.per_floor = 0;
+    let options = ServerOptions {
+        speed: SPEED,
+        tick_s: 0.02,
+        client_id: "robot".into(),
+        client_secret: "s3cret".into(),
+        ..ServerOptions::default()
+    };
+    let server = rt.block_on(Server::start(Sim::new(spec), options, "127.0.0.1:0".parse().unwrap())).expect("server");
+    server.inject(Fault::OutOfService { lift: 0 });
+    let mut o = ClientOptions::new(&server.url(), "robot", "s3cret");
+    o.scopes = vec!["callgiving/group:storey:1".into(), "callgiving/group:storey:2".into()];
+    o.resubscribe_every_s = 0.3;
+    let link = Link::connect(o).expect("link");
+    let mut seen = Vec::new();
+    assert!(wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Connected { .. })).is_some(), "{seen:?}");
+    let status = |e: &Event| match e {
+        Event::Lift { lift_id: 1, event: LiftEvent::Status { lift_mode, .. }, .. } => Some(*lift_mode),
+        _ => None,
+    };
+    let topics = vec!["lift_+/status".to_string()];
+    let monitor = |duration_s| Request::Monitor { subtopics: topics.clone(), duration_s };
+    link.send_in(1, Some("2"), monitor(SUBSCRIPTION_S)).unwrap();
+    let e = wait_for(&link, 5.0, &mut seen, |e| status(e).is_some());
+    assert_eq!(e.as_ref().and_then(status), Some(0), "group 2's lift 1 is in service: {e:?}");
+    link.send_in(2, Some("1"), monitor(SUBSCRIPTION_S)).unwrap();
+    let e = wait_for(&link, 5.0, &mut seen, |e| status(e).is_some());
+    assert_eq!(e.as_ref().and_then(status), Some(-1), "group 1's lift 1 is out of service: {e:?}");
+    // Group 1 cut short; a second of bank time later (0.1 s here) and past several
+    // renewals, L1 back in service is not heard, M1 going out of service is.
+    link.send_in(3, Some("1"), monitor(CUT_SHORT_S)).unwrap();
+    std::thread::sleep(Duration::from_millis(1200));
+    let _ = link.poll();
+    server.inject(Fault::BackInService { lift: 0 });
+    server.inject(Fault::OutOfService { lift: 1 });
+    let mut heard = Vec::new();
+    let e = wait_for(&link, 5.0, &mut heard, |e| status(e).is_some());
+    assert_eq!(e.as_ref().and_then(status), Some(-1), "M1 out of service heard first: {e:?} after {heard:?}");
+    // (Each renewal brings M1's present state again; L1 in service would say 0.)
+    let more = wait_for(&link, 1.0, &mut heard, |e| status(e) == Some(0));
+    assert!(more.is_none(), "L1 heard after its group was cut short: {more:?}");
+    link.close();
 }

@@ -370,7 +370,7 @@ impl Harness {
                 service.handle(*conn, &message::encode(id, request, &building, group, unix_s))
             }
             Bus::Socket { link, .. } => {
-                if let Err(e) = link.send_as(id, request.clone()) {
+                if let Err(e) = link.send_in(id, Some(group), request.clone()) {
                     tracing::warn!(%e, "the elevator link is closed");
                 }
             }

@@ -12,7 +12,7 @@ mod common;
 
 fn harness_with(name: &str, people: bool, robot: RobotConfig) -> Harness {
     let map = common::surveyed(name);
-    let mut sim = Sim::new(BuildingSpec::builtin(name).expect("built-in"));
+    let mut sim = Sim::new(BuildingSpec::resolve(name).expect("building"));
     if !people {
         sim.people.clear();
     }
@@ -256,6 +256,39 @@ fn a_car_out_of_service_sends_the_robot_to_the_other_car() {
     let d = decks(&h);
     assert!(d.len() >= 2 && d[1] != d[0], "the second call went to the other car: {d:?}");
     assert_eq!((h.rides, collisions(&h)), (1, 0));
+}
+
+/// Bank L's only car goes out of service while the robot waits for it on floor 1 of the
+/// two-bank building: every car of the bank down, the robot's planner closes it, and the
+/// robot leaves its call, drives along the corridor to bank M and rides M's car to floor 3.
+#[test]
+fn a_bank_out_of_service_sends_the_robot_through_another_bank() {
+    let mut h = harness(common::TWO_BANKS, false);
+    h.start_at("101", 0.0).expect("start");
+    let (mut broken, mut banks) = (None, Vec::new());
+    let end = run(&mut h, "304", 900.0, |h| {
+        if let TaskState::Elevator { ride, .. } = h.robot.state()
+            && banks.last() != Some(&ride.bank)
+        {
+            banks.push(ride.bank.clone());
+        }
+        if broken.is_none()
+            && in_phase(h, RidePhase::Waiting)
+            && let Some(&d) = decks(h).first()
+        {
+            let lift = lift_of(h, d);
+            h.with_service(|s| s.inject(Fault::OutOfService { lift }));
+            broken = Some(lift);
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
+    assert_eq!(banks, ["L", "M"], "the route went round the bank that was down");
+    assert!(reasons(&h).contains(&Reason::BankOutOfService), "{:?}", reasons(&h));
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    assert_eq!(h.sim().robot.as_ref().map(|r| r.floor), Some(2), "on floor 3");
+    // The broken car never left floor 1; the robot rode the other.
+    let lift = broken.expect("L1 broke while the robot waited");
+    assert!(h.sim().elevators.cars[lift].z.abs() < 0.01, "L1 stayed at floor 1");
 }
 
 /// A person in the car ends the robot's door hold (the API, as an operator's client) as

@@ -87,6 +87,9 @@ pub struct Robot {
     ride: Option<ride::Ride>,
     /// What the robot knows of the elevator bank.
     book: ride::Book,
+    /// Banks closed to the planner because all their cars were out of service; open
+    /// again at the next goal.
+    closed_banks: Vec<String>,
     /// Events for the next output.
     events: Vec<RobotEvent>,
     /// The docking in progress.
@@ -177,6 +180,7 @@ impl Robot {
             next_api: 1,
             ride: None,
             book: ride::Book::default(),
+            closed_banks: Vec::new(),
             events: Vec::new(),
             docking: None,
             eyes,
@@ -278,6 +282,7 @@ impl Robot {
     /// localized is planned once it is.
     pub fn go_to(&mut self, goal: &str) -> Result<()> {
         let goal_node = self.planner.find(goal)?;
+        self.reopen_banks();
         let now = self.last_step.unwrap_or(0.0);
         let was_docking = self.docking.is_some();
         if was_docking && self.docking_goal(goal, goal_node, now) {
@@ -307,6 +312,7 @@ impl Robot {
 
     /// Drops the goal: the robot stops and is idle.
     pub fn cancel(&mut self) {
+        self.reopen_banks();
         self.active = None;
         self.ride = None;
         self.drop_docking(self.last_step.unwrap_or(0.0));
@@ -714,6 +720,15 @@ impl Robot {
 }
 
 impl Robot {
+    /// Opens the banks a ride closed (a new goal tries every bank again).
+    fn reopen_banks(&mut self) {
+        for bank in std::mem::take(&mut self.closed_banks) {
+            if let Err(e) = self.planner.set_bank_closed(&bank, false) {
+                tracing::warn!(%bank, %e, "reopening a bank");
+            }
+        }
+    }
+
     /// Drives on to `goal` after a blind stretch (a ride, the station): the rest of the
     /// route is planned from where the robot stands, in the same drive.
     fn resume_route(&mut self, goal: String, reason: Reason) {

@@ -280,6 +280,9 @@ pub enum Reason {
     DoorHeldOpen,
     /// A phase that needs the allocated car had none: called again.
     CarLost,
+    /// Every car of the route's bank is out of service (`lift_mode` -1): the robot drives
+    /// on through another bank, closed to its planner for the rest of this goal.
+    BankOutOfService,
     /// The localizer did not register with confidence after the exit: re-initialising.
     NotConfident,
     /// The elevator ride failed.

@@ -73,6 +73,9 @@ struct Call {
 
 #[derive(Clone, Debug)]
 struct Sub {
+    /// The group subscribed to: topics name lifts by their id within the group
+    /// (`lift_1/doors`), so a subscription hears its own group's lifts and calls only.
+    group: usize,
     pattern: String,
     until: f64,
 }
@@ -570,8 +573,8 @@ impl<B: Bank> Service<B> {
         let until = self.bank.now() + duration_s;
         if let Some(s) = self.sessions.get_mut(&cx.session) {
             for t in &subtopics {
-                s.subs.retain(|x| &x.pattern != t);
-                s.subs.push(Sub { pattern: t.clone(), until });
+                s.subs.retain(|x| x.group != g || &x.pattern != t);
+                s.subs.push(Sub { group: g, pattern: t.clone(), until });
             }
         }
         let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time }));
@@ -579,15 +582,19 @@ impl<B: Bank> Service<B> {
         // A new subscriber learns what it asked for that already happened: its session's
         // calls' states so far, in order (a client that subscribes after its call, as KONE's
         // examples do, still sees `being_allocated`, even when the car was fixed before its
-        // subscription arrived), and the lifts' present state.
-        let states: Vec<(String, Value)> =
-            self.calls.values().filter(|c| c.session == cx.session).flat_map(|c| c.states.iter().cloned()).collect();
+        // subscription arrived), and the present state of the group's lifts.
+        let states: Vec<(String, Value)> = self
+            .calls
+            .values()
+            .filter(|c| c.session == cx.session && c.group == g)
+            .flat_map(|c| c.states.iter().cloned())
+            .collect();
         for (topic, data) in states {
             if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
                 self.send(cx.conn, event(&topic, data));
             }
         }
-        for lift in 0..self.lifts.len() {
+        for lift in self.site.groups[g].clone() {
             let car = self.bank.car(lift);
             for (topic, data) in self.lift_frames(lift, &car, None) {
                 if subtopics.iter().any(|p| protocol::topic_matches(p, &topic)) {
@@ -678,7 +685,8 @@ impl<B: Bank> Service<B> {
         json!({ "time": self.time(), "call_types": types })
     }
 
-    fn publish(&mut self, topic: &str, data: Value) {
+    /// Sends `topic` to the connections subscribed to it on group `group`.
+    fn publish(&mut self, group: usize, topic: &str, data: Value) {
         let now = self.bank.now();
         let text = event(topic, data);
         let targets: Vec<u64> = self
@@ -686,7 +694,10 @@ impl<B: Bank> Service<B> {
             .values()
             .filter_map(|s| {
                 let c = s.conn?;
-                s.subs.iter().any(|x| x.until >= now && protocol::topic_matches(&x.pattern, topic)).then_some(c)
+                s.subs
+                    .iter()
+                    .any(|x| x.group == group && x.until >= now && protocol::topic_matches(&x.pattern, topic))
+                    .then_some(c)
             })
             .collect();
         for c in targets {
@@ -706,7 +717,7 @@ impl<B: Bank> Service<B> {
         }
         let topic = format!("call_state/{id}/{state}");
         let text = event(&topic, data.clone());
-        let session = c.session.clone();
+        let (session, group) = (c.session.clone(), c.group);
         if let Some(c) = self.calls.get_mut(&id) {
             c.states.push((topic.clone(), data.clone()));
         }
@@ -716,7 +727,7 @@ impl<B: Bank> Service<B> {
                 s.log.pop_front();
             }
         }
-        self.publish(&topic, data);
+        self.publish(group, &topic, data);
     }
 
     fn cancel(&mut self, id: u64, reason: &str) {

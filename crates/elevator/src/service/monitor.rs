@@ -82,7 +82,8 @@ impl<B: Bank> Service<B> {
 
     pub(super) fn publish_status(&mut self, lift: usize) {
         let d = self.status_data(lift);
-        self.publish(&format!("lift_{}/status", self.site.lifts[lift].1), d);
+        let (group, id, _) = self.site.lifts[lift];
+        self.publish(group, &format!("lift_{id}/status"), d);
     }
 
     pub(super) fn status_data(&self, lift: usize) -> Value {
@@ -106,17 +107,17 @@ impl<B: Bank> Service<B> {
                 None => Vec::new(),
                 Some(l) => self.lift_frames(lift, &car, Some(l)),
             };
+            let (group, id, deck) = self.site.lifts[lift];
             for (t, d) in frames {
-                self.publish(&t, d);
+                self.publish(group, &t, d);
             }
             // Doors held open by someone in the doorway past the dwell: nudging.
-            let (_, id, deck) = self.site.lifts[lift];
             let l = &self.lifts[lift];
             if now < l.person_until && !l.nudging && l.open_since.is_some_and(|t| now - t > 1.0) {
                 self.lifts[lift].nudging = true;
                 let d = json!({ "time": self.time(), "area": deck, "landing": self.site.area(car.nearest),
                     "lift_side": 1, "state": "NUDGING" });
-                self.publish(&format!("lift_{id}/doors"), d);
+                self.publish(group, &format!("lift_{id}/doors"), d);
             }
             self.lifts[lift].last = Some(car);
         }

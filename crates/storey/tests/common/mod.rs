@@ -20,8 +20,12 @@ impl Drop for Proc {
     }
 }
 
-/// Built-in building `name` (`A` or `B`) surveyed and stacked once per test binary: the
-/// map bundle's folder (with the survey's `truth.json`). It lives under cargo's
+/// The building with two elevator banks (`crates/sim/buildings/two-banks.toml`).
+#[allow(dead_code)]
+pub const TWO_BANKS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../sim/buildings/two-banks.toml");
+
+/// Building `name` (built-in `A` or `B`, or [`TWO_BANKS`]) surveyed and stacked once per
+/// test binary: the map bundle's folder (with the survey's `truth.json`). It lives under cargo's
 /// `CARGO_TARGET_TMPDIR` as `surveyed-NAME-PID` (a static is never dropped, so the folder
 /// outlives the process); each new one removes those of processes that have ended, so
 /// test runs do not pile surveys up.
@@ -31,7 +35,12 @@ pub fn surveyed(name: &str) -> &'static std::path::Path {
     use std::sync::OnceLock;
     static A: OnceLock<PathBuf> = OnceLock::new();
     static B: OnceLock<PathBuf> = OnceLock::new();
-    let cell = if name == "A" { &A } else { &B };
+    static TWO: OnceLock<PathBuf> = OnceLock::new();
+    let (cell, key) = match name {
+        "A" => (&A, "A"),
+        TWO_BANKS => (&TWO, "two-banks"),
+        _ => (&B, "B"),
+    };
     cell.get_or_init(|| {
         let root = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
         // Which processes live is read from /proc (Linux); elsewhere nothing is removed.
@@ -46,10 +55,10 @@ pub fn surveyed(name: &str) -> &'static std::path::Path {
                 let _ = std::fs::remove_dir_all(entry.path());
             }
         }
-        let dir = root.join(format!("surveyed-{name}-{}", std::process::id()));
+        let dir = root.join(format!("surveyed-{key}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("survey folder");
-        let spec = storey_sim::BuildingSpec::builtin(name).expect("built-in");
+        let spec = storey_sim::BuildingSpec::resolve(name).expect("building");
         storey_sim::survey(spec, &dir, &storey_sim::SurveyOptions::default(), &mut |_| {}).expect("survey");
         let mut bundle = storey_map::Bundle::load(&dir).expect("bundle");
         let stacks = bundle.build(&storey_map::StackOptions::default(), 0.2).expect("stack");

@@ -13,7 +13,10 @@
 //! for `elevator.aboard_timeout_s` (a person holding it), the robot backs out and calls
 //! again; past `elevator.max_calls` calls, `elevator.wait_timeout_s` without a car or
 //! `elevator.ride_timeout_s` aboard with the door closed and no arrival, the ride fails
-//! with a typed [`ElevatorFailure`].
+//! with a typed [`ElevatorFailure`]. When every car of the bank reports itself out of
+//! service before the robot boards, the robot asks its planner for a route with that bank
+//! closed: with one, it drives on through another bank (the bank stays closed until the
+//! next goal); with none, it waits here as above.
 
 use super::Robot;
 use super::motion::{Drive, Move, Settle, Settled, straight, turn_to};
@@ -21,7 +24,8 @@ use crate::output::{ElevatorRequest, Request, Velocity};
 use crate::pose::{Pose2, flatten, planar, wrap};
 use crate::state::{BlockReason, ElevatorFailure, Reason, RidePhase, TaskState};
 use serde_json::Value;
-use storey_elevator::{Directory, Event, LiftEvent, Request as Api};
+use std::collections::BTreeSet;
+use storey_elevator::{CUT_SHORT_S, Directory, Event, LiftEvent, Request as Api, SUBSCRIPTION_S};
 use storey_map::FloorId;
 
 /// Subscriptions a ride needs (the bank's events for every car and call).
@@ -41,7 +45,8 @@ pub(super) struct Book {
     actions: Option<Value>,
     /// Ids of the `config` and `actions` requests in flight, and when they went.
     asked: Option<(u64, u64, f64)>,
-    subscribed_at: Option<f64>,
+    /// The group whose topics are subscribed, and when.
+    subscribed: Option<(String, f64)>,
 }
 
 /// The car a call was given: its names and the graph positions the ride drives between.
@@ -78,6 +83,10 @@ pub(super) struct Ride {
     target: Option<[f64; 2]>,
     /// Settling in at the new floor.
     settle: Settle,
+    /// Lift ids of the bank that report themselves out of service (`lift/status`).
+    down: BTreeSet<u64>,
+    /// The whole bank was down and the planner had no way round it: waiting here.
+    no_way_round: bool,
 }
 
 impl Robot {
@@ -127,6 +136,8 @@ impl Robot {
             blocked_since: None,
             target: None,
             settle,
+            down: BTreeSet::new(),
+            no_way_round: false,
         });
         let state = TaskState::Elevator { phase: RidePhase::Calling, ride: request, goal };
         self.transition(state, Reason::ElevatorReached);
@@ -316,6 +327,15 @@ impl Robot {
                     r.closing = true;
                 }
             }
+            Event::Lift { lift_id, event: LiftEvent::Status { lift_mode, .. }, .. } => {
+                if let Some(r) = self.ride.as_mut() {
+                    if *lift_mode < 0 {
+                        r.down.insert(*lift_id);
+                    } else {
+                        r.down.remove(lift_id);
+                    }
+                }
+            }
             Event::Failed { reason } => self.fail(ElevatorFailure::Link(reason.clone())),
             _ => {}
         }
@@ -424,15 +444,23 @@ impl Robot {
             }
             return false;
         }
-        if self.book.subscribed_at.is_none_or(|t| now - t > RESUBSCRIBE_S) {
-            let Some(group) = self.group_id() else {
-                let bank = self.ride.as_ref().map(|r| r.request.bank.clone()).unwrap_or_default();
-                self.fail(ElevatorFailure::NotInBank(format!("the bank's config has no group named {bank}")));
-                return false;
-            };
-            let subtopics = TOPICS.iter().map(|t| t.to_string()).collect();
-            self.api(requests, &group, Api::Monitor { subtopics });
-            self.book.subscribed_at = Some(now);
+        let Some(group) = self.group_id() else {
+            let bank = self.ride.as_ref().map(|r| r.request.bank.clone()).unwrap_or_default();
+            self.fail(ElevatorFailure::NotInBank(format!("the bank's config has no group named {bank}")));
+            return false;
+        };
+        let subtopics: Vec<String> = TOPICS.iter().map(|t| t.to_string()).collect();
+        match self.book.subscribed.take() {
+            Some((g, t)) if g == group && now - t <= RESUBSCRIBE_S => self.book.subscribed = Some((g, t)),
+            old => {
+                // Another bank's topics name its lifts by the same ids (`lift_1`): that
+                // subscription is cut short before this one is made.
+                if let Some((g, _)) = old.filter(|(g, _)| *g != group) {
+                    self.api(requests, &g, Api::Monitor { subtopics: subtopics.clone(), duration_s: CUT_SHORT_S });
+                }
+                self.api(requests, &group, Api::Monitor { subtopics, duration_s: SUBSCRIPTION_S });
+                self.book.subscribed = Some((group, now));
+            }
         }
         true
     }
@@ -449,9 +477,6 @@ impl Robot {
         if !self.prepare(requests, now) {
             return Velocity::default();
         }
-        if self.book.subscribed_at.is_some_and(|t| now - t > RESUBSCRIBE_S) {
-            self.book.subscribed_at = None;
-        }
         let o = self.config.elevator.clone();
         let (front, rear) = lasers;
         let Some(r) = self.ride.as_ref() else { return Velocity::default() };
@@ -467,6 +492,10 @@ impl Robot {
             return Velocity::default();
         };
         let waiting = matches!(phase, RidePhase::Calling | RidePhase::Waiting);
+        if waiting && self.bank_down() && self.go_round(pose, now, requests) {
+            return Velocity::default();
+        }
+        let Some(r) = self.ride.as_ref() else { return Velocity::default() };
         if waiting && now - r.started > o.wait_timeout_s {
             self.fail(ElevatorFailure::NoCar { waited_s: now - r.started });
             return Velocity::default();
@@ -623,6 +652,48 @@ impl Robot {
                 }
             }
         }
+    }
+
+    /// Whether every car of the ride's bank has said it is out of service (and the
+    /// planner has not been asked about it yet).
+    fn bank_down(&self) -> bool {
+        let Some(r) = self.ride.as_ref().filter(|r| !r.no_way_round) else { return false };
+        let lifts = self.book.directory.as_ref().and_then(|d| d.group(&r.request.bank)).map(|g| &g.lifts);
+        lifts.is_some_and(|l| !l.is_empty() && l.iter().all(|l| r.down.contains(&l.lift_id)))
+    }
+
+    /// The ride's bank is down: with a route round it (the bank closed to the planner),
+    /// the call is deleted and the robot drives on; without one it waits (`false`).
+    fn go_round(&mut self, pose: Pose2, now: f64, requests: &mut Vec<Request>) -> bool {
+        let Some((bank, floor)) = self.ride.as_ref().map(|r| (r.request.bank.clone(), r.request.from)) else {
+            return false;
+        };
+        let Some(goal_node) = self.active.as_ref().map(|a| a.goal_node) else { return false };
+        if self.planner.set_bank_closed(&bank, true).is_err() {
+            return false;
+        }
+        let snap = self.config.task.max_snap_m;
+        if let Err(e) = self.planner.route_from_pose(floor, [pose[0], pose[1]], snap, goal_node) {
+            tracing::info!(%bank, %e, "the bank is out of service and there is no way round it: waiting");
+            let _ = self.planner.set_bank_closed(&bank, false);
+            if let Some(r) = self.ride.as_mut() {
+                r.no_way_round = true;
+            }
+            return false;
+        }
+        tracing::info!(%bank, now, "the bank is out of service: driving on through another");
+        let group = self.group_id().unwrap_or_else(|| FIRST_GROUP.to_owned());
+        let (session, car) = self.ride.as_ref().map(|r| (r.session, r.car.clone())).unwrap_or_default();
+        if let Some(session_id) = session {
+            self.api(requests, &group, Api::Delete { session_id });
+        }
+        if let Some(c) = &car {
+            self.release(requests, c);
+        }
+        let Some(r) = self.ride.take() else { return false };
+        self.closed_banks.push(bank);
+        self.resume_route(r.goal, Reason::BankOutOfService);
+        true
     }
 
     /// A phase that needs the allocated car found none: forget the call and call again.
