@@ -258,6 +258,42 @@ fn a_car_out_of_service_sends_the_robot_to_the_other_car() {
     assert_eq!((h.rides, collisions(&h)), (1, 0));
 }
 
+/// Something covers the LiDAR as the robot stands at floor 4's hall after backing out (a
+/// coat against its window), for 20 s: no settling sweep registers, so the robot stops,
+/// puts its guess at the hall, re-initialises once it sees again, and drives on localized.
+#[test]
+fn a_robot_not_localized_after_the_exit_stops_and_reinitialises() {
+    let mut h = harness("B", false);
+    h.start_at("805", 0.0).expect("start");
+    let (mut uncover_at, mut moved_while_lost) = (None, 0.0f64);
+    let end = run(&mut h, "404", 900.0, |h| {
+        let now = h.sim().time;
+        if uncover_at.is_none() && in_phase(h, RidePhase::Settling) {
+            h.sim_mut().lidar_covered = true;
+            uncover_at = Some(now + 20.0);
+        }
+        if uncover_at.is_some_and(|t| now >= t) {
+            h.sim_mut().lidar_covered = false;
+        }
+        if matches!(h.robot.state(), TaskState::Lost)
+            && let Some(v) = h.last_output().map(|o| o.command)
+        {
+            moved_while_lost = moved_while_lost.max(v.v_mps.abs()).max(v.w_rps.abs());
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
+    let why = reasons(&h);
+    let lost = why.iter().position(|r| *r == Reason::NotConfident).expect("not confident after the exit");
+    assert!(why[lost..].contains(&Reason::Localized), "re-initialised: {why:?}");
+    let (t_lost, t_uncover) = (when(&h, Reason::NotConfident).unwrap(), uncover_at.unwrap());
+    assert!(t_lost < t_uncover, "stopped at {t_lost} s, while still covered (until {t_uncover} s)");
+    assert_eq!(moved_while_lost, 0.0, "stood still while not localized");
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    // Localized at the goal: within 0.1 m of the truth.
+    let s = stats(h.samples.iter().rev().take(20));
+    assert!(s.max_m <= 0.1, "{s:?}");
+}
+
 /// Bank L's only car goes out of service while the robot waits for it on floor 1 of the
 /// two-bank building: every car of the bank down, the robot's planner closes it, and the
 /// robot leaves its call, drives along the corridor to bank M and rides M's car to floor 3.

@@ -169,6 +169,9 @@ pub struct Sim {
     /// Ids of the docking markers covered (a cloth over them, a fault a test injects):
     /// the cameras see the wall behind.
     pub covered_markers: Vec<u32>,
+    /// Something against the 3D LiDAR's window (a coat in a crowded car, a fault a test
+    /// injects): its sweeps come with no returns, on time.
+    pub lidar_covered: bool,
     rng: Rng,
     scans: u64,
 }
@@ -217,6 +220,7 @@ impl Sim {
             robot: None,
             time: 0.0,
             covered_markers: Vec::new(),
+            lidar_covered: false,
             rng,
             scans: 0,
         }
@@ -379,6 +383,9 @@ impl Sim {
             [x + c * mx - s * my, y + s * mx + c * my, yaw]
         };
         self.scans += 1;
+        if self.lidar_covered {
+            return Ok(LidarScan { stamp: t0, ..LidarScan::default() });
+        }
         let key = crate::rng::mix(self.world.spec.seed ^ (self.scans << 32));
         let z = self.world.floors[r.floor].z0;
         let scene = self.scene(r.floor);
