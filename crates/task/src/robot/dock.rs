@@ -138,6 +138,16 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
+/// What one step's images showed of the markers (reset at every step).
+#[derive(Clone, Copy, Debug, Default)]
+struct Seen {
+    /// The front camera's nearest sightings of the outside and inside markers (m).
+    front_outside_m: Option<f64>,
+    front_inside_m: Option<f64>,
+    /// The rear camera's sighting of the inside marker (base frame).
+    rear_inside_xy: Option<[f64; 2]>,
+}
+
 /// One marker's sightings: its position in the robot's frame each gives, and its
 /// distance.
 #[derive(Clone, Debug, Default)]
@@ -184,11 +194,8 @@ pub(super) struct Docking {
     /// Since when the rear camera has seen the inside / outside marker in every image.
     rear_inside_since: Option<f64>,
     rear_outside_since: Option<f64>,
-    /// This step's front-camera sightings: the outside and inside markers' distances.
-    front_outside_m: Option<f64>,
-    front_inside_m: Option<f64>,
-    /// This step's rear-camera sighting of the inside marker (base frame).
-    rear_inside_xy: Option<[f64; 2]>,
+    /// This step's sightings.
+    seen: Seen,
     searches: usize,
     /// Searching: standing at the viewing point since; the approach: at the entrance.
     looking_since: Option<f64>,
@@ -253,9 +260,7 @@ impl Robot {
             inside: Fix::default(),
             rear_inside_since: None,
             rear_outside_since: None,
-            front_outside_m: None,
-            front_inside_m: None,
-            rear_inside_xy: None,
+            seen: Seen::default(),
             searches: 0,
             looking_since: None,
             at_entrance: false,
@@ -431,13 +436,11 @@ impl Robot {
             }
         }
         let Some(d) = self.docking.as_mut() else { return };
-        d.front_outside_m = None;
-        d.front_inside_m = None;
-        d.rear_inside_xy = None;
+        d.seen = Seen::default();
         for (camera, outside, at, base_xy, stamp) in seen {
             let distance_m = base_xy[0].hypot(base_xy[1]);
             if camera == CameraId::Rear && !outside {
-                d.rear_inside_xy = Some(base_xy);
+                d.seen.rear_inside_xy = Some(base_xy);
             }
             if outside {
                 d.outside.add(at, distance_m, stamp);
@@ -445,7 +448,7 @@ impl Robot {
                 d.inside.add(at, distance_m, stamp);
             }
             if camera == CameraId::Front {
-                let slot = if outside { &mut d.front_outside_m } else { &mut d.front_inside_m };
+                let slot = if outside { &mut d.seen.front_outside_m } else { &mut d.seen.front_inside_m };
                 *slot = Some(slot.map_or(distance_m, |v: f64| v.min(distance_m)));
             }
         }
@@ -507,7 +510,7 @@ impl Robot {
         let phase = d.phase;
         match phase {
             DockPhase::Searching => {
-                if d.front_outside_m.is_some_and(|m| m < o.alpha_m) {
+                if d.seen.front_outside_m.is_some_and(|m| m < o.alpha_m) {
                     self.dock_phase(DockPhase::ApproachFar, Reason::OutsideMarkerSeen, now);
                     return Velocity::default();
                 }
@@ -542,7 +545,7 @@ impl Robot {
                 Velocity::default()
             }
             DockPhase::ApproachFar => {
-                if d.front_inside_m.is_some() {
+                if d.seen.front_inside_m.is_some() {
                     self.dock_phase(DockPhase::ApproachNear, Reason::InsideMarkerSeen, now);
                     return Velocity::default();
                 }
@@ -571,7 +574,7 @@ impl Robot {
                 self.dock_go(m, now, (DockPhase::BackingOff, Reason::MarkerLost))
             }
             DockPhase::ApproachNear => {
-                if d.front_inside_m.is_some_and(|m| m <= o.beta_m) {
+                if d.seen.front_inside_m.is_some_and(|m| m <= o.beta_m) {
                     self.dock_phase(DockPhase::Stopping, Reason::DockPointReached, now);
                     return Velocity::default();
                 }
@@ -601,7 +604,7 @@ impl Robot {
                 let turned = d.turned_at.unwrap_or(now);
                 // Odometry turns the base 180° to within a degree or two: the inside marker,
                 // straight behind at the docking point, aligns it (α_s, seen from behind).
-                if let Some(m) = d.rear_inside_xy {
+                if let Some(m) = d.seen.rear_inside_xy {
                     let off = wrap(m[1].atan2(m[0]) - PI);
                     if off.abs() > ALIGN_TOLERANCE_RAD {
                         d.rear_inside_since = None;
@@ -659,7 +662,7 @@ impl Robot {
                 Velocity::default()
             }
             DockPhase::BackingOff => {
-                if d.front_inside_m.is_some() && along > o.gate_xy[0] {
+                if d.seen.front_inside_m.is_some() && along > o.gate_xy[0] {
                     d.inside_since = None;
                     self.dock_phase(DockPhase::ApproachNear, Reason::InsideMarkerSeen, now);
                     return Velocity::default();
