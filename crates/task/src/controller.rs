@@ -6,6 +6,7 @@
 use crate::config::{BaseConfig, PursuitOptions};
 use crate::output::Velocity;
 use crate::pose::Pose2;
+use storey_plan::teb::Footprint;
 
 /// What a controller sees in one step.
 #[derive(Clone, Copy, Debug)]
@@ -58,13 +59,22 @@ const PROGRESS_WINDOW: usize = 30;
 /// just before a closed door or a wall is reached, not waited at.
 const GOAL_BOX_MARGIN_M: f64 = 0.05;
 
+/// The command's arc is swept this far ahead in time (s) ...
+const SWEEP_S: f64 = 1.0;
+/// ... at this step (s).
+const SWEEP_STEP_S: f64 = 0.1;
+
 /// Pure pursuit on the estimate, with Nav2's collision-monitor zones on the front laser:
 /// slower where something is near the way ahead, stopped while something is in the
-/// box in front of the base, and a short back-up (Nav2's recovery) after waiting.
+/// box in front of the base or in the way of the footprint swept along the command's
+/// arc (Nav2's "approach" model: the box alone misses a person beside the front corner
+/// that a turn swings into), and a short back-up (Nav2's recovery) after waiting.
 #[derive(Clone, Debug)]
 pub struct PurePursuit {
     o: PursuitOptions,
     base: BaseConfig,
+    /// The base's outline (`None` for one that is not a polygon: no arc sweep).
+    footprint: Option<Footprint>,
     path: Vec<[f64; 2]>,
     progress: usize,
     waited_s: f64,
@@ -74,7 +84,34 @@ pub struct PurePursuit {
 impl PurePursuit {
     /// A follower with these settings for this base.
     pub fn new(o: PursuitOptions, base: BaseConfig) -> PurePursuit {
-        PurePursuit { o, base, path: Vec::new(), progress: 0, waited_s: 0.0, backing_s: 0.0 }
+        let footprint = Footprint::new(&base.footprint).ok();
+        PurePursuit { o, base, footprint, path: Vec::new(), progress: 0, waited_s: 0.0, backing_s: 0.0 }
+    }
+
+    /// Whether the footprint, moved along the arc of `(v, w)` for [`SWEEP_S`] (but not
+    /// past the goal, `to_goal` m away, as the box), comes within `stop_margin_m` of a
+    /// front-laser point it is approaching (nearer than it is now: a wall the base runs
+    /// beside does not stop it).
+    fn arc_blocked(&self, front: &[[f64; 2]], v: f64, w: f64, to_goal: f64) -> bool {
+        let Some(fp) = &self.footprint else { return false };
+        let margin = self.o.stop_margin_m;
+        let reach = fp.radius_m() + v.abs() * SWEEP_S + margin;
+        let steps = (SWEEP_S / SWEEP_STEP_S).round() as usize;
+        let poses: Vec<[f64; 3]> = (1..=steps)
+            .filter(|&i| v.abs() * i as f64 * SWEEP_STEP_S <= to_goal + GOAL_BOX_MARGIN_M)
+            .map(|i| {
+                let t = i as f64 * SWEEP_STEP_S;
+                let th = w * t;
+                if w.abs() < 1e-9 { [v * t, 0.0, 0.0] } else { [v / w * th.sin(), v / w * (1.0 - th.cos()), th] }
+            })
+            .collect();
+        front.iter().filter(|p| p[0].hypot(p[1]) < reach).any(|&p| {
+            let now = fp.clearance([0.0; 3], p).distance_m;
+            poses.iter().any(|&q| {
+                let d = fp.clearance(q, p).distance_m;
+                d < margin && d < now - 1e-3
+            })
+        })
     }
 
     /// What the front laser sees ahead of the base, `to_goal` metres from the goal:
@@ -141,8 +178,8 @@ impl Controller for PurePursuit {
             });
         }
         if v > 0.0 {
-            let (blocked, near) = self.ahead(ctx.front, d(goal));
-            if blocked {
+            let (boxed, near) = self.ahead(ctx.front, d(goal));
+            if boxed || self.arc_blocked(ctx.front, v, w, d(goal)) {
                 self.waited_s += ctx.dt;
                 if self.waited_s >= self.o.wait_before_backing_s - eps {
                     self.waited_s = 0.0;
@@ -176,6 +213,27 @@ mod tests {
 
     fn ctx<'a>(pose: Pose2, front: &'a [[f64; 2]], rear: &'a [[f64; 2]]) -> LocalContext<'a> {
         LocalContext { pose, front, rear, dt: 0.1, goal_tolerance_m: 0.2 }
+    }
+
+    /// A person beside the front-left corner, outside the box ahead: a turn towards them
+    /// is stopped, a turn away is not (the footprint swept along the command's arc).
+    #[test]
+    fn a_turn_that_would_swing_into_someone_beside_the_base_stops() {
+        // The path bends left: the follower steers left at speed.
+        let bend: Vec<[f64; 2]> = (0..=20).map(|i| [0.1 * i as f64, 0.02 * (i * i) as f64]).collect();
+        let mut p = PurePursuit::new(PursuitOptions::default(), BaseConfig::default());
+        p.set_path(&bend);
+        let free = p.compute(&ctx([0.0; 3], &[], &[])).expect("drives");
+        assert!(free.v_mps > 0.0 && free.w_rps > 0.2, "{free:?}");
+        // A person's front surface 0.1 m left of the 0.3 m half-width, level with the
+        // front corner: the box (x past 0.3 m) misses it.
+        let person = [[0.25, 0.42], [0.3, 0.45], [0.2, 0.44]];
+        assert_eq!(p.ahead(&person, 2.0).0, false, "outside the box");
+        assert_eq!(p.compute(&ctx([0.0; 3], &person, &[])), Err(Stop::Obstacle));
+        // Mirrored to the right, the same turn left swings away from them.
+        let right: Vec<[f64; 2]> = person.iter().map(|q| [q[0], -q[1]]).collect();
+        let v = p.compute(&ctx([0.0; 3], &right, &[])).expect("turns away");
+        assert!(v.v_mps > 0.0, "{v:?}");
     }
 
     #[test]
