@@ -2,17 +2,16 @@
 //! while the sensor drives a constant-twist arc (1.5 m/s, 1.0 rad/s, each point cast from
 //! the pose at its firing time), deskewed to the sweep's start with the twist the robot
 //! would give (the motion over the sweep divided by its time). Each deskewed point must be
-//! where the true poses put it within 3 mm: measured 2.8 mm, the limit of the deskew's
-//! first-order translation and 0.1 ms bins on such an arc (an exact SE(3) exponential with
-//! per-column motions brings it below 0.01 mm, but changed the band's head-on scene in
-//! `crates/storey/tests/localize.rs` to one contact, so it waits for issue 19's work).
+//! where the true poses put it within 0.05 mm: the deskew is SE(3)'s exponential of the
+//! twist at each column's time (measured 1.0 µm, f32 rounding; with the first-order
+//! translation and 0.1 ms bins of before it was 2.8 mm, with the exponential alone 1.5 mm).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use storey_localize::{Twist, deskew};
 use storey_sim::{BuildingSpec, LidarModel, Sim, cast_lidar};
 
 #[test]
-fn a_sweep_on_an_arc_is_deskewed_to_the_true_start_pose_within_3_mm() {
+fn a_sweep_on_an_arc_is_deskewed_to_the_true_start_pose_within_0_05_mm() {
     let sim = Sim::new(BuildingSpec::builtin("B").unwrap());
     let mut model = LidarModel::os1_128(1024);
     model.range_sigma = 0.0;
@@ -51,7 +50,7 @@ fn a_sweep_on_an_arc_is_deskewed_to_the_true_start_pose_within_3_mm() {
         worst = worst.max((truth - got).norm());
         raw_worst = raw_worst.max((truth - Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).norm());
     }
-    eprintln!("deskew: worst {:.2} mm (undeskewed {:.1} mm)", worst * 1e3, raw_worst * 1e3);
+    eprintln!("deskew: worst {:.2} µm (undeskewed {:.1} mm)", worst * 1e6, raw_worst * 1e3);
     assert!(raw_worst > 0.05, "the sweep should be distorted: {raw_worst}");
-    assert!(worst < 3e-3, "worst deskew error {:.2} mm", worst * 1e3);
+    assert!(worst < 5e-5, "worst deskew error {:.2} µm", worst * 1e6);
 }
