@@ -228,7 +228,7 @@ mod tests {
         // A person's front surface 0.1 m left of the 0.3 m half-width, level with the
         // front corner: the box (x past 0.3 m) misses it.
         let person = [[0.25, 0.42], [0.3, 0.45], [0.2, 0.44]];
-        assert_eq!(p.ahead(&person, 2.0).0, false, "outside the box");
+        assert!(!p.ahead(&person, 2.0).0, "outside the box");
         assert_eq!(p.compute(&ctx([0.0; 3], &person, &[])), Err(Stop::Obstacle));
         // Mirrored to the right, the same turn left swings away from them.
         let right: Vec<[f64; 2]> = person.iter().map(|q| [q[0], -q[1]]).collect();
