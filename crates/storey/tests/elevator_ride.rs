@@ -399,6 +399,46 @@ fn no_car_is_a_typed_failure() {
     assert_eq!(h.rides, 0);
 }
 
+/// A person holds the door of the car the robot stands in (the bank's DoorHeld fault)
+/// until the robot gives up waiting for it to close, and steps away as the robot starts
+/// backing out: the robot holds the doors itself (over the API) while its base is in the
+/// doorway, so the door sensor is not what keeps them off it.
+#[test]
+fn backing_out_of_a_car_the_robot_holds_the_doors_itself() {
+    let mut config = RobotConfig::default();
+    config.elevator.aboard_timeout_s = 10.0;
+    let mut h = harness_with("B", false, config);
+    h.start_at("805", 0.0).expect("start");
+    let (mut person, mut gone, mut in_doorway, mut held) = (false, false, 0, 0);
+    let end = run(&mut h, "404", 900.0, |h| {
+        let Some(&d) = decks(h).first() else { return };
+        let lift = lift_of(h, d);
+        if !person && in_phase(h, RidePhase::Aboard) {
+            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 60.0 }));
+            person = true;
+        }
+        if !in_phase(h, RidePhase::Backing) {
+            return;
+        }
+        if !gone {
+            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 0.0 }));
+            gone = true;
+        }
+        let sim = h.sim();
+        let (Some(r), door) = (sim.robot.as_ref(), sim.world.cars[lift].door(7)) else { return };
+        let normal = (r.pose[0] - door.center[0]) * door.out[0] + (r.pose[1] - door.center[1]) * door.out[1];
+        if normal.abs() < r.limits.radius {
+            in_doorway += 1;
+            held += usize::from(sim.elevators.cars[lift].hold);
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
+    assert!(reasons(&h).contains(&Reason::DoorHeldOpen), "{:?}", reasons(&h));
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    // The first step's request reaches the bank at the step's end.
+    assert!(in_doorway >= 3 && held + 1 >= in_doorway, "held {held} of {in_doorway} steps in the doorway");
+}
+
 /// A person holds the door of the car the robot stands in (the bank's DoorHeld fault, 60 s):
 /// aboard with the door open for `elevator.aboard_timeout_s` (30 s), the robot backs out to
 /// the hall, calls again and rides.

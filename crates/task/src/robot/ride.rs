@@ -11,7 +11,7 @@
 //! called again; so is a door that starts closing before the robot is in; a cancelled or
 //! refused call is made again after `elevator.retry_backoff_s`; aboard with the door open
 //! for `elevator.aboard_timeout_s` (a person holding it), the robot backs out and calls
-//! again; past `elevator.max_calls` calls, `elevator.wait_timeout_s` without a car or
+//! again (backing out, it holds the doors itself until it is at the hall); past `elevator.max_calls` calls, `elevator.wait_timeout_s` without a car or
 //! `elevator.ride_timeout_s` aboard with the door closed and no arrival, the ride fails
 //! with a typed [`ElevatorFailure`]. When every car of the bank reports itself out of
 //! service before the robot boards, the robot asks its planner for a route with that bank
@@ -192,12 +192,18 @@ impl Robot {
         if let Some(session_id) = session {
             self.api(requests, &group, Api::Delete { session_id });
         }
+        // Backing out of the doorway or the car, the doors stay held (renewed while
+        // backing, released at the hall); waiting at the hall, they are let go now.
         if let Some(c) = &car
-            && matches!(phase, RidePhase::Boarding | RidePhase::Waiting)
+            && phase == RidePhase::Waiting
         {
             self.release(requests, c);
         }
         let back = if matches!(phase, RidePhase::Boarding | RidePhase::Aboard) {
+            // Held again at once: the doors may be closing (a hold that someone ended).
+            if let Some(r) = self.ride.as_mut() {
+                r.hold_until = f64::NEG_INFINITY;
+            }
             RidePhase::Backing
         } else {
             RidePhase::Calling
@@ -639,10 +645,14 @@ impl Robot {
                     self.phase(RidePhase::Calling, Reason::BackedOut, now);
                     return Velocity::default();
                 };
+                // The doors held while the base is in the doorway (a car that has left
+                // refuses the hold, and there is no door to close on it).
+                self.renew_hold(requests, now, from_area);
                 match self.straight(pose, car.hall, true, rear, 0.08) {
                     Move::Go(v) => v,
                     Move::Blocked => Velocity::default(),
                     Move::Arrived => {
+                        self.release(requests, &car);
                         if let Some(r) = self.ride.as_mut() {
                             r.car = None;
                         }
