@@ -11,7 +11,8 @@
 //! called again; so is a door that starts closing before the robot is in; a cancelled or
 //! refused call is made again after `elevator.retry_backoff_s`; aboard with the door open
 //! for `elevator.aboard_timeout_s` (a person holding it), the robot backs out and calls
-//! again (backing out, it holds the doors itself until it is at the hall); past `elevator.max_calls` calls, `elevator.wait_timeout_s` without a car or
+//! again (backing out, it holds the doors itself until it is at the hall); past
+//! `elevator.max_calls` calls, `elevator.wait_timeout_s` without a car or
 //! `elevator.ride_timeout_s` aboard with the door closed and no arrival, the ride fails
 //! with a typed [`ElevatorFailure`]. When every car of the bank reports itself out of
 //! service before the robot boards, the robot asks its planner for a route with that bank
