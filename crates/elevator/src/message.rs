@@ -55,7 +55,8 @@ pub enum Request {
     Monitor {
         /// Topics, `+` wildcards allowed.
         subtopics: Vec<String>,
-        /// How long (s): KONE allows 1 to 300 ([`SUBSCRIPTION_S`]).
+        /// How long (s): KONE allows 1 to 300 ([`SUBSCRIPTION_S`]); sent as whole seconds,
+        /// rounded up (at least 1).
         duration_s: f64,
     },
 }
@@ -202,7 +203,7 @@ pub fn encode(id: u64, r: &Request, building_id: &str, group: &str, unix_s: f64)
         Request::Delete { session_id } => call("delete", json!({ "request_id": id, "session_id": session_id })),
         Request::Monitor { subtopics, duration_s } => json!({
             "type": "site-monitoring", "requestId": id, "buildingId": b, "groupId": g, "callType": "monitor",
-            "payload": { "sub": "storey", "duration": duration_s, "subtopics": subtopics },
+            "payload": { "sub": "storey", "duration": duration_s.ceil().max(1.0) as u64, "subtopics": subtopics },
         }),
     };
     v.to_string()
