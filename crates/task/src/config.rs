@@ -293,8 +293,9 @@ pub const BAND_TURN_RPS: f64 = 1.2;
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
     /// [`crate::TebController`]: the timed elastic band with people tracked (seed paper
-    /// IV.B.2). On the simulated days 1 and 2 it touched people 0 and 1 times where pure
-    /// pursuit touched them 3 and 9 times.
+    /// IV.B.2). On the simulated days 1 and 2 it touches nobody, nor does pure pursuit
+    /// since its footprint is swept along the command's arc (before that, pure pursuit
+    /// touched people 3 and 9 times, the band 0 and 1).
     #[default]
     Teb,
     /// [`crate::PurePursuit`] with Nav2's collision-monitor zones.
