@@ -15,7 +15,7 @@ use std::path::Path;
 use std::time::Instant;
 use storey_elevator::client::{ClientOptions, Link};
 use storey_elevator::server::{Server, ServerOptions};
-use storey_elevator::{Out, Service, SiteOptions, message};
+use storey_elevator::{Out, Service, Site, SiteOptions, message};
 use storey_localize::{Confidence, Event, StageTimes};
 use storey_map::{Bundle, FloorId};
 use storey_sim::{CameraModel, LaserModel, LidarModel, SharedSim, Sim};
@@ -281,8 +281,13 @@ impl Harness {
         let server = runtime.block_on(Server::start(h.sim.clone(), server_options, listen))?;
         // The server's service is the one that serves the cars now: its clock starts at
         // the simulator's.
+        // A token for every bank (group) of the building: the robot names each request's.
         let (id, secret) = server.credentials();
-        let link = Link::connect(ClientOptions::new(&server.url(), &id, &secret))?;
+        let mut client = ClientOptions::new(&server.url(), &id, &secret);
+        let b = &h.options.site.building;
+        let groups = server.with(|s| s.site().groups.len());
+        client.scopes = (0..groups).map(|g| format!("callgiving/group:{b}:{}", Site::group_id(g))).collect();
+        let link = Link::connect(client)?;
         h.bus = Bus::Socket { server, link, _runtime: runtime };
         Ok(h)
     }

@@ -553,6 +553,38 @@ fn twenty_seeded_rides_with_people_all_succeed() {
     assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
 }
 
+/// [`a_bank_out_of_service_sends_the_robot_through_another_bank`] over real sockets: one
+/// link whose token covers both banks, each request in its bank's group, the first bank's
+/// subscription cut short when the robot turns to the second.
+#[test]
+fn a_bank_out_of_service_is_driven_round_over_real_sockets() {
+    let mut sim = Sim::new(BuildingSpec::resolve(common::TWO_BANKS).expect("two banks"));
+    sim.people.clear();
+    let options = HarnessOptions { lidar: LidarModel::os1_64(512), ..HarnessOptions::default() };
+    let mut h = Harness::over_socket(sim, common::surveyed(common::TWO_BANKS), options).expect("harness over a socket");
+    h.start_at("101", 0.0).expect("start");
+    let (mut broken, mut banks) = (false, Vec::new());
+    let end = run(&mut h, "304", 900.0, |h| {
+        if let TaskState::Elevator { ride, .. } = h.robot.state()
+            && banks.last() != Some(&ride.bank)
+        {
+            banks.push(ride.bank.clone());
+        }
+        if !broken
+            && in_phase(h, RidePhase::Waiting)
+            && let Some(&d) = decks(h).first()
+        {
+            let lift = lift_of(h, d);
+            h.with_service(|s| s.inject(Fault::OutOfService { lift }));
+            broken = true;
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
+    assert_eq!(banks, ["L", "M"]);
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    assert_eq!(h.sim().robot.as_ref().map(|r| r.floor), Some(2), "on floor 3");
+}
+
 #[test]
 fn the_same_ride_over_real_sockets_against_the_elevator_server() {
     // The robot's socket client on one end of a loopback socket, the elevator server (the
