@@ -297,9 +297,7 @@ fn a_robot_not_localized_after_the_exit_stops_and_reinitialises() {
 /// Bank L's only car goes out of service while the robot waits for it on floor 1 of the
 /// two-bank building: every car of the bank down, the robot's planner closes it, and the
 /// robot leaves its call, drives along the corridor to bank M and rides M's car to floor 3.
-#[test]
-fn a_bank_out_of_service_sends_the_robot_through_another_bank() {
-    let mut h = harness(common::TWO_BANKS, false);
+fn around_a_bank_out_of_service(mut h: Harness) {
     h.start_at("101", 0.0).expect("start");
     let (mut broken, mut banks) = (None, Vec::new());
     let end = run(&mut h, "304", 900.0, |h| {
@@ -325,6 +323,11 @@ fn a_bank_out_of_service_sends_the_robot_through_another_bank() {
     // The broken car never left floor 1; the robot rode the other.
     let lift = broken.expect("L1 broke while the robot waited");
     assert!(h.sim().elevators.cars[lift].z.abs() < 0.01, "L1 stayed at floor 1");
+}
+
+#[test]
+fn a_bank_out_of_service_sends_the_robot_through_another_bank() {
+    around_a_bank_out_of_service(harness(common::TWO_BANKS, false));
 }
 
 /// A person in the car ends the robot's door hold (the API, as an operator's client) as
@@ -553,36 +556,16 @@ fn twenty_seeded_rides_with_people_all_succeed() {
     assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
 }
 
-/// [`a_bank_out_of_service_sends_the_robot_through_another_bank`] over real sockets: one
-/// link whose token covers both banks, each request in its bank's group, the first bank's
-/// subscription cut short when the robot turns to the second.
+/// [`around_a_bank_out_of_service`] over real sockets: one link whose token covers both
+/// banks, each request in its bank's group, the first bank's subscription cut short when
+/// the robot turns to the second.
 #[test]
 fn a_bank_out_of_service_is_driven_round_over_real_sockets() {
     let mut sim = Sim::new(BuildingSpec::resolve(common::TWO_BANKS).expect("two banks"));
     sim.people.clear();
     let options = HarnessOptions { lidar: LidarModel::os1_64(512), ..HarnessOptions::default() };
-    let mut h = Harness::over_socket(sim, common::surveyed(common::TWO_BANKS), options).expect("harness over a socket");
-    h.start_at("101", 0.0).expect("start");
-    let (mut broken, mut banks) = (false, Vec::new());
-    let end = run(&mut h, "304", 900.0, |h| {
-        if let TaskState::Elevator { ride, .. } = h.robot.state()
-            && banks.last() != Some(&ride.bank)
-        {
-            banks.push(ride.bank.clone());
-        }
-        if !broken
-            && in_phase(h, RidePhase::Waiting)
-            && let Some(&d) = decks(h).first()
-        {
-            let lift = lift_of(h, d);
-            h.with_service(|s| s.inject(Fault::OutOfService { lift }));
-            broken = true;
-        }
-    });
-    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
-    assert_eq!(banks, ["L", "M"]);
-    assert_eq!((h.rides, collisions(&h)), (1, 0));
-    assert_eq!(h.sim().robot.as_ref().map(|r| r.floor), Some(2), "on floor 3");
+    let h = Harness::over_socket(sim, common::surveyed(common::TWO_BANKS), options).expect("harness over a socket");
+    around_a_bank_out_of_service(h);
 }
 
 #[test]

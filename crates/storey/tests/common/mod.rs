@@ -39,7 +39,8 @@ pub fn surveyed(name: &str) -> &'static std::path::Path {
     let (cell, key) = match name {
         "A" => (&A, "A"),
         TWO_BANKS => (&TWO, "two-banks"),
-        _ => (&B, "B"),
+        "B" => (&B, "B"),
+        other => panic!("no survey cell for building {other}: A, B or TWO_BANKS"),
     };
     cell.get_or_init(|| {
         let root = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));

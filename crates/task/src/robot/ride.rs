@@ -179,27 +179,18 @@ impl Robot {
     /// Gives up the current call (deleted at the bank, its hold released) and calls again
     /// after the backoff, from the hall (backing out first when not there).
     fn let_go(&mut self, now: f64, reason: Reason, requests: &mut Vec<Request>) {
-        let group = self.group_id().unwrap_or_else(|| FIRST_GROUP.to_owned());
         let backoff = self.config.elevator.retry_backoff_s;
+        let Some(phase) = self.ride.as_ref().map(|r| r.phase) else { return };
+        // Backing out of the doorway or the car, the doors stay held (renewed while
+        // backing, released at the hall); waiting at the hall, they are let go now.
+        self.drop_call(requests, phase == RidePhase::Waiting);
         let Some(r) = self.ride.as_mut() else { return };
         tracing::debug!(now, since = ?r.blocked_since, ?reason, "letting the car go");
-        let (session, car, phase) = (r.session.take(), r.car.clone(), r.phase);
-        r.call_id = None;
         r.open = false;
         r.closing = false;
         r.target = None;
         r.blocked_since = None;
         r.retry_at = now + backoff;
-        if let Some(session_id) = session {
-            self.api(requests, &group, Api::Delete { session_id });
-        }
-        // Backing out of the doorway or the car, the doors stay held (renewed while
-        // backing, released at the hall); waiting at the hall, they are let go now.
-        if let Some(c) = &car
-            && phase == RidePhase::Waiting
-        {
-            self.release(requests, c);
-        }
         let back = if matches!(phase, RidePhase::Boarding | RidePhase::Aboard) {
             // Held again at once: the doors may be closing (a hold that someone ended).
             if let Some(r) = self.ride.as_mut() {
@@ -210,6 +201,21 @@ impl Robot {
             RidePhase::Calling
         };
         self.phase(back, reason, now);
+    }
+
+    /// Deletes the call at the bank (once accepted) and, with `release`, ends the hold on
+    /// the allocated car's doors.
+    fn drop_call(&mut self, requests: &mut Vec<Request>, release: bool) {
+        let group = self.group_id().unwrap_or_else(|| FIRST_GROUP.to_owned());
+        let Some(r) = self.ride.as_mut() else { return };
+        let (session, car) = (r.session.take(), r.car.clone());
+        r.call_id = None;
+        if let Some(session_id) = session {
+            self.api(requests, &group, Api::Delete { session_id });
+        }
+        if let Some(c) = car.filter(|_| release) {
+            self.release(requests, &c);
+        }
     }
 
     fn hold(&mut self, requests: &mut Vec<Request>, now: f64, area: u64) {
@@ -693,14 +699,7 @@ impl Robot {
             return false;
         }
         tracing::info!(%bank, now, "the bank is out of service: driving on through another");
-        let group = self.group_id().unwrap_or_else(|| FIRST_GROUP.to_owned());
-        let (session, car) = self.ride.as_ref().map(|r| (r.session, r.car.clone())).unwrap_or_default();
-        if let Some(session_id) = session {
-            self.api(requests, &group, Api::Delete { session_id });
-        }
-        if let Some(c) = &car {
-            self.release(requests, c);
-        }
+        self.drop_call(requests, true);
         let Some(r) = self.ride.take() else { return false };
         self.closed_banks.push(bank);
         self.resume_route(r.goal, Reason::BankOutOfService);
