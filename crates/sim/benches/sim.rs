@@ -3,7 +3,8 @@
 //! over poses along the corridor; target <= 20 ms on one core), and an hour of building
 //! life (people walking and riding, cars moving) without the robot (target >= 200x real time),
 //! and a 640 x 480 front-camera image on 1 and 2 threads, in the corridor and facing a
-//! mirror landing door (the target: <= 15 ms on one core).
+//! mirror landing door (the target: <= 15 ms on one core; the VM this was measured on
+//! has busy spells that stretch every figure here by up to 2x, so compare runs taken together).
 #![allow(missing_docs)]
 
 use std::time::Instant;

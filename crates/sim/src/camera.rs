@@ -10,7 +10,7 @@
 //! yaw on the base). Pixel (u, v) covers [u, u+1) × [v, v+1); its centre's ray is
 //! `((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`.
 
-use crate::raycast::{Hit, Scene, Surface, box_entry, ray_segment};
+use crate::raycast::{Column, FanHit, Scene, Surface, box_t, ray_segment};
 use crate::rng::{fast_normal, hash_uniform, mix};
 use crate::spec::MarkerSpec;
 use crate::world::Aabb;
@@ -439,16 +439,36 @@ pub(crate) struct View<'a> {
     pub(crate) floor_z: f64,
 }
 
-/// What one ray gives: linear gray (0-1 of full scale) and its label.
-struct Sample {
-    gray: f64,
-    label: Label,
+/// What a ray meets first: a surface of the scene or a marker (albedo, normal).
+enum Thing {
+    Scene(FanHit),
+    Marker(f64, [f64; 3]),
 }
 
-enum Thing {
-    Scene(Hit),
-    Marker(f64, [f64; 3]),
-    Body([f64; 3]),
+/// The rays of one image column's sub-rows, top to bottom: plane slope (`tan` of the
+/// elevation), and the elevation's cosine and sine.
+struct Rows {
+    tan: Vec<f64>,
+    ce: Vec<f64>,
+    se: Vec<f64>,
+}
+
+/// One fan's working rows (reused from column to column).
+#[derive(Default)]
+struct FanBuf {
+    tans: Vec<f64>,
+    caps: Vec<f64>,
+    depth: Vec<f64>,
+    what: Vec<u32>,
+}
+
+/// Rows of a fan that meet one mirror: the mirror (its column item and plane distance),
+/// and each row with its weight.
+struct Bounce {
+    item: u32,
+    s: f64,
+    rows: Vec<usize>,
+    weight: Vec<f64>,
 }
 
 impl<'a> View<'a> {
@@ -472,71 +492,81 @@ impl<'a> View<'a> {
         }
     }
 
-    /// The robot's body: distance and outward normal.
-    fn body_hit(&self, o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64; 3])> {
+    /// Where the plane ray from `o` along `u` enters and leaves the robot's body's
+    /// footprint, and the normal of the face it enters by.
+    fn body_footprint(&self, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
         let [x, y, _] = self.robot;
         let (s, c) = self.robot_sc;
         // Into the body's frame.
-        let lo = [c * (o[0] - x) + s * (o[1] - y), -s * (o[0] - x) + c * (o[1] - y), o[2] - self.floor_z];
-        let ld = [c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]];
+        let lo = [c * (o[0] - x) + s * (o[1] - y), -s * (o[0] - x) + c * (o[1] - y), 0.0];
+        let lu = [c * u[0] + s * u[1], -s * u[0] + c * u[1]];
         let half = [ROBOT_BODY_M[0] / 2.0, ROBOT_BODY_M[1] / 2.0];
         let body = Aabb { min: [-half[0], -half[1], 0.0], max: [half[0], half[1], ROBOT_BODY_M[2]] };
-        let (t, ln) = box_entry(&body, lo, ld)?;
-        Some((t, [c * ln[0] - s * ln[1], s * ln[0] + c * ln[1], ln[2]]))
+        let (t0, t1, ln) = box_t(&body, lo, lu)?;
+        Some((t0, t1, [c * ln[0] - s * ln[1], s * ln[0] + c * ln[1]]))
     }
 
-    /// Whether the ray crosses an open car doorway before `t_max`.
-    fn through_doorway(&self, o: [f64; 3], d: [f64; 3], t_max: f64) -> bool {
-        self.openings.iter().any(|&[a, b]| {
-            ray_segment(a, b, o, [d[0], d[1]])
-                .is_some_and(|t| t < t_max && (0.0..=DOOR_HEIGHT_M).contains(&(o[2] + t * d[2] - self.floor_z)))
-        })
-    }
-
-    /// Follows the ray from the camera: `first` is its first scene hit (from the camera's
-    /// column traversal), later bounces are cast.
-    fn trace(&self, o: [f64; 3], d: [f64; 3], first: Option<Hit>, first_markers: &[usize], bounces: usize) -> Sample {
-        let (mut o, mut d) = (o, d);
-        let mut weight = 1.0;
-        let mut gray = 0.0;
-        let mut label = Label::Background;
-        for bounce in 0..=bounces {
-            let scene = if bounce == 0 { first } else { self.scene.cast(o, d, REACH_M) };
-            let mut best = scene.map(|h| (h.t, Thing::Scene(h)));
-            let markers: &mut dyn Iterator<Item = &Marker> = if bounce == 0 {
-                &mut first_markers.iter().map(|&i| &self.markers[i])
-            } else {
-                &mut self.markers.iter()
-            };
-            for m in markers {
-                if let Some((t, albedo)) = m.hit(o, d)
-                    && best.as_ref().is_none_or(|b| t < b.0)
-                {
-                    best = Some((t, Thing::Marker(albedo, m.n)));
+    /// Shades rows `rows` (sub-row indices, ascending) of the vertical fan `column`: the
+    /// fan from the column's origin along the plane direction `u`, beyond plane distance
+    /// `start` (0 for the camera; a mirror's distance for the camera's mirror image). Each
+    /// row's first surface (or marker) adds its light, times `weight[j]`, to `gray[k]` and
+    /// sets its label; rows that meet a mirror go on, while `bounce < bounces`, as the fan
+    /// of the camera's image in that mirror: a vertical mirror keeps each ray's elevation,
+    /// so the rays it reflects are again one fan, and every reflection is one more
+    /// column traversal, not a cast per ray.
+    #[allow(clippy::too_many_arguments)]
+    fn fan(
+        &self,
+        column: &Column,
+        u: [f64; 2],
+        start: f64,
+        (rows, weight): (&[usize], &[f64]),
+        geo: &Rows,
+        (bounce, bounces): (usize, usize),
+        bufs: &mut [FanBuf],
+        (gray, label): (&mut [f64], &mut [Label]),
+    ) {
+        let o = column.origin();
+        let Some((buf, deeper)) = bufs.split_first_mut() else { return };
+        buf.tans.clear();
+        buf.tans.extend(rows.iter().map(|&k| geo.tan[k]));
+        buf.caps.clear();
+        buf.caps.extend(rows.iter().map(|&k| start + REACH_M * geo.ce[k]));
+        self.scene.column_paint(column, &buf.tans, &buf.caps, &mut buf.depth, &mut buf.what);
+        let tans = &buf.tans;
+        let markers: Vec<&Marker> = self.markers.iter().filter(|m| m.in_column(o, u)).collect();
+        // Where the fan crosses an open car doorway (the camera's own rays only).
+        let doorways: Vec<f64> = if bounce == 0 {
+            self.openings.iter().filter_map(|&[a, b]| ray_segment(a, b, o, u)).collect()
+        } else {
+            Vec::new()
+        };
+        let mut bounced: Vec<Bounce> = Vec::new();
+        for (j, &k) in rows.iter().enumerate() {
+            let (ce, se, tan) = (geo.ce[k], geo.se[k], tans[j]);
+            let d = [u[0] * ce, u[1] * ce, se];
+            let mut best = column.hit(buf.what[j], buf.depth[j], tan).map(|h| (h.s, Thing::Scene(h)));
+            for m in &markers {
+                if let Some((t, albedo)) = m.hit(o, d) {
+                    let s = t * ce;
+                    if s > start + 1e-6 && best.as_ref().is_none_or(|b| s < b.0) {
+                        best = Some((s, Thing::Marker(albedo, m.n)));
+                    }
                 }
             }
-            // A camera sits on the body's face looking out: only a reflection meets it.
-            if bounce > 0
-                && let Some((t, n)) = self.body_hit(o, d)
-                && best.as_ref().is_none_or(|b| t < b.0)
-            {
-                best = Some((t, Thing::Body(n)));
-            }
-            let Some((t, thing)) = best else {
-                return Sample { gray, label };
-            };
+            let Some((s, thing)) = best else { continue };
             if bounce == 0 {
-                if self.through_doorway(o, d, t) {
-                    label = Label::ElevatorDoor;
+                let in_doorway = |sd: f64| sd < s && (0.0..=DOOR_HEIGHT_M).contains(&(o[2] + sd * tan - self.floor_z));
+                if doorways.iter().any(|&sd| in_doorway(sd))
+                    || matches!(thing, Thing::Scene(FanHit { surface: Surface::LandingDoor(_), .. }))
+                {
+                    label[k] = Label::ElevatorDoor;
                 }
-                if let Thing::Scene(Hit { surface: Surface::LandingDoor(_), .. }) = thing {
-                    label = Label::ElevatorDoor;
-                }
-            } else if matches!(thing, Thing::Body(_)) {
+            } else if matches!(thing, Thing::Scene(FanHit { surface: Surface::Body, .. })) {
                 // The reflection of the robot wins over the door it is seen in.
-                label = Label::Robot;
+                label[k] = Label::Robot;
             }
-            let p = add(o, scale(d, t));
+            let p = [o[0] + u[0] * s, o[1] + u[1] * s, o[2] + s * tan];
             let (albedo, normal, reflect) = match thing {
                 Thing::Scene(h) => {
                     let reflect = if h.mirror {
@@ -549,20 +579,40 @@ impl<'a> View<'a> {
                     (albedo(h.surface, p, self.floor_z), h.normal, reflect)
                 }
                 Thing::Marker(a, n) => (a, n, 0.0),
-                Thing::Body(n) => (0.55, n, 0.0),
             };
             let lambert = 0.35 + 0.65 * dot(normal, d).abs();
             // The light on the side the ray came from (walls are thin).
-            gray += weight * (1.0 - reflect) * albedo * lambert * self.lux_at(sub(p, scale(d, 0.02)));
+            let lux = if self.dark.is_some() { self.lux_at(sub(p, scale(d, 0.02))) } else { BUILDING_LUX };
+            gray[k] += weight[j] * (1.0 - reflect) * albedo * lambert * lux;
             if reflect == 0.0 || bounce == bounces {
-                return Sample { gray, label };
+                continue;
             }
-            weight *= reflect;
-            let dn = dot(d, normal);
-            d = sub(d, scale(normal, 2.0 * dn));
-            o = add(p, scale(d, 1e-6));
+            let Thing::Scene(FanHit { item: Some(item), .. }) = thing else { continue };
+            let w = weight[j] * reflect;
+            match bounced.iter_mut().find(|b| b.item == item) {
+                Some(b) => {
+                    b.rows.push(k);
+                    b.weight.push(w);
+                }
+                None => bounced.push(Bounce { item, s, rows: vec![k], weight: vec![w] }),
+            }
         }
-        Sample { gray, label }
+        for b in bounced {
+            // The camera's image in the mirror, and the reflected plane direction.
+            let n = column.item_normal(b.item);
+            let q = [o[0] + u[0] * b.s, o[1] + u[1] * b.s];
+            let un = u[0] * n[0] + u[1] * n[1];
+            let u2 = [u[0] - 2.0 * un * n[0], u[1] - 2.0 * un * n[1]];
+            let o2 = [q[0] - u2[0] * b.s, q[1] - u2[1] * b.s, o[2]];
+            let mut mirrored = self.scene.column_from(o2, u2, b.s, b.s + REACH_M);
+            if let Some((t0, t1, normal)) = self.body_footprint(o2, u2)
+                && t0 > b.s + 1e-6
+            {
+                let z = [self.floor_z, self.floor_z + ROBOT_BODY_M[2]];
+                mirrored.push_solid(t0, t1, z, normal, Surface::Body);
+            }
+            self.fan(&mirrored, u2, b.s, (&b.rows, &b.weight), geo, (bounce + 1, bounces), deeper, (gray, label));
+        }
     }
 }
 
@@ -576,7 +626,8 @@ fn albedo(s: Surface, p: [f64; 3], floor_z: f64) -> f64 {
                 let i = v as i64;
                 if (i as f64) > v { i - 1 } else { i }
             };
-            if (cell(p[0] / 0.6) + cell(p[1] / 0.6)).rem_euclid(2) == 0 { 0.30 } else { 0.38 }
+            const PER_M: f64 = 1.0 / 0.6;
+            if (cell(p[0] * PER_M) + cell(p[1] * PER_M)).rem_euclid(2) == 0 { 0.30 } else { 0.38 }
         }
         Surface::Ceiling => 0.85,
         Surface::Wall => {
@@ -589,6 +640,7 @@ fn albedo(s: Surface, p: [f64; 3], floor_z: f64) -> f64 {
         Surface::LandingDoor(_) => 0.5,
         Surface::Furniture => 0.45,
         Surface::Person => 0.22,
+        Surface::Body => 0.55,
     }
 }
 
@@ -596,101 +648,138 @@ fn albedo(s: Surface, p: [f64; 3], floor_z: f64) -> f64 {
 pub(crate) fn render(model: &CameraModel, view: &View, key: u64) -> crate::Result<(Vec<u8>, Vec<u8>)> {
     model.validate()?;
     let (w, h) = (model.width, model.height);
-    let (o, [ax, ay, az]) = model.frame(view.robot, view.floor_z);
-    // A level camera's image column is one azimuth: its rays share one plane traversal
-    // of the scene (as a LiDAR column's beams do), each then only checks heights.
+    let (o, [ax, _, az]) = model.frame(view.robot, view.floor_z);
+    // A level camera's image column is one azimuth: its rays are one vertical fan,
+    // which shares one plane traversal of the scene (as a LiDAR column's beams do).
     let n = model.supersample;
-    let columns: Vec<(Vec<f32>, Vec<u8>)> = (0..w)
-        .into_par_iter()
-        .map(|u| {
-            let mut g = vec![0f32; h];
-            // Votes per label and pixel: the pixel's label is its samples' most common.
-            let mut votes = vec![[0u16; 3]; h];
-            for su in 0..n {
-                let px = (u as f64 + (su as f64 + 0.5) / n as f64 - model.cx) / model.fx;
-                let horiz = add(scale(ax, px), az);
-                let hn = (horiz[0] * horiz[0] + horiz[1] * horiz[1]).sqrt();
-                let plane = [horiz[0] / hn, horiz[1] / hn];
-                let column = view.scene.column(o, plane, REACH_M);
-                let markers: Vec<usize> =
-                    (0..view.markers.len()).filter(|&i| view.markers[i].in_column(o, plane)).collect();
-                for v in 0..h {
-                    for sv in 0..n {
-                        let py = (v as f64 + (sv as f64 + 0.5) / n as f64 - model.cy) / model.fy;
-                        let d = add(horiz, scale(ay, py));
-                        let len = dot(d, d).sqrt();
-                        let d = scale(d, 1.0 / len);
-                        let (ce, se) = (hn / len, d[2]);
-                        let first = view.scene.column_cast(&column, ce, se, REACH_M);
-                        let s = view.trace(o, d, first, &markers, model.bounces);
-                        g[v] += (s.gray / model.full_scale_lux) as f32;
-                        votes[v][s.label as usize] += 1;
-                    }
+    let rows = h * n;
+    // The rays' offsets below the axis: the same in every column.
+    let py: Vec<f64> =
+        (0..rows).map(|k| ((k / n) as f64 + ((k % n) as f64 + 0.5) / n as f64 - model.cy) / model.fy).collect();
+    let all: Vec<usize> = (0..rows).collect();
+    let ones = vec![1.0; rows];
+    let kernel = (model.blur_sigma_px > 0.0).then(|| gaussian(model.blur_sigma_px));
+    // Column by column (column-major), with the blur's vertical pass while the column
+    // is at hand.
+    let mut cols = vec![0f32; w * h];
+    let mut col_labels = vec![0u8; w * h];
+    let scratch = || {
+        let geo = Rows { tan: vec![0.0; rows], ce: vec![0.0; rows], se: vec![0.0; rows] };
+        let fans: Vec<FanBuf> = (0..=model.bounces).map(|_| FanBuf::default()).collect();
+        (geo, fans, vec![0f64; rows], vec![Label::Background; rows], vec![0f32; h], vec![[0u16; 3]; h])
+    };
+    let columns = cols.par_chunks_mut(h).zip(col_labels.par_chunks_mut(h)).enumerate();
+    columns.for_each_init(scratch, |(geo, fans, gray, label, sum, votes), (u, (g, l))| {
+        // Votes per label and pixel: the pixel's label is its samples' most common.
+        votes.iter_mut().for_each(|v| *v = [0; 3]);
+        sum.iter_mut().for_each(|s| *s = 0.0);
+        for su in 0..n {
+            let px = (u as f64 + (su as f64 + 0.5) / n as f64 - model.cx) / model.fx;
+            let horiz = add(scale(ax, px), az);
+            let hn2 = horiz[0] * horiz[0] + horiz[1] * horiz[1];
+            let hn = hn2.sqrt();
+            let plane = [horiz[0] / hn, horiz[1] / hn];
+            for (k, &py) in py.iter().enumerate() {
+                // The ray `horiz + py·ay` (ay is straight down), normalised.
+                let inv = 1.0 / (hn2 + py * py).sqrt();
+                geo.ce[k] = hn * inv;
+                geo.se[k] = -py * inv;
+                geo.tan[k] = -py / hn;
+            }
+            gray.iter_mut().for_each(|g| *g = 0.0);
+            label.iter_mut().for_each(|l| *l = Label::Background);
+            let column = view.scene.column(o, plane, REACH_M);
+            view.fan(&column, plane, 0.0, (&all, &ones), geo, (0, model.bounces), fans, (gray, label));
+            for v in 0..h {
+                for k in v * n..(v + 1) * n {
+                    sum[v] += (gray[k] / model.full_scale_lux) as f32;
+                    votes[v][label[k] as usize] += 1;
                 }
             }
-            let samples = (n * n) as f32;
-            g.iter_mut().for_each(|x| *x /= samples);
-            let l = votes
-                .iter()
-                .map(|c| {
-                    let mut best = 0;
-                    for k in 1..3 {
-                        if c[k] > c[best] {
-                            best = k;
-                        }
-                    }
-                    best as u8
-                })
-                .collect();
-            (g, l)
-        })
-        .collect();
+        }
+        let samples = (n * n) as f32;
+        sum.iter_mut().for_each(|x| *x /= samples);
+        match &kernel {
+            Some(k) => blur_line(sum, g, k),
+            None => g.copy_from_slice(sum),
+        }
+        for (l, c) in l.iter_mut().zip(votes.iter()) {
+            let mut best = 0;
+            for k in 1..3 {
+                if c[k] > c[best] {
+                    best = k;
+                }
+            }
+            *l = best as u8;
+        }
+    });
+    // Row by row: the blur's horizontal pass, and each row's sum for the exposure.
     let mut gray = vec![0f32; w * h];
     let mut labels = vec![0u8; w * h];
-    for (u, (g, l)) in columns.into_iter().enumerate() {
-        for v in 0..h {
-            gray[v * w + u] = g[v];
-            labels[v * w + u] = l[v];
-        }
-    }
-    if model.blur_sigma_px > 0.0 {
-        gray = blur(&gray, w, h, model.blur_sigma_px);
-    }
-    let mean = gray.iter().map(|&g| g as f64).sum::<f64>() / (w * h) as f64;
-    let gain = if mean > 0.0 { (model.target_mean / mean).clamp(1.0, model.max_gain) } else { model.max_gain };
-    let pixels = gray
-        .par_iter()
+    let sums: Vec<f64> = gray
+        .par_chunks_mut(w)
+        .zip(labels.par_chunks_mut(w))
         .enumerate()
-        .map(|(i, &g)| {
-            let v = g as f64 * gain * 255.0 + model.noise_sigma * fast_normal(mix(key ^ ((i as u64) << 1)));
-            // round() is a libm call on baseline x86-64.
-            (v.clamp(0.0, 255.0) + 0.5) as u8
-        })
+        .map_init(
+            || vec![0f32; w],
+            |line, (v, (row, lrow))| {
+                for (u, x) in line.iter_mut().enumerate() {
+                    *x = cols[u * h + v];
+                }
+                for (u, l) in lrow.iter_mut().enumerate() {
+                    *l = col_labels[u * h + v];
+                }
+                match &kernel {
+                    Some(k) => blur_line(line, row, k),
+                    None => row.copy_from_slice(line),
+                }
+                row.iter().map(|&g| g as f64).sum::<f64>()
+            },
+        )
         .collect();
+    let mean = sums.iter().sum::<f64>() / (w * h) as f64;
+    let gain = if mean > 0.0 { (model.target_mean / mean).clamp(1.0, model.max_gain) } else { model.max_gain };
+    let mut pixels = vec![0u8; w * h];
+    pixels.par_chunks_mut(w).zip(gray.par_chunks(w)).enumerate().for_each(|(v, (p, g))| {
+        for (x, (p, &g)) in p.iter_mut().zip(g).enumerate() {
+            let i = (v * w + x) as u64;
+            let noise = model.noise_sigma * fast_normal(mix(key ^ (i << 1)));
+            // round() is a libm call on baseline x86-64.
+            *p = ((g as f64 * gain * 255.0 + noise).clamp(0.0, 255.0) + 0.5) as u8;
+        }
+    });
     Ok((pixels, labels))
 }
 
-/// Separable Gaussian blur, edges clamped.
-fn blur(img: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
+/// A normalised Gaussian kernel of `sigma` (px), 3σ either side.
+fn gaussian(sigma: f64) -> Vec<f32> {
     let r = (3.0 * sigma).ceil() as i64;
     let k: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
     let sum: f32 = k.iter().sum();
-    let k: Vec<f32> = k.iter().map(|v| v / sum).collect();
-    let mut tmp = vec![0f32; w * h];
-    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, out) in row.iter_mut().enumerate() {
-            *out = (-r..=r)
-                .map(|i| img[y * w + (x as i64 + i).clamp(0, w as i64 - 1) as usize] * k[(i + r) as usize])
-                .sum();
+    k.iter().map(|v| v / sum).collect()
+}
+
+/// One pass of the blur along a line of the image (`src` into `dst`, edges clamped):
+/// the separable Gaussian is this along the columns, then along the rows.
+fn blur_line(src: &[f32], dst: &mut [f32], k: &[f32]) {
+    let n = src.len().min(dst.len());
+    let r = k.len() / 2;
+    let tap =
+        |x: usize| -> f32 { k.iter().enumerate().map(|(j, &kj)| src[(x + j).saturating_sub(r).min(n - 1)] * kj).sum() };
+    if n <= 2 * r {
+        (0..n).for_each(|x| dst[x] = tap(x));
+        return;
+    }
+    for x in (0..r).chain(n - r..n) {
+        dst[x] = tap(x);
+    }
+    // Inside, no clamping: tap by tap over the whole line (each pixel's sum in the same
+    // order as at the edges).
+    let inner = &mut dst[r..n - r];
+    inner.iter_mut().for_each(|d| *d = 0.0);
+    for (j, &kj) in k.iter().enumerate() {
+        for (d, &s) in inner.iter_mut().zip(&src[j..j + n - 2 * r]) {
+            *d += s * kj;
         }
-    });
-    let mut out = vec![0f32; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        for (x, o) in row.iter_mut().enumerate() {
-            *o = (-r..=r)
-                .map(|i| tmp[(y as i64 + i).clamp(0, h as i64 - 1) as usize * w + x] * k[(i + r) as usize])
-                .sum();
-        }
-    });
-    out
+    }
 }

@@ -43,6 +43,8 @@ pub enum Surface {
     Furniture,
     /// A person.
     Person,
+    /// The robot's own body (the cameras see it in mirrors).
+    Body,
 }
 
 /// The first surface a ray meets.
@@ -297,7 +299,7 @@ pub(crate) fn ray_segment(a: [f64; 2], b: [f64; 2], o: [f64; 3], u: [f64; 2]) ->
 }
 
 /// Where the plane ray enters and leaves the box's footprint, and the entry face's normal.
-fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
+pub(crate) fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
     let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
     let mut normal = [0.0; 2];
     for k in 0..2 {
@@ -326,13 +328,23 @@ impl Scene<'_> {
     /// The plane traversal of the fan from `o` along the unit plane direction `u`, up to
     /// `reach` metres in the plane.
     pub fn column(&self, o: [f64; 3], u: [f64; 2], reach: f64) -> Column {
+        self.column_from(o, u, 0.0, reach)
+    }
+
+    /// The same, for what lies beyond plane distance `start`: the fan reflected by a
+    /// vertical mirror is the fan from the camera's mirror image `o`, beyond the mirror
+    /// (at `start`); what lies between the image and the mirror is behind the mirror.
+    pub fn column_from(&self, o: [f64; 3], u: [f64; 2], start: f64, reach: f64) -> Column {
         let f = self.floor;
+        // Ahead of `start` (the mirror itself excluded).
+        let ahead = if start > 0.0 { start + 1e-6 } else { EPS };
         let full = |s: &Segment| s.z0 <= f.z0 + 1e-9 && s.z1 >= f.z1 - 1e-9 && s.mirror_from.is_infinite();
         let mut items = Vec::new();
         let mut stop = reach;
         let add_seg = |s: &Segment, surface: Surface, items: &mut Vec<ColumnItem>, stop: &mut f64| {
             if let Some(t) = seg_t(s, o, u)
                 && t < *stop
+                && t > ahead
             {
                 let e = [s.b[0] - s.a[0], s.b[1] - s.a[1]];
                 let len = (e[0] * e[0] + e[1] * e[1]).sqrt();
@@ -366,7 +378,7 @@ impl Scene<'_> {
             let disc = b * b - cc;
             if disc >= 0.0 && cc >= 0.0 {
                 let (t0, t1) = (-b - disc.sqrt(), -b + disc.sqrt());
-                if t0 > EPS {
+                if t0 > ahead {
                     let normal = [(o[0] + t0 * u[0] - c.c[0]) / c.r, (o[1] + t0 * u[1] - c.c[1]) / c.r];
                     items.push(ColumnItem {
                         t_in: t0,
@@ -383,7 +395,9 @@ impl Scene<'_> {
             }
         }
         let mut seen: Vec<u32> = Vec::new();
-        walk(&f.grid, [o[0], o[1]], u, |cell, t_entry, t_exit| {
+        // The traversal starts at `start` (its `t`s from there).
+        let p0 = [o[0] + u[0] * start, o[1] + u[1] * start];
+        walk(&f.grid, p0, u, |cell, t_entry, t_exit| {
             for &id in cell {
                 if seen.contains(&id) {
                     continue;
@@ -393,6 +407,7 @@ impl Scene<'_> {
                     let b = &f.boxes[(id - BOX_BASE) as usize];
                     if let Some((t0, t1, normal)) = box_t(b, o, u)
                         && t0 < stop
+                        && (start == 0.0 || t0 > ahead)
                     {
                         items.push(ColumnItem {
                             t_in: t0,
@@ -410,7 +425,7 @@ impl Scene<'_> {
                     add_seg(&f.segments[id as usize], Surface::Wall, &mut items, &mut stop);
                 }
             }
-            t_exit < stop && t_entry < stop
+            t_exit + start < stop && t_entry + start < stop
         });
         items.retain(|it| it.t_in < stop + 1e-12);
         items.sort_by(|a, b| a.t_in.total_cmp(&b.t_in));
@@ -491,5 +506,274 @@ impl Scene<'_> {
         }
         let (surface, normal, mirror, polished) = hit?;
         Some(Hit { t: best / ce, normal, mirror, polished, surface })
+    }
+
+    /// The first surface of every ray of the fan `column`, the ray of row `i` rising
+    /// `tans[i]` metres a metre in the plane (`tans` non-increasing: rows top to bottom)
+    /// and reaching no farther than plane distance `caps[i]`: the same hits as
+    /// [`Scene::column_cast`] gives ray by ray, but each of the fan's surfaces is painted
+    /// once over the rows it covers (found by bisection, as the height a ray meets a
+    /// surface at falls row by row) with a depth test, instead of every ray checking
+    /// every surface.
+    ///
+    /// Row `i`'s hit is left as its plane distance `depth[i]` and a code `what[i]`; read
+    /// it with [`Column::hit`].
+    pub(crate) fn column_paint(
+        &self,
+        column: &Column,
+        tans: &[f64],
+        caps: &[f64],
+        depth: &mut Vec<f64>,
+        what: &mut Vec<u32>,
+    ) {
+        let f = self.floor;
+        let oz = column.o[2];
+        let m = tans.len().min(caps.len());
+        depth.clear();
+        depth.extend_from_slice(&caps[..m]);
+        what.clear();
+        what.resize(m, NONE);
+        for i in 0..m {
+            let tan = tans[i];
+            let (s, w) = if tan < -1e-12 {
+                ((f.z0 - oz) / tan, FLOOR)
+            } else if tan > 1e-12 {
+                ((f.z1 - oz) / tan, CEILING)
+            } else {
+                continue;
+            };
+            if s < depth[i] {
+                depth[i] = s;
+                what[i] = w;
+            }
+        }
+        // The first row in `lo..hi` where `pred` turns true (false above, true below).
+        let split = |lo: usize, hi: usize, pred: &dyn Fn(usize) -> bool| {
+            let (mut a, mut b) = (lo, hi.max(lo));
+            while a < b {
+                let mid = a + (b - a) / 2;
+                if pred(mid) {
+                    b = mid;
+                } else {
+                    a = mid + 1;
+                }
+            }
+            a
+        };
+        let neg = split(0, m, &|i| tans[i] < 0.0);
+        let nonpos = split(0, m, &|i| tans[i] <= 0.0);
+        for (idx, it) in column.items.iter().enumerate() {
+            let z = |i: usize, t: f64| oz + t * tans[i];
+            // Rows whose ray is at or below the top at the entry, and at or above the bottom.
+            let a = split(0, m, &|i| z(i, it.t_in) <= it.z1);
+            let b = split(a, m, &|i| z(i, it.t_in) < it.z0);
+            if it.t_in > EPS {
+                for i in a..b {
+                    if it.t_in < depth[i] {
+                        depth[i] = it.t_in;
+                        what[i] = idx as u32 * 4;
+                    }
+                }
+            }
+            if !it.solid {
+                continue;
+            }
+            // Down onto the top face (above it at the entry, below it at the exit) ...
+            let c = split(0, a, &|i| z(i, it.t_out) <= it.z1);
+            for i in c.max(neg)..a {
+                let s = (it.z1 - oz) / tans[i];
+                if s >= it.t_in && s <= it.t_out && s < depth[i] && s > EPS {
+                    depth[i] = s;
+                    what[i] = idx as u32 * 4 + 1;
+                }
+            }
+            // ... or up onto the bottom face.
+            let d = split(b, m, &|i| z(i, it.t_out) < it.z0);
+            for i in b..d.min(nonpos) {
+                let s = (it.z0 - oz) / tans[i];
+                if s >= it.t_in && s <= it.t_out && s < depth[i] && s > EPS {
+                    depth[i] = s;
+                    what[i] = idx as u32 * 4 + 2;
+                }
+            }
+        }
+    }
+}
+
+/// [`Scene::column_paint`]'s codes for no hit, the floor and the ceiling; others are a
+/// column item's index times 4 plus its face (0 upright, 1 top, 2 bottom).
+const NONE: u32 = u32::MAX;
+const FLOOR: u32 = u32::MAX - 1;
+const CEILING: u32 = u32::MAX - 2;
+
+impl Column {
+    /// The hit [`Scene::column_paint`] left as `what` at plane distance `s` on the ray
+    /// rising `tan` a metre.
+    pub(crate) fn hit(&self, what: u32, s: f64, tan: f64) -> Option<FanHit> {
+        let (surface, normal, mirror, polished, item) = match what {
+            NONE => return None,
+            FLOOR => (Surface::Floor, [0.0, 0.0, 1.0], false, false, None),
+            CEILING => (Surface::Ceiling, [0.0, 0.0, -1.0], false, false, None),
+            w => {
+                let it = &self.items[(w / 4) as usize];
+                match w % 4 {
+                    0 => (
+                        it.surface,
+                        [it.normal[0], it.normal[1], 0.0],
+                        self.o[2] + s * tan >= it.mirror_from,
+                        it.polished,
+                        Some(w / 4),
+                    ),
+                    1 => (it.surface, [0.0, 0.0, 1.0], false, false, None),
+                    _ => (it.surface, [0.0, 0.0, -1.0], false, false, None),
+                }
+            }
+        };
+        Some(FanHit { s, surface, normal, mirror, polished, item })
+    }
+}
+
+/// What one ray of a fan meets first ([`Scene::column_paint`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct FanHit {
+    /// Plane distance from the fan's origin (m).
+    pub(crate) s: f64,
+    /// What it is.
+    pub(crate) surface: Surface,
+    /// Unit normal facing the ray.
+    pub(crate) normal: [f64; 3],
+    /// A mirror at the hit point.
+    pub(crate) mirror: bool,
+    /// Polished metal (a mirror to the cameras).
+    pub(crate) polished: bool,
+    /// The column item, for a vertical face (the same item: the same mirror plane).
+    pub(crate) item: Option<u32>,
+}
+
+impl Column {
+    /// The fan's origin.
+    pub(crate) fn origin(&self) -> [f64; 3] {
+        self.o
+    }
+
+    /// The plane normal (facing the fan) of vertical item `item`.
+    pub(crate) fn item_normal(&self, item: u32) -> [f64; 2] {
+        self.items[item as usize].normal
+    }
+
+    /// Adds a solid upright box the fan enters at plane distance `t_in` (through the face
+    /// of plane normal `normal`) and leaves at `t_out`, between heights `z0` and `z1`.
+    pub(crate) fn push_solid(&mut self, t_in: f64, t_out: f64, z: [f64; 2], normal: [f64; 2], surface: Surface) {
+        self.items.push(ColumnItem {
+            t_in,
+            t_out,
+            z0: z[0],
+            z1: z[1],
+            mirror_from: f64::INFINITY,
+            solid: true,
+            polished: false,
+            surface,
+            normal,
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::{BuildingSpec, Sim};
+
+    /// The rows of a fan from +50° to -50° elevation, top to bottom: `(tan, cos, sin)`.
+    fn rows() -> Vec<(f64, f64, f64)> {
+        (0..400)
+            .map(|i| {
+                let e = (50.0 - 100.0 * (i as f64 + 0.5) / 400.0f64).to_radians();
+                let (se, ce) = e.sin_cos();
+                (se / ce, ce, se)
+            })
+            .collect()
+    }
+
+    /// Building B with its people about and car A1's doors open at the lobby.
+    fn busy_b() -> Sim {
+        let mut sim = Sim::new(BuildingSpec::builtin("B").unwrap());
+        sim.elevators.hall_call(0, 0);
+        for _ in 0..40 {
+            sim.step(0.25);
+        }
+        sim
+    }
+
+    /// A fan painted surface by surface meets, row by row, what the ray cast alone meets
+    /// ([`Scene::column_cast`], and [`Scene::cast`]'s 3D traversal, which shares none of
+    /// the fan's code): in the lobby (cars, mirror and polished doors, stairs, a low box
+    /// whose top the camera sees, people), inside a mirror car, and at the height of a box's
+    /// top. And the fan a vertical mirror reflects, cast from the camera's image beyond the
+    /// mirror, meets what each reflected ray cast from its mirror point meets.
+    #[test]
+    fn a_painted_fan_meets_what_each_ray_cast_alone_meets() {
+        let sim = busy_b();
+        let scene = sim.scene(0);
+        let z0 = scene.floor.z0;
+        let rows = rows();
+        let (tans, caps): (Vec<f64>, Vec<f64>) = rows.iter().map(|&(t, ce, _)| (t, 60.0 * ce)).unzip();
+        let (mut depth, mut what) = (Vec::new(), Vec::new());
+        let (mut checked, mut reflected, mut off3d) = (0, 0, 0);
+        let origins =
+            [[5.4, 8.6, 0.8], [13.0, 5.0, 0.8], [13.0, 3.0, 0.45], [45.0, 5.0, 0.8], [5.4, 5.9, 0.8], [20.0, 9.0, 1.7]];
+        for [x, y, h] in origins {
+            let o = [x, y, z0 + h];
+            for a in 0..90 {
+                let (s, c) = (a as f64 * 4.0 + 0.7).to_radians().sin_cos();
+                let u = [c, s];
+                let column = scene.column(o, u, 60.0);
+                scene.column_paint(&column, &tans, &caps, &mut depth, &mut what);
+                for (i, &(tan, ce, se)) in rows.iter().enumerate() {
+                    let painted = column.hit(what[i], depth[i], tan);
+                    let cast = scene.column_cast(&column, ce, se, 60.0);
+                    checked += 1;
+                    match (painted, cast) {
+                        (None, None) => continue,
+                        (Some(p), Some(c)) => {
+                            assert_eq!(p.surface, c.surface, "from {o:?} along {u:?}, row {i}");
+                            assert!((p.s / ce - c.t).abs() < 1e-9, "from {o:?}, row {i}: {} vs {}", p.s / ce, c.t);
+                            assert_eq!((p.mirror, p.polished, p.normal), (c.mirror, c.polished, c.normal));
+                        }
+                        (p, c) => panic!("from {o:?} along {u:?}, row {i}: painted {p:?}, cast {c:?}"),
+                    }
+                    let p = painted.unwrap();
+                    let d = [u[0] * ce, u[1] * ce, se];
+                    // The 3D traversal: the same surface at the same distance, but for rays
+                    // that graze an edge.
+                    match scene.cast(o, d, 60.0) {
+                        Some(h) if h.surface == p.surface && (h.t - p.s / ce).abs() < 1e-6 => {}
+                        _ => off3d += 1,
+                    }
+                    let (Some(item), true) = (p.item, p.mirror || p.polished) else { continue };
+                    // Reflected: the camera's image beyond the mirror.
+                    let n = column.item_normal(item);
+                    let un = u[0] * n[0] + u[1] * n[1];
+                    let u2 = [u[0] - 2.0 * un * n[0], u[1] - 2.0 * un * n[1]];
+                    let q = [o[0] + u[0] * p.s, o[1] + u[1] * p.s];
+                    let image = [q[0] - u2[0] * p.s, q[1] - u2[1] * p.s, o[2]];
+                    let mirrored = scene.column_from(image, u2, p.s, p.s + 60.0);
+                    let (mut d2, mut w2) = (Vec::new(), Vec::new());
+                    scene.column_paint(&mirrored, &[tan], &[p.s + 60.0 * ce], &mut d2, &mut w2);
+                    let via_image = mirrored.hit(w2[0], d2[0], tan);
+                    let from = [q[0], q[1], o[2] + p.s * tan];
+                    let r = [u2[0] * ce, u2[1] * ce, se];
+                    let alone =
+                        scene.cast([from[0] + r[0] * 1e-6, from[1] + r[1] * 1e-6, from[2] + r[2] * 1e-6], r, 60.0);
+                    reflected += 1;
+                    match (via_image, alone) {
+                        (Some(a), Some(b))
+                            if a.surface == b.surface && ((a.s - p.s) / ce - b.t - 1e-6).abs() < 1e-6 => {}
+                        _ => off3d += 1,
+                    }
+                }
+            }
+        }
+        eprintln!("{checked} rays, {reflected} reflected, {off3d} off the 3D traversal");
+        assert!(reflected > 5_000, "{reflected} rays met a mirror");
+        assert!(off3d * 1000 < checked, "{off3d} of {checked} rays differ from the 3D traversal");
     }
 }

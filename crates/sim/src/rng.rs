@@ -64,8 +64,10 @@ impl Rng {
 /// centred and scaled (Irwin-Hall: near-Gaussian, bounded at ±3.5σ), at a tenth of the
 /// cost of [`hash_normal`]'s Box-Muller (the cameras draw one per pixel).
 pub fn fast_normal(h: u64) -> f64 {
-    let q = |k: u32| ((h >> (16 * k)) & 0xFFFF) as f64 / 65536.0;
-    (q(0) + q(1) + q(2) + q(3) - 2.0) * 3f64.sqrt()
+    // The quarters summed as integers: exact, as the four quotients' sum is.
+    let q = (h & 0xFFFF) + ((h >> 16) & 0xFFFF) + ((h >> 32) & 0xFFFF) + (h >> 48);
+    // Below 2^18: through u32, a plain integer conversion on x86-64.
+    (q as u32 as f64 / 65536.0 - 2.0) * 3f64.sqrt()
 }
 
 #[cfg(test)]
