@@ -9,7 +9,7 @@ use std::time::Duration;
 use storey_elevator::client::{ClientOptions, Event, Link};
 use storey_elevator::ride::{RideOptions, ride};
 use storey_elevator::server::{Server, ServerOptions};
-use storey_elevator::{SiteOptions, parse_fault};
+use storey_elevator::{Bank, Site, SiteOptions, parse_fault};
 use storey_sim::{BuildingSpec, Sim};
 
 /// `storey elevator` subcommands.
@@ -70,6 +70,9 @@ pub struct CallArgs {
     /// Client secret (default: `STOREY_ELEVATOR_SECRET`).
     #[arg(long)]
     client_secret: Option<String>,
+    /// The group (bank) to ride, by its `groupId` (`storey elevator serve` lists them).
+    #[arg(long, default_value = "1")]
+    group: String,
     /// Bank seconds the doors are held at each end.
     #[arg(long, default_value_t = 3.0)]
     hold: f64,
@@ -120,6 +123,7 @@ fn serve(a: ServeArgs) -> Result<()> {
         let (id, secret) = server.credentials();
         let url = server.url();
         let b = server.with(|s| s.site().building_id.clone());
+        let layout = server.with(|s| s.bank().layout());
         // Best effort: a closed stdout does not stop the bank.
         let mut out = std::io::stdout().lock();
         let _ = writeln!(
@@ -129,17 +133,33 @@ fn serve(a: ServeArgs) -> Result<()> {
         );
         let _ = writeln!(out, "client id: {id}");
         let _ = writeln!(out, "client secret: {secret}");
+        let bid = &b["building:".len()..];
         let _ = writeln!(
             out,
-            "token: POST {url}/api/v2/oauth2/token (Basic auth, scope callgiving/group:{}:1)",
-            &b["building:".len()..]
+            "token: POST {url}/api/v2/oauth2/token (Basic auth, scope callgiving/group:{bid}:GROUP, one per group)"
         );
         let _ = writeln!(
             out,
-            "socket: ws{}/stream-v2?accessToken=… (subprotocol koneapi), buildingId {b}, groupId 1",
+            "socket: ws{}/stream-v2?accessToken=… (subprotocol koneapi), buildingId {b}, groupId GROUP",
             &url[4..]
         );
-        let _ = writeln!(out, "ride: storey elevator call --url {url} --client-secret {secret} --from 3 --to 7");
+        for (g, group) in layout.groups.iter().enumerate() {
+            let lifts: Vec<&str> =
+                group.lifts.iter().filter_map(|&l| layout.lifts.get(l)).map(|l| l.name.as_str()).collect();
+            let id = Site::group_id(g);
+            let _ = writeln!(
+                out,
+                "group {id}: bank {} (cars {}), scope callgiving/group:{bid}:{id}",
+                group.name,
+                lifts.join(", ")
+            );
+        }
+        let (from, to) =
+            (layout.floors.first().cloned().unwrap_or_default(), layout.floors.last().cloned().unwrap_or_default());
+        let _ = writeln!(
+            out,
+            "ride: storey elevator call --url {url} --client-secret {secret} --from {from} --to {to} [--group GROUP]"
+        );
         let _ = out.flush();
         drop(out);
         server.wait().await;
@@ -158,7 +178,8 @@ fn call(a: CallArgs) -> Result<()> {
     if !(a.timeout.is_finite() && a.timeout > 0.0) {
         bail!("--timeout {}: must be a positive number of seconds", a.timeout);
     }
-    let link = Link::connect(ClientOptions::new(&a.url, &a.client_id, &secret))?;
+    let link =
+        Link::connect(ClientOptions { group: a.group.clone(), ..ClientOptions::new(&a.url, &a.client_id, &secret) })?;
     // The first event says whether the link came up (a refused token fails at once).
     match link.wait(Duration::from_secs(15)) {
         Some(Event::Connected { .. }) => {}

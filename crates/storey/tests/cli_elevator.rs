@@ -12,6 +12,12 @@ struct Bank(#[allow(dead_code)] Proc, #[allow(dead_code)] BufReader<std::process
 
 /// Starts a bank 20x faster than real time; returns it and its URL.
 fn bank(extra: &[&str]) -> (Bank, String) {
+    let (bank, url, _) = bank_text(extra);
+    (bank, url)
+}
+
+/// The same, with the start-up text up to its `ride:` line.
+fn bank_text(extra: &[&str]) -> (Bank, String, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_storey"))
         .args(["elevator", "serve", "--listen", "127.0.0.1:0", "--speed", "20", "--client-secret", "s3"])
         .args(extra)
@@ -19,12 +25,42 @@ fn bank(extra: &[&str]) -> (Bank, String) {
         .stderr(Stdio::null())
         .spawn()
         .expect("storey elevator serve starts");
-    let mut line = String::new();
+    let mut text = String::new();
     // The pipe stays open (in `Bank`) while the server runs.
     let mut out = BufReader::new(child.stdout.take().unwrap());
-    out.read_line(&mut line).unwrap();
-    let url = line.split_whitespace().find(|w| w.starts_with("http://")).expect("the URL is printed").to_string();
-    (Bank(Proc(child), out), url)
+    while !text.contains("\nride: ") {
+        if out.read_line(&mut text).unwrap() == 0 {
+            break;
+        }
+    }
+    let url = text.split_whitespace().find(|w| w.starts_with("http://")).expect("the URL is printed").to_string();
+    (Bank(Proc(child), out), url, text)
+}
+
+/// A building with two banks: the start-up text names each group (its bank, cars and
+/// token scope), and `call --group` rides the bank asked for. With group 1's only car
+/// out of service, a call in group 1 is cancelled at once while group 2 serves its own.
+#[test]
+fn each_bank_is_listed_and_ridden_by_its_group() {
+    let (_bank, url, text) = bank_text(&["--building", common::TWO_BANKS, "--fault", "out-of-service:1"]);
+    assert!(text.contains("group 1: bank L (cars L1), scope callgiving/group:storey:1\n"), "{text}");
+    assert!(text.contains("group 2: bank M (cars M1), scope callgiving/group:storey:2\n"), "{text}");
+    assert!(text.contains("--from 1 --to 3 [--group GROUP]"), "{text}");
+    let call = |group: &str| {
+        let args = ["elevator", "call", "--url", &url, "--client-secret", "s3", "--from", "1", "--to", "3"];
+        storey(&[&args[..], &["--group", group, "--json", "--timeout", "60"]].concat())
+    };
+    let o = call("2");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["served"], true);
+    let o = call("1");
+    assert_eq!(o.status.code(), Some(1));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["reason"], "cancelled: no_lifts_available", "{j}");
+    let o = call("7");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown groupId `7`"));
 }
 
 #[test]
