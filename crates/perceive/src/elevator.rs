@@ -10,8 +10,9 @@
 //! door, `P_reflected_robot` for the robot seen in a mirror door.
 //!
 //! The mirror rule: a mirror anywhere shows the robot to itself, so a detection counts as
-//! an elevator only when the reflected robot is within a set distance of an elevator node
-//! of the integrated navigation map ([`mirror_rule`]).
+//! an elevator only when the mirror it is seen in is within a set distance of an elevator
+//! node of the integrated navigation map ([`mirror_rule`]; where the mirror is, from the
+//! reflection's returns: [`mirror_at`]).
 
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -324,6 +325,15 @@ pub fn mirror_rule(reflected_robot: [f64; 2], elevator_nodes: &[[f64; 2]], radiu
     elevator_nodes.iter().any(|n| (n[0] - reflected_robot[0]).hypot(n[1] - reflected_robot[1]) <= radius_m)
 }
 
+/// Where the mirror that shows the robot to itself may be, from the fused reflection `r`
+/// (base frame): on the surface the LiDAR returns from (polished metal that reflects
+/// light but returns the laser, as landing doors do: the reflection lies on it), or half
+/// way to it (a mirror to the laser too, as a mirror car's walls are: the returns lie as
+/// far behind the mirror as the robot stands before it).
+pub fn mirror_at(r: [f64; 3]) -> [[f64; 3]; 2] {
+    [r, [r[0] / 2.0, r[1] / 2.0, r[2]]]
+}
+
 /// An elevator detection from one camera image's labels and a LiDAR sweep.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ElevatorDetection {
@@ -367,7 +377,7 @@ pub fn detect_elevator(
     let p_reflected_robot = locate(points, mask, cam, LABEL_ROBOT, o, near)?;
     let (elevator_nodes, mirror_radius_m) = (&map.elevator_nodes, map.mirror_radius_m);
     let accepted = match (&p_reflected_robot, &p_elev) {
-        (Some(r), _) => mirror_rule(to_map(r.centre), elevator_nodes, mirror_radius_m),
+        (Some(r), _) => mirror_at(r.centre).iter().any(|&m| mirror_rule(to_map(m), elevator_nodes, mirror_radius_m)),
         (None, Some(e)) => mirror_rule(to_map(e.centre), elevator_nodes, mirror_radius_m),
         (None, None) => false,
     };
@@ -419,5 +429,7 @@ mod tests {
         assert!(locate(&pts, &mask[1..], &cam, LABEL_ROBOT, &o, None).is_err());
         assert!(mirror_rule([1.0, 1.0], &[[1.5, 1.5]], 1.0));
         assert!(!mirror_rule([1.0, 1.0], &[[3.0, 1.0]], 1.0));
+        // Returns 5.2 m ahead, behind a laser mirror 2.8 m ahead: the mirror is half way.
+        assert_eq!(mirror_at([5.2, 0.4, 0.6]), [[5.2, 0.4, 0.6], [2.6, 0.2, 0.6]]);
     }
 }

@@ -26,6 +26,9 @@ pub struct Scene<'a> {
     pub dynamic: Vec<Segment>,
     /// People.
     pub people: Vec<Cylinder>,
+    /// The robot's body (`[x, y, yaw]` on the floor), seen only in mirrors: a sensor on
+    /// the body looks out of it, and a ray that bounces back meets it.
+    pub body: Option<[f64; 3]>,
 }
 
 /// What kind of thing a ray met.
@@ -237,7 +240,16 @@ impl Scene<'_> {
         let mut travelled = 0.0;
         let mut mirrored = false;
         for _ in 0..=bounces {
-            let hit = self.cast(o, d, range_max - travelled)?;
+            let hit = self.cast(o, d, range_max - travelled);
+            if mirrored
+                && let Some((t, _)) = self.body_hit(o, d)
+                && hit.as_ref().is_none_or(|h| t < h.t)
+                && travelled + t <= range_max
+            {
+                // The robot seen in the mirror: the return lies as far behind it.
+                return Some((travelled + t, true));
+            }
+            let hit = hit?;
             if !hit.mirror {
                 return Some((travelled + hit.t, mirrored));
             }
@@ -248,6 +260,23 @@ impl Scene<'_> {
             d = [d[0] - 2.0 * dn * hit.normal[0], d[1] - 2.0 * dn * hit.normal[1], d[2] - 2.0 * dn * hit.normal[2]];
         }
         None
+    }
+}
+
+impl Scene<'_> {
+    /// Where a ray meets the robot's body ([`Scene::body`], a box of
+    /// [`crate::ROBOT_BODY_M`] centred on the base, standing on the floor): distance and
+    /// outward normal.
+    pub(crate) fn body_hit(&self, o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64; 3])> {
+        let [x, y, yaw] = self.body?;
+        let (s, c) = yaw.sin_cos();
+        // Into the body's frame.
+        let lo = [c * (o[0] - x) + s * (o[1] - y), -s * (o[0] - x) + c * (o[1] - y), o[2] - self.floor.z0];
+        let ld = [c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]];
+        let m = crate::ROBOT_BODY_M;
+        let body = Aabb { min: [-m[0] / 2.0, -m[1] / 2.0, 0.0], max: [m[0] / 2.0, m[1] / 2.0, m[2]] };
+        let (t, n) = box_entry(&body, lo, ld)?;
+        Some((t, [c * n[0] - s * n[1], s * n[0] + c * n[1], n[2]]))
     }
 }
 

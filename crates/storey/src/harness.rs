@@ -18,7 +18,7 @@ use storey_elevator::server::{Server, ServerOptions};
 use storey_elevator::{Out, Service, Site, SiteOptions, message};
 use storey_localize::{Confidence, Event, StageTimes};
 use storey_map::{Bundle, FloorId};
-use storey_sim::{CameraModel, LaserModel, LidarModel, SharedSim, Sim};
+use storey_sim::{CameraModel, LaserModel, LidarModel, MaskErrors, SharedSim, Sim, SimSegmenter};
 use storey_task::pose::{Pose2, flatten, planar, wrap};
 use storey_task::{
     BoxRequest, CameraId, CameraImage, CameraMount, DockPhase, ImuSample, InEvent, LaserMount, LaserScan, LidarSweep,
@@ -169,6 +169,9 @@ pub struct Harness {
     events: Vec<InEvent>,
     last: Option<Output>,
     recorder: Option<crate::record::RunRecorder>,
+    /// The segmentation the robot reads its front camera with (`elevator.aim = "camera"`):
+    /// the simulator's labels of each front image, with a network's errors.
+    segmenter: Option<std::sync::Arc<std::sync::Mutex<SimSegmenter>>>,
 }
 
 /// The true `T_B←M_k` of each floor from a survey's `truth.json`.
@@ -187,6 +190,16 @@ pub fn read_truth(dir: &Path) -> Result<Vec<(String, Isometry3<f64>)>> {
             Ok((name.to_owned(), storey_cloud::pose::from_rows(&m)))
         })
         .collect()
+}
+
+/// The simulator's segmentation, shared: the harness shows it each front image it renders,
+/// the robot asks it for that image's labels.
+struct SharedSegmenter(std::sync::Arc<std::sync::Mutex<SimSegmenter>>);
+
+impl storey_perceive::Segmenter for SharedSegmenter {
+    fn segment(&mut self, image: &storey_perceive::apriltag::GrayImage) -> storey_perceive::Result<Vec<u8>> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).segment(image)
+    }
 }
 
 fn laser_mount(m: &LaserModel) -> LaserMount {
@@ -214,7 +227,15 @@ impl Harness {
         (c.front_laser, c.rear_laser) = (laser_mount(&front), laser_mount(&rear));
         let (front_camera, rear_camera) = (CameraModel::front(), CameraModel::rear());
         (c.front_camera, c.rear_camera) = (camera_mount(&front_camera), camera_mount(&rear_camera));
-        let robot = Robot::new(&bundle, c.clone())?;
+        let mut robot = Robot::new(&bundle, c.clone())?;
+        let segmenter = (c.elevator.aim == storey_task::BoardingAim::Camera).then(|| {
+            let s = std::sync::Arc::new(std::sync::Mutex::new(SimSegmenter::new(
+                MaskErrors::default(),
+                sim.world.spec.seed,
+            )));
+            robot.set_segmenter(Box::new(SharedSegmenter(s.clone())));
+            s
+        });
         let truth = read_truth(map)?;
         let mut truth_t_b_m = Vec::new();
         for (k, f) in sim.world.floors.iter().enumerate() {
@@ -260,6 +281,7 @@ impl Harness {
             events: Vec::new(),
             last: None,
             recorder: None,
+            segmenter,
         })
     }
 
@@ -586,6 +608,9 @@ impl Harness {
             };
             let t = Instant::now();
             let im = self.sim.lock().camera_image(&model)?;
+            if let (CameraId::Front, Some(s)) = (id, &self.segmenter) {
+                s.lock().unwrap_or_else(|e| e.into_inner()).saw(&im);
+            }
             self.camera_s += t.elapsed().as_secs_f64();
             self.images += 1;
             out.push((id, CameraImage { stamp: im.stamp, width: im.width, height: im.height, pixels: im.pixels }));

@@ -6,7 +6,9 @@
 use storey::harness::{Harness, HarnessOptions, stats};
 use storey_elevator::{Event, Fault, LiftEvent};
 use storey_sim::{BuildingSpec, LidarModel, Sim};
-use storey_task::{BlockReason, ElevatorFailure, Reason, RidePhase, RobotConfig, RobotEvent, StateKind, TaskState};
+use storey_task::{
+    BlockReason, BoardingAim, ElevatorFailure, Reason, RidePhase, RobotConfig, RobotEvent, StateKind, TaskState,
+};
 
 mod common;
 
@@ -188,6 +190,82 @@ fn a_map_whose_names_follow_another_convention_still_rides() {
     h.start_at("805", 0.0).expect("start");
     h.go_to("404").expect("404");
     assert_one_ride_to_floor_4(&h);
+}
+
+/// Rides 805 -> 404 on a copy of the survey's bundle whose stops `A1@8` and `A2@8` are
+/// moved `shift_m` along their doors (a survey error), boarding by `aim`. Returns the
+/// robot's true distance from the axis of the car it rides (m) and the detections it
+/// reported.
+fn board_off_axis(aim: BoardingAim, shift_m: f64) -> (f64, Vec<RobotEvent>) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for entry in std::fs::read_dir(common::surveyed("B")).expect("bundle") {
+        let path = entry.expect("entry").path();
+        std::fs::copy(&path, dir.path().join(path.file_name().expect("name"))).expect("copy");
+    }
+    let bundle = storey_map::Bundle::load(dir.path()).expect("bundle");
+    let mut graph = bundle.graph.clone();
+    let floor = graph.floor("8").expect("floor 8");
+    // The doors run along the building's x: that direction in floor 8's map frame.
+    let truth = storey::harness::read_truth(dir.path()).expect("truth");
+    let t = truth.iter().find(|(n, _)| n == "8").expect("floor 8's truth").1;
+    let along = t.rotation.inverse() * nalgebra::Vector3::new(shift_m, 0.0, 0.0);
+    for car in ["A1", "A2"] {
+        let stop = graph.car_stop(car, floor).expect("the car's stop on 8");
+        graph.nodes[stop].position[0] += along.x;
+        graph.nodes[stop].position[1] += along.y;
+    }
+    let p = &bundle.manifest.projection;
+    let projection = storey_map::Projection { lat0: p.lat0, lon0: p.lon0 };
+    let osm = storey_map::write_osm(&storey_map::osm_from_graph(&graph, &projection));
+    std::fs::write(dir.path().join(&bundle.manifest.graph), osm).expect("graph.osm");
+    let mut config = RobotConfig::default();
+    config.elevator.aim = aim;
+    // Both cars wait on floor 1, so the robot looks at a shut door on 8.
+    let mut spec = BuildingSpec::builtin("B").expect("built-in");
+    spec.elevators[0].cars[1].start_floor = "1".into();
+    let mut sim = Sim::new(spec);
+    sim.people.clear();
+    let options = HarnessOptions { lidar: LidarModel::os1_64(512), robot: config, ..HarnessOptions::default() };
+    let mut h = Harness::new(sim, dir.path(), options).expect("harness on the shifted map");
+    h.start_at("805", 0.0).expect("start");
+    let (mut off, mut seen) = (None, Vec::new());
+    let end = run(&mut h, "404", 900.0, |h| {
+        if off.is_none() && in_phase(h, RidePhase::Riding) {
+            let sim = h.sim();
+            let r = sim.robot.as_ref().expect("the robot");
+            let car = sim.car_under(r.floor, r.pose).expect("the robot rides a car");
+            let c = &sim.world.cars[car];
+            off = Some((r.pose[0] - 0.5 * (c.rect[0] + c.rect[2])).abs());
+        }
+        if let Some(o) = h.last_output() {
+            seen.extend(o.diagnostics.events.iter().filter(|e| matches!(e, RobotEvent::ElevatorSeen { .. })).cloned());
+        }
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{aim:?}: {end:?}, seen {seen:?}");
+    assert_eq!((h.rides, collisions(&h)), (1, 0), "{aim:?}");
+    (off.expect("rode"), seen)
+}
+
+/// Boarding by the camera (`elevator.aim = "camera"`, seed paper IV.C.1-2 and Fig. 6):
+/// from 0.6 m behind the hall node the robot looks at the car's shut mirror door. Its
+/// front image's labels fused with a LiDAR sweep give the door (its pixels and the
+/// robot's reflection in it, one surface) and the reflection, which the mirror rule
+/// accepts near the car's node; the aim is the door's centre moved in square to the
+/// mirror, to the map's depth. With the map's car nodes 0.4 m off along the doors,
+/// boarding by the map ends 0.25 m off the car's axis (the region's nearest point to the
+/// wrong centre); by the camera, 0.04 m (measured).
+#[test]
+fn boarding_by_the_camera_aims_at_the_door_it_sees_not_a_wrong_map_node() {
+    let (by_map, none) = board_off_axis(BoardingAim::Map, 0.4);
+    assert!(none.is_empty(), "no look when boarding by the map");
+    let (by_camera, seen) = board_off_axis(BoardingAim::Camera, 0.4);
+    assert!(
+        seen.iter().any(|e| matches!(e, RobotEvent::ElevatorSeen { p_reflected_robot: Some(_), accepted: true, .. })),
+        "the reflection seen and accepted: {seen:?}"
+    );
+    eprintln!("off the car's axis aboard: by the map {by_map:.3} m, by the camera {by_camera:.3} m");
+    assert!(by_map > 0.2, "the map's error shows: {by_map:.3} m");
+    assert!(by_camera < 0.1, "the camera keeps the robot on the axis: {by_camera:.3} m");
 }
 
 #[test]

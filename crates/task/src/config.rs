@@ -250,6 +250,39 @@ pub struct ElevatorOptions {
     /// before the robot drives on; without them within four times as many, it
     /// re-initialises around the hall.
     pub settle_scans: usize,
+    /// What the boarding goal (the drivable region's nearest point) is nearest to.
+    pub aim: BoardingAim,
+    /// [`BoardingAim::Camera`]: the elevator detection's fusion of the front camera's
+    /// labels with the LiDAR (eq. 9-10).
+    pub fusion: storey_perceive::elevator::FusionOptions,
+    /// The mirror rule: a reflection of the robot counts as an elevator's door within
+    /// this distance of an elevator node of the map (m).
+    pub mirror_radius_m: f64,
+    /// [`BoardingAim::Camera`]: images asked for at the hall before the robot boards by
+    /// the map's centre instead.
+    pub look_tries: usize,
+    /// [`BoardingAim::Camera`]: how much farther from the door than the hall node the
+    /// robot looks from (m). From the hall node (0.6 m before the door) the front camera,
+    /// 0.35 m ahead of the base, sees only the middle half metre of a 1 m door; from 0.6 m
+    /// farther back, all of it.
+    pub look_back_m: f64,
+}
+
+/// What the robot aims at when it boards: the boarding goal is the drivable region's
+/// point nearest to it (seed paper IV.C.2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BoardingAim {
+    /// The car's centre, the map's elevator node.
+    #[default]
+    Map,
+    /// The paper's way: at the hall, the front camera's segmentation (the robot's
+    /// [`crate::Robot::set_segmenter`]) fused with a LiDAR sweep gives the robot's own
+    /// reflection in the closed mirror door (`P_reflected_robot`), accepted by the mirror
+    /// rule near the car's node. The reflection lies on the door's normal through the
+    /// robot: the aim is there, as deep as the map's centre. Without an accepted
+    /// reflection, the map's centre.
+    Camera,
 }
 
 impl Default for ElevatorOptions {
@@ -269,6 +302,11 @@ impl Default for ElevatorOptions {
             max_calls: 10,
             inside_share: 0.7,
             settle_scans: 5,
+            aim: BoardingAim::Map,
+            fusion: storey_perceive::elevator::FusionOptions::default(),
+            mirror_radius_m: 2.0,
+            look_tries: 5,
+            look_back_m: 0.6,
         }
     }
 }
@@ -761,6 +799,18 @@ impl RobotConfig {
         }
         if let Err(storey_perceive::Error::Setting { name, value, expected }) = self.drivable.validate() {
             return Err(Error::Config { field: format!("drivable.{name}"), value, expected });
+        }
+        if let Err(storey_perceive::Error::Setting { name, value, expected }) = self.elevator.fusion.validate() {
+            return Err(Error::Config { field: format!("elevator.fusion.{name}"), value, expected });
+        }
+        if !(self.elevator.mirror_radius_m.is_finite() && self.elevator.mirror_radius_m > 0.0) {
+            return bad("elevator.mirror_radius_m", self.elevator.mirror_radius_m, "a positive distance");
+        }
+        if !(self.elevator.look_back_m.is_finite() && (0.0..=3.0).contains(&self.elevator.look_back_m)) {
+            return bad("elevator.look_back_m", self.elevator.look_back_m, "0 to 3 m");
+        }
+        if self.elevator.look_tries == 0 || self.elevator.look_tries > 100 {
+            return bad("elevator.look_tries", self.elevator.look_tries as f64, "1 to 100 images");
         }
         Ok(())
     }

@@ -25,8 +25,8 @@ mod state;
 mod teb_controller;
 
 pub use config::{
-    BaseConfig, CameraMount, ControllerKind, DockOptions, ElevatorOptions, LaserMount, LidarMount, MarkerConfig,
-    PursuitOptions, RobotConfig, TaskOptions,
+    BaseConfig, BoardingAim, CameraMount, ControllerKind, DockOptions, ElevatorOptions, LaserMount, LidarMount,
+    MarkerConfig, PursuitOptions, RobotConfig, TaskOptions,
 };
 pub use controller::{Controller, LocalContext, PurePursuit, Stop};
 pub use error::{Error, Result};

@@ -121,6 +121,17 @@ pub enum RobotEvent {
     /// `step` was called with a time that is not finite: the frame was not used and the
     /// base told to stand.
     NonFiniteTime,
+    /// The elevator detection at a hall ([`crate::BoardingAim::Camera`]): where the front
+    /// camera's labels and the LiDAR put the door (`P_elev`) and the robot's reflection
+    /// (`P_reflected_robot`), map frame, and whether the mirror rule accepted it.
+    ElevatorSeen {
+        /// `P_elev`.
+        p_elev: Option<[f64; 2]>,
+        /// `P_reflected_robot`.
+        p_reflected_robot: Option<[f64; 2]>,
+        /// The mirror rule held.
+        accepted: bool,
+    },
 }
 
 /// A station marker seen in a camera image.

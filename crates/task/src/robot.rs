@@ -90,6 +90,8 @@ pub struct Robot {
     /// Banks closed to the planner because all their cars were out of service; open
     /// again at the next goal.
     closed_banks: Vec<String>,
+    /// The segmentation network the elevator detection reads the front camera with.
+    segmenter: Option<Box<dyn storey_perceive::Segmenter + Send>>,
     /// Events for the next output.
     events: Vec<RobotEvent>,
     /// The docking in progress.
@@ -181,6 +183,7 @@ impl Robot {
             ride: None,
             book: ride::Book::default(),
             closed_banks: Vec::new(),
+            segmenter: None,
             events: Vec::new(),
             docking: None,
             eyes,
@@ -201,6 +204,12 @@ impl Robot {
     /// Replaces the local controller (the timed elastic band goes in here).
     pub fn set_controller(&mut self, controller: Box<dyn Controller + Send>) {
         self.controller = controller;
+    }
+
+    /// The segmentation network for the front camera (labels `elevator_door`, `robot`),
+    /// which `elevator.aim = "camera"` boards by. Without one, that aim boards by the map.
+    pub fn set_segmenter(&mut self, segmenter: Box<dyn storey_perceive::Segmenter + Send>) {
+        self.segmenter = Some(segmenter);
     }
 
     /// The configuration.
@@ -503,7 +512,7 @@ impl Robot {
     /// velocities say), or driving a floor leg with wheel odometry less than
     /// `task.drive_register_s` after an accepted registration.
     fn declines_next_sweep(&self, next: f64) -> bool {
-        if self.anchor.is_none() || self.guess.is_some() {
+        if self.anchor.is_none() || self.guess.is_some() || self.looking() {
             return false;
         }
         if !self.registering() || self.standing_by(next) {
@@ -608,6 +617,7 @@ impl Robot {
         let front = frame.front_laser.as_ref().map(|s| s.points_in_base(&self.config.front_laser)).unwrap_or_default();
         let rear = frame.rear_laser.as_ref().map(|s| s.points_in_base(&self.config.rear_laser)).unwrap_or_default();
         if matches!(self.state, TaskState::Elevator { .. }) {
+            self.look(frame, pose.pose);
             return self.ride_step(pose.pose, (&front, &rear), now, requests);
         }
         if matches!(self.state, TaskState::Docking { .. }) {

@@ -366,7 +366,8 @@ impl Sim {
             .filter(|p| p.floor == k)
             .map(|p| Cylinder { c: p.position, r: sp.radius_m, z0: f.z0, z1: f.z0 + sp.height_m })
             .collect();
-        Scene { floor: f, dynamic, people }
+        let body = self.robot.as_ref().filter(|r| r.floor == k).map(|r| r.pose);
+        Scene { floor: f, dynamic, people, body }
     }
 
     /// A 3D LiDAR revolution that ended now (the robot's motion during it included).

@@ -21,6 +21,7 @@
 
 use super::Robot;
 use super::motion::{Drive, Move, Settle, Settled, straight, turn_to};
+use crate::config::BoardingAim;
 use crate::output::{ElevatorRequest, Request, Velocity};
 use crate::pose::{Pose2, flatten, planar, wrap};
 use crate::state::{BlockReason, ElevatorFailure, Reason, RidePhase, TaskState};
@@ -88,6 +89,14 @@ pub(super) struct Ride {
     down: BTreeSet<u64>,
     /// The whole bank was down and the planner had no way round it: waiting here.
     no_way_round: bool,
+    /// At the allocated car's hall, facing it.
+    at_door: bool,
+    /// Front images asked for to look at the door, and whether the look is over.
+    look_tries: usize,
+    looked: bool,
+    /// What the boarding goal is nearest to (map frame): the detected reflection, or
+    /// `None` for the car's centre.
+    aim: Option<[f64; 2]>,
 }
 
 impl Robot {
@@ -139,6 +148,10 @@ impl Robot {
             settle,
             down: BTreeSet::new(),
             no_way_round: false,
+            at_door: false,
+            look_tries: 0,
+            looked: false,
+            aim: None,
         });
         let state = TaskState::Elevator { phase: RidePhase::Calling, ride: request, goal };
         self.transition(state, Reason::ElevatorReached);
@@ -550,11 +563,14 @@ impl Robot {
                     }
                     self.renew_hold(requests, now, from_area);
                 }
-                // To the allocated car's hall, then face its centre.
+                // To the allocated car's hall, then face its centre; boarding by the
+                // camera, first to where the front camera sees the whole shut door.
                 // (A way that was blocked and is free again starts the wait afresh.)
-                match self.straight(pose, car.hall, false, front, 0.08) {
+                let stand = if self.wants_look() { look_point(&car, o.look_back_m) } else { car.hall };
+                match self.straight(pose, stand, false, front, 0.08) {
                     Move::Go(v) => {
                         self.unblocked();
+                        self.set_at_door(false);
                         return v;
                     }
                     Move::Blocked if open => return self.wait_blocked(now, requests, "the hall"),
@@ -563,7 +579,17 @@ impl Robot {
                 }
                 let face = (car.centre[1] - pose[1]).atan2(car.centre[0] - pose[0]);
                 if let Some(turn) = turn_to(pose, face, o.align_rps, 0.05) {
+                    self.set_at_door(false);
                     return turn;
+                }
+                self.set_at_door(true);
+                if self.looking() {
+                    // The next frame brings the front image (and a sweep) to look with.
+                    self.cameras_wanted.push(crate::frame::CameraId::Front);
+                    if let Some(r) = self.ride.as_mut() {
+                        r.look_tries += 1;
+                    }
+                    return Velocity::default();
                 }
                 if open {
                     self.phase(RidePhase::Boarding, Reason::CarOpen, now);
@@ -749,9 +775,127 @@ impl Robot {
             let (dx, dy) = (p[0] - pose[0], p[1] - pose[1]);
             [c * dx + s * dy, -s * dx + c * dy]
         };
-        let g = region.nearest(to_base(car.centre))?;
+        let aim = self.ride.as_ref().and_then(|r| r.aim).unwrap_or(car.centre);
+        let g = region.nearest(to_base(aim))?;
         let goal = [pose[0] + c * g[0] - s * g[1], pose[1] + s * g[0] + c * g[1]];
         (along_axis(car, [goal[0], goal[1], 0.0]) >= self.config.elevator.inside_share).then_some(goal)
+    }
+
+    fn set_at_door(&mut self, at: bool) {
+        if let Some(r) = self.ride.as_mut() {
+            r.at_door = at;
+        }
+    }
+
+    /// Whether the robot is to look at the allocated car's door before it boards:
+    /// boarding by the camera (`elevator.aim`) with a segmenter, not done yet, and the
+    /// door still shut (the mirror the robot sees itself in). A car that stands open by
+    /// the time the robot faces it is boarded by the map.
+    fn wants_look(&self) -> bool {
+        self.config.elevator.aim == BoardingAim::Camera
+            && self.segmenter.is_some()
+            && self.ride.as_ref().is_some_and(|r| r.phase == RidePhase::Waiting && !r.looked && !r.open)
+    }
+
+    /// Whether the robot is looking at the allocated car's door now: it wants to, and
+    /// stands facing it.
+    pub(super) fn looking(&self) -> bool {
+        self.wants_look() && self.ride.as_ref().is_some_and(|r| r.at_door)
+    }
+
+    /// The look at the door (seed paper IV.C.2, Fig. 6): the front image's labels fused
+    /// with this frame's LiDAR sweep give `P_elev` and `P_reflected_robot`; a reflection
+    /// the mirror rule accepts (near an elevator node of the map) is what the boarding goal
+    /// aims at. Without the image or the sweep, it waits for the next frame, up to
+    /// `elevator.look_tries` images; then, or with nothing accepted, the map's centre.
+    pub(super) fn look(&mut self, frame: &crate::frame::SensorFrame, pose: Pose2) {
+        if !self.looking() {
+            return;
+        }
+        let tries = self.config.elevator.look_tries;
+        let image = frame.cameras.iter().find(|(c, _)| *c == crate::frame::CameraId::Front).map(|(_, i)| i);
+        let (Some(image), Some(sweep), Some(r)) = (image, frame.lidar.as_ref(), self.ride.as_ref()) else {
+            if let Some(r) = self.ride.as_mut().filter(|r| r.look_tries >= tries) {
+                tracing::warn!(tries, "no front image with a sweep at the hall: boarding by the map");
+                r.looked = true;
+            }
+            return;
+        };
+        let (floor, target) = (r.request.from, r.car.as_ref().map(|c| c.centre));
+        let found = self.detect(image, sweep, pose, floor, target);
+        let Some(r) = self.ride.as_mut() else { return };
+        r.looked = true;
+        match found {
+            Ok(Look { p_elev, p_reflected_robot, door, accepted }) => {
+                if accepted && let Some(centre) = target {
+                    r.aim = Some(camera_aim(door, p_reflected_robot, [pose[0], pose[1]], centre));
+                }
+                tracing::debug!(?p_elev, ?p_reflected_robot, accepted, "looked at the car's door");
+                self.events.push(crate::output::RobotEvent::ElevatorSeen { p_elev, p_reflected_robot, accepted });
+            }
+            Err(e) => tracing::warn!(%e, "elevator detection at the hall: boarding by the map"),
+        }
+    }
+
+    /// [`storey_perceive::elevator::detect_elevator`] on one front image and sweep, the
+    /// robot at `pose` on `floor`, and the door as one surface with what it mirrors.
+    fn detect(
+        &mut self,
+        image: &crate::frame::CameraImage,
+        sweep: &crate::frame::LidarSweep,
+        pose: Pose2,
+        floor: FloorId,
+        target: Option<[f64; 2]>,
+    ) -> Result<Look, String> {
+        use storey_perceive::elevator::{
+            FovCamera, LABEL_ELEVATOR_DOOR, LABEL_ROBOT, MapContext, detect_elevator, locate,
+        };
+        let segmenter = self.segmenter.as_mut().ok_or("no segmenter")?;
+        let gray = storey_perceive::apriltag::GrayImage::new(image.width, image.height, &image.pixels)
+            .map_err(|e| e.to_string())?;
+        let labels = segmenter.segment(&gray).map_err(|e| e.to_string())?;
+        let m = &self.config.front_camera;
+        let fov = |n: usize, f: f64| 2.0 * (n as f64 / 2.0 / f).atan().to_degrees();
+        let cam = FovCamera::level(
+            image.width,
+            image.height,
+            fov(image.width, m.fx),
+            fov(image.height, m.fy),
+            [m.x_m, m.y_m, m.z_m],
+            m.yaw_rad,
+        );
+        let points: Vec<[f64; 3]> = sweep
+            .points
+            .iter()
+            .map(|p| {
+                let q = self.t_base_lidar * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                [q.x, q.y, q.z]
+            })
+            .collect();
+        let map = MapContext {
+            base_in_map: pose,
+            elevator_nodes: self.graph.elevator_positions(floor),
+            mirror_radius_m: self.config.elevator.mirror_radius_m,
+            target,
+        };
+        let fusion = &self.config.elevator.fusion;
+        let det = detect_elevator(&points, &labels, &cam, fusion, &map).map_err(|e| e.to_string())?;
+        // The door with the robot it mirrors is one surface: its returns as one region,
+        // where the door's own pixels alone fall apart on either side of the reflection.
+        let whole: Vec<u8> = labels.iter().map(|&l| if l == LABEL_ROBOT { LABEL_ELEVATOR_DOOR } else { l }).collect();
+        let (s, c) = pose[2].sin_cos();
+        let near = target.map(|t| {
+            let (dx, dy) = (t[0] - pose[0], t[1] - pose[1]);
+            [c * dx + s * dy, -s * dx + c * dy]
+        });
+        let door = locate(&points, &whole, &cam, LABEL_ELEVATOR_DOOR, fusion, near).map_err(|e| e.to_string())?;
+        let in_map = |p: [f64; 3]| [pose[0] + c * p[0] - s * p[1], pose[1] + s * p[0] + c * p[1]];
+        Ok(Look {
+            p_elev: det.p_elev.map(|l| in_map(l.centre)),
+            p_reflected_robot: det.p_reflected_robot.map(|l| in_map(l.centre)),
+            door: door.map(|l| in_map(l.centre)),
+            accepted: det.accepted,
+        })
     }
 
     /// [`straight`] at the elevator's door speed and turn rate.
@@ -800,6 +944,46 @@ impl Robot {
 
 /// How far `p` lies from the car's hall node towards its centre, as a share of that
 /// distance (0 at the hall, 1 at the centre).
+/// What a look at the car's door found (map frame).
+struct Look {
+    /// The door's pixels fused with the LiDAR (eq. 9-10).
+    p_elev: Option<[f64; 2]>,
+    /// The robot's pixels (its reflection) fused with the LiDAR.
+    p_reflected_robot: Option<[f64; 2]>,
+    /// The door's and the reflection's pixels together: the whole door.
+    door: Option<[f64; 2]>,
+    /// The mirror rule held.
+    accepted: bool,
+}
+
+/// What the boarding goal aims at after a look at the car (map frame, the robot at
+/// `robot`, the map's car centre `centre`). The door's fused position `door` says where
+/// along the landing the doorway is; the robot's own reflection `p_reflected` lies on the
+/// mirror's normal through the robot, so it says which way is in (square to the door,
+/// wherever along it the robot stands); the map says how deep the car is. The aim is
+/// the doorway's point (or, without one, the robot's) moved in along that normal to the
+/// depth of the map's centre. A survey error along the door then does not carry into the
+/// goal, as it does when aiming at the map's centre.
+fn camera_aim(door: Option<[f64; 2]>, p_reflected: Option<[f64; 2]>, robot: [f64; 2], centre: [f64; 2]) -> [f64; 2] {
+    let unit = |p: [f64; 2]| {
+        let n = [p[0] - robot[0], p[1] - robot[1]];
+        let len = n[0].hypot(n[1]);
+        (len > 1e-6).then(|| [n[0] / len, n[1] / len])
+    };
+    let Some(n) = p_reflected.and_then(unit).or_else(|| door.and_then(unit)) else { return centre };
+    let from = door.unwrap_or(robot);
+    let depth = (centre[0] - from[0]) * n[0] + (centre[1] - from[1]) * n[1];
+    [from[0] + n[0] * depth, from[1] + n[1] * depth]
+}
+
+/// Where the robot looks at `car`'s shut door from: `back_m` farther from it than the
+/// hall node, on the line from the car's centre through the hall node.
+fn look_point(car: &Car, back_m: f64) -> [f64; 2] {
+    let d = [car.hall[0] - car.centre[0], car.hall[1] - car.centre[1]];
+    let len = d[0].hypot(d[1]).max(1e-9);
+    [car.hall[0] + d[0] / len * back_m, car.hall[1] + d[1] / len * back_m]
+}
+
 fn along_axis(car: &Car, p: Pose2) -> f64 {
     let axis = [car.centre[0] - car.hall[0], car.centre[1] - car.hall[1]];
     let len2 = axis[0] * axis[0] + axis[1] * axis[1];
