@@ -10,10 +10,9 @@
 //! yaw on the base). Pixel (u, v) covers [u, u+1) × [v, v+1); its centre's ray is
 //! `((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`.
 
-use crate::raycast::{Column, FanHit, Scene, Surface, box_t, ray_segment};
+use crate::raycast::{Column, FanHit, Scene, Surface, ray_segment};
 use crate::rng::{fast_normal, hash_uniform, mix};
 use crate::spec::MarkerSpec;
-use crate::world::Aabb;
 use rayon::prelude::*;
 
 /// The robot's body as the cameras see it (and its reflection): a box `[length, width,
@@ -434,8 +433,6 @@ pub(crate) struct View<'a> {
     pub(crate) dark: Option<([f64; 4], f64)>,
     /// The robot: `[x, y, yaw]`.
     pub(crate) robot: [f64; 3],
-    /// sin and cos of its yaw.
-    robot_sc: (f64, f64),
     pub(crate) floor_z: f64,
 }
 
@@ -482,7 +479,7 @@ impl<'a> View<'a> {
         floor_z: f64,
     ) -> View<'a> {
         let markers = markers.iter().filter_map(|m| Marker::new(m, floor_z)).collect();
-        View { scene, openings, markers, dark, robot, robot_sc: robot[2].sin_cos(), floor_z }
+        View { scene, openings, markers, dark, robot, floor_z }
     }
 
     fn lux_at(&self, p: [f64; 3]) -> f64 {
@@ -490,20 +487,6 @@ impl<'a> View<'a> {
             Some((r, lux)) if p[0] >= r[0] && p[0] <= r[2] && p[1] >= r[1] && p[1] <= r[3] => lux,
             _ => BUILDING_LUX,
         }
-    }
-
-    /// Where the plane ray from `o` along `u` enters and leaves the robot's body's
-    /// footprint, and the normal of the face it enters by.
-    fn body_footprint(&self, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
-        let [x, y, _] = self.robot;
-        let (s, c) = self.robot_sc;
-        // Into the body's frame.
-        let lo = [c * (o[0] - x) + s * (o[1] - y), -s * (o[0] - x) + c * (o[1] - y), 0.0];
-        let lu = [c * u[0] + s * u[1], -s * u[0] + c * u[1]];
-        let half = [ROBOT_BODY_M[0] / 2.0, ROBOT_BODY_M[1] / 2.0];
-        let body = Aabb { min: [-half[0], -half[1], 0.0], max: [half[0], half[1], ROBOT_BODY_M[2]] };
-        let (t0, t1, ln) = box_t(&body, lo, lu)?;
-        Some((t0, t1, [c * ln[0] - s * ln[1], s * ln[0] + c * ln[1]]))
     }
 
     /// Shades rows `rows` (sub-row indices, ascending) of the vertical fan `column`: the
@@ -605,7 +588,7 @@ impl<'a> View<'a> {
             let u2 = [u[0] - 2.0 * un * n[0], u[1] - 2.0 * un * n[1]];
             let o2 = [q[0] - u2[0] * b.s, q[1] - u2[1] * b.s, o[2]];
             let mut mirrored = self.scene.column_from(o2, u2, b.s, b.s + REACH_M);
-            if let Some((t0, t1, normal)) = self.body_footprint(o2, u2)
+            if let Some((t0, t1, normal)) = self.scene.body_footprint(o2, u2)
                 && t0 > b.s + 1e-6
             {
                 let z = [self.floor_z, self.floor_z + ROBOT_BODY_M[2]];

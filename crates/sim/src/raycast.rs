@@ -46,7 +46,7 @@ pub enum Surface {
     Furniture,
     /// A person.
     Person,
-    /// The robot's own body (the cameras see it in mirrors).
+    /// The robot's own body (the sensors on it see it in mirrors only).
     Body,
 }
 
@@ -264,19 +264,34 @@ impl Scene<'_> {
 }
 
 impl Scene<'_> {
-    /// Where a ray meets the robot's body ([`Scene::body`], a box of
-    /// [`crate::ROBOT_BODY_M`] centred on the base, standing on the floor): distance and
-    /// outward normal.
-    pub(crate) fn body_hit(&self, o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64; 3])> {
+    /// The robot's body ([`Scene::body`]): a box of [`crate::ROBOT_BODY_M`] centred on the
+    /// base, standing on the floor, in the body's frame; the base's position, and the sine
+    /// and cosine of its yaw.
+    fn body_frame(&self) -> Option<(Aabb, [f64; 2], (f64, f64))> {
         let [x, y, yaw] = self.body?;
-        let (s, c) = yaw.sin_cos();
+        let m = crate::ROBOT_BODY_M;
+        let body = Aabb { min: [-m[0] / 2.0, -m[1] / 2.0, 0.0], max: [m[0] / 2.0, m[1] / 2.0, m[2]] };
+        Some((body, [x, y], yaw.sin_cos()))
+    }
+
+    /// Where a ray meets the robot's body: distance and outward normal.
+    pub(crate) fn body_hit(&self, o: [f64; 3], d: [f64; 3]) -> Option<(f64, [f64; 3])> {
+        let (body, [x, y], (s, c)) = self.body_frame()?;
         // Into the body's frame.
         let lo = [c * (o[0] - x) + s * (o[1] - y), -s * (o[0] - x) + c * (o[1] - y), o[2] - self.floor.z0];
         let ld = [c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]];
-        let m = crate::ROBOT_BODY_M;
-        let body = Aabb { min: [-m[0] / 2.0, -m[1] / 2.0, 0.0], max: [m[0] / 2.0, m[1] / 2.0, m[2]] };
         let (t, n) = box_entry(&body, lo, ld)?;
         Some((t, [c * n[0] - s * n[1], s * n[0] + c * n[1], n[2]]))
+    }
+
+    /// Where the plane ray from `o` along `u` enters and leaves the body's footprint, and
+    /// the normal of the face it enters by.
+    pub(crate) fn body_footprint(&self, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
+        let (body, [x, y], (s, c)) = self.body_frame()?;
+        let lo = [c * (o[0] - x) + s * (o[1] - y), -s * (o[0] - x) + c * (o[1] - y), 0.0];
+        let lu = [c * u[0] + s * u[1], -s * u[0] + c * u[1]];
+        let (t0, t1, n) = box_t(&body, lo, lu)?;
+        Some((t0, t1, [c * n[0] - s * n[1], s * n[0] + c * n[1]]))
     }
 }
 
@@ -328,7 +343,7 @@ pub(crate) fn ray_segment(a: [f64; 2], b: [f64; 2], o: [f64; 3], u: [f64; 2]) ->
 }
 
 /// Where the plane ray enters and leaves the box's footprint, and the entry face's normal.
-pub(crate) fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
+fn box_t(b: &Aabb, o: [f64; 3], u: [f64; 2]) -> Option<(f64, f64, [f64; 2])> {
     let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
     let mut normal = [0.0; 2];
     for k in 0..2 {

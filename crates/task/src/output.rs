@@ -122,13 +122,16 @@ pub enum RobotEvent {
     /// base told to stand.
     NonFiniteTime,
     /// The elevator detection at a hall ([`crate::BoardingAim::Camera`]): where the front
-    /// camera's labels and the LiDAR put the door (`P_elev`) and the robot's reflection
-    /// (`P_reflected_robot`), map frame, and whether the mirror rule accepted it.
+    /// camera's labels and the LiDAR put the door (`P_elev`), the robot's reflection
+    /// (`P_reflected_robot`) and the two together (the whole door), map frame, and
+    /// whether the mirror rule accepted them.
     ElevatorSeen {
         /// `P_elev`.
         p_elev: Option<[f64; 2]>,
         /// `P_reflected_robot`.
         p_reflected_robot: Option<[f64; 2]>,
+        /// The door's and the reflection's returns as one surface.
+        door: Option<[f64; 2]>,
         /// The mirror rule held.
         accepted: bool,
     },

@@ -89,13 +89,14 @@ pub(super) struct Ride {
     down: BTreeSet<u64>,
     /// The whole bank was down and the planner had no way round it: waiting here.
     no_way_round: bool,
-    /// At the allocated car's hall, facing it.
+    /// Where it waits for the allocated car (its hall node, or the look point before
+    /// it), facing the car.
     at_door: bool,
     /// Front images asked for to look at the door, and whether the look is over.
     look_tries: usize,
     looked: bool,
-    /// What the boarding goal is nearest to (map frame): the detected reflection, or
-    /// `None` for the car's centre.
+    /// What the boarding goal is nearest to (map frame): the look's [`camera_aim`], or
+    /// `None` for the map's car centre.
     aim: Option<[f64; 2]>,
 }
 
@@ -803,11 +804,12 @@ impl Robot {
         self.wants_look() && self.ride.as_ref().is_some_and(|r| r.at_door)
     }
 
-    /// The look at the door (seed paper IV.C.2, Fig. 6): the front image's labels fused
-    /// with this frame's LiDAR sweep give `P_elev` and `P_reflected_robot`; a reflection
-    /// the mirror rule accepts (near an elevator node of the map) is what the boarding goal
-    /// aims at. Without the image or the sweep, it waits for the next frame, up to
-    /// `elevator.look_tries` images; then, or with nothing accepted, the map's centre.
+    /// The look at the door (seed paper IV.C.1-2, Fig. 6): the front image's labels fused
+    /// with this frame's LiDAR sweep give `P_elev`, `P_reflected_robot` and the whole door.
+    /// When the mirror rule accepts them (the mirror near an elevator node of the map),
+    /// the boarding goal aims at [`camera_aim`]. Without the image or the sweep, it waits
+    /// for the next frame, up to `elevator.look_tries` images; then, or with nothing
+    /// accepted, the boarding goal aims at the map's centre.
     pub(super) fn look(&mut self, frame: &crate::frame::SensorFrame, pose: Pose2) {
         if !self.looking() {
             return;
@@ -830,8 +832,8 @@ impl Robot {
                 if accepted && let Some(centre) = target {
                     r.aim = Some(camera_aim(door, p_reflected_robot, [pose[0], pose[1]], centre));
                 }
-                tracing::debug!(?p_elev, ?p_reflected_robot, accepted, "looked at the car's door");
-                self.events.push(crate::output::RobotEvent::ElevatorSeen { p_elev, p_reflected_robot, accepted });
+                tracing::debug!(?p_elev, ?p_reflected_robot, ?door, accepted, "looked at the car's door");
+                self.events.push(crate::output::RobotEvent::ElevatorSeen { p_elev, p_reflected_robot, door, accepted });
             }
             Err(e) => tracing::warn!(%e, "elevator detection at the hall: boarding by the map"),
         }
@@ -942,8 +944,6 @@ impl Robot {
     }
 }
 
-/// How far `p` lies from the car's hall node towards its centre, as a share of that
-/// distance (0 at the hall, 1 at the centre).
 /// What a look at the car's door found (map frame).
 struct Look {
     /// The door's pixels fused with the LiDAR (eq. 9-10).
@@ -984,8 +984,38 @@ fn look_point(car: &Car, back_m: f64) -> [f64; 2] {
     [car.hall[0] + d[0] / len * back_m, car.hall[1] + d[1] / len * back_m]
 }
 
+/// How far `p` lies from the car's hall node towards its centre, as a share of that
+/// distance (0 at the hall, 1 at the centre).
 fn along_axis(car: &Car, p: Pose2) -> f64 {
     let axis = [car.centre[0] - car.hall[0], car.centre[1] - car.hall[1]];
     let len2 = axis[0] * axis[0] + axis[1] * axis[1];
     ((p[0] - car.hall[0]) * axis[0] + (p[1] - car.hall[1]) * axis[1]) / len2.max(1e-9)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A door along x at y = 0 with the car behind it (centre 1.1 m in), the robot 1.2 m
+    /// before it, 0.1 m left of the door's centre and turned 10°; the map's centre 0.4 m
+    /// off along the door. The aim keeps the door's place along the landing and the map's
+    /// depth.
+    #[test]
+    fn the_camera_aim_takes_the_doors_place_and_the_maps_depth() {
+        let robot = [0.1, 1.2];
+        let door = Some([0.0, 0.0]);
+        // The reflection: straight through the mirror from the robot.
+        let reflected = Some([0.1, 0.0]);
+        let map_centre = [0.4, -1.1];
+        let aim = camera_aim(door, reflected, robot, map_centre);
+        assert!((aim[0] - 0.0).abs() < 1e-12 && (aim[1] + 1.1).abs() < 1e-12, "{aim:?}");
+        // No reflection: square to the door is from the robot to the door's centre.
+        let aim = camera_aim(door, None, robot, map_centre);
+        assert!(aim[1] < -1.0 && aim[0] < 0.0, "{aim:?}");
+        // Nothing seen: the map's centre.
+        assert_eq!(camera_aim(None, None, robot, map_centre), map_centre);
+        // The reflection alone: straight in from where the robot stands.
+        let aim = camera_aim(None, reflected, robot, map_centre);
+        assert!((aim[0] - 0.1).abs() < 1e-12 && (aim[1] + 1.1).abs() < 1e-12, "{aim:?}");
+    }
 }
