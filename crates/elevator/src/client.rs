@@ -571,8 +571,7 @@ fn fetch_token(o: &ClientOptions, building: Option<String>) -> std::result::Resu
                 .ok_or_else(|| "fatal: the application has no building".to_string())?
         }
     };
-    let scopes =
-        if o.scopes.is_empty() { format!("callgiving/group:{building}:{}", o.group) } else { o.scopes.join(" ") };
+    let scopes = if o.scopes.is_empty() { crate::Site::call_scope(&building, &o.group) } else { o.scopes.join(" ") };
     let v = post(&scopes)?;
     let value = v["access_token"].as_str().ok_or("token reply without access_token")?.to_string();
     let life = v["expires_in"].as_f64().unwrap_or(3600.0).max(1.0);

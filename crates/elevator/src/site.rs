@@ -101,6 +101,12 @@ impl Site {
         (g + 1).to_string()
     }
 
+    /// The token scope that lets a client call cars of group `group` (its id string) in
+    /// building `building` (the id without `building:`).
+    pub fn call_scope(building: &str, group: &str) -> String {
+        format!("callgiving/group:{building}:{group}")
+    }
+
     /// The group index of a group id string.
     pub fn group_index(&self, id: &str) -> Option<usize> {
         id.parse::<usize>().ok().filter(|&g| g >= 1 && g <= self.groups.len()).map(|g| g - 1)

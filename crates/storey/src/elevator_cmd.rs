@@ -149,9 +149,10 @@ fn serve(a: ServeArgs) -> Result<()> {
             let id = Site::group_id(g);
             let _ = writeln!(
                 out,
-                "group {id}: bank {} (cars {}), scope callgiving/group:{bid}:{id}",
+                "group {id}: bank {} (cars {}), scope {}",
                 group.name,
-                lifts.join(", ")
+                lifts.join(", "),
+                Site::call_scope(bid, &id)
             );
         }
         let (from, to) =

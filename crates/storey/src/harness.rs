@@ -308,7 +308,7 @@ impl Harness {
         let mut client = ClientOptions::new(&server.url(), &id, &secret);
         let b = &h.options.site.building;
         let groups = server.with(|s| s.site().groups.len());
-        client.scopes = (0..groups).map(|g| format!("callgiving/group:{b}:{}", Site::group_id(g))).collect();
+        client.scopes = (0..groups).map(|g| Site::call_scope(b, &Site::group_id(g))).collect();
         let link = Link::connect(client)?;
         h.bus = Bus::Socket { server, link, _runtime: runtime };
         Ok(h)

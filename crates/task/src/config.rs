@@ -255,8 +255,8 @@ pub struct ElevatorOptions {
     /// [`BoardingAim::Camera`]: the elevator detection's fusion of the front camera's
     /// labels with the LiDAR (eq. 9-10).
     pub fusion: storey_perceive::elevator::FusionOptions,
-    /// The mirror rule: a reflection of the robot counts as an elevator's door within
-    /// this distance of an elevator node of the map (m).
+    /// The mirror rule: a reflection of the robot counts as an elevator's door when the
+    /// mirror it is seen in lies within this distance of an elevator node of the map (m).
     pub mirror_radius_m: f64,
     /// [`BoardingAim::Camera`]: images asked for at the hall before the robot boards by
     /// the map's centre instead.
@@ -276,12 +276,13 @@ pub enum BoardingAim {
     /// The car's centre, the map's elevator node.
     #[default]
     Map,
-    /// The paper's way: at the hall, the front camera's segmentation (the robot's
-    /// [`crate::Robot::set_segmenter`]) fused with a LiDAR sweep gives the robot's own
-    /// reflection in the closed mirror door (`P_reflected_robot`), accepted by the mirror
-    /// rule near the car's node. The reflection lies on the door's normal through the
-    /// robot: the aim is there, as deep as the map's centre. Without an accepted
-    /// reflection, the map's centre.
+    /// The paper's way: before the car opens, `look_back_m` behind the hall node, the
+    /// front camera's segmentation (the robot's [`crate::Robot::set_segmenter`]) fused
+    /// with a LiDAR sweep gives the shut mirror door and the robot's own reflection in it
+    /// (`P_reflected_robot`), accepted by the mirror rule near the car's node. The aim is
+    /// the door's centre moved in square to the mirror (the reflection lies on its normal
+    /// through the robot) to the depth of the map's centre. Without an accepted look (no
+    /// segmenter, the car already open, nothing seen), the map's centre.
     Camera,
 }
 
