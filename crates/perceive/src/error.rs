@@ -23,6 +23,14 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A network model that cannot be read or run (the file, and the node or field).
+    #[error("{src}: {message}")]
+    Model {
+        /// The model file (or what the bytes came from).
+        src: String,
+        /// What is wrong, with the node or field.
+        message: String,
+    },
 }
 
 /// Shorthand for results of this crate.

@@ -2,7 +2,8 @@
 //! IV.C). Today: the drivable region of IV.C.2 (Fig. 8, Fig. 14) from the 2D laser scans,
 //! a [`Tracker`] that follows people in them for the local planner, the elevator's position
 //! from a camera's segmentation fused with the LiDAR ([`elevator`], eq. 9-10, with the
-//! mirror rule), and the docking markers of IV.D.4: [`apriltag`] detection (tag36h11) and
+//! mirror rule) with the labels of a segmentation network run from ONNX by [`onnx`] (storey's
+//! own, [`OnnxSegmenter::builtin`]), and the docking markers of IV.D.4: [`apriltag`] detection (tag36h11) and
 //! pose.
 //!
 //! [`DrivableOptions`] (the paper's 5 m × 5 m grid of 0.05 m cells) → [`drivable_region`]
@@ -24,10 +25,12 @@ pub mod apriltag;
 mod drivable;
 pub mod elevator;
 mod error;
+pub mod onnx;
 pub mod segment;
 mod track;
 
 pub use drivable::{CostGrid, DrivableOptions, DrivableRegion, drivable_region};
 pub use error::{Error, Result};
+pub use onnx::OnnxSegmenter;
 pub use segment::Segmenter;
 pub use track::{Track, Tracker, TrackerOptions};

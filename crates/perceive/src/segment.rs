@@ -2,8 +2,9 @@
 //! out ([`crate::elevator::LABEL_ELEVATOR_DOOR`], [`crate::elevator::LABEL_ROBOT`], 0 for
 //! anything else), as the paper's YOLACT network gives (IV.C.1, Fig. 6).
 //!
-//! Implementations: the simulator's true masks with a network's error model
-//! (`storey_sim::SimSegmenter`), and whatever network a user brings behind this trait.
+//! Implementations: a network in an ONNX file ([`crate::OnnxSegmenter`], storey's own by
+//! default), the simulator's true masks with a network's error model
+//! (`storey_sim::SimSegmenter`), and whatever a user brings behind this trait.
 
 use crate::Result;
 use crate::apriltag::GrayImage;

@@ -2,15 +2,13 @@
 //! (eq. 9-10) in building B's lobby, against the true door centre; the mirror rule on a
 //! polished corridor wall far from the elevators; mask fusion beside box fusion.
 
+mod common;
+
+use common::to_building;
 use storey_perceive::Segmenter;
 use storey_perceive::apriltag::GrayImage;
 use storey_perceive::elevator::{FusionOptions, LABEL_ELEVATOR_DOOR, MapContext, Roi, detect_elevator, locate};
 use storey_sim::{BuildingSpec, CameraModel, FloorWallSpec, LidarModel, MaskErrors, Sim, SimSegmenter};
-
-fn to_building(base: [f64; 3], p: [f64; 3]) -> [f64; 2] {
-    let (s, c) = base[2].sin_cos();
-    [base[0] + c * p[0] - s * p[1], base[1] + s * p[0] + c * p[1]]
-}
 
 fn elevator_nodes(sim: &Sim, floor: usize) -> Vec<[f64; 2]> {
     sim.graph.elevator_positions(storey_map::FloorId(floor as u16))
@@ -18,85 +16,50 @@ fn elevator_nodes(sim: &Sim, floor: usize) -> Vec<[f64; 2]> {
 
 #[test]
 fn p_elev_from_1_to_5_m_within_45_degrees() {
-    let mut sim = Sim::new(BuildingSpec::builtin("B").unwrap());
-    sim.people.clear();
-    let (camera, lidar) = (CameraModel::front(), LidarModel::os1_128(1024));
-    let cam = camera.fov_camera();
-    let door = *sim.world.cars[0].door(0);
-    let nodes = elevator_nodes(&sim, 0);
-    // Car A1's node: the elevator node nearest its door.
-    let target = *nodes
-        .iter()
-        .min_by(|a, b| {
-            let d = |n: &[f64; 2]| (n[0] - door.center[0]).hypot(n[1] - door.center[1]);
-            d(a).total_cmp(&d(b))
-        })
-        .unwrap();
+    let cam = CameraModel::front().fov_camera();
+    let (door, views) = common::door_views(&[1.0, 2.0, 3.0, 4.0, 5.0], &[-45.0, 0.0, 45.0]);
     let mut segmenter = SimSegmenter::new(MaskErrors::default(), 3);
     let (mut worst_mask, mut worst_box) = (0f64, 0f64);
-    let mut n = 0;
-    for dist in [1.0, 2.0, 3.0, 4.0, 5.0] {
-        for angle_deg in [-45.0f64, 0.0, 45.0] {
-            // Standing `dist` from the door's centre along its outward normal turned by the
-            // angle, facing the door.
-            let a = angle_deg.to_radians();
-            let (s, c) = a.sin_cos();
-            let dir = [c * door.out[0] - s * door.out[1], s * door.out[0] + c * door.out[1]];
-            let p = [door.center[0] + dir[0] * dist, door.center[1] + dir[1] * dist];
-            let yaw = (-dir[1]).atan2(-dir[0]);
-            if sim.place_robot("1", [p[0], p[1], yaw]).is_err() {
-                continue;
-            }
-            let img = sim.camera_image(&camera).unwrap();
-            let pts = lidar.to_base(&sim.lidar_scan(&lidar).unwrap());
-            segmenter.saw(&img);
-            let mask = segmenter.segment(&GrayImage::new(img.width, img.height, &img.pixels).unwrap()).unwrap();
-            let base = [p[0], p[1], yaw];
-            // The map (here the simulator's true graph, as a surveyed bundle holds it) knows
-            // which car it waits for: of the bank's two doors in view, car A1's.
-            let map = MapContext {
-                base_in_map: base,
-                elevator_nodes: nodes.clone(),
-                mirror_radius_m: 2.0,
-                target: Some(target),
-            };
-            let det = detect_elevator(&pts, &mask, &cam, &FusionOptions::default(), &map).unwrap();
-            let e = det.p_elev.as_ref().unwrap_or_else(|| panic!("no door from {dist} m at {angle_deg}°"));
-            let got = to_building(base, e.centre);
-            let err = (got[0] - door.center[0]).hypot(got[1] - door.center[1]);
-            let near = {
-                let (s, c) = yaw.sin_cos();
-                let d = [target[0] - p[0], target[1] - p[1]];
-                Some([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
-            };
-            let boxed = locate(
-                &pts,
-                &mask,
-                &cam,
-                LABEL_ELEVATOR_DOOR,
-                &FusionOptions { roi: Roi::BoundingBox, ..FusionOptions::default() },
-                near,
-            )
-            .unwrap()
-            .map(|l| {
-                let g = to_building(base, l.centre);
-                (g[0] - door.center[0]).hypot(g[1] - door.center[1])
-            })
-            .unwrap_or(f64::INFINITY);
-            eprintln!(
-                "{dist} m at {angle_deg:+}°: P_elev {err:.3} m off ({} of {} ROI returns), box fusion {boxed:.3} m; reflected robot {}; accepted {}",
-                e.points,
-                e.roi_points,
-                det.p_reflected_robot.as_ref().map_or("none".into(), |r| format!("{} returns", r.points)),
-                det.accepted
-            );
-            assert!(err < 0.15, "P_elev {err} m from the door centre at {dist} m, {angle_deg}°");
-            assert!(det.accepted, "an elevator door near the elevator node is accepted");
-            worst_mask = worst_mask.max(err);
-            worst_box = worst_box.max(boxed);
-            n += 1;
-        }
+    for v in &views {
+        let (img, pts, base, (dist, angle_deg)) = (&v.image, &v.points, v.map.base_in_map, (v.dist, v.angle_deg));
+        segmenter.saw(img);
+        let mask = segmenter.segment(&GrayImage::new(img.width, img.height, &img.pixels).unwrap()).unwrap();
+        let det = detect_elevator(pts, &mask, &cam, &FusionOptions::default(), &v.map).unwrap();
+        let e = det.p_elev.as_ref().unwrap_or_else(|| panic!("no door from {dist} m at {angle_deg}°"));
+        let got = to_building(base, e.centre);
+        let err = (got[0] - door.center[0]).hypot(got[1] - door.center[1]);
+        let near = v.map.target.map(|t| {
+            let (s, c) = base[2].sin_cos();
+            let d = [t[0] - base[0], t[1] - base[1]];
+            [c * d[0] + s * d[1], -s * d[0] + c * d[1]]
+        });
+        let boxed = locate(
+            pts,
+            &mask,
+            &cam,
+            LABEL_ELEVATOR_DOOR,
+            &FusionOptions { roi: Roi::BoundingBox, ..FusionOptions::default() },
+            near,
+        )
+        .unwrap()
+        .map(|l| {
+            let g = to_building(base, l.centre);
+            (g[0] - door.center[0]).hypot(g[1] - door.center[1])
+        })
+        .unwrap_or(f64::INFINITY);
+        eprintln!(
+            "{dist} m at {angle_deg:+}°: P_elev {err:.3} m off ({} of {} ROI returns), box fusion {boxed:.3} m; reflected robot {}; accepted {}",
+            e.points,
+            e.roi_points,
+            det.p_reflected_robot.as_ref().map_or("none".into(), |r| format!("{} returns", r.points)),
+            det.accepted
+        );
+        assert!(err < 0.15, "P_elev {err} m from the door centre at {dist} m, {angle_deg}°");
+        assert!(det.accepted, "an elevator door near the elevator node is accepted");
+        worst_mask = worst_mask.max(err);
+        worst_box = worst_box.max(boxed);
     }
+    let n = views.len();
     eprintln!("over {n} views: mask fusion worst {worst_mask:.3} m, box fusion worst {worst_box:.3} m");
     assert!(n >= 12, "{n} views");
     // The segmenter only answers for the image it was shown.
