@@ -228,7 +228,8 @@ impl Harness {
         let (front_camera, rear_camera) = (CameraModel::front(), CameraModel::rear());
         (c.front_camera, c.rear_camera) = (camera_mount(&front_camera), camera_mount(&rear_camera));
         let mut robot = Robot::new(&bundle, c.clone())?;
-        let segmenter = (c.elevator.aim == storey_task::BoardingAim::Camera).then(|| {
+        let simulated = c.elevator.segmenter == storey_task::SegmenterSource::External;
+        let segmenter = (c.elevator.aim == storey_task::BoardingAim::Camera && simulated).then(|| {
             let s = std::sync::Arc::new(std::sync::Mutex::new(SimSegmenter::new(
                 MaskErrors::default(),
                 sim.world.spec.seed,

@@ -10,7 +10,7 @@ use serde_json::json;
 use std::path::PathBuf;
 use storey_perceive::apriltag::{GrayImage, TagDetector, TagOptions, tag_pose};
 use storey_perceive::elevator::{FusionOptions, MapContext, detect_elevator};
-use storey_perceive::{DrivableOptions, DrivableRegion, drivable_region};
+use storey_perceive::{DrivableOptions, DrivableRegion, OnnxSegmenter, Segmenter, drivable_region};
 use storey_sim::{BuildingSpec, CameraImage, CameraModel, LaserModel, LidarModel, Sim};
 
 /// `storey perceive` arguments.
@@ -28,6 +28,11 @@ pub struct PerceiveArgs {
     /// Keep the simulator's people (default: an empty building).
     #[arg(long)]
     people: bool,
+    /// The segmentation the elevator detection reads: `truth` (the simulator's labels),
+    /// `network` (storey's own ONNX network) or an ONNX file of yours
+    /// (`storey_perceive::OnnxSegmenter`'s contract).
+    #[arg(long, default_value = "truth", value_name = "truth|network|FILE.onnx")]
+    segmenter: String,
     /// Where the PNGs go.
     #[arg(long, default_value = "storey-perceive")]
     out: PathBuf,
@@ -86,6 +91,11 @@ fn grid_png(r: &DrivableRegion) -> RgbImage {
 }
 
 pub fn run(a: PerceiveArgs) -> Result<()> {
+    let mut network = match a.segmenter.as_str() {
+        "truth" => None,
+        "network" => Some(OnnxSegmenter::builtin()?),
+        file => Some(OnnxSegmenter::load(std::path::Path::new(file)).context("--segmenter")?),
+    };
     let spec = BuildingSpec::resolve(&a.sim)?;
     let (floor, base) = pose(&a.at)?;
     let mut sim = Sim::new(spec);
@@ -153,7 +163,10 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
     let (mut markers, mut elevator, mut images) = (Vec::new(), None, Vec::new());
     let mut best_door_pixels = 0;
     for model in CameraModel::robot_set() {
-        let img = sim.camera_image(&model)?;
+        let mut img = sim.camera_image(&model)?;
+        if let Some(net) = network.as_mut() {
+            img.labels = net.segment(&GrayImage::new(img.width, img.height, &img.pixels)?)?;
+        }
         let file = a.out.join(format!("camera-{}.png", model.name));
         overlay(&img).save(&file).with_context(|| format!("{}", file.display()))?;
         images.push(file.display().to_string());
@@ -197,6 +210,7 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
     let out = json!({
         "floor": floor,
         "pose": [base[0], base[1], base[2].to_degrees()],
+        "segmenter": a.segmenter,
         "drivable": {"r_max_m": region.r_max_m, "boarded": region.boarded(), "cells": region.area_cells()},
         "elevator": elevator,
         "truth": {"door_centre": door_centre},

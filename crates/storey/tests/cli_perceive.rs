@@ -1,5 +1,6 @@
 //! `storey perceive` in building B: the lobby facing car A1's shut mirror door, the open car,
-//! the docking station's outside marker, and bad input.
+//! the docking station's outside marker, the door by storey's own segmentation network, and
+//! bad input.
 
 mod common;
 use common::storey;
@@ -28,6 +29,11 @@ fn perceive_the_lobby_the_open_car_and_the_dock() {
     for f in ["camera-front.png", "camera-rear.png", "camera-left.png", "camera-right.png", "drivable.png"] {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
+    // The same by storey's own network's labels instead of the simulator's.
+    let n = run(&["perceive", "--at", "1@5.4,8.6,-90", "--segmenter", "network", "--out", out, "--json"]);
+    assert_eq!(n["segmenter"], "network");
+    assert!(d(&n["elevator"]["p_elev"]) < 0.15, "{n}");
+    assert_eq!(n["elevator"]["accepted"], true, "{n}");
     // The car brought down and held open: the boarding goal lies inside it.
     let j = run(&["perceive", "--at", "1@5.4,8.3,-90", "--car-open", "A1", "--out", out, "--json"]);
     let g = &j["elevator"]["boarding_goal"];
@@ -44,6 +50,8 @@ fn perceive_the_lobby_the_open_car_and_the_dock() {
         (vec!["perceive", "--at", "99@5.4,8.6,0"], "99"),
         (vec!["perceive", "--at", "1@5.4,8.6,0", "--car-open", "Z9"], "Z9"),
         (vec!["perceive", "--sim", "/nonexistent.toml", "--at", "1@5.4,8.6,0"], "/nonexistent.toml"),
+        (vec!["perceive", "--at", "1@5.4,8.6,0", "--segmenter", "/nowhere/seg.onnx"], "/nowhere/seg.onnx"),
+        (vec!["perceive", "--at", "1@5.4,8.6,0", "--segmenter", "Cargo.toml"], "Cargo.toml"),
     ] {
         let mut a = args.clone();
         a.extend(["--out", out]);

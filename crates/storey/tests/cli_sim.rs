@@ -60,6 +60,13 @@ fn bad_buildings_and_options_are_clear_errors() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("base.v_max_mps") && !dir.path().join("building-B").exists(), "{err}");
+    // A segmentation network file that is not there: named, before anything is surveyed.
+    std::fs::write(&robot, "[elevator]\naim = \"camera\"\nsegmenter = { model = \"seg.onnx\" }\n").expect("write");
+    let o = storey(&["demo", "--robot", robot.to_str().expect("utf-8"), "--data", dir.path().to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("elevator.segmenter.model") && err.contains("seg.onnx"), "{err}");
+    assert!(!dir.path().join("building-B").exists(), "{err}");
     let o = storey(&["demo", "--day", "16", "--data", dir.path().to_str().expect("utf-8")]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--day must be 1-15"));

@@ -7,7 +7,8 @@ use storey::harness::{Harness, HarnessOptions, stats};
 use storey_elevator::{Event, Fault, LiftEvent};
 use storey_sim::{BuildingSpec, LidarModel, Sim};
 use storey_task::{
-    BlockReason, BoardingAim, ElevatorFailure, Reason, RidePhase, RobotConfig, RobotEvent, StateKind, TaskState,
+    BlockReason, BoardingAim, ElevatorFailure, Reason, RidePhase, RobotConfig, RobotEvent, SegmenterSource, StateKind,
+    TaskState,
 };
 
 mod common;
@@ -196,7 +197,7 @@ fn a_map_whose_names_follow_another_convention_still_rides() {
 /// moved `shift_m` along their doors (a survey error), boarding by `aim`. Returns the
 /// robot's true distance from the axis of the car it rides (m) and the detections it
 /// reported.
-fn board_off_axis(aim: BoardingAim, shift_m: f64) -> (f64, Vec<RobotEvent>) {
+fn board_off_axis(aim: BoardingAim, segmenter: SegmenterSource, shift_m: f64) -> (f64, Vec<RobotEvent>) {
     let dir = tempfile::tempdir().expect("temp dir");
     for entry in std::fs::read_dir(common::surveyed("B")).expect("bundle") {
         let path = entry.expect("entry").path();
@@ -220,6 +221,7 @@ fn board_off_axis(aim: BoardingAim, shift_m: f64) -> (f64, Vec<RobotEvent>) {
     std::fs::write(dir.path().join(&bundle.manifest.graph), osm).expect("graph.osm");
     let mut config = RobotConfig::default();
     config.elevator.aim = aim;
+    config.elevator.segmenter = segmenter;
     // Both cars wait on floor 1, so the robot looks at a shut door on 8.
     let mut spec = BuildingSpec::builtin("B").expect("built-in");
     spec.elevators[0].cars[1].start_floor = "1".into();
@@ -253,19 +255,26 @@ fn board_off_axis(aim: BoardingAim, shift_m: f64) -> (f64, Vec<RobotEvent>) {
 /// accepts near the car's node; the aim is the door's centre moved in square to the
 /// mirror, to the map's depth. With the map's car nodes 0.4 m off along the doors,
 /// boarding by the map ends 0.25 m off the car's axis (the region's nearest point to the
-/// wrong centre); by the camera, 0.04 m (measured).
+/// wrong centre); by the camera, 0.04 m (measured), with the labels of storey's own
+/// network (the default `elevator.segmenter`) and with the simulator's true labels and a
+/// network's error model (`External`, which the harness then gives).
 #[test]
 fn boarding_by_the_camera_aims_at_the_door_it_sees_not_a_wrong_map_node() {
-    let (by_map, none) = board_off_axis(BoardingAim::Map, 0.4);
+    let (by_map, none) = board_off_axis(BoardingAim::Map, SegmenterSource::Builtin, 0.4);
     assert!(none.is_empty(), "no look when boarding by the map");
-    let (by_camera, seen) = board_off_axis(BoardingAim::Camera, 0.4);
-    assert!(
-        seen.iter().any(|e| matches!(e, RobotEvent::ElevatorSeen { p_reflected_robot: Some(_), accepted: true, .. })),
-        "the reflection seen and accepted: {seen:?}"
-    );
-    eprintln!("off the car's axis aboard: by the map {by_map:.3} m, by the camera {by_camera:.3} m");
     assert!(by_map > 0.2, "the map's error shows: {by_map:.3} m");
-    assert!(by_camera < 0.1, "the camera keeps the robot on the axis: {by_camera:.3} m");
+    for segmenter in [SegmenterSource::Builtin, SegmenterSource::External] {
+        let (by_camera, seen) = board_off_axis(BoardingAim::Camera, segmenter.clone(), 0.4);
+        assert!(
+            seen.iter()
+                .any(|e| matches!(e, RobotEvent::ElevatorSeen { p_reflected_robot: Some(_), accepted: true, .. })),
+            "{segmenter:?}: the reflection seen and accepted: {seen:?}"
+        );
+        eprintln!(
+            "off the car's axis aboard: by the map {by_map:.3} m, by the camera ({segmenter:?}) {by_camera:.3} m"
+        );
+        assert!(by_camera < 0.1, "{segmenter:?}: the camera keeps the robot on the axis: {by_camera:.3} m");
+    }
 }
 
 #[test]

@@ -266,6 +266,24 @@ pub struct ElevatorOptions {
     /// 0.35 m ahead of the base, sees only the middle half metre of a 1 m door; from 0.6 m
     /// farther back, all of it.
     pub look_back_m: f64,
+    /// [`BoardingAim::Camera`]: the segmentation the front camera is read with.
+    pub segmenter: SegmenterSource,
+}
+
+/// Where the robot's segmentation network comes from (`elevator.segmenter`).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegmenterSource {
+    /// storey's own network (`storey_perceive::OnnxSegmenter::builtin`), trained on the
+    /// simulator's views.
+    #[default]
+    Builtin,
+    /// An ONNX network of the user's, by `storey_perceive::OnnxSegmenter`'s contract
+    /// (`segmenter = { model = "seg.onnx" }`).
+    Model(std::path::PathBuf),
+    /// Whatever the integration sets with [`crate::Robot::set_segmenter`]: in storey's
+    /// simulator harness, the simulator's true masks with a network's error model.
+    External,
 }
 
 /// What the robot aims at when it boards: the boarding goal is the drivable region's
@@ -308,6 +326,7 @@ impl Default for ElevatorOptions {
             mirror_radius_m: 2.0,
             look_tries: 5,
             look_back_m: 0.6,
+            segmenter: SegmenterSource::Builtin,
         }
     }
 }
@@ -583,6 +602,12 @@ impl Default for RobotConfig {
 impl RobotConfig {
     /// Parses and validates a TOML text (`origin` names it in errors).
     pub fn from_toml(text: &str, origin: &str) -> Result<RobotConfig> {
+        RobotConfig::parse(text, origin, None)
+    }
+
+    /// [`RobotConfig::from_toml`], with a relative `elevator.segmenter.model` taken from
+    /// `dir` (the file's folder).
+    fn parse(text: &str, origin: &str, dir: Option<&Path>) -> Result<RobotConfig> {
         let parse = |e: toml::de::Error| Error::Parse { path: origin.to_owned(), message: e.to_string() };
         let mut c: RobotConfig = toml::from_str(text).map_err(parse)?;
         let table: toml::Table = toml::from_str(text).map_err(parse)?;
@@ -605,15 +630,21 @@ impl RobotConfig {
         if !set("alpha_max_rps2") {
             c.teb.alpha_max_rps2 = limits.alpha_max_rps2;
         }
+        if let (SegmenterSource::Model(model), Some(dir)) = (&mut c.elevator.segmenter, dir)
+            && model.is_relative()
+        {
+            *model = dir.join(&*model);
+        }
         c.validate()?;
         Ok(c)
     }
 
-    /// Reads, parses and validates a TOML file.
+    /// Reads, parses and validates a TOML file. A relative `elevator.segmenter.model` is
+    /// taken from the file's folder.
     pub fn load(path: &Path) -> Result<RobotConfig> {
         let text =
             std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.display().to_string(), source })?;
-        RobotConfig::from_toml(&text, &path.display().to_string())
+        RobotConfig::parse(&text, &path.display().to_string(), path.parent())
     }
 
     /// Checks every value; the error names the first bad field.
@@ -690,6 +721,15 @@ impl RobotConfig {
             ("dock.entrance_m", self.dock.entrance_m),
             ("dock.back_off_m", self.dock.back_off_m),
         ];
+        if let (BoardingAim::Camera, SegmenterSource::Model(path)) = (&self.elevator.aim, &self.elevator.segmenter)
+            && !path.is_file()
+        {
+            return Err(Error::Config {
+                field: "elevator.segmenter.model".into(),
+                value: path.display().to_string(),
+                expected: "an ONNX file (no such file)",
+            });
+        }
         let heights = [
             ("dock.outside_marker.z_m", self.dock.outside_marker.z_m),
             ("dock.inside_marker.z_m", self.dock.inside_marker.z_m),
@@ -855,6 +895,28 @@ mod tests {
         assert_eq!(c.localizer.method, storey_localize::MapMethod::Gicp);
         assert_eq!(c.localizer.scan_voxel_m, LocalizerOptions::default().scan_voxel_m);
         assert_eq!(c.planner.speed_mps, 0.8);
+    }
+
+    #[test]
+    fn the_segmenter_is_storeys_network_a_users_file_or_external() {
+        let e = |t: &str| RobotConfig::from_toml(&format!("[elevator]\n{t}\n"), "r.toml").map(|c| c.elevator.segmenter);
+        assert_eq!(e("").expect("default"), SegmenterSource::Builtin);
+        assert_eq!(e("segmenter = \"external\"").expect("external"), SegmenterSource::External);
+        let dir = tempfile::tempdir().expect("dir");
+        let file = dir.path().join("seg.onnx");
+        std::fs::write(&file, b"").expect("write");
+        let given = format!("aim = \"camera\"\nsegmenter = {{ model = {:?} }}", file.display().to_string());
+        assert_eq!(e(&given).expect("a file"), SegmenterSource::Model(file.clone()));
+        let err = e("segmenter = \"tract\"").expect_err("unknown").to_string();
+        assert!(err.starts_with("r.toml: ") && err.contains("segmenter"), "{err}");
+        // In a file, a relative model is beside it.
+        let robot = dir.path().join("robot.toml");
+        std::fs::write(&robot, "[elevator]\naim = \"camera\"\nsegmenter = { model = \"seg.onnx\" }\n").expect("write");
+        assert_eq!(RobotConfig::load(&robot).expect("beside").elevator.segmenter, SegmenterSource::Model(file));
+        // A missing file is named when the camera is to use it, before the robot starts.
+        let err =
+            e("aim = \"camera\"\nsegmenter = { model = \"/nowhere/seg.onnx\" }").expect_err("missing").to_string();
+        assert!(err.contains("elevator.segmenter.model = /nowhere/seg.onnx"), "{err}");
     }
 
     #[test]

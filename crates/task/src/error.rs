@@ -42,6 +42,10 @@ pub enum Error {
     /// From the localizer.
     #[error(transparent)]
     Localize(#[from] storey_localize::Error),
+    /// The segmentation network (`elevator.segmenter`) cannot be read or run; the message
+    /// names the file and the node.
+    #[error("elevator.segmenter: {0}")]
+    Segmenter(storey_perceive::Error),
     /// From route planning (an unknown goal, a pose off the graph).
     #[error(transparent)]
     Plan(#[from] storey_plan::PlanError),

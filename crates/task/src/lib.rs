@@ -26,7 +26,7 @@ mod teb_controller;
 
 pub use config::{
     BaseConfig, BoardingAim, CameraMount, ControllerKind, DockOptions, ElevatorOptions, LaserMount, LidarMount,
-    MarkerConfig, PursuitOptions, RobotConfig, TaskOptions,
+    MarkerConfig, PursuitOptions, RobotConfig, SegmenterSource, TaskOptions,
 };
 pub use controller::{Controller, LocalContext, PurePursuit, Stop};
 pub use error::{Error, Result};

@@ -161,6 +161,16 @@ impl Robot {
             ControllerKind::PurePursuit => Box::new(PurePursuit::new(config.follower.clone(), config.base.clone())),
         };
         let eyes = dock::MarkerEyes::new()?;
+        let segmenter: Option<Box<dyn storey_perceive::Segmenter + Send>> =
+            match (&config.elevator.aim, &config.elevator.segmenter) {
+                (crate::BoardingAim::Map, _) | (_, crate::SegmenterSource::External) => None,
+                (_, crate::SegmenterSource::Builtin) => {
+                    Some(Box::new(storey_perceive::OnnxSegmenter::builtin().map_err(Error::Segmenter)?))
+                }
+                (_, crate::SegmenterSource::Model(path)) => {
+                    Some(Box::new(storey_perceive::OnnxSegmenter::load(path).map_err(Error::Segmenter)?))
+                }
+            };
         let l = &config.lidar;
         let t_base_lidar = planar([l.x_m, l.y_m, l.yaw_rad], l.z_m);
         Ok(Robot {
@@ -183,7 +193,7 @@ impl Robot {
             ride: None,
             book: ride::Book::default(),
             closed_banks: Vec::new(),
-            segmenter: None,
+            segmenter,
             events: Vec::new(),
             docking: None,
             eyes,
