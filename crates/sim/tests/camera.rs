@@ -71,45 +71,67 @@ fn docking_markers_project_where_the_pinhole_model_says() {
     }
 }
 
-/// Supersampled (3 × 3 rays a pixel, edges at their sub-pixel place): the outside marker's
-/// distance and bearing, as docking reads them, from 1 to 3 m. At 4 m the 0.16 m tag is
-/// 13 px wide (1.6 px a cell) on the 640 px, 90° camera and is not found; at 3 m the
-/// distance is within 2 % (5 cm measured), nearer within 2 cm; the bearing within 1°.
+/// Supersampled (3 × 3 rays a pixel, edges at their sub-pixel place): each marker's
+/// distance and bearing, as docking reads them, from 1 to 4 m (the outside one from the
+/// corridor, the inside one in the dark bay): within 2 cm, and bearing and yaw within 1°. The markers are 0.3 m
+/// (the paper's "large marker" outside, IV.D.4); at 4 m that is 24 px, 3 px a cell, on the
+/// 640 px, 90° camera (a 0.16 m tag there, 1.6 px a cell, is not found).
 #[test]
-fn marker_distance_and_bearing_from_1_to_3_m() {
+fn marker_distance_and_bearing_from_1_to_4_m() {
     let mut sim = sim_b();
     let spec = sim.world.spec.dock.clone().unwrap();
     let floor_z = sim.world.floors[sim.world.spec.floor_index(&spec.floor).unwrap()].z0;
     let model = CameraModel { supersample: 3, ..CameraModel::front() };
     let k = model.intrinsics();
     let mut det = TagDetector::new(TagOptions::default()).unwrap();
-    let m = &spec.marker_outside;
-    for (dist, side) in [(1.0, 0.0), (1.5, -0.4), (2.0, 0.0), (2.0, 0.5), (3.0, 0.0)] {
-        let pose = [m.position[0] + side, m.position[1] - dist - 0.36, 90.0];
-        let img = shot(&mut sim, &spec.floor, pose, &model);
-        let tags = det.detect(&GrayImage::new(img.width, img.height, &img.pixels).unwrap());
-        let Some(t) = tags.iter().find(|t| t.id == m.id) else {
-            panic!("marker {} not found at {dist} m", m.id);
-        };
-        let p = tag_pose(t, &k, m.size_m).unwrap();
-        let base = [pose[0], pose[1], pose[2].to_radians()];
-        let (o, _) = model.frame(base, floor_z);
-        let c = [m.position[0], m.position[1], floor_z + m.position[2]];
-        let truth = ((c[0] - o[0]).powi(2) + (c[1] - o[1]).powi(2) + (c[2] - o[2]).powi(2)).sqrt();
-        // Positive to the camera's right.
-        let (sy, cy) = base[2].sin_cos();
-        let (dx, dy) = (c[0] - o[0], c[1] - o[1]);
-        let bearing = (dx * sy - dy * cy).atan2(dx * cy + dy * sy).to_degrees();
-        eprintln!(
-            "{dist} m, {side:+} m aside: distance {:.3} m (truth {truth:.3}), bearing {:.2}° (truth {bearing:.2}°), yaw {:.2}°",
-            p.distance_m(),
-            p.bearing_deg(),
-            p.yaw_deg()
-        );
-        let tol = if dist <= 2.0 { 0.02 } else { 0.02 * dist };
-        assert!((p.distance_m() - truth).abs() < tol, "distance {} vs {truth} at {dist} m", p.distance_m());
-        assert!((p.bearing_deg() - bearing).abs() < 1.0, "bearing {} vs {bearing}", p.bearing_deg());
+    let (mut worst_d, mut worst_b, mut worst_yaw) = (0f64, 0f64, 0f64);
+    // (marker, metres in front of it, metres aside): the corridor before the outside marker
+    // is 3.6 m wide, so 4 m from it is along the corridor, 41° off its face.
+    let outside = [(1.0, 0.0), (1.5, -0.4), (2.0, 0.0), (2.0, 0.5), (3.0, 0.0), (3.0, -0.6), (3.0, 2.65), (3.0, -2.65)];
+    let inside = [(1.0, 0.0), (2.0, 0.0), (2.0, 0.5), (3.0, 0.0), (3.0, -0.6), (4.0, 0.0), (4.0, 0.6), (4.0, -0.6)];
+    let cases = outside.map(|c| (&spec.marker_outside, c)).into_iter().chain(inside.map(|c| (&spec.marker_inside, c)));
+    let mut farthest = [0f64; 2];
+    for (m, (dist, side)) in cases {
+        {
+            // Facing the marker square on from `dist` in front of its face, `side` along it.
+            let (s, c) = m.facing_deg.to_radians().sin_cos();
+            let back = dist + 0.36;
+            let pose = [m.position[0] + c * back - s * side, m.position[1] + s * back + c * side, m.facing_deg + 180.0];
+            let img = shot(&mut sim, &spec.floor, pose, &model);
+            let tags = det.detect(&GrayImage::new(img.width, img.height, &img.pixels).unwrap());
+            let Some(t) = tags.iter().find(|t| t.id == m.id) else {
+                panic!("marker {} not found {dist} m in front, {side:+} m aside", m.id);
+            };
+            let p = tag_pose(t, &k, m.size_m).unwrap();
+            let base = [pose[0], pose[1], pose[2].to_radians()];
+            let (o, _) = model.frame(base, floor_z);
+            let c = [m.position[0], m.position[1], floor_z + m.position[2]];
+            let truth = ((c[0] - o[0]).powi(2) + (c[1] - o[1]).powi(2) + (c[2] - o[2]).powi(2)).sqrt();
+            // Positive to the camera's right.
+            let (sy, cy) = base[2].sin_cos();
+            let (dx, dy) = (c[0] - o[0], c[1] - o[1]);
+            let bearing = (dx * sy - dy * cy).atan2(dx * cy + dy * sy).to_degrees();
+            let (ed, eb) = ((p.distance_m() - truth).abs(), (p.bearing_deg() - bearing).abs());
+            eprintln!(
+                "marker {} at {dist} m, {side:+} m aside: distance {:.3} m (truth {truth:.3}), bearing {:.2}° (truth {bearing:.2}°), yaw {:.2}°, mean gray {:.0}",
+                m.id,
+                p.distance_m(),
+                p.bearing_deg(),
+                p.yaw_deg(),
+                img.mean()
+            );
+            worst_d = worst_d.max(ed);
+            worst_b = worst_b.max(eb);
+            // Square on: the marker's face is turned 0° from the camera.
+            worst_yaw = worst_yaw.max(p.yaw_deg().abs());
+            farthest[m.id as usize] = farthest[m.id as usize].max(truth);
+        }
     }
+    eprintln!("worst: distance {worst_d:.3} m, bearing {worst_b:.2}°, yaw {worst_yaw:.2}°; farthest {farthest:.2?} m");
+    assert!(worst_yaw < 1.0, "yaw off by {worst_yaw:.2}°");
+    assert!(farthest.iter().all(|&f| f > 3.9), "both markers seen from 4 m: {farthest:?}");
+    assert!(worst_d < 0.02, "distance off by {worst_d:.3} m");
+    assert!(worst_b < 1.0, "bearing off by {worst_b:.2}°");
 }
 
 #[test]

@@ -188,8 +188,8 @@ pub struct DockOptions {
 impl Default for DockOptions {
     fn default() -> Self {
         DockOptions {
-            outside_marker: MarkerConfig { id: 0, size_m: 0.16, xy: [-5.62, -1.6], z_m: Some(0.6) },
-            inside_marker: MarkerConfig { id: 1, size_m: 0.16, xy: [1.38, 0.0], z_m: Some(0.5) },
+            outside_marker: MarkerConfig { id: 0, size_m: 0.3, xy: [-5.62, -1.6], z_m: Some(0.6) },
+            inside_marker: MarkerConfig { id: 1, size_m: 0.3, xy: [1.38, 0.0], z_m: Some(0.5) },
             gate_xy: [-5.6, 0.0],
             alpha_m: 4.0,
             beta_m: 1.38,

@@ -51,7 +51,7 @@ const MAX_RMS_PX: f64 = 1.5;
 /// A turn is done within this much of its heading (rad).
 const TURN_TOLERANCE_RAD: f64 = 0.02;
 /// A tag whose image spans this many pixels or more is found in every image (the
-/// simulator's 640 × 480 frames: 0.16 m tags within 3.2 m); farther, in some, and a
+/// simulator's 640 × 480 frames: 0.16 m tags within 3.2 m, twice that for tags twice the size); farther, in some, and a
 /// marker unseen there is not lost.
 const RELIABLE_PX: f64 = 16.0;
 /// A camera whose last image showed every station marker in it with sides of at least
