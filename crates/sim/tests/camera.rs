@@ -71,17 +71,17 @@ fn docking_markers_project_where_the_pinhole_model_says() {
     }
 }
 
-/// Supersampled (3 × 3 rays a pixel, edges at their sub-pixel place): each marker's
-/// distance and bearing, as docking reads them, from 1 to 4 m (the outside one from the
-/// corridor, the inside one in the dark bay): within 2 cm, and bearing and yaw within 1°. The markers are 0.3 m
-/// (the paper's "large marker" outside, IV.D.4); at 4 m that is 24 px, 3 px a cell, on the
-/// 640 px, 90° camera (a 0.16 m tag there, 1.6 px a cell, is not found).
+/// Through the robot's own front camera (one ray a pixel), each marker's distance, bearing
+/// and yaw, as docking reads them, from 1 to 4 m (the outside one from the corridor, the
+/// inside one in the dark bay): within 2 cm and 1°. The markers are 0.3 m (the paper's
+/// "large marker" outside, IV.D.4); at 4 m that is 24 px, 3 px a cell, on the 640 px, 90°
+/// camera (a 0.16 m tag there, 1.6 px a cell, is not found).
 #[test]
 fn marker_distance_and_bearing_from_1_to_4_m() {
     let mut sim = sim_b();
     let spec = sim.world.spec.dock.clone().unwrap();
     let floor_z = sim.world.floors[sim.world.spec.floor_index(&spec.floor).unwrap()].z0;
-    let model = CameraModel { supersample: 3, ..CameraModel::front() };
+    let model = CameraModel::front();
     let k = model.intrinsics();
     let mut det = TagDetector::new(TagOptions::default()).unwrap();
     let (mut worst_d, mut worst_b, mut worst_yaw) = (0f64, 0f64, 0f64);
