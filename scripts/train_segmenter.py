@@ -13,7 +13,7 @@ Not run by CI. In a virtual environment:
 The network: a small encoder-decoder (three stride-2 convolutions down to 15 x 20, a
 dilated one there, three bilinear x2 upsamplings each joined with the encoder's features
 of that size, a 1x1 classifier, and a bilinear x4 upsampling to the camera's 640 x 480),
-all 3x3 convolutions with ReLU. About 45 k weights, 180 kB. Trained with Adam on a
+all 3x3 convolutions with ReLU. About 52 k weights, 209 kB. Trained with Adam on a
 class-weighted cross-entropy, with flips, gain, offset and noise as augmentation. The
 JAX forward pass and the ONNX graph are the same operators (the upsampling is ONNX
 Resize's half_pixel linear, written out), and the script checks the written file with

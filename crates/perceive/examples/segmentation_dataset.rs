@@ -5,7 +5,7 @@
 //! cargo run --release -p storey-perceive --example segmentation_dataset -- OUT_DIR [COUNT] [SEED]
 //! ```
 //!
-//! `OUT_DIR/images.u8` holds COUNT (default 2400) images of 160 × 120 gray levels, each
+//! `OUT_DIR/images.u8` holds COUNT (default 4000, the shipped network's) images of 160 × 120 gray levels, each
 //! the camera's 640 × 480 image resized as `OnnxSegmenter` resizes it (the box filter of
 //! `storey_perceive::onnx::resize_area`); `OUT_DIR/labels.u8` the labels at the same size,
 //! each the most common label of the 4 × 4 pixels it covers; `OUT_DIR/meta.json` the
@@ -25,7 +25,7 @@ const H: usize = 120;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let out = std::path::PathBuf::from(args.next().ok_or("usage: segmentation_dataset OUT_DIR [COUNT] [SEED]")?);
-    let count: usize = args.next().map_or(Ok(2400), |s| s.parse())?;
+    let count: usize = args.next().map_or(Ok(4000), |s| s.parse())?;
     let seed: u64 = args.next().map_or(Ok(1), |s| s.parse())?;
     std::fs::create_dir_all(&out)?;
     let mut images = std::io::BufWriter::new(std::fs::File::create(out.join("images.u8"))?);

@@ -295,7 +295,7 @@ pub enum BoardingAim {
     #[default]
     Map,
     /// The paper's way: before the car opens, `look_back_m` behind the hall node, the
-    /// front camera's segmentation (the robot's [`crate::Robot::set_segmenter`]) fused
+    /// front camera's segmentation (`segmenter`: storey's own network unless set) fused
     /// with a LiDAR sweep gives the shut mirror door and the robot's own reflection in it
     /// (`P_reflected_robot`), accepted by the mirror rule near the car's node. The aim is
     /// the door's centre moved in square to the mirror (the reflection lies on its normal

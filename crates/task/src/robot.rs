@@ -217,7 +217,9 @@ impl Robot {
     }
 
     /// The segmentation network for the front camera (labels `elevator_door`, `robot`),
-    /// which `elevator.aim = "camera"` boards by. Without one, that aim boards by the map.
+    /// which `elevator.aim = "camera"` boards by, in place of the one `elevator.segmenter`
+    /// gave (`"external"`: none until this is called; without one, that aim boards by the
+    /// map).
     pub fn set_segmenter(&mut self, segmenter: Box<dyn storey_perceive::Segmenter + Send>) {
         self.segmenter = Some(segmenter);
     }

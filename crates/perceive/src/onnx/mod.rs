@@ -257,6 +257,9 @@ pub struct OnnxSegmenter {
     labels: Vec<u8>,
 }
 
+/// The largest network input [`OnnxSegmenter`] takes (H × W): 16 M pixels.
+pub const MAX_INPUT_PIXELS: usize = 1 << 24;
+
 /// storey's own segmentation network (`crates/perceive/models/elevator-seg.onnx`, 160 ×
 /// 120 input), trained on the simulator's camera images by `scripts/train_segmenter.py`.
 pub const ELEVATOR_SEG_MODEL: &[u8] = include_bytes!("../../models/elevator-seg.onnx");
@@ -276,8 +279,16 @@ impl OnnxSegmenter {
     pub fn new(model: Model) -> Result<OnnxSegmenter> {
         let fail = |message: String| Error::Model { src: model.src.clone(), message };
         let (channels, h, w) = match model.input_shape() {
-            [Some(1) | None, Some(c @ (1 | 3)), Some(h), Some(w)] if *h > 0 && *w > 0 => (*c, *h, *w),
-            s => return Err(fail(format!("input shape {s:?}: [1, 1 or 3, H, W] with fixed H and W expected"))),
+            [Some(1) | None, Some(c @ (1 | 3)), Some(h), Some(w)]
+                if *h > 0 && *w > 0 && h.saturating_mul(*w) <= MAX_INPUT_PIXELS =>
+            {
+                (*c, *h, *w)
+            }
+            s => {
+                return Err(fail(format!(
+                    "input shape {s:?}: [1, 1 or 3, H, W] with fixed H and W, at most {MAX_INPUT_PIXELS} pixels, expected"
+                )));
+            }
         };
         let number = |key: &str, default: f32| -> Result<f32> {
             match model.metadata.get(key) {
@@ -605,6 +616,10 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("of shape [1, 1, 3, 2], the model takes"), "{e}");
+        // A segmenter whose input would be 10¹⁰ pixels is refused before any image.
+        let big = model(vec![node("Relu", &["x"], "y", vec![])], vec![], &[1, 1, 100_000, 100_000], "y", 17);
+        let e = OnnxSegmenter::new(Model::from_bytes(&big, "big.onnx").unwrap()).unwrap_err().to_string();
+        assert!(e.starts_with("big.onnx: input shape") && e.contains("at most 16777216 pixels"), "{e}");
         // A tensor claiming 10¹² elements is refused, not allocated.
         let huge = model(vec![], vec![tensor("w", &[1_000_000, 1_000_000], &[])], &[1, 1, 2, 2], "w", 17);
         let e = Model::from_bytes(&huge, "net.onnx").unwrap_err().to_string();

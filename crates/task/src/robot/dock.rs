@@ -51,8 +51,8 @@ const MAX_RMS_PX: f64 = 1.5;
 /// A turn is done within this much of its heading (rad).
 const TURN_TOLERANCE_RAD: f64 = 0.02;
 /// A tag whose image spans this many pixels or more is found in every image (the
-/// simulator's 640 × 480 frames: 0.16 m tags within 3.2 m, twice that for tags twice the size); farther, in some, and a
-/// marker unseen there is not lost.
+/// simulator's 640 × 480 frames: 0.16 m tags within 3.2 m, 0.3 m ones at 4 m and more);
+/// farther, in some, and a marker unseen there is not lost.
 const RELIABLE_PX: f64 = 16.0;
 /// A camera whose last image showed every station marker in it with sides of at least
 /// this many pixels finds quads in its next image on every second pixel (px): in the
