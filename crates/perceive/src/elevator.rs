@@ -57,6 +57,13 @@ impl FovCamera {
         }
     }
 
+    /// [`FovCamera::level`] for a pinhole camera of focal lengths `fx`, `fy` (px): its
+    /// fields of view are `2·atan(width / 2 / fx)` and `2·atan(height / 2 / fy)`.
+    pub fn pinhole(width: usize, height: usize, fx: f64, fy: f64, position: [f64; 3], yaw: f64) -> FovCamera {
+        let fov = |n: usize, f: f64| 2.0 * (n as f64 / 2.0 / f).atan().to_degrees();
+        FovCamera::level(width, height, fov(width, fx), fov(height, fy), position, yaw)
+    }
+
     /// Checks the geometry.
     pub fn validate(&self) -> Result<()> {
         let fov = |v: f64| v > 0.0 && v < 180.0;

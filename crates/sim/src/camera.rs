@@ -134,14 +134,6 @@ impl CameraModel {
         [CameraModel::front(), CameraModel::rear(), CameraModel::left(), CameraModel::right()]
     }
 
-    /// Horizontal and vertical field of view (degrees).
-    pub fn fov_deg(&self) -> [f64; 2] {
-        [
-            2.0 * (self.width as f64 / 2.0 / self.fx).atan().to_degrees(),
-            2.0 * (self.height as f64 / 2.0 / self.fy).atan().to_degrees(),
-        ]
-    }
-
     /// The camera's pose in the building: origin and the world directions of its x, y, z
     /// axes, for the base at `base` (`[x, y, yaw]`) on a floor at `floor_z`.
     pub fn frame(&self, base: [f64; 3], floor_z: f64) -> ([f64; 3], [[f64; 3]; 3]) {
@@ -161,15 +153,8 @@ impl CameraModel {
 
     /// The camera as eq. (9)-(10) and the elevator detection see it.
     pub fn fov_camera(&self) -> storey_perceive::elevator::FovCamera {
-        let [h, v] = self.fov_deg();
-        storey_perceive::elevator::FovCamera::level(
-            self.width,
-            self.height,
-            h,
-            v,
-            [self.mount[0], self.mount[1], self.mount[2]],
-            self.mount[3],
-        )
+        let [x, y, z, yaw] = self.mount;
+        storey_perceive::elevator::FovCamera::pinhole(self.width, self.height, self.fx, self.fy, [x, y, z], yaw)
     }
 
     /// Its pinhole intrinsics (for a marker's pose).

@@ -74,6 +74,37 @@ impl<'a> Reader<'a> {
     }
 }
 
+/// The messages at `path` under `buf`: the message fields numbered `path[0]` of `buf`,
+/// then the fields numbered `path[1]` of each of those, and so on.
+fn nested<'a>(buf: &'a [u8], path: &[u64]) -> Result<Vec<&'a [u8]>, Fail> {
+    let mut level = vec![buf];
+    for &number in path {
+        let mut next = Vec::new();
+        for m in level {
+            let mut r = Reader::new(m);
+            while let Some((n, w)) = r.field()? {
+                if let (true, Wire::Bytes(b)) = (n == number, w) {
+                    next.push(b);
+                }
+            }
+        }
+        level = next;
+    }
+    Ok(level)
+}
+
+/// Fields 1 and 2 of a two-field message (a key and its value), the last of each.
+fn fields(buf: &[u8]) -> Result<[Option<Wire<'_>>; 2], Fail> {
+    let mut out = [None, None];
+    let mut r = Reader::new(buf);
+    while let Some((n, w)) = r.field()? {
+        if let 1 | 2 = n {
+            out[n as usize - 1] = Some(w);
+        }
+    }
+    Ok(out)
+}
+
 fn string(w: Wire<'_>, what: &str) -> Result<String, Fail> {
     match w {
         Wire::Bytes(b) => String::from_utf8(b.to_vec()).map_err(|_| format!("{what}: not UTF-8")),
@@ -300,25 +331,12 @@ fn value_info(buf: &[u8]) -> Result<ValueInfo, Fail> {
             // TypeProto.tensor_type (1) → Tensor.shape (2) → TensorShapeProto.dim (1) →
             // Dimension.dim_value (1) | dim_param (2).
             (2, Wire::Bytes(ty)) => {
-                let mut t = Reader::new(ty);
-                while let Some((n, w)) = t.field()? {
-                    let (1, Wire::Bytes(tensor)) = (n, w) else { continue };
-                    let mut s = Reader::new(tensor);
-                    while let Some((n, w)) = s.field()? {
-                        let (2, Wire::Bytes(shape)) = (n, w) else { continue };
-                        let mut d = Reader::new(shape);
-                        while let Some((n, w)) = d.field()? {
-                            let (1, Wire::Bytes(dim)) = (n, w) else { continue };
-                            let mut v = Reader::new(dim);
-                            let mut value = None;
-                            while let Some((n, w)) = v.field()? {
-                                if let (1, Wire::Varint(x)) = (n, w) {
-                                    value = usize::try_from(x).ok();
-                                }
-                            }
-                            out.shape.push(value);
-                        }
-                    }
+                for dim in nested(ty, &[1, 2, 1])? {
+                    let [value, _] = fields(dim)?;
+                    out.shape.push(match value {
+                        Some(Wire::Varint(x)) => usize::try_from(x).ok(),
+                        _ => None,
+                    });
                 }
             }
             _ => {}
@@ -375,29 +393,18 @@ pub fn model(buf: &[u8]) -> Result<ModelProto, Fail> {
             }
             (8, Wire::Bytes(b)) => {
                 // OperatorSetIdProto: domain (1), version (2).
-                let (mut domain, mut version) = (String::new(), 0);
-                let mut o = Reader::new(b);
-                while let Some((n, w)) = o.field()? {
-                    match n {
-                        1 => domain = string(w, "opset_import.domain")?,
-                        2 => version = int(w, "opset_import.version")?,
-                        _ => {}
-                    }
-                }
+                let [domain, version] = fields(b)?;
+                let domain = domain.map(|w| string(w, "opset_import.domain")).transpose()?.unwrap_or_default();
+                let version = version.map(|w| int(w, "opset_import.version")).transpose()?.unwrap_or(0);
                 if domain.is_empty() || domain == "ai.onnx" {
                     out.opset = out.opset.max(version);
                 }
             }
             (14, Wire::Bytes(b)) => {
-                let (mut k, mut v) = (String::new(), String::new());
-                let mut e = Reader::new(b);
-                while let Some((n, w)) = e.field()? {
-                    match n {
-                        1 => k = string(w, "metadata_props.key")?,
-                        2 => v = string(w, "metadata_props.value")?,
-                        _ => {}
-                    }
-                }
+                // StringStringEntryProto: key (1), value (2).
+                let [k, v] = fields(b)?;
+                let k = k.map(|w| string(w, "metadata_props.key")).transpose()?.unwrap_or_default();
+                let v = v.map(|w| string(w, "metadata_props.value")).transpose()?.unwrap_or_default();
                 out.metadata.insert(k, v);
             }
             _ => {}

@@ -857,15 +857,7 @@ impl Robot {
             .map_err(|e| e.to_string())?;
         let labels = segmenter.segment(&gray).map_err(|e| e.to_string())?;
         let m = &self.config.front_camera;
-        let fov = |n: usize, f: f64| 2.0 * (n as f64 / 2.0 / f).atan().to_degrees();
-        let cam = FovCamera::level(
-            image.width,
-            image.height,
-            fov(image.width, m.fx),
-            fov(image.height, m.fy),
-            [m.x_m, m.y_m, m.z_m],
-            m.yaw_rad,
-        );
+        let cam = FovCamera::pinhole(image.width, image.height, m.fx, m.fy, [m.x_m, m.y_m, m.z_m], m.yaw_rad);
         let points: Vec<[f64; 3]> = sweep
             .points
             .iter()
