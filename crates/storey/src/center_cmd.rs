@@ -115,15 +115,15 @@ pub fn run(a: CenterArgs) -> Result<()> {
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
         let url = server.url();
-        println!("control center at {url} (database {})", a.db.display());
+        outln!("control center at {url} (database {})", a.db.display());
         match &new_token {
-            Some(t) => println!("operator token: {t} (made now, shown once; STOREY_OPERATOR_TOKEN overrides)"),
+            Some(t) => outln!("operator token: {t} (made now, shown once; STOREY_OPERATOR_TOKEN overrides)"),
             None if std::env::var("STOREY_OPERATOR_TOKEN").is_err() => {
-                println!("operator token: the one printed at the first start (STOREY_OPERATOR_TOKEN overrides)")
+                outln!("operator token: the one printed at the first start (STOREY_OPERATOR_TOKEN overrides)")
             }
             None => {}
         }
-        println!("dashboard: {url}/dashboard?token=…");
+        outln!("dashboard: {url}/dashboard?token=…");
         server.wait().await;
         Ok(())
     })
@@ -158,7 +158,7 @@ async fn drive_tour(ws: &mut Socket, link: &mut RobotLink, st: &mut Script, d: &
                 }
                 Some(CenterMsg::Refused { status, message, .. }) => eprintln!("refused: {status} {message}"),
                 Some(CenterMsg::Tour { stops, tour }) if st.tour.is_none() => {
-                    println!(
+                    outln!(
                         "tour {tour}: {}",
                         stops.iter().map(|s| format!("{} → {}", s.parcel, s.room)).collect::<Vec<_>>().join(", ")
                     );
@@ -166,13 +166,13 @@ async fn drive_tour(ws: &mut Socket, link: &mut RobotLink, st: &mut Script, d: &
                     st.stops = stops.into();
                 }
                 Some(CenterMsg::OpenBox { parcel }) if st.at_door.as_deref() == Some(&parcel) => {
-                    println!("{parcel}: box open, delivered");
+                    outln!("{parcel}: box open, delivered");
                     st.at_door = None;
                     st.delivered += 1;
                     send(ws, link.send(RobotMsg::Delivered { parcel })).await?;
                 }
                 Some(CenterMsg::RecipientAbsent { parcel }) if st.at_door.as_deref() == Some(&parcel) => {
-                    println!("{parcel}: recipient absent, taking it back");
+                    outln!("{parcel}: recipient absent, taking it back");
                     st.at_door = None;
                     st.to_return.push(parcel);
                 }
@@ -209,7 +209,7 @@ async fn drive_tour(ws: &mut Socket, link: &mut RobotLink, st: &mut Script, d: &
                     };
                     send(ws, link.send(p)).await?;
                 }
-                println!("at {} with {}: waiting for the recipient", stop.room, stop.parcel);
+                outln!("at {} with {}: waiting for the recipient", stop.room, stop.parcel);
                 st.at_door = Some(stop.parcel.clone());
                 send(ws, link.send(RobotMsg::Arrived { parcel: stop.parcel })).await?;
             }
@@ -260,7 +260,7 @@ fn demo_robot(d: DemoRobotArgs) -> Result<()> {
             }
             match drive_tour(&mut ws, &mut link, &mut st, &d).await {
                 Ok(true) => {
-                    println!("tour done: {} delivered", st.delivered);
+                    outln!("tour done: {} delivered", st.delivered);
                     let _ = ws.close(None).await;
                     return Ok(());
                 }

@@ -96,7 +96,7 @@ pub fn run(cmd: CloudCommand) -> Result<()> {
         CloudCommand::Convert { input, output, encoding } => {
             let cloud = storey_cloud::read(&input)?;
             storey_cloud::write(&output, &cloud, encoding.encoding())?;
-            println!("{}: {} points written", output.display(), cloud.len());
+            outln!("{}: {} points written", output.display(), cloud.len());
             Ok(())
         }
         CloudCommand::Downsample { input, output, voxel, encoding, json } => {
@@ -147,7 +147,7 @@ fn info(file: &Path, as_json: bool) -> Result<()> {
             "bounds": bounds.map(|(min, max)| json!({"min": min, "max": max})),
             "invalid": invalid,
         });
-        println!("{out}");
+        outln!("{out}");
         return Ok(());
     }
     let fields: Vec<String> = cloud
@@ -158,17 +158,22 @@ fn info(file: &Path, as_json: bool) -> Result<()> {
             format!("{}:{}{count}", f.name, type_name(f.data.scalar_type()))
         })
         .collect();
-    println!("file     {} ({format})", file.display());
-    println!("points   {} ({invalid} invalid: non-finite or exactly at the origin)", cloud.len());
-    println!("fields   x y z {}", fields.join(" "));
+    outln!("file     {} ({format})", file.display());
+    outln!("points   {} ({invalid} invalid: non-finite or exactly at the origin)", cloud.len());
+    outln!("fields   x y z {}", fields.join(" "));
     let kind = if cloud.shape().is_some() { "organized" } else { "unorganized" };
-    println!("shape    {width} x {height} ({kind})");
+    outln!("shape    {width} x {height} ({kind})");
     match bounds {
-        Some((lo, hi)) => println!(
+        Some((lo, hi)) => outln!(
             "bounds   x {:.3} .. {:.3}, y {:.3} .. {:.3}, z {:.3} .. {:.3} m",
-            lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]
+            lo[0],
+            hi[0],
+            lo[1],
+            hi[1],
+            lo[2],
+            hi[2]
         ),
-        None => println!("bounds   none (no valid points)"),
+        None => outln!("bounds   none (no valid points)"),
     }
     Ok(())
 }
@@ -190,9 +195,9 @@ fn downsample(input: &Path, output: &Path, voxel: f32, encoding: Encoding, as_js
             "time_ms": ms,
             "output": output.display().to_string(),
         });
-        println!("{j}");
+        outln!("{j}");
     } else {
-        println!(
+        outln!(
             "{} -> {}: {} points ({} invalid dropped) -> {} at {voxel} m in {ms:.1} ms",
             input.display(),
             output.display(),
@@ -222,14 +227,17 @@ fn from_pcap(pcap: &Path, metadata: &Path, out: &Path, as_json: bool) -> Result<
             "partial_frames": s.partial_frames,
             "dropped_packets": s.errors,
         });
-        println!("{j}");
+        outln!("{j}");
     } else {
         for f in &frames {
-            println!("{} frame {} {} points", f["file"].as_str().unwrap_or_default(), f["frame_id"], f["points"]);
+            outln!("{} frame {} {} points", f["file"].as_str().unwrap_or_default(), f["frame_id"], f["points"]);
         }
-        println!(
+        outln!(
             "{} packets, {} complete frames written, {} partial frames skipped, dropped packets: {:?}",
-            s.packets, s.complete_frames, s.partial_frames, s.errors
+            s.packets,
+            s.complete_frames,
+            s.partial_frames,
+            s.errors
         );
     }
     Ok(())

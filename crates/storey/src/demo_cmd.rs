@@ -197,9 +197,9 @@ pub fn run(a: DemoArgs) -> Result<()> {
     }
     let (json, text, driven) = run_day(&a, a.day, &a.out, &map, robot, &say, start)?;
     if a.json {
-        println!("{json}");
+        outln!("{json}");
     } else {
-        print!("{text}");
+        out!("{text}");
     }
     driven
 }
@@ -258,16 +258,16 @@ fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, 
         "mean_err_m": mean_err, "days": days.len(), "seconds": start.elapsed().as_secs_f64()});
     if a.json {
         let list: Vec<_> = days.iter().map(|(d, _)| d.clone()).collect();
-        println!("{}", json!({"days": list, "totals": totals}));
+        outln!("{}", json!({"days": list, "totals": totals}));
     } else {
-        println!(
+        outln!(
             "date        mean_err_m (paper)   boardings (paper)  floors                 distance_m (paper)  parcels (paper)  docking"
         );
         for (k, (d, _)) in days.iter().enumerate() {
             let (m, b, dist) = TABLE2_FIGURES[k];
             let handled =
                 d["parcels"]["delivered"].as_u64().unwrap_or(0) + d["parcels"]["absent_returned"].as_u64().unwrap_or(0);
-            println!(
+            outln!(
                 "{}  {:10.4} ({m:.4})  {:9} ({b:5})  {:21}  {:10.1} ({dist:7.1})  {handled:7} ({:5})  {}",
                 TABLE2_DAYS[k].0,
                 d["mean_err_m"].as_f64().unwrap_or(f64::NAN),
@@ -280,7 +280,7 @@ fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, 
         }
         let paper_b: usize = TABLE2_FIGURES.iter().map(|f| f.1).sum();
         let paper_d: f64 = TABLE2_FIGURES.iter().map(|f| f.2).sum();
-        println!(
+        outln!(
             "totals: mean {mean_err:.4} m (paper 0.1513), {} boardings (paper {paper_b}), {:.1} m (paper {paper_d:.1}), {} parcels handled (paper 55): {delivered} delivered, {returned} returned (absent), {lost} lost; docking {successes}/{} (paper 15/15), {} collisions; {:.0} s",
             sum("boardings"),
             sum("distance_m"),

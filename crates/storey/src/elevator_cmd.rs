@@ -192,14 +192,14 @@ fn call(a: CallArgs) -> Result<()> {
     let json = a.json;
     let report = ride(&link, &a.from, &a.to, &RideOptions { hold_s: a.hold, timeout_s: a.timeout }, |e| {
         if !json {
-            println!("{:>8.2} s  {:<26} {}", e.t_s, e.topic, e.state);
+            outln!("{:>8.2} s  {:<26} {}", e.t_s, e.topic, e.state);
         }
     })?;
     link.close();
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?);
     } else if report.served {
-        println!("served: call {} from {} to {}", report.session_id, a.from, a.to);
+        outln!("served: call {} from {} to {}", report.session_id, a.from, a.to);
     }
     if !report.served {
         bail!("call {} not served: {}", report.session_id, report.reason.unwrap_or_default());

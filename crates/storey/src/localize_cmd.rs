@@ -71,14 +71,14 @@ pub fn run(a: LocalizeArgs) -> Result<()> {
     let ms: Vec<f64> = d.samples.iter().map(|s| s.times.total()).collect();
     let pct = |q: f64| quantile(&ms, q);
     if a.json {
-        println!(
+        outln!(
             "{}",
             json!({"scans": all.scans, "mean_err_m": all.mean_m, "max_err_m": all.max_m, "rms_err_m": all.rms_m,
                    "yaw_mean_err_deg": all.yaw_mean_deg, "failures": all.failures, "recoveries": all.recoveries,
                    "lost_scans": all.lost_scans, "median_ms": pct(0.5), "p99_ms": pct(0.99)})
         );
     } else {
-        println!(
+        outln!(
             "{} scans: error mean {:.3} m, max {:.3} m, RMS {:.3} m, yaw mean {:.2}°; {} rejected, {} recoveries; localization median {:.1} ms, p99 {:.1} ms",
             all.scans,
             all.mean_m,

@@ -2,6 +2,24 @@
 //!
 //! Exit codes: 0 success, 1 bad input or a failed run, 2 bad usage (from clap).
 
+/// `println!` for a command's output. A closed pipe (`storey ... | head`) ends the
+/// output quietly with exit 0, as ripgrep does; any other failure to write exits 1.
+/// (`println!` panics on both.)
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        $crate::stdout_done(writeln!(std::io::stdout().lock(), $($t)*))
+    }};
+}
+
+/// `print!` with `outln!`'s handling of a closed pipe.
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        $crate::stdout_done(write!(std::io::stdout().lock(), $($t)*))
+    }};
+}
+
 mod args;
 mod center_cmd;
 mod cloud_cmd;
@@ -67,6 +85,18 @@ enum Command {
     Tags(tags_cmd::TagsArgs),
     /// One local-planner scene (boarding or leaving an elevator car, a corridor with people): outcome, clearance, cycle times, a PNG of the bands.
     Teb(teb_cmd::TebArgs),
+}
+
+/// Ends the process when stdout cannot be written: quietly with 0 on a closed pipe
+/// (the reader has what it wanted), else with the error and 1.
+fn stdout_done(r: std::io::Result<()>) {
+    if let Err(e) = r {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing to stdout: {e}");
+        std::process::exit(1);
+    }
 }
 
 fn main() -> ExitCode {

@@ -68,7 +68,7 @@ pub enum MapCommand {
 /// One line about a written bundle.
 fn summary(out: &std::path::Path, b: &Bundle) {
     let g = &b.graph;
-    println!("{}: {} floors, {} nodes, {} edges", out.display(), g.floors.len(), g.nodes.len(), g.edges.len());
+    outln!("{}: {} floors, {} nodes, {} edges", out.display(), g.floors.len(), g.nodes.len(), g.edges.len());
 }
 
 /// Runs one `map` subcommand.
@@ -95,7 +95,7 @@ pub fn run(cmd: MapCommand) -> Result<()> {
         MapCommand::Check { dir, json } => check(&dir, json),
         MapCommand::Render { dir, out } => {
             for f in Bundle::load(&dir)?.render(&out)? {
-                println!("{}", f.display());
+                outln!("{}", f.display());
             }
             Ok(())
         }
@@ -119,11 +119,11 @@ pub fn run(cmd: MapCommand) -> Result<()> {
                 })
                 .collect();
             if json {
-                println!("{}", json!({"floors": rows}));
+                outln!("{}", json!({"floors": rows}));
             } else {
                 for s in &stacks {
                     let t = s.t_b_m.translation.vector;
-                    println!(
+                    outln!(
                         "floor {:<6} t = ({:.3}, {:.3}, {:.3}) m  yaw {:.3} deg  score {:.4}  {} shared points{}",
                         s.name,
                         t.x,
@@ -163,13 +163,13 @@ fn check(dir: &std::path::Path, as_json: bool) -> Result<()> {
         .map(|(id, fl)| json!({"id": id, "floors": fl.iter().map(|f| g.floors[f.0 as usize].name.clone()).collect::<Vec<_>>()}))
         .collect();
     if as_json {
-        println!(
+        outln!(
             "{}",
             json!({"floors": floors, "elevator_banks": banks, "errors": report.errors, "warnings": report.warnings})
         );
     } else {
         for f in &floors {
-            println!(
+            outln!(
                 "floor {:<6} elevation {:>6.2} m  {:>4} nodes {:>4} edges {:>3} destinations",
                 f["name"].as_str().unwrap_or(""),
                 f["elevation"].as_f64().unwrap_or(0.0),
@@ -179,10 +179,10 @@ fn check(dir: &std::path::Path, as_json: bool) -> Result<()> {
             );
         }
         for bk in &banks {
-            println!("elevator bank {} serves {}", bk["id"].as_str().unwrap_or(""), bk["floors"]);
+            outln!("elevator bank {} serves {}", bk["id"].as_str().unwrap_or(""), bk["floors"]);
         }
-        report.warnings.iter().for_each(|w| println!("warning: {w}"));
-        report.errors.iter().for_each(|e| println!("error: {e}"));
+        report.warnings.iter().for_each(|w| outln!("warning: {w}"));
+        report.errors.iter().for_each(|e| outln!("error: {e}"));
     }
     if !report.errors.is_empty() {
         bail!("{} error(s) in {}", report.errors.len(), dir.display());

@@ -219,18 +219,18 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
         "grid": grid_file.display().to_string(),
     });
     if a.json {
-        println!("{out}");
+        outln!("{out}");
         return Ok(());
     }
-    println!(
+    outln!(
         "drivable region: {} cells, r_max {:.2} m, boarded {}",
         region.area_cells(),
         region.r_max_m,
         region.boarded()
     );
     match &out["elevator"] {
-        serde_json::Value::Null => println!("elevator: none seen"),
-        e => println!(
+        serde_json::Value::Null => outln!("elevator: none seen"),
+        e => outln!(
             "elevator ({} camera): P_elev {}, P_reflected_robot {}, accepted {}; true door centre {}",
             e["camera"].as_str().unwrap_or("?"),
             e["p_elev"],
@@ -240,7 +240,7 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
         ),
     }
     for m in &markers {
-        println!(
+        outln!(
             "marker {} ({} camera): distance {} m, angle {}°",
             m["id"],
             m["camera"].as_str().unwrap_or("?"),
@@ -248,6 +248,6 @@ pub fn run(a: PerceiveArgs) -> Result<()> {
             m["angle_deg"]
         );
     }
-    println!("images in {}", a.out.display());
+    outln!("images in {}", a.out.display());
     Ok(())
 }

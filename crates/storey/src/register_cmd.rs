@@ -131,14 +131,14 @@ pub fn run(a: RegisterArgs) -> Result<()> {
             "transformation_probability": r.transformation_probability,
             "times_ms": stage_json,
         });
-        println!("{out}");
+        outln!("{out}");
         return Ok(());
     }
-    println!("T_target_source (maps source points into the target frame):");
+    outln!("T_target_source (maps source points into the target frame):");
     for row in &rows {
-        println!("  {:>11.6} {:>11.6} {:>11.6} {:>11.6}", row[0], row[1], row[2], row[3]);
+        outln!("  {:>11.6} {:>11.6} {:>11.6} {:>11.6}", row[0], row[1], row[2], row[3]);
     }
-    println!(
+    outln!(
         "converged {}  iterations {}  fitness {:.5} m²  inliers {}  overlap {:.1} %  degenerate {}",
         r.converged,
         r.iterations,
@@ -147,12 +147,12 @@ pub fn run(a: RegisterArgs) -> Result<()> {
         100.0 * r.overlap,
         r.degenerate
     );
-    println!("times (ms, median / min over {} runs):", a.repeat);
-    println!("  {:<10} {load_ms:>8.2}", "load");
+    outln!("times (ms, median / min over {} runs):", a.repeat);
+    outln!("  {:<10} {load_ms:>8.2}", "load");
     for k in ["filter", "downsample", "prepare", "align", "total"] {
         if let Some(v) = times.get(k) {
             let (med, min) = stats(v);
-            println!("  {k:<10} {med:>8.2} / {min:.2}");
+            outln!("  {k:<10} {med:>8.2} / {min:.2}");
         }
     }
     Ok(())

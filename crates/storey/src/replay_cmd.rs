@@ -256,11 +256,11 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         if let (Some(o), serde_json::Value::Object(stats)) = (out.as_object_mut(), read.stats) {
             o.extend(stats);
         }
-        println!("{out}");
+        outln!("{out}");
         return Ok(());
     }
-    println!("decode {decode_ms:.2} ms/frame, {}", read.summary);
-    println!(
+    outln!("decode {decode_ms:.2} ms/frame, {}", read.summary);
+    outln!(
         "{:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}  {}",
         "frame",
         "points",
@@ -278,7 +278,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             (Some(_), Some(true)) => format!("accepted {}", r["events"]),
             (Some(_), _) => format!("rejected {}", r["events"]),
         };
-        println!(
+        outln!(
             "{:>8} {:>8} {:>9.2} {:>9.3} {:>9.3} {:>9.3} {:>9.3}  {state}",
             r["frame_id"].as_u64().unwrap_or(0),
             r["points"].as_u64().unwrap_or(0),

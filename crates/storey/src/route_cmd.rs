@@ -67,12 +67,12 @@ pub fn run(a: RouteArgs) -> Result<()> {
         let t = p.order(s, &stops)?;
         let names: Vec<String> = t.order.iter().map(|&i| room_of(&p, i)).collect();
         if json {
-            println!(
+            outln!(
                 "{}",
                 json!({"order": names, "time_s": t.time_s, "descending_floor_time_s": t.descending_floor_time_s})
             );
         } else {
-            println!(
+            outln!(
                 "order {}  ({:.1} s; descending floors {:.1} s)",
                 names.join(" -> "),
                 t.time_s,
@@ -101,18 +101,18 @@ pub fn run(a: RouteArgs) -> Result<()> {
         })
         .collect();
     if a.json {
-        println!("{}", json!({"legs": legs, "length_m": r.length_m, "time_s": r.time_s}));
+        outln!("{}", json!({"legs": legs, "length_m": r.length_m, "time_s": r.time_s}));
         return Ok(());
     }
     for l in &legs {
         match l["kind"].as_str() {
-            Some("floor") => println!(
+            Some("floor") => outln!(
                 "drive on floor {:<4} {:>7.1} m {:>7.1} s",
                 l["floor"].as_str().unwrap_or(""),
                 l["length_m"].as_f64().unwrap_or(0.0),
                 l["time_s"].as_f64().unwrap_or(0.0)
             ),
-            _ => println!(
+            _ => outln!(
                 "elevator {} from {} to {} {:>7.1} s",
                 l["bank"].as_str().unwrap_or(""),
                 l["from"].as_str().unwrap_or(""),
@@ -121,7 +121,7 @@ pub fn run(a: RouteArgs) -> Result<()> {
             ),
         }
     }
-    println!("total {:.1} m, {:.1} s", r.length_m, r.time_s);
+    outln!("total {:.1} m, {:.1} s", r.length_m, r.time_s);
     Ok(())
 }
 

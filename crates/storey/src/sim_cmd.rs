@@ -75,9 +75,9 @@ pub fn run(c: SimCommand) -> Result<()> {
                         json!({"name": name, "scans": scans, "map_points": points, "path_m": length})
                     })
                     .collect();
-                println!("{}", json!({"dir": out, "floors": floors, "seconds": t.elapsed().as_secs_f64()}));
+                outln!("{}", json!({"dir": out, "floors": floors, "seconds": t.elapsed().as_secs_f64()}));
             } else {
-                println!(
+                outln!(
                     "surveyed {} floors into {} in {:.1} s; next: storey map build {}",
                     report.floors.len(),
                     out.display(),
@@ -103,15 +103,15 @@ pub fn run(c: SimCommand) -> Result<()> {
                 world.cars.iter().map(|c| json!({"name": c.name, "bank": world.banks[c.bank].name})).collect();
             let dock = world.dock.as_ref().map(|d| json!({"floor": world.floors[d.floor].name, "pose": d.pose}));
             if json {
-                println!("{}", json!({"name": world.spec.name, "floors": floors, "cars": cars, "dock": dock}));
+                outln!("{}", json!({"name": world.spec.name, "floors": floors, "cars": cars, "dock": dock}));
             } else {
-                println!("building {}: {} floors, {} cars", world.spec.name, world.floors.len(), world.cars.len());
+                outln!("building {}: {} floors, {} cars", world.spec.name, world.floors.len(), world.cars.len());
                 for f in &world.floors {
                     let rooms: Vec<&str> = f.rooms.iter().map(|r| r.number.as_str()).collect();
-                    println!("  floor {:<4} z {:6.2} m  {} rooms {}", f.name, f.z0, rooms.len(), rooms.join(" "));
+                    outln!("  floor {:<4} z {:6.2} m  {} rooms {}", f.name, f.z0, rooms.len(), rooms.join(" "));
                 }
                 if let Some(d) = &world.dock {
-                    println!("  dock on floor {} at ({:.2}, {:.2})", world.floors[d.floor].name, d.pose[0], d.pose[1]);
+                    outln!("  dock on floor {} at ({:.2}, {:.2})", world.floors[d.floor].name, d.pose[0], d.pose[1]);
                 }
             }
             Ok(())

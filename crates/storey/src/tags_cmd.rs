@@ -83,7 +83,7 @@ pub fn run(a: TagsArgs) -> Result<()> {
                     p.rms_px
                 );
             }
-            println!("{line}");
+            outln!("{line}");
         }
         let mut row = json!({
             "id": t.id,
@@ -105,9 +105,9 @@ pub fn run(a: TagsArgs) -> Result<()> {
         rows.push(row);
     }
     if a.json {
-        println!("{}", json!({"image": a.image, "width": w, "height": h, "family": a.family, "tags": rows, "ms": ms}));
+        outln!("{}", json!({"image": a.image, "width": w, "height": h, "family": a.family, "tags": rows, "ms": ms}));
     } else {
-        println!("{} tag(s) in {}×{} ({}) in {ms:.1} ms", tags.len(), w, h, a.image.display());
+        outln!("{} tag(s) in {}×{} ({}) in {ms:.1} ms", tags.len(), w, h, a.image.display());
     }
     Ok(())
 }

@@ -53,9 +53,9 @@ pub fn run_cmd(a: &TebArgs) -> Result<()> {
             "goal_err_m": o.goal_err_m,
             "cycle_ms": {"median": median, "p99": p99},
         });
-        println!("{j}");
+        outln!("{j}");
     } else {
-        println!(
+        outln!(
             "{:?} seed {}: {} in {:.1} s, goal error {:.3} m, {} contacts, closest approach {:.3} m, cycle median {median:.2} ms, p99 {p99:.2} ms; bands in {}",
             a.scene,
             a.seed,
@@ -67,7 +67,7 @@ pub fn run_cmd(a: &TebArgs) -> Result<()> {
             png.display()
         );
         for c in &o.contacts {
-            println!(
+            outln!(
                 "  contact at {:.1} s, ({:.2}, {:.2}), with {}",
                 c.time,
                 c.position[0],

@@ -71,3 +71,23 @@ fn bad_buildings_and_options_are_clear_errors() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--day must be 1-15"));
 }
+
+/// `storey ... | head`: the reader closes the pipe before storey writes. That ends the
+/// output quietly with exit 0, as in ripgrep, not a "failed printing to stdout" panic.
+#[test]
+fn a_closed_pipe_ends_the_output_without_a_panic() {
+    for args in [&["sim", "info", "--building", "B"][..], &["sim", "info", "--building", "B", "--json"][..]] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_storey"))
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn storey");
+        // Building B takes milliseconds to build, so the pipe is closed before the first write.
+        drop(child.stdout.take());
+        let o = child.wait_with_output().expect("wait");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {err}");
+    }
+}
