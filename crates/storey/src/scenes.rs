@@ -7,7 +7,7 @@
 
 use anyhow::{Context, Result, anyhow, bail};
 use std::time::Instant;
-use storey_plan::teb::Band;
+use storey_plan::teb::{Band, densify};
 use storey_sim::{BuildingSpec, LaserModel, Sim};
 use storey_task::{Controller, ControllerKind, LocalContext, PurePursuit, RobotConfig, Stop, TebController, Velocity};
 
@@ -112,19 +112,6 @@ fn jitter(seed: u64, k: u64) -> f64 {
     // `hash_uniform` mixes `x + γ`: subtracting γ keeps the draws of `seed·γ + k·c`.
     let key = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(k.wrapping_mul(0xBF58_476D_1CE4_E5B9));
     storey_sim::rng::hash_uniform(key.wrapping_sub(0x9E37_79B9_7F4A_7C15)) * 2.0 - 1.0
-}
-
-/// Points every 0.1 m along a polyline.
-fn densify(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
-    let mut out = vec![pts[0]];
-    for w in pts.windows(2) {
-        let n = ((w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) / 0.1).ceil().max(1.0) as usize;
-        out.extend((1..=n).map(|i| {
-            let f = i as f64 / n as f64;
-            [w[0][0] + f * (w[1][0] - w[0][0]), w[0][1] + f * (w[1][1] - w[0][1])]
-        }));
-    }
-    out
 }
 
 /// Sets the scene up.
@@ -247,11 +234,11 @@ fn setup(spec: &BuildingSpec, scene: Scene, s: &SceneSetup) -> Result<Staged> {
             let p = [door.center[0] + dir[0] * 1.4 + 0.1 * j(1), door.center[1] + dir[1] * 1.4 + 0.1 * j(2)];
             let face = (door.center[1] + out[1] * 0.6 - p[1]).atan2(door.center[0] + out[0] * 0.6 - p[0]);
             let start = [p[0], p[1], face + 5f64.to_radians() * j(3)];
-            (start, densify(&[[p[0], p[1]], at(0.7), at(0.0), inside]), false)
+            (start, densify(&[[p[0], p[1]], at(0.7), at(0.0), inside], 0.1), false)
         }
         Scene::Exit | Scene::ExitWithPerson => {
             let start = [inside[0] + 0.05 * j(1), inside[1] + 0.05 * j(2), into + 3f64.to_radians() * j(3)];
-            (start, densify(&[[start[0], start[1]], at(0.0), at(1.4)]), true)
+            (start, densify(&[[start[0], start[1]], at(0.0), at(1.4)], 0.1), true)
         }
         Scene::Corridor => unreachable!("handled above"),
     };

@@ -152,6 +152,59 @@ fn a_ride_from_8_to_4_in_an_empty_building_b() {
     assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
 }
 
+/// One cycle of a move into or out of a car: the phase, the time since the previous
+/// cycle, and the commanded `(v, w)` before and now.
+type DoorMove = (RidePhase, f64, [f64; 2], [f64; 2]);
+
+/// The commands of a ride 8 -> 4 while the robot drives into and out of the car.
+fn door_moves(controller: storey_task::ControllerKind) -> (RobotConfig, Vec<DoorMove>) {
+    let mut config = RobotConfig { controller, ..RobotConfig::default() };
+    config.elevator.aim = BoardingAim::Map;
+    let mut h = harness_with("B", false, config.clone());
+    h.start_at("805", 0.0).expect("start");
+    let mut out = Vec::new();
+    let (mut last, mut t_last) = ([0.0; 2], 0.0);
+    let end = run(&mut h, "404", 900.0, |h| {
+        let (t, c) = {
+            let sim = h.sim();
+            (sim.time, sim.robot.as_ref().map_or([0.0; 2], |r| [r.command.0, r.command.1]))
+        };
+        if let TaskState::Elevator { phase: p @ (RidePhase::Boarding | RidePhase::Exiting), .. } = h.robot.state() {
+            out.push((*p, t - t_last, last, c));
+        }
+        (last, t_last) = (c, t);
+    });
+    assert!(matches!(end, TaskState::Arrived { .. }), "{end:?}");
+    assert_eq!((h.rides, collisions(&h)), (1, 0));
+    (config, out)
+}
+
+/// Issue 19/22: with the timed elastic band (the default controller) the moves into and
+/// out of the car are the band's: in reverse out of it (Fig. 15 f-h), within the band's
+/// speed and acceleration limits at every cycle. Pure pursuit cannot drive backwards, so
+/// with it the robot makes those moves straight itself, at the door speed from one cycle
+/// to the next: more than the acceleration limit (what tells the two apart here).
+#[test]
+fn the_moves_into_and_out_of_the_car_are_the_bands() {
+    use storey_task::ControllerKind;
+    let (config, moves) = door_moves(ControllerKind::Teb);
+    let t = &config.teb;
+    let exits: Vec<_> = moves.iter().filter(|m| m.0 == RidePhase::Exiting).collect();
+    assert!(moves.iter().any(|m| m.0 == RidePhase::Boarding && m.3[0] > 0.1), "drove in");
+    assert!(exits.iter().any(|m| m.3[0] < -0.1), "drove out in reverse");
+    assert!(exits.iter().all(|m| m.3[0] <= 1e-9), "never forwards out of it");
+    for (phase, dt, before, c) in &moves {
+        let ctx = format!("{phase:?}: {before:?} -> {c:?} in {dt:.2} s");
+        assert!(c[0] <= t.v_max_mps + 1e-9 && c[0] >= -t.v_max_reverse_mps - 1e-9, "{ctx}");
+        assert!((c[0] - before[0]).abs() <= t.a_max_mps2 * dt + 1e-6, "{ctx}");
+        assert!((c[1] - before[1]).abs() <= t.alpha_max_rps2 * dt + 1e-6, "{ctx}");
+    }
+    let (config, moves) = door_moves(ControllerKind::PurePursuit);
+    let a = config.teb.a_max_mps2;
+    let jumps = moves.iter().filter(|(_, dt, before, c)| (c[0] - before[0]).abs() > a * dt + 1e-6).count();
+    assert!(jumps > 0, "the straight moves jump to the door speed");
+}
+
 /// Issue 17: which car a node is of is the map's data (`storey:car`), not its name. The
 /// survey's bundle with the names that carry a car and a floor (`A1@8`, `A1-hall@8`)
 /// renamed to another convention (`Lift A1, level 8`) and the halls unnamed: the robot
@@ -417,9 +470,22 @@ fn a_bank_out_of_service_sends_the_robot_through_another_bank() {
     around_a_bank_out_of_service(harness(common::TWO_BANKS, false));
 }
 
-/// A person in the car ends the robot's door hold (the API, as an operator's client) as
-/// the robot starts in, and with `press_close` also presses the close-door button.
-fn door_closing(press_close: bool) -> Harness {
+/// How far (m) the robot's true centre is past the door line of car `lift` on its floor
+/// (negative: still in the hall).
+fn past_the_door_m(h: &Harness, lift: usize) -> f64 {
+    let sim = h.sim();
+    let Some(r) = sim.robot.as_ref() else { return f64::NEG_INFINITY };
+    let door = sim.world.cars[lift].door(r.floor);
+    -((r.pose[0] - door.center[0]) * door.out[0] + (r.pose[1] - door.center[1]) * door.out[1])
+}
+
+/// A person in the car ends the robot's door hold (the API, as an operator's client) and
+/// presses the close-door button while the robot boards: with `half_in`, once the
+/// robot's true centre is 0.35 m past the door line (more than half way from the hall
+/// node, 0.6 m before the door, to the car's centre, 1.1 m in), else as it starts in.
+/// The trigger is the robot's true place, not a time, so it means the same whatever the
+/// robot does before it starts in (a look by the camera).
+fn door_closing(half_in: bool) -> Harness {
     let mut h = harness("B", false);
     h.start_at("805", 0.0).expect("start");
     let other = h.with_service(|s| s.open(vec!["robotcall/storey".into()]));
@@ -427,17 +493,19 @@ fn door_closing(press_close: bool) -> Harness {
     let end = run(&mut h, "404", 900.0, |h| {
         if !released && in_phase(h, RidePhase::Boarding) {
             let d = decks(h)[0];
+            let lift = lift_of(h, d);
+            if half_in && past_the_door_m(h, lift) < 0.35 {
+                return;
+            }
             let f = format!(
                 r#"{{"type":"lift-call-api-v2","requestId":1,"buildingId":"building:storey","groupId":"1","callType":"hold_open","payload":{{"request_id":1,"time":"2026-01-05T08:00:00Z","lift_deck":{d},"served_area":8000,"hard_time":0,"soft_time":0}}}}"#
             );
             h.with_service(|s| s.handle(other, &f));
-            if press_close {
-                let lift = lift_of(h, d);
-                h.sim_mut().elevators.cars[lift].dwell_left = 0.0;
-            }
+            h.sim_mut().elevators.cars[lift].dwell_left = 0.0;
             released = true;
         }
     });
+    assert!(released, "the hold was released while the robot boarded");
     assert!(matches!(end, TaskState::Arrived { .. }), "{end:?} {:?}", h.transitions);
     assert_eq!((h.rides, collisions(&h)), (1, 0));
     h
@@ -445,7 +513,7 @@ fn door_closing(press_close: bool) -> Harness {
 
 #[test]
 fn a_door_closing_before_the_robot_is_half_in_makes_it_back_out_and_call_again() {
-    let h = door_closing(true);
+    let h = door_closing(false);
     let why = reasons(&h);
     assert!(why.contains(&Reason::DoorClosing) && why.contains(&Reason::BackedOut), "{why:?}");
     assert!(decks(&h).len() >= 2, "called again");
@@ -453,7 +521,7 @@ fn a_door_closing_before_the_robot_is_half_in_makes_it_back_out_and_call_again()
 
 #[test]
 fn a_door_closing_once_the_robot_is_half_in_lets_it_ride() {
-    let h = door_closing(false);
+    let h = door_closing(true);
     let why = reasons(&h);
     assert!(!why.contains(&Reason::DoorClosing), "{why:?}");
     assert_eq!(decks(&h).len(), 1, "one call");

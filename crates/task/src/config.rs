@@ -222,11 +222,14 @@ pub struct ElevatorOptions {
     /// Once the car stands open, the robot waits this long before it moves in: people
     /// get out first (s).
     pub let_out_s: f64,
-    /// Speed through a car door, in and out (m/s).
+    /// Speed through a car door, in and out (m/s), when the robot makes those moves
+    /// straight itself: with a controller that cannot drive backwards (pure pursuit).
+    /// The timed elastic band drives them within its own limits (`[teb]`).
     pub door_mps: f64,
     /// Turn rate while aligning with the door (rad/s).
     pub align_rps: f64,
-    /// Clearance kept ahead of the base's footprint in the doorway (m).
+    /// Clearance kept ahead of the base's footprint in the doorway (m), in the straight
+    /// moves (`door_mps`).
     pub clearance_m: f64,
     /// The way into the car may be blocked this long (a person stepping out) before the
     /// robot lets the car go and calls again (s).
@@ -292,7 +295,6 @@ pub enum SegmenterSource {
 #[serde(rename_all = "kebab-case")]
 pub enum BoardingAim {
     /// The car's centre, the map's elevator node.
-    #[default]
     Map,
     /// The paper's way: before the car opens, `look_back_m` behind the hall node, the
     /// front camera's segmentation (`segmenter`: storey's own network unless set) fused
@@ -300,7 +302,8 @@ pub enum BoardingAim {
     /// (`P_reflected_robot`), accepted by the mirror rule near the car's node. The aim is
     /// the door's centre moved in square to the mirror (the reflection lies on its normal
     /// through the robot) to the depth of the map's centre. Without an accepted look (no
-    /// segmenter, the car already open, nothing seen), the map's centre.
+    /// segmenter, the car already open, nothing seen), the map's centre. The default.
+    #[default]
     Camera,
 }
 
@@ -321,7 +324,7 @@ impl Default for ElevatorOptions {
             max_calls: 10,
             inside_share: 0.7,
             settle_scans: 5,
-            aim: BoardingAim::Map,
+            aim: BoardingAim::Camera,
             fusion: storey_perceive::elevator::FusionOptions::default(),
             mirror_radius_m: 2.0,
             look_tries: 5,

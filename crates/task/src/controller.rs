@@ -40,6 +40,14 @@ pub trait Controller {
     fn set_path(&mut self, path: &[[f64; 2]]);
     /// The command for this step.
     fn compute(&mut self, ctx: &LocalContext) -> Result<Velocity, Stop>;
+    /// Drives the paths set from now on backwards (`true`) or forwards; returns whether
+    /// this controller can. One that can also drives the robot into and out of elevator
+    /// cars (out in reverse, seed paper Fig. 15 f-h); for one that cannot, the robot makes
+    /// those moves straight itself.
+    fn set_reverse(&mut self, reverse: bool) -> bool {
+        let _ = reverse;
+        false
+    }
 }
 
 /// Gain of the turn on the spot (rad/s per rad of heading error) ...

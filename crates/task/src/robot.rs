@@ -630,7 +630,7 @@ impl Robot {
         let rear = frame.rear_laser.as_ref().map(|s| s.points_in_base(&self.config.rear_laser)).unwrap_or_default();
         if matches!(self.state, TaskState::Elevator { .. }) {
             self.look(frame, pose.pose);
-            return self.ride_step(pose.pose, (&front, &rear), now, requests);
+            return self.ride_step(pose.pose, (&front, &rear), now, dt, requests);
         }
         if matches!(self.state, TaskState::Docking { .. }) {
             return self.dock_step(pose.pose, frame, (&front, &rear), now, requests);
@@ -678,6 +678,8 @@ impl Robot {
             _ => Vec::new(),
         };
         if a.leg_start.is_none() {
+            // Forwards again after a move out of a car in reverse that ended early.
+            self.controller.set_reverse(false);
             self.controller.set_path(&path);
             a.leg_start = Some(now);
             a.leg_length_m = path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();

@@ -56,14 +56,6 @@ impl TebController {
         self.teb.bands()
     }
 
-    /// Drive the path backwards (out of an elevator car, Fig. 15 f-h).
-    pub fn set_reverse(&mut self, reverse: bool) {
-        if reverse != self.reverse {
-            self.reverse = reverse;
-            self.teb.reset();
-        }
-    }
-
     /// `target` reached from the last command within the acceleration limits over `dt`.
     fn ramp(&mut self, target: Velocity, dt: f64) -> Velocity {
         let (a, alpha) = (self.limits[0] * dt, self.limits[1] * dt);
@@ -79,6 +71,15 @@ impl Controller for TebController {
         self.path = path.to_vec();
         self.progress = 0;
         self.teb.reset();
+    }
+
+    /// Drives the path backwards (out of an elevator car, Fig. 15 f-h).
+    fn set_reverse(&mut self, reverse: bool) -> bool {
+        if reverse != self.reverse {
+            self.reverse = reverse;
+            self.teb.reset();
+        }
+        true
     }
 
     fn compute(&mut self, ctx: &LocalContext) -> std::result::Result<Velocity, Stop> {

@@ -22,6 +22,7 @@
 use super::Robot;
 use super::motion::{Drive, Move, Settle, Settled, straight, turn_to};
 use crate::config::BoardingAim;
+use crate::controller::{LocalContext, Stop};
 use crate::output::{ElevatorRequest, Request, Velocity};
 use crate::pose::{Pose2, flatten, planar, wrap};
 use crate::state::{BlockReason, ElevatorFailure, Reason, RidePhase, TaskState};
@@ -38,6 +39,10 @@ const RESUBSCRIBE_S: f64 = 240.0;
 const RESEND_S: f64 = 10.0;
 /// The group the bank's directory is read from before it is known.
 const FIRST_GROUP: &str = "1";
+/// A move into or out of a car by the local controller ends this close to its goal (m),
+/// or the phase's tolerance when that is larger: the band's goal tolerance in the Fig. 15
+/// scenes.
+const DOOR_MOVE_TOLERANCE_M: f64 = 0.1;
 
 /// What the robot knows of the bank: its directory once read, and the requests for it.
 #[derive(Default)]
@@ -98,6 +103,9 @@ pub(super) struct Ride {
     /// What the boarding goal is nearest to (map frame): the look's [`camera_aim`], or
     /// `None` for the map's car centre.
     aim: Option<[f64; 2]>,
+    /// The goal and direction the local controller's path was last set to in a move
+    /// into or out of the car ([`Robot::door_move`]).
+    local: Option<([f64; 2], bool)>,
 }
 
 impl Robot {
@@ -153,6 +161,7 @@ impl Robot {
             look_tries: 0,
             looked: false,
             aim: None,
+            local: None,
         });
         let state = TaskState::Elevator { phase: RidePhase::Calling, ride: request, goal };
         self.transition(state, Reason::ElevatorReached);
@@ -498,6 +507,7 @@ impl Robot {
         pose: Pose2,
         lasers: (&[[f64; 2]], &[[f64; 2]]),
         now: f64,
+        dt: f64,
         requests: &mut Vec<Request>,
     ) -> Velocity {
         let Some(phase) = self.ride.as_ref().map(|r| r.phase) else { return Velocity::default() };
@@ -621,7 +631,7 @@ impl Robot {
                 if let Some(r) = self.ride.as_mut() {
                     r.target = Some(target);
                 }
-                match self.straight(pose, target, false, front, 0.05) {
+                match self.door_move(pose, target, false, lasers, dt, 0.05) {
                     Move::Go(v) => {
                         self.unblocked();
                         v
@@ -655,10 +665,16 @@ impl Robot {
             RidePhase::Exiting => {
                 let Some(car) = car else { return self.car_lost(now) };
                 self.renew_hold(requests, now, to_area);
-                let behind = wrap((car.exit_hall[1] - pose[1]).atan2(car.exit_hall[0] - pose[0]) - pose[2]).abs()
-                    > std::f64::consts::FRAC_PI_2;
-                let ahead = if behind { rear } else { front };
-                match self.straight(pose, car.exit_hall, behind, ahead, 0.08) {
+                // The way it faces decides (the same move out of a car it drove into or
+                // through): the direction is fixed when the move starts.
+                let behind = match self.ride.as_ref().and_then(|r| r.local) {
+                    Some((to, reverse)) if to == car.exit_hall => reverse,
+                    _ => {
+                        wrap((car.exit_hall[1] - pose[1]).atan2(car.exit_hall[0] - pose[0]) - pose[2]).abs()
+                            > std::f64::consts::FRAC_PI_2
+                    }
+                };
+                match self.door_move(pose, car.exit_hall, behind, lasers, dt, 0.08) {
                     Move::Go(v) => v,
                     Move::Blocked => Velocity::default(),
                     Move::Arrived => {
@@ -682,7 +698,7 @@ impl Robot {
                 // The doors held while the base is in the doorway (a car that has left
                 // refuses the hold, and there is no door to close on it).
                 self.renew_hold(requests, now, from_area);
-                match self.straight(pose, car.hall, true, rear, 0.08) {
+                match self.door_move(pose, car.hall, true, lasers, dt, 0.08) {
                     Move::Go(v) => v,
                     Move::Blocked => Velocity::default(),
                     Move::Arrived => {
@@ -890,6 +906,46 @@ impl Robot {
             door: door.map(|l| in_map(l.centre)),
             accepted: det.accepted,
         })
+    }
+
+    /// A move into or out of the car to `to`, in reverse when `reverse`. With a local
+    /// controller that drives backwards too (the timed elastic band, the default) it is
+    /// that controller's, along the straight line from where the move starts (seed paper
+    /// Fig. 15: boarding past people in the car, the exit in reverse), within
+    /// `max(tolerance_m, 0.1 m)` of the goal; with another, [`straight`] at the door
+    /// speed. Blocked: something in the way that the band cannot pass.
+    fn door_move(
+        &mut self,
+        pose: Pose2,
+        to: [f64; 2],
+        reverse: bool,
+        lasers: (&[[f64; 2]], &[[f64; 2]]),
+        dt: f64,
+        tolerance_m: f64,
+    ) -> Move {
+        let (front, rear) = lasers;
+        let Some(local) = self.ride.as_ref().map(|r| r.local) else { return Move::Blocked };
+        if local != Some((to, reverse)) {
+            if !self.controller.set_reverse(reverse) {
+                return self.straight(pose, to, reverse, if reverse { rear } else { front }, tolerance_m);
+            }
+            self.controller.set_path(&storey_plan::teb::densify(&[[pose[0], pose[1]], to], 0.1));
+            if let Some(r) = self.ride.as_mut() {
+                r.local = Some((to, reverse));
+            }
+        }
+        let ctx = LocalContext { pose, front, rear, dt, goal_tolerance_m: tolerance_m.max(DOOR_MOVE_TOLERANCE_M) };
+        match self.controller.compute(&ctx) {
+            Ok(v) => Move::Go(v),
+            Err(Stop::Obstacle) => Move::Blocked,
+            Err(Stop::GoalReached | Stop::NoPath) => {
+                self.controller.set_reverse(false);
+                if let Some(r) = self.ride.as_mut() {
+                    r.local = None;
+                }
+                Move::Arrived
+            }
+        }
     }
 
     /// [`straight`] at the elevator's door speed and turn rate.
