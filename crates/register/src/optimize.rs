@@ -41,6 +41,9 @@ pub struct OptimizerOptions {
     pub degenerate_ratio: f64,
     /// Sum the per-point terms on rayon's pool (else serially, the reference order).
     pub parallel: bool,
+    /// Move in x, y, z and yaw only: roll and pitch stay the start's (clouds of level
+    /// floors, stacked on each other). The steps rotate about the z axis only.
+    pub planar: bool,
 }
 
 impl Default for OptimizerOptions {
@@ -53,6 +56,7 @@ impl Default for OptimizerOptions {
             max_step_m: 1.0,
             degenerate_ratio: 1e-2,
             parallel: true,
+            planar: false,
         }
     }
 }
@@ -70,6 +74,7 @@ pub(crate) struct OptimizerPatch {
     max_step_m: Option<f64>,
     degenerate_ratio: Option<f64>,
     parallel: Option<bool>,
+    planar: Option<bool>,
 }
 
 impl OptimizerPatch {
@@ -83,6 +88,7 @@ impl OptimizerPatch {
             max_step_m: self.max_step_m.unwrap_or(base.max_step_m),
             degenerate_ratio: self.degenerate_ratio.unwrap_or(base.degenerate_ratio),
             parallel: self.parallel.unwrap_or(base.parallel),
+            planar: self.planar.unwrap_or(base.planar),
         }
     }
 }
@@ -324,8 +330,26 @@ fn clamp_step(mut d: Vector6<f64>, max_step: f64) -> Vector6<f64> {
     d
 }
 
+/// `lin` with roll and pitch (δ's first two rows) held: their gradient zero and their
+/// rows and columns of H cut loose, with H's largest diagonal on their diagonal (so
+/// that the held directions neither move nor read as degenerate).
+fn hold_roll_pitch(mut lin: Linearized) -> Linearized {
+    let top = lin.h.diagonal().max().max(1e-12);
+    for k in 0..2 {
+        lin.h.row_mut(k).fill(0.0);
+        lin.h.column_mut(k).fill(0.0);
+        lin.h[(k, k)] = top;
+        lin.b[k] = 0.0;
+    }
+    lin
+}
+
 /// Minimizes `obj` from `init`.
 pub fn optimize(obj: &impl Objective, init: &Isometry3<f64>, o: &OptimizerOptions) -> Outcome {
+    let linearize = |obj, t: &Isometry3<f64>, derivatives, parallel| {
+        let lin = linearize(obj, t, derivatives, parallel);
+        if o.planar && derivatives { hold_roll_pitch(lin) } else { lin }
+    };
     let mut t = *init;
     let mut lin = linearize(obj, &t, true, o.parallel);
     let mut lambda = match o.method {

@@ -154,6 +154,44 @@ fn known_motion_is_recovered_exactly() {
     }
 }
 
+/// `planar` (floors stacked on each other are level): a motion in x, y, z and yaw is
+/// recovered by each method with roll and pitch exactly the start's (0); a motion with a
+/// 2° roll keeps that roll unrecovered, where the full 6 DoF recovers it.
+#[test]
+fn planar_registration_moves_in_x_y_z_and_yaw_only() {
+    let Some((target, _, _)) = load() else { return };
+    let level = Isometry3::new(Vector3::new(0.31, -0.12, 0.04), Vector3::new(0.0, 0.0, 0.09));
+    let tilted = Isometry3::new(Vector3::new(0.31, -0.12, 0.04), Vector3::new(2f64.to_radians(), 0.0, 0.09));
+    for (method, leaf, target_leaf) in
+        [(MethodKind::Gicp, 0.25, None), (MethodKind::Vgicp, 0.25, None), (MethodKind::Ndt, 0.5, Some(0.25))]
+    {
+        let mut settings =
+            Settings { method, downsample_m: leaf, target_downsample_m: target_leaf, ..Default::default() };
+        settings.gicp.optimizer.planar = true;
+        settings.vgicp.optimizer.planar = true;
+        settings.ndt.optimizer.planar = true;
+        let source = moved(&target, &level, &mut noise(7));
+        let r = register(&target, &source, &Isometry3::identity(), &settings, &mut |_, _| {}).unwrap();
+        let (et, er) = se3::pose_error(&level, &r.transform);
+        let axis = r.transform.rotation.scaled_axis();
+        eprintln!("{method:?} planar: {et:.5} m, {:.4} deg, axis {axis:?}", er.to_degrees());
+        assert!(et < 0.01 && er.to_degrees() < 0.1, "{method:?}: {et} m {} deg", er.to_degrees());
+        assert!(axis.x == 0.0 && axis.y == 0.0, "{method:?}: roll and pitch moved: {axis:?}");
+        let source = moved(&target, &tilted, &mut noise(7));
+        let r = register(&target, &source, &Isometry3::identity(), &settings, &mut |_, _| {}).unwrap();
+        let axis = r.transform.rotation.scaled_axis();
+        assert!(axis.x == 0.0 && axis.y == 0.0, "{method:?}: roll and pitch moved: {axis:?}");
+        let (_, er) = se3::pose_error(&tilted, &r.transform);
+        assert!(er.to_degrees() > 1.9, "{method:?}: the held roll is 2° off, not {} deg", er.to_degrees());
+        settings.gicp.optimizer.planar = false;
+        settings.vgicp.optimizer.planar = false;
+        settings.ndt.optimizer.planar = false;
+        let r = register(&target, &source, &Isometry3::identity(), &settings, &mut |_, _| {}).unwrap();
+        let (et, er) = se3::pose_error(&tilted, &r.transform);
+        assert!(et < 0.01 && er.to_degrees() < 0.1, "{method:?} in 6 DoF: {et} m {} deg", er.to_degrees());
+    }
+}
+
 /// Parallel and serial reductions agree (the serial order is the reference).
 #[test]
 fn parallel_matches_serial() {

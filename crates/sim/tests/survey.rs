@@ -53,22 +53,17 @@ fn survey_of_building_b_stacks_back_to_the_truth() {
 /// Issue 17: stacking was tested on the built-in buildings only. Building C (a test spec:
 /// a basement, floors named B1/G/M, a 4 m x 4 m stairwell in a corner as the only shared
 /// structure, car doors facing east), surveyed with three seeds (other random floor frames
-/// and drifts each time), stacks with no warning and every floor within 0.5°, but NOT
-/// within the 5 cm the built-ins reach: measured when written, G 1.7-7.9 cm and M 7.5-13.2
-/// cm off with yaw errors of 0.1-0.3° and confident scores (0.007-0.12 m²). The small
-/// stairwell pins the yaw only to a few tenths of a degree, which is centimetres at the
-/// frame origins 25 m away, and M is worse than G on every seed (each floor registers on
-/// the floor below, so errors chain). With the LiDAR's range noise drawn near-Gaussian
-/// (`fast_normal`, issue 23's speed-up) instead of by Box-Muller, the same three seeds
-/// gave G 4.3 / 2.2 / 8.9 cm and M 4.4 / 4.9 / 15.7 cm (0.09-0.24°): the error depends on
-/// the noise's draw as much as on the seed, which is the weakness itself. The bound here,
-/// 20 cm, guards what holds today; the 5 cm target is open in issue 17.
+/// and drifts each time), stacks within the built-ins' 5 cm / 0.5°. With NDT alone in 6
+/// DoF it did not: G 2-9 cm and M 4-16 cm off (0.1-0.24°) with confident scores, the
+/// small stairwell pinning the tilt and the yaw only to a few tenths of a degree, which is
+/// centimetres at the frame origins 25 m away. Registering level (x, y, z, yaw) and
+/// refining NDT's pose by GICP at a 0.1 m leaf gave at most 3.8 cm / 0.11° when written.
 #[test]
 fn survey_of_a_third_building_with_a_basement_stacks_back_to_the_truth_on_several_seeds() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/c.toml");
     let text = std::fs::read_to_string(path).expect("c.toml");
     for seed in [1, 2, 3] {
         let spec = BuildingSpec::parse(&text, path).expect("spec");
-        check_spec(spec, &format!("C (seed {seed})"), &SurveyOptions { seed, ..SurveyOptions::default() }, 0.2);
+        check_spec(spec, &format!("C (seed {seed})"), &SurveyOptions { seed, ..SurveyOptions::default() }, 0.05);
     }
 }

@@ -8,7 +8,8 @@ use storey_sim::{BuildingSpec, SurveyOptions, survey};
 
 /// Version of the cached survey: bump when the simulator or survey changes its output
 /// (a change of the built-in spec changes the key by itself).
-pub const CACHE_VERSION: &str = "building-B survey v3 (os1-64x512, 0.75 m steps, 0.1 m voxels, seed 1)";
+pub const CACHE_VERSION: &str =
+    "building-B survey v4 (os1-64x512, 0.75 m steps, 0.1 m voxels, seed 1; stacked level, NDT then GICP)";
 
 /// The cache key of the current simulator and spec.
 pub fn cache_key() -> String {
@@ -33,7 +34,7 @@ pub fn survey_cached(root: &Path, fresh: bool, say: &mut dyn FnMut(&str)) -> Res
     say(&format!("surveying building B into {} (once; cached after)", dir.display()));
     let spec = BuildingSpec::builtin("B").context("built-in building B")?;
     survey(spec, &dir, &SurveyOptions::default(), say)?;
-    say("stacking the floors (NDT on the stairwell, eq. 1)");
+    say("stacking the floors (NDT then GICP on the stairwell, eq. 1)");
     let mut bundle = Bundle::load(&dir)?;
     let stacks = bundle.build(&StackOptions::default(), 0.2)?;
     for s in &stacks {

@@ -115,7 +115,7 @@ pub fn run(cmd: MapCommand) -> Result<()> {
                 .map(|s| {
                     let m = s.t_b_m.to_homogeneous();
                     let rows: Vec<[f64; 4]> = (0..4).map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]]).collect();
-                    json!({"name": s.name, "T_B_M": rows, "score": s.score, "overlap_points": s.overlap_points, "warning": s.warning})
+                    json!({"name": s.name, "T_B_M": rows, "score": s.score, "overlap_points": s.overlap_points, "warning": s.warning, "unrefined": s.unrefined})
                 })
                 .collect();
             if json {
@@ -133,6 +133,7 @@ pub fn run(cmd: MapCommand) -> Result<()> {
                         s.score,
                         s.overlap_points,
                         s.warning.as_deref().map(|w| format!("  WARNING: {w}")).unwrap_or_default()
+                            + &s.unrefined.as_deref().map(|u| format!("  (NDT only: {u})")).unwrap_or_default()
                     );
                 }
             }
