@@ -3,9 +3,10 @@
 //! by its declared height `z_bias`; the merged map `U_{1:n}` is built from all of them.
 //!
 //! The paper registers onto the accumulated `U_{1:k-1}`. Measured on the simulator's
-//! surveys with NDT alone in 6 DoF (before the two steps below), the shared areas of every floor below as the target did worse: building B's
-//! worst floor 2.9 -> 5.0 cm, building C's (a test spec with a small corner stairwell)
-//! top floor 9.9 cm / 0.30 -> 3.9 cm / 0.90 deg; so floor k-1 it is, and errors chain.
+//! surveys with NDT alone in 6 DoF (before the two steps below), the shared areas of
+//! every floor below as the target did worse: building B's worst floor 2.9 -> 5.0 cm,
+//! building C's (a test spec with a small corner stairwell) top floor 9.9 cm / 0.30 ->
+//! 3.9 cm / 0.90 deg; so floor k-1 it is, and errors chain.
 //!
 //! Both sides of a registration are brought to floor level first (the shared points below
 //! are lowered by that floor's height), so NDT solves the in-plane pose of the shared
