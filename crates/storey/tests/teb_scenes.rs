@@ -77,14 +77,13 @@ fn fig15_f_h_leaving_in_reverse_alone_and_with_a_person() {
 }
 
 /// Three people coming the other way down building B's 3rd-floor corridor (from outside
-/// 305 to the floor's farthest room): no contact, each run within twice the time it takes
-/// with the corridor empty and on average within 1.65 times. The local-planner issue asks
-/// 1.5 for each run; measured when this was written: mean 1.58, slowest 1.79, where the
-/// band waits behind two people side by side instead of passing them (the clearance of
-/// 0.5 m to people that makes every seed contact-free costs that time: at 0.4 m the mean
-/// was 1.47 with 1-3 runs of 20 touching someone).
+/// 305 to the floor's farthest room): no contact, and each run within 1.5 times the time
+/// it takes with the corridor empty (the local-planner issue's bound). Measured when this
+/// was written, with the band's time weight 6: free 25.2 s, slowest run 1.40, mean 1.26.
+/// With teb's time weight 1 the slowest was 1.79 (mean 1.55): the band waited behind two
+/// people side by side instead of passing them.
 #[test]
-fn a_corridor_with_three_people_costs_about_half_again_the_free_time() {
+fn a_corridor_with_three_people_costs_at_most_half_again_the_free_time() {
     let spec = BuildingSpec::builtin("B").expect("B");
     let free = run(&spec, Scene::Corridor, &SceneSetup { empty: true, ..SceneSetup::default() }).expect("free");
     assert!(free.success, "the empty corridor: {free:?}");
@@ -93,8 +92,7 @@ fn a_corridor_with_three_people_costs_about_half_again_the_free_time() {
     let ratios: Vec<f64> = runs.iter().map(|o| o.time_s / free.time_s).collect();
     let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
     eprintln!("free {:.1} s; with people {ratios:.2?} of it, mean {mean:.2}", free.time_s);
-    assert!(mean <= 1.65, "mean {mean:.2} of the free time");
     for (seed, r) in ratios.iter().enumerate() {
-        assert!(*r <= 2.0, "seed {seed}: {r:.2} of the free time");
+        assert!(*r <= 1.5, "seed {seed}: {r:.2} of the free time (mean {mean:.2})");
     }
 }

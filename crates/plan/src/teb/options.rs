@@ -105,9 +105,14 @@ pub struct TebWeights {
     /// Driving forwards, or backwards when the band is asked to reverse (teb
     /// `weight_kinematics_forward_drive` 1).
     pub direction: f64,
-    /// Minimum turning radius (teb `weight_kinematics_turning_radius` 1).
+    /// Minimum turning radius (teb `weight_kinematics_turning_radius` 1; 6 here, as the
+    /// time weight: against that at 1, a car-like band cut a 2 m quarter turn tighter
+    /// than its 1 m radius in 6 commands, `tests/teb.rs`).
     pub turning_radius: f64,
-    /// Time optimality (teb `weight_optimaltime` 1).
+    /// Time optimality (teb `weight_optimaltime` 1; 6 here). In the corridor with three
+    /// people (`teb_scenes.rs`, 20 seeds, the slowest run over the free-corridor time):
+    /// at 1, 1.79 (mean 1.55); at 4, 1.76; at 5, 1.58; at 6, 1.40 (mean 1.25); at 8 and
+    /// 12, 1.40 and 1.45 but with contacts. Every run touched nobody from 1 to 6.
     pub time: f64,
     /// Shortest path (teb `weight_shortest_path` 0).
     pub shortest_path: f64,
@@ -132,8 +137,8 @@ impl Default for TebWeights {
             angular_acceleration: 1.0,
             nonholonomic: 1000.0,
             direction: 1.0,
-            turning_radius: 1.0,
-            time: 1.0,
+            turning_radius: 6.0,
+            time: 6.0,
             shortest_path: 0.0,
             obstacle: 50.0,
             inflation: 0.1,
