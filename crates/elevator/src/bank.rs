@@ -1,9 +1,13 @@
 //! The `Bank` trait: what a group of elevator cars must offer for the protocol to be
 //! served over it. No transport types here: the simulator's cars implement it, and a
-//! test can implement it with a few lines.
+//! test can implement it with a few lines. The types are serde (the bank bridge,
+//! [`crate::bridge`], carries them as JSON).
+
+use serde::{Deserialize, Serialize};
 
 /// What the doors of a car are doing (the protocol's `doors` states).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum DoorState {
     /// Shut.
     Closed,
@@ -16,7 +20,8 @@ pub enum DoorState {
 }
 
 /// How a car moves (the protocol's `moving_state`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Motion {
     /// Level at a floor, not moving.
     Standing,
@@ -29,7 +34,7 @@ pub enum Motion {
 }
 
 /// One car's state at this moment.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CarView {
     /// Height of the car floor (m).
     pub z_m: f64,
@@ -54,7 +59,7 @@ pub struct CarView {
 }
 
 /// One car of the bank's layout.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LiftLayout {
     /// Name (RMF's `lift_name`).
     pub name: String,
@@ -67,7 +72,7 @@ pub struct LiftLayout {
 }
 
 /// A group of cars that share a dispatcher (KONE's `group`).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GroupLayout {
     /// Name.
     pub name: String,
@@ -76,7 +81,7 @@ pub struct GroupLayout {
 }
 
 /// The fixed description of a bank: floors, groups, cars.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Layout {
     /// Floor names bottom to top (the building's own level names).
     pub floors: Vec<String>,
@@ -106,4 +111,16 @@ pub trait Bank {
     fn hold_doors(&mut self, lift: usize, hold: bool);
     /// Advances the bank by `dt` seconds.
     fn advance(&mut self, dt: f64);
+
+    /// Takes the state of cars that run elsewhere (a [`crate::bridge::RemoteBank`], fed by
+    /// the simulator that drives them). A bank whose cars are its own refuses.
+    fn feed(&mut self, _state: crate::bridge::BankState) -> std::result::Result<(), String> {
+        Err("this bank's cars are its own: serve a remote bank (storey elevator serve --remote-cars)".into())
+    }
+
+    /// The commands given since the last call, for cars that run elsewhere to carry out
+    /// (a bank whose cars are its own has carried them out already: none).
+    fn take_commands(&mut self) -> Vec<crate::bridge::Command> {
+        Vec::new()
+    }
 }

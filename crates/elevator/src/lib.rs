@@ -6,7 +6,8 @@
 //! The [`server`] (feature `server`) puts a `Service` behind the token endpoint and the
 //! `/stream-v2` WebSocket; the [`client`] (feature `client`) is the robot's side: token,
 //! socket, reconnect and resume, behind a handle that is polled and never blocks.
-//! Data flow: robot ⇄ client ⇄ WebSocket ⇄ server ⇄ Service ⇄ Bank (the simulator's cars).
+//! Data flow: robot ⇄ client ⇄ WebSocket ⇄ server ⇄ Service ⇄ Bank (the simulator's cars,
+//! in process, or in another process over the [`bridge`]).
 //!
 //! ```
 //! use storey_elevator::protocol::{parse, Request};
@@ -17,6 +18,7 @@
 #[cfg(any(feature = "server", feature = "client"))]
 pub mod b64;
 mod bank;
+pub mod bridge;
 #[cfg(feature = "client")]
 pub mod client;
 mod error;

@@ -6,7 +6,9 @@
 //! `grant_type=client_credentials&scope=…`), `GET /api/v{1,2}/application/self/resources`
 //! (Bearer, `application/inventory`), `GET /stream-v2?accessToken=…` (subprotocol
 //! `koneapi`; a bad token is a plain 401), and `POST /sim/faults` (Basic client
-//! credentials, body one fault as [`crate::parse_fault`] reads it).
+//! credentials, body one fault as [`crate::parse_fault`] reads it), and `GET /sim/bank`
+//! (Basic client credentials, a WebSocket): the [`crate::bridge`] by which a simulator
+//! drives the cars of a [`crate::bridge::RemoteBank`].
 
 use crate::bank::Bank;
 use crate::error::{Error, Result};
@@ -24,6 +26,7 @@ use serde_json::json;
 use std::collections::{BTreeMap, HashMap};
 use std::hash::{BuildHasher, Hasher, RandomState};
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot};
@@ -176,6 +179,8 @@ impl<B: Bank> Inner<B> {
 struct Shared<B: Bank> {
     inner: Mutex<Inner<B>>,
     options: ServerOptions,
+    /// A simulator drives the bank over `/sim/bank` (one at a time).
+    bridged: AtomicBool,
 }
 
 impl<B: Bank> Shared<B> {
@@ -205,6 +210,7 @@ impl<B: Bank + Send + 'static> Server<B> {
         let shared = Arc::new(Shared {
             inner: Mutex::new(Inner { service, conns: HashMap::new(), tokens: BTreeMap::new() }),
             options,
+            bridged: AtomicBool::new(false),
         });
         let listener = tokio::net::TcpListener::bind(listen)
             .await
@@ -216,6 +222,7 @@ impl<B: Bank + Send + 'static> Server<B> {
             .route("/api/v2/application/self/resources", get(resources::<B>))
             .route("/stream-v2", get(stream::<B>))
             .route("/sim/faults", post(faults::<B>))
+            .route("/sim/bank", get(bank_bridge::<B>))
             .with_state(shared.clone());
         let (stop, stopped) = oneshot::channel::<()>();
         let ticker = shared.clone();
@@ -415,14 +422,21 @@ async fn resources<B: Bank + Send + 'static>(State(s): State<Arc<Shared<B>>>, he
     }
 }
 
+/// The test hooks' check: the request carries the server's client credentials (Basic).
+fn client_credentials(o: &ServerOptions, headers: &HeaderMap) -> std::result::Result<(), Response> {
+    match basic_auth(headers) {
+        Some((id, secret)) if id == o.client_id && secret == o.client_secret => Ok(()),
+        _ => Err(json_error(StatusCode::UNAUTHORIZED, "invalid_client", "Basic client credentials required")),
+    }
+}
+
 async fn faults<B: Bank + Send + 'static>(
     State(s): State<Arc<Shared<B>>>,
     headers: HeaderMap,
     body: String,
 ) -> Response {
-    match basic_auth(&headers) {
-        Some((id, secret)) if id == s.options.client_id && secret == s.options.client_secret => {}
-        _ => return json_error(StatusCode::UNAUTHORIZED, "invalid_client", "Basic client credentials required"),
+    if let Err(refused) = client_credentials(&s.options, &headers) {
+        return refused;
     }
     let mut g = s.lock();
     match parse_fault(body.trim()).and_then(|(at, f)| g.service.schedule(at, f).map(|()| at)) {
@@ -431,6 +445,89 @@ async fn faults<B: Bank + Send + 'static>(
             (StatusCode::CREATED, axum::Json(json!({ "scheduled_at_s": at }))).into_response()
         }
         Err(e) => json_error(StatusCode::BAD_REQUEST, "bad_fault", &e),
+    }
+}
+
+/// `GET /sim/bank`: a simulator's cars behind this server ([`crate::bridge`]).
+async fn bank_bridge<B: Bank + Send + 'static>(
+    State(s): State<Arc<Shared<B>>>,
+    headers: HeaderMap,
+    ws: WebSocketUpgrade,
+) -> Response {
+    if let Err(refused) = client_credentials(&s.options, &headers) {
+        return refused;
+    }
+    if s.bridged.swap(true, Ordering::SeqCst) {
+        return json_error(StatusCode::CONFLICT, "bridged", "another simulator drives this bank's cars");
+    }
+    ws.on_upgrade(move |socket| async move {
+        run_bridge(socket, &s).await;
+        s.bridged.store(false, Ordering::SeqCst);
+    })
+}
+
+/// How long the bridge waits for the simulator's hello.
+const BRIDGE_HELLO_S: u64 = 10;
+
+async fn run_bridge<B: Bank + Send + 'static>(mut socket: WebSocket, s: &Shared<B>) {
+    use crate::bridge::{Frame, layout_difference};
+    async fn say(socket: &mut WebSocket, f: &Frame) -> bool {
+        let text = serde_json::to_string(f).unwrap_or_default();
+        socket.send(Message::Text(text.into())).await.is_ok()
+    }
+    async fn refuse(mut socket: WebSocket, message: String) {
+        let _ = say(&mut socket, &Frame::Error { message: message.clone() }).await;
+        let reason: String = message.chars().take(100).collect();
+        let _ = socket.send(Message::Close(Some(CloseFrame { code: 4400, reason: reason.into() }))).await;
+    }
+    let hello = tokio::time::timeout(Duration::from_secs(BRIDGE_HELLO_S), socket.next()).await;
+    let layout = match hello {
+        Ok(Some(Ok(Message::Text(t)))) => match serde_json::from_str::<Frame>(&t) {
+            Ok(Frame::Hello { layout }) => layout,
+            Ok(other) => return refuse(socket, format!("expected hello, got {other:?}")).await,
+            Err(e) => return refuse(socket, format!("frame {t:?}: {e}")).await,
+        },
+        _ => return refuse(socket, format!("no hello within {BRIDGE_HELLO_S} s")).await,
+    };
+    let ours = s.lock().service.bank().layout();
+    if let Some(d) = layout_difference(&ours, &layout) {
+        return refuse(socket, format!("this server's cars are not the simulator's: {d}")).await;
+    }
+    if !say(&mut socket, &Frame::Ready).await {
+        return;
+    }
+    while let Some(Ok(m)) = socket.next().await {
+        let t = match m {
+            Message::Text(t) => t,
+            Message::Close(_) => break,
+            _ => continue,
+        };
+        let state = match serde_json::from_str::<Frame>(&t) {
+            Ok(Frame::State(st)) => st,
+            Ok(other) => return refuse(socket, format!("expected a state, got {other:?}")).await,
+            Err(e) => return refuse(socket, format!("frame {t:?}: {e}")).await,
+        };
+        let reply = {
+            let mut g = s.lock();
+            let before = g.service.bank().now();
+            let now = state.now;
+            match g.service.bank_mut().feed(state) {
+                Ok(()) => {
+                    g.service.advance(now - before);
+                    g.flush();
+                    Ok(g.service.bank_mut().take_commands())
+                }
+                Err(e) => Err(e),
+            }
+        };
+        match reply {
+            Ok(commands) => {
+                if !say(&mut socket, &Frame::Commands { commands }).await {
+                    break;
+                }
+            }
+            Err(e) => return refuse(socket, e).await,
+        }
     }
 }
 

@@ -453,7 +453,7 @@ fn run_day(
             }
             d.queue_parcels(trip.len());
             if a.faults {
-                d.with_service(|s| s.inject(storey_elevator::Fault::CancelNextCall));
+                d.with_service(|s| s.inject(storey_elevator::Fault::CancelNextCall))?;
                 faults.push(format!("trip {}: the first elevator call cancelled", k + 1));
             }
             say(&format!("trip {}: {} parcels for {:?}", k + 1, trip.len(), trip));

@@ -6,6 +6,7 @@ use clap::{Args, Subcommand};
 use std::io::Write;
 use std::net::SocketAddr;
 use std::time::Duration;
+use storey_elevator::bridge::RemoteBank;
 use storey_elevator::client::{ClientOptions, Event, Link};
 use storey_elevator::ride::{RideOptions, ride};
 use storey_elevator::server::{Server, ServerOptions};
@@ -34,8 +35,14 @@ pub struct ServeArgs {
     #[arg(long, default_value_t = 1.0)]
     speed: f64,
     /// The building's people walk and ride the cars too (calls of their own, full cars).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "remote_cars")]
     people: bool,
+    /// The cars are a simulator's in another process, which connects to `/sim/bank` with
+    /// these client credentials and drives them (`storey_elevator::bridge`); the bank's
+    /// clock is then that simulator's and `--speed` does not apply. The building must be
+    /// the simulator's (the layouts are compared when it connects).
+    #[arg(long)]
+    remote_cars: bool,
     /// The client id the token endpoint accepts.
     #[arg(long, default_value = "storey")]
     client_id: String,
@@ -115,57 +122,75 @@ fn serve(a: ServeArgs) -> Result<()> {
     let sim = Sim::new(spec);
     let (floors, cars) = (sim.world.floors.len(), sim.world.cars.len());
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let how = if a.remote_cars {
+        // The server's clock is the simulator's that drives the cars: no ticker advances it.
+        options.manual_clock = true;
+        "cars driven by a simulator over /sim/bank".to_string()
+    } else {
+        format!("{}x real time", a.speed)
+    };
+    let title = format!("elevator bank of {} ({cars} cars, {floors} floors)", a.building);
     rt.block_on(async move {
-        let server = Server::start(sim, options, a.listen).await?;
-        for (at, f) in faults {
-            server.schedule(at, f).map_err(|e| anyhow::anyhow!("--fault: {e}"))?;
+        if a.remote_cars {
+            let bank = RemoteBank::new(Bank::layout(&sim));
+            serve_bank(Server::start(bank, options, a.listen).await?, &faults, &title, &how).await
+        } else {
+            serve_bank(Server::start(sim, options, a.listen).await?, &faults, &title, &how).await
         }
-        let (id, secret) = server.credentials();
-        let url = server.url();
-        let b = server.with(|s| s.site().building_id.clone());
-        let layout = server.with(|s| s.bank().layout());
-        // Best effort: a closed stdout does not stop the bank.
-        let mut out = std::io::stdout().lock();
-        let _ = writeln!(
-            out,
-            "elevator bank of {} ({cars} cars, {floors} floors) at {url} ({}x real time)",
-            a.building, a.speed
-        );
-        let _ = writeln!(out, "client id: {id}");
-        let _ = writeln!(out, "client secret: {secret}");
-        let bid = &b["building:".len()..];
-        let _ = writeln!(
-            out,
-            "token: POST {url}/api/v2/oauth2/token (Basic auth, scope callgiving/group:{bid}:GROUP, one per group)"
-        );
-        let _ = writeln!(
-            out,
-            "socket: ws{}/stream-v2?accessToken=… (subprotocol koneapi), buildingId {b}, groupId GROUP",
-            &url[4..]
-        );
-        for (g, group) in layout.groups.iter().enumerate() {
-            let lifts: Vec<&str> =
-                group.lifts.iter().filter_map(|&l| layout.lifts.get(l)).map(|l| l.name.as_str()).collect();
-            let id = Site::group_id(g);
-            let _ = writeln!(
-                out,
-                "group {id}: bank {} (cars {}), scope {}",
-                group.name,
-                lifts.join(", "),
-                Site::call_scope(bid, &id)
-            );
-        }
-        let (from, to) =
-            (layout.floors.first().cloned().unwrap_or_default(), layout.floors.last().cloned().unwrap_or_default());
-        let _ = writeln!(
-            out,
-            "ride: storey elevator call --url {url} --client-secret {secret} --from {from} --to {to} [--group GROUP]"
-        );
-        let _ = out.flush();
-        drop(out);
-        server.wait().await;
-        Ok(())
     })
+}
+
+/// Schedules the faults, prints how to reach the server, and serves until stopped.
+async fn serve_bank<B: Bank + Send + 'static>(
+    server: Server<B>,
+    faults: &[(f64, storey_elevator::Fault)],
+    title: &str,
+    how: &str,
+) -> Result<()> {
+    for (at, f) in faults {
+        server.schedule(*at, f.clone()).map_err(|e| anyhow::anyhow!("--fault: {e}"))?;
+    }
+    let (id, secret) = server.credentials();
+    let url = server.url();
+    let b = server.with(|s| s.site().building_id.clone());
+    let layout = server.with(|s| s.bank().layout());
+    // Best effort: a closed stdout does not stop the bank.
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{title} at {url} ({how})");
+    let _ = writeln!(out, "client id: {id}");
+    let _ = writeln!(out, "client secret: {secret}");
+    let bid = &b["building:".len()..];
+    let _ = writeln!(
+        out,
+        "token: POST {url}/api/v2/oauth2/token (Basic auth, scope callgiving/group:{bid}:GROUP, one per group)"
+    );
+    let _ = writeln!(
+        out,
+        "socket: ws{}/stream-v2?accessToken=… (subprotocol koneapi), buildingId {b}, groupId GROUP",
+        &url[4..]
+    );
+    for (g, group) in layout.groups.iter().enumerate() {
+        let lifts: Vec<&str> =
+            group.lifts.iter().filter_map(|&l| layout.lifts.get(l)).map(|l| l.name.as_str()).collect();
+        let id = Site::group_id(g);
+        let _ = writeln!(
+            out,
+            "group {id}: bank {} (cars {}), scope {}",
+            group.name,
+            lifts.join(", "),
+            Site::call_scope(bid, &id)
+        );
+    }
+    let (from, to) =
+        (layout.floors.first().cloned().unwrap_or_default(), layout.floors.last().cloned().unwrap_or_default());
+    let _ = writeln!(
+        out,
+        "ride: storey elevator call --url {url} --client-secret {secret} --from {from} --to {to} [--group GROUP]"
+    );
+    let _ = out.flush();
+    drop(out);
+    server.wait().await;
+    Ok(())
 }
 
 fn call(a: CallArgs) -> Result<()> {

@@ -13,9 +13,10 @@ use nalgebra::Isometry3;
 use std::collections::VecDeque;
 use std::path::Path;
 use std::time::Instant;
+use storey_elevator::bridge::{BankLink, Command, apply, state_of};
 use storey_elevator::client::{ClientOptions, Link};
 use storey_elevator::server::{Server, ServerOptions};
-use storey_elevator::{Out, Service, Site, SiteOptions, message};
+use storey_elevator::{Bank, Layout, Out, Service, Site, SiteOptions, message};
 use storey_localize::{Confidence, Event, StageTimes};
 use storey_map::{Bundle, FloorId};
 use storey_sim::{CameraModel, LaserModel, LidarModel, MaskErrors, SharedSim, Sim, SimSegmenter};
@@ -120,6 +121,11 @@ enum Bus {
     /// socket client ([`Link`]) on the other end: real sockets, real time between them.
     /// The runtime is held for the server's tasks.
     Socket { server: Server<SharedSim>, link: Link, _runtime: tokio::runtime::Runtime },
+    /// The elevator server in another process (`storey elevator serve --remote-cars`): the
+    /// robot's socket client talks to it, and this simulator's cars are its bank over the
+    /// bridge: their state after each step, the server's commands carried out before the
+    /// next.
+    Remote { bank: Box<BankLink>, layout: Layout, commands: Vec<Command>, link: Link },
 }
 
 /// A robot driven in a simulated building.
@@ -315,6 +321,39 @@ impl Harness {
         Ok(h)
     }
 
+    /// [`Harness::new`], against an elevator server in another process: `url` is what
+    /// `storey elevator serve --remote-cars` prints, `client_id` and `client_secret` its
+    /// credentials. This simulator's cars become that server's bank over the bridge
+    /// (`storey_elevator::bridge`; the server checks they are its building's), and the
+    /// robot's socket client rides them through it. Faults are injected at the server
+    /// (`--fault`, `POST /sim/faults`). Not deterministic: the sockets take real time.
+    pub fn over_remote(
+        sim: Sim,
+        map: &Path,
+        options: HarnessOptions,
+        url: &str,
+        client_id: &str,
+        client_secret: &str,
+    ) -> Result<Harness> {
+        let mut h = Harness::new(sim, map, options)?;
+        let (layout, state) = {
+            let sim = h.sim();
+            let layout = Bank::layout(&*sim);
+            let state = state_of(&*sim, &layout);
+            (layout, state)
+        };
+        let mut bank = BankLink::connect(url, client_id, client_secret, &layout, std::time::Duration::from_secs(10))
+            .with_context(|| format!("driving the cars of the elevator server at {url}"))?;
+        // The server sees the cars as they are before the robot's first request.
+        let commands = bank.exchange(&state).with_context(|| format!("the first state to {url}"))?;
+        let mut client = ClientOptions::new(url, client_id, client_secret);
+        let b = &h.options.site.building;
+        client.scopes = (0..layout.groups.len()).map(|g| Site::call_scope(b, &Site::group_id(g))).collect();
+        let link = Link::connect(client)?;
+        h.bus = Bus::Remote { bank: Box::new(bank), layout, commands, link };
+        Ok(h)
+    }
+
     /// The simulator, locked: read it, or change it (a test placing a person). The lock is
     /// not reentrant: keep the guard within one statement (`h.sim().time`), or bind what
     /// you need and drop it before the next `sim()`, `cycle()` or `go_to()`.
@@ -328,11 +367,15 @@ impl Harness {
     }
 
     /// Runs `f` on the elevator service that serves the simulator's cars (a test
-    /// injecting a fault, reading its ids, acting as another client).
-    pub fn with_service<R>(&mut self, f: impl FnOnce(&mut Service<SharedSim>) -> R) -> R {
+    /// injecting a fault, reading its ids, acting as another client); an error when that
+    /// service runs in another process ([`Harness::over_remote`]).
+    pub fn with_service<R>(&mut self, f: impl FnOnce(&mut Service<SharedSim>) -> R) -> Result<R> {
         match &mut self.bus {
-            Bus::Local { service, .. } => f(service),
-            Bus::Socket { server, .. } => server.with(f),
+            Bus::Local { service, .. } => Ok(f(service)),
+            Bus::Socket { server, .. } => Ok(server.with(f)),
+            Bus::Remote { .. } => {
+                bail!("the elevator service runs in another process: inject faults there (--fault, POST /sim/faults)")
+            }
         }
     }
 
@@ -372,7 +415,7 @@ impl Harness {
                     _ => None,
                 })
                 .collect(),
-            Bus::Socket { link, .. } => link.poll(),
+            Bus::Socket { link, .. } | Bus::Remote { link, .. } => link.poll(),
         };
         let t = self.sim().time;
         for e in events {
@@ -382,11 +425,23 @@ impl Harness {
     }
 
     /// Advances the bank (and with it the simulator) by `dt`.
-    fn advance(&mut self, dt: f64) {
+    fn advance(&mut self, dt: f64) -> Result<()> {
         match &mut self.bus {
             Bus::Local { service, .. } => service.advance(dt),
             Bus::Socket { server, .. } => server.with(|s| s.advance(dt)),
+            Bus::Remote { bank, layout, commands, .. } => {
+                let state = {
+                    let mut sim = self.sim.lock();
+                    for c in commands.drain(..) {
+                        apply(&mut *sim, layout, &c).map_err(|e| anyhow!("the elevator server's {e}"))?;
+                    }
+                    Bank::advance(&mut *sim, dt);
+                    state_of(&*sim, layout)
+                };
+                *commands = bank.exchange(&state).context("the elevator server's bridge")?;
+            }
         }
+        Ok(())
     }
 
     /// Sends one of the robot's elevator requests.
@@ -397,7 +452,7 @@ impl Harness {
             Bus::Local { service, conn } => {
                 service.handle(*conn, &message::encode(id, request, &building, group, unix_s))
             }
-            Bus::Socket { link, .. } => {
+            Bus::Socket { link, .. } | Bus::Remote { link, .. } => {
                 if let Err(e) = link.send_in(id, Some(group), request.clone()) {
                     tracing::warn!(%e, "the elevator link is closed");
                 }
@@ -455,7 +510,7 @@ impl Harness {
         let (v, w) = teleop.unwrap_or((self.command.v_mps, self.command.w_rps));
         let before = self.sim().robot.as_ref().map(|r| r.pose).unwrap_or_default();
         self.sim_mut().command(v, w);
-        self.advance(self.options.lidar.sweep_s());
+        self.advance(self.options.lidar.sweep_s())?;
         self.collect_bank_frames();
         let (after, floor_after) = self.sim().robot.as_ref().map(|r| (r.pose, r.floor)).unwrap_or_default();
         self.distance_m[floor] += (after[0] - before[0]).hypot(after[1] - before[1]);

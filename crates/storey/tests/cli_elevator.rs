@@ -3,38 +3,18 @@
 //! clear message with exit 1.
 
 mod common;
-use common::{Proc, storey};
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-
-/// The bank's process and its stdout, kept open while it runs.
-struct Bank(#[allow(dead_code)] Proc, #[allow(dead_code)] BufReader<std::process::ChildStdout>);
+use common::storey;
+use std::process::Command;
 
 /// Starts a bank 20x faster than real time; returns it and its URL.
-fn bank(extra: &[&str]) -> (Bank, String) {
+fn bank(extra: &[&str]) -> (common::Served, String) {
     let (bank, url, _) = bank_text(extra);
     (bank, url)
 }
 
 /// The same, with the start-up text up to its `ride:` line.
-fn bank_text(extra: &[&str]) -> (Bank, String, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_storey"))
-        .args(["elevator", "serve", "--listen", "127.0.0.1:0", "--speed", "20", "--client-secret", "s3"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("storey elevator serve starts");
-    let mut text = String::new();
-    // The pipe stays open (in `Bank`) while the server runs.
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    while !text.contains("\nride: ") {
-        if out.read_line(&mut text).unwrap() == 0 {
-            break;
-        }
-    }
-    let url = text.split_whitespace().find(|w| w.starts_with("http://")).expect("the URL is printed").to_string();
-    (Bank(Proc(child), out), url, text)
+fn bank_text(extra: &[&str]) -> (common::Served, String, String) {
+    common::serve(&[&["--speed", "20"], extra].concat())
 }
 
 /// A building with two banks: the start-up text names each group (its bank, cars and

@@ -3,7 +3,9 @@
 //! and drives on. The harness carries the API's frames to the simulated bank (a `Service`
 //! over the simulator's cars); the truth (contacts, floors, poses) is the simulator's.
 
+use std::time::Duration;
 use storey::harness::{Harness, HarnessOptions, stats};
+use storey_elevator::bridge::BankLink;
 use storey_elevator::{Event, Fault, LiftEvent};
 use storey_sim::{BuildingSpec, LidarModel, Sim};
 use storey_task::{
@@ -93,9 +95,11 @@ fn decks(h: &Harness) -> Vec<u64> {
         .collect()
 }
 
-/// The car (index) of deck area `deck`.
+/// The car (index) of deck area `deck`: the site's ids of the simulator's bank, as the
+/// service (in process or not) numbers them.
 fn lift_of(h: &mut Harness, deck: u64) -> usize {
-    h.with_service(|s| s.site().lift_of_deck(deck)).expect("a deck of the bank")
+    let layout = storey_elevator::Bank::layout(&*h.sim());
+    storey_elevator::Site::new(h.options.site.clone(), &layout).lift_of_deck(deck).expect("a deck of the bank")
 }
 
 /// The ride's phases in Fig. 9's order once each, one ride, no contact, on floor 4.
@@ -115,10 +119,15 @@ fn a_ride_from_8_to_4_in_an_empty_building_b() {
     h.start_at("805", 0.0).expect("start");
     h.go_to("404").expect("404");
     assert_one_ride_to_floor_4(&h);
-    // The allocated car's events in order: opened at 8 (area 8000), closed, moved down,
-    // opened at 4 (area 4000).
-    let first = decks(&h)[0];
-    let lift = lift_of(&mut h, first) as u64 + 1;
+    assert_the_cars_events_and_the_arrival(&mut h);
+}
+
+/// The allocated car's events as the robot received them, in order (opened at 8, area
+/// 8000, closed, moved down, opened at 4, area 4000), and the robot localized on floor 4
+/// within 0.1 m of the truth within 5 s of the exit.
+fn assert_the_cars_events_and_the_arrival(h: &mut Harness) {
+    let first = decks(h)[0];
+    let lift = lift_of(h, first) as u64 + 1;
     let mut seen: Vec<String> = Vec::new();
     for (_, e) in &h.elevator_log {
         let s = match e {
@@ -143,7 +152,7 @@ fn a_ride_from_8_to_4_in_an_empty_building_b() {
     }
     assert_eq!(at, order.len(), "the car's events {seen:?}");
     // Localized on floor 4 within 0.1 m of the truth within 5 s of the exit.
-    let exit = when(&h, Reason::Exited).expect("exited");
+    let exit = when(h, Reason::Exited).expect("exited");
     let after: Vec<_> = h.samples.iter().filter(|s| s.time > exit + 5.0).collect();
     assert!(!after.is_empty());
     let worst = after.iter().map(|s| s.err_m).fold(0.0, f64::max);
@@ -367,7 +376,7 @@ fn a_person_in_the_way_makes_the_robot_let_the_car_go_and_call_again() {
 fn a_cancelled_call_is_made_again() {
     let mut h = harness("B", false);
     h.start_at("805", 0.0).expect("start");
-    h.with_service(|s| s.inject(Fault::CancelNextCall));
+    h.with_service(|s| s.inject(Fault::CancelNextCall)).expect("the service in process");
     let end = run(&mut h, "404", 900.0, |_| {});
     assert!(matches!(end, TaskState::Arrived { .. }), "{end:?}");
     let cancelled = h.elevator_log.iter().any(|(_, e)| {
@@ -388,7 +397,7 @@ fn a_car_out_of_service_sends_the_robot_to_the_other_car() {
             && let Some(&d) = decks(h).first()
         {
             let lift = lift_of(h, d);
-            h.with_service(|s| s.inject(Fault::OutOfService { lift }));
+            h.with_service(|s| s.inject(Fault::OutOfService { lift })).expect("the service in process");
             broken = Some(d);
         }
     });
@@ -451,7 +460,7 @@ fn around_a_bank_out_of_service(mut h: Harness) {
             && let Some(&d) = decks(h).first()
         {
             let lift = lift_of(h, d);
-            h.with_service(|s| s.inject(Fault::OutOfService { lift }));
+            h.with_service(|s| s.inject(Fault::OutOfService { lift })).expect("the service in process");
             broken = Some(lift);
         }
     });
@@ -488,7 +497,7 @@ fn past_the_door_m(h: &Harness, lift: usize) -> f64 {
 fn door_closing(half_in: bool) -> Harness {
     let mut h = harness("B", false);
     h.start_at("805", 0.0).expect("start");
-    let other = h.with_service(|s| s.open(vec!["robotcall/storey".into()]));
+    let other = h.with_service(|s| s.open(vec!["robotcall/storey".into()])).expect("the service in process");
     let mut released = false;
     let end = run(&mut h, "404", 900.0, |h| {
         if !released && in_phase(h, RidePhase::Boarding) {
@@ -500,7 +509,7 @@ fn door_closing(half_in: bool) -> Harness {
             let f = format!(
                 r#"{{"type":"lift-call-api-v2","requestId":1,"buildingId":"building:storey","groupId":"1","callType":"hold_open","payload":{{"request_id":1,"time":"2026-01-05T08:00:00Z","lift_deck":{d},"served_area":8000,"hard_time":0,"soft_time":0}}}}"#
             );
-            h.with_service(|s| s.handle(other, &f));
+            h.with_service(|s| s.handle(other, &f)).expect("the service in process");
             h.sim_mut().elevators.cars[lift].dwell_left = 0.0;
             released = true;
         }
@@ -535,7 +544,7 @@ fn no_car_is_a_typed_failure() {
     let mut h = harness_with("B", false, config.clone());
     h.start_at("805", 0.0).expect("start");
     for lift in 0..2 {
-        h.with_service(|s| s.inject(Fault::OutOfService { lift }));
+        h.with_service(|s| s.inject(Fault::OutOfService { lift })).expect("the service in process");
     }
     let end = run(&mut h, "404", 600.0, |_| {});
     let TaskState::Blocked { reason: BlockReason::Elevator(ElevatorFailure::NoCar { waited_s }), .. } = end else {
@@ -547,7 +556,7 @@ fn no_car_is_a_typed_failure() {
     let mut h = harness_with("B", false, config);
     h.start_at("805", 0.0).expect("start");
     for lift in 0..2 {
-        h.with_service(|s| s.inject(Fault::OutOfService { lift }));
+        h.with_service(|s| s.inject(Fault::OutOfService { lift })).expect("the service in process");
     }
     let end = run(&mut h, "404", 600.0, |_| {});
     assert!(
@@ -572,14 +581,14 @@ fn backing_out_of_a_car_the_robot_holds_the_doors_itself() {
         let Some(&d) = decks(h).first() else { return };
         let lift = lift_of(h, d);
         if !person && in_phase(h, RidePhase::Aboard) {
-            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 60.0 }));
+            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 60.0 })).expect("the service in process");
             person = true;
         }
         if !in_phase(h, RidePhase::Backing) {
             return;
         }
         if !gone {
-            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 0.0 }));
+            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 0.0 })).expect("the service in process");
             gone = true;
         }
         let sim = h.sim();
@@ -611,7 +620,7 @@ fn a_door_held_open_with_the_robot_aboard_makes_it_back_out_and_call_again() {
             && let Some(&d) = decks(h).first()
         {
             let lift = lift_of(h, d);
-            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 60.0 }));
+            h.with_service(|s| s.inject(Fault::DoorHeld { lift, seconds: 60.0 })).expect("the service in process");
             held = Some(h.sim().time);
         }
     });
@@ -735,4 +744,56 @@ fn the_same_ride_over_real_sockets_against_the_elevator_server() {
     h.go_to("404").expect("404");
     assert!(h.elevator_log.iter().any(|(_, e)| matches!(e, Event::Connected { .. })), "connected over the socket");
     assert_one_ride_to_floor_4(&h);
+}
+
+/// The same ride against `storey elevator serve --remote-cars` in its own process: the
+/// robot's socket client rides through that server, and this simulator's cars are the
+/// server's bank over the bridge (`/sim/bank`). The car's events reach the robot from the
+/// other process in order, and it arrives localized.
+#[test]
+fn the_same_ride_against_storey_elevator_serve_in_another_process() {
+    let (_server, url, text) = common::serve(&["--building", "B", "--remote-cars"]);
+    assert!(text.contains("(cars driven by a simulator over /sim/bank)"), "{text}");
+    let mut sim = Sim::new(BuildingSpec::builtin("B").expect("built-in"));
+    sim.people.clear();
+    let options = HarnessOptions { lidar: LidarModel::os1_64(512), ..HarnessOptions::default() };
+    let mut h =
+        Harness::over_remote(sim, common::surveyed("B"), options, &url, "storey", "s3").expect("over the bridge");
+    // The service is in the other process: the harness says so instead of reaching it.
+    let err = h.with_service(|s| s.active_calls()).expect_err("no service in process");
+    assert!(err.to_string().contains("another process"), "{err}");
+    // A second simulator may not drive the same cars, and the first keeps them.
+    let layout = storey_elevator::Bank::layout(&*h.sim());
+    let second = BankLink::connect(&url, "storey", "s3", &layout, Duration::from_secs(5)).err().expect("refused");
+    assert!(second.to_string().contains("409"), "{second}");
+    h.start_at("805", 0.0).expect("start");
+    h.go_to("404").expect("404");
+    assert!(h.elevator_log.iter().any(|(_, e)| matches!(e, Event::Connected { .. })), "connected to the server");
+    assert_one_ride_to_floor_4(&h);
+    assert_the_cars_events_and_the_arrival(&mut h);
+}
+
+/// The bridge refuses, with the reason, a wrong secret and a building that is not the
+/// server's; the server goes on serving (a right one connects after).
+#[test]
+fn the_bridge_refuses_a_wrong_secret_and_another_building() {
+    let (_server, url, _) = common::serve(&["--building", "B", "--remote-cars"]);
+    let b = storey_elevator::Bank::layout(&Sim::new(BuildingSpec::builtin("B").expect("B")));
+    let a = storey_elevator::Bank::layout(&Sim::new(BuildingSpec::builtin("A").expect("A")));
+    let t = Duration::from_secs(5);
+    let e = BankLink::connect(&url, "storey", "wrong", &b, t).err().expect("a wrong secret");
+    assert!(e.to_string().contains("401"), "{e}");
+    let e = BankLink::connect(&url, "storey", "s3", &a, t).err().expect("building A's cars");
+    assert!(e.to_string().contains("not the simulator's"), "{e}");
+    let e = BankLink::connect("ws://127.0.0.1:1", "storey", "s3", &b, t).err().expect("not http");
+    assert!(e.to_string().contains("url"), "{e}");
+    let mut ok = BankLink::connect(&url, "storey", "s3", &b, t).expect("building B's cars");
+    let mut sim = Sim::new(BuildingSpec::builtin("B").expect("B"));
+    sim.people.clear();
+    let mut state = storey_elevator::bridge::state_of(&sim, &b);
+    assert!(ok.exchange(&state).expect("a state").is_empty(), "no calls, no commands");
+    // A state that breaks the layout is refused with its field, and the bridge closed.
+    state.cars.pop();
+    let e = ok.exchange(&state).expect_err("one car short");
+    assert!(e.to_string().contains("state.cars"), "{e}");
 }

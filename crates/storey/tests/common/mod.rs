@@ -20,6 +20,34 @@ impl Drop for Proc {
     }
 }
 
+/// `storey elevator serve` as a child process and its stdout, kept open while it runs.
+#[allow(dead_code)]
+pub struct Served(pub Proc, pub std::io::BufReader<std::process::ChildStdout>);
+
+/// Starts `storey elevator serve --listen 127.0.0.1:0 --client-secret s3 EXTRA…`; returns it,
+/// its URL and its start-up text up to the `ride:` line.
+#[allow(dead_code)]
+pub fn serve(extra: &[&str]) -> (Served, String, String) {
+    use std::io::BufRead;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_storey"))
+        .args(["elevator", "serve", "--listen", "127.0.0.1:0", "--client-secret", "s3"])
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("storey elevator serve starts");
+    let mut text = String::new();
+    // The pipe stays open (in `Served`) while the server runs.
+    let mut out = std::io::BufReader::new(child.stdout.take().expect("piped stdout"));
+    while !text.contains("\nride: ") {
+        if out.read_line(&mut text).expect("the server's stdout") == 0 {
+            break;
+        }
+    }
+    let url = text.split_whitespace().find(|w| w.starts_with("http://")).expect("the URL is printed").to_string();
+    (Served(Proc(child), out), url, text)
+}
+
 /// The building with two elevator banks (`crates/sim/buildings/two-banks.toml`).
 #[allow(dead_code)]
 pub const TWO_BANKS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../sim/buildings/two-banks.toml");
