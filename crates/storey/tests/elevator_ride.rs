@@ -651,6 +651,44 @@ fn a_ride_that_takes_too_long_is_a_typed_failure() {
     assert_eq!(collisions(&h), 0);
 }
 
+/// A person stands still on the exit's way at floor 4 (on the car's hall node, 0.6 m
+/// before the door) with `elevator.exit_timeout_s` at 20 s: the robot, backing out, stops
+/// short of them (no contact), and after 20 s lets the car's doors go (the car is not held
+/// from everyone else) and reports the typed failure with the time it waited.
+#[test]
+fn an_exit_blocked_for_good_lets_the_doors_go_and_is_a_typed_failure() {
+    let mut config = RobotConfig::default();
+    config.elevator.exit_timeout_s = 20.0;
+    let mut h = harness_with("B", false, config);
+    h.start_at("805", 0.0).expect("start");
+    let mut lift = None;
+    let end = run(&mut h, "404", 900.0, |h| {
+        if lift.is_none() && in_phase(h, RidePhase::Riding) {
+            let l = lift_of(h, decks(h)[0]);
+            let at = {
+                let sim = h.sim();
+                let door = sim.world.cars[l].door(3);
+                [door.center[0] + 0.6 * door.out[0], door.center[1] + 0.6 * door.out[1]]
+            };
+            h.sim_mut().add_person(3, at);
+            lift = Some(l);
+        }
+    });
+    let lift = lift.expect("the robot rode");
+    let TaskState::Blocked { reason: BlockReason::Elevator(ElevatorFailure::ExitBlocked { waited_s }), .. } = end
+    else {
+        panic!("{end:?} {:?}", h.transitions)
+    };
+    assert!((20.0..20.5).contains(&waited_s), "{waited_s}");
+    assert_eq!(collisions(&h), 0);
+    assert!(past_the_door_m(&h, lift) > -0.1, "still in the car's doorway or in it");
+    // The release reaches the bank at the next step: the car's doors are no longer held.
+    for _ in 0..3 {
+        h.cycle().expect("cycle");
+    }
+    assert!(!h.sim().elevators.cars[lift].hold, "the doors are let go");
+}
+
 /// Per ride: (floors, seconds from the hall reached to driving on at the target floor).
 fn ride_times(h: &Harness) -> Vec<f64> {
     let mut out = Vec::new();

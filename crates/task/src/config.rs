@@ -242,6 +242,11 @@ pub struct ElevatorOptions {
     /// Aboard with the door closed this long without the car opening at the target floor
     /// (a car stuck between floors): a typed failure, for an operator (s).
     pub ride_timeout_s: f64,
+    /// A move out of a car (the exit at the target floor, backing out at the start) may
+    /// take this long (a person standing in the way) before the robot releases the
+    /// car's doors, so it is not held from everyone else, and reports a typed failure
+    /// for an operator (s).
+    pub exit_timeout_s: f64,
     /// Seconds before calling again after a cancelled call or a car let go.
     pub retry_backoff_s: f64,
     /// Calls per ride before the robot gives up (a typed failure).
@@ -320,6 +325,7 @@ impl Default for ElevatorOptions {
             wait_timeout_s: 600.0,
             aboard_timeout_s: 30.0,
             ride_timeout_s: 300.0,
+            exit_timeout_s: 120.0,
             retry_backoff_s: 5.0,
             max_calls: 10,
             inside_share: 0.7,
@@ -676,6 +682,7 @@ impl RobotConfig {
             ("elevator.wait_timeout_s", self.elevator.wait_timeout_s),
             ("elevator.aboard_timeout_s", self.elevator.aboard_timeout_s),
             ("elevator.ride_timeout_s", self.elevator.ride_timeout_s),
+            ("elevator.exit_timeout_s", self.elevator.exit_timeout_s),
             ("elevator.inside_share", self.elevator.inside_share),
             ("dock.outside_marker.size_m", self.dock.outside_marker.size_m),
             ("dock.inside_marker.size_m", self.dock.inside_marker.size_m),

@@ -189,6 +189,12 @@ pub enum ElevatorFailure {
         /// Seconds since the door closed.
         riding_s: f64,
     },
+    /// A move out of the car (the exit, or backing out) was blocked for
+    /// `elevator.exit_timeout_s`; the robot let the doors go and stands in the car.
+    ExitBlocked {
+        /// Seconds since the move began.
+        waited_s: f64,
+    },
     /// The elevator client gave up (credentials, connection).
     Link(String),
     /// Out of the car, the localizer did not register with confidence, not even after a

@@ -541,6 +541,18 @@ impl Robot {
             self.fail(ElevatorFailure::RideTimeout { riding_s: now - r.since });
             return Velocity::default();
         }
+        if matches!(phase, RidePhase::Exiting | RidePhase::Backing) && now - r.since > o.exit_timeout_s {
+            // The doors this move holds go first: a robot that cannot get out must not
+            // keep the car from everyone else.
+            let waited_s = now - r.since;
+            if let (Some(car), Some(group)) = (car.as_ref(), self.group_id()) {
+                let area = if phase == RidePhase::Exiting { to_area } else { from_area };
+                let hold = Api::HoldOpen { lift_deck: car.deck, served_area: area, hard_s: 0.0, soft_s: 0.0 };
+                self.api(requests, &group, hold);
+            }
+            self.fail(ElevatorFailure::ExitBlocked { waited_s });
+            return Velocity::default();
+        }
         match phase {
             RidePhase::Calling => {
                 if call_id.is_some() || now < retry_at {
