@@ -31,6 +31,9 @@ pub(crate) fn var_count(n: usize) -> usize {
     4 * (n - 2) + 1
 }
 
+/// The empty gradient, for sinks that read none.
+pub(crate) const NO_GRAD: Grad = Grad { n: 0, e: [(0, 0.0); 16] };
+
 /// A sparse gradient: at most 16 (variable, ∂) entries, repeats allowed.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Grad {
@@ -81,6 +84,9 @@ impl Grad {
 
 /// Where residuals go: the cost alone, or the cost with H = Σ w gᵀg and b = Σ w r g.
 pub(crate) trait Sink {
+    /// Whether the sink reads gradients (the cost alone does not: its residuals are
+    /// given with [`NO_GRAD`] and no gradient is built).
+    const GRADIENT: bool = true;
     /// A residual `r` of weight `weight` whose gradient is `scale · g`.
     fn add_scaled(&mut self, weight: f64, r: f64, g: &Grad, scale: f64);
     /// A residual whose gradient is `g`.
@@ -93,6 +99,7 @@ pub(crate) trait Sink {
 pub(crate) struct Cost(pub f64);
 
 impl Sink for Cost {
+    const GRADIENT: bool = false;
     fn add_scaled(&mut self, weight: f64, r: f64, _: &Grad, _: f64) {
         self.0 += weight * r * r;
     }
@@ -115,7 +122,8 @@ fn below(x: f64, lo: f64, eps: f64) -> (f64, f64) {
 }
 
 /// One interval's motion: progress along the chord's mean heading, turn, and the
-/// velocities they give over ΔT, each with its gradient.
+/// velocities they give over ΔT, each with its gradient (left empty when `grad` is false:
+/// the values are the same either way).
 struct Segment {
     proj: f64,
     g_proj: Grad,
@@ -129,10 +137,9 @@ struct Segment {
     dy: f64,
 }
 
-fn segment(band: &Band, i: usize) -> Segment {
+fn segment(band: &Band, i: usize, grad: bool) -> Segment {
     let n = band.len();
     let (a, b, dt) = (band.poses[i], band.poses[i + 1], band.dts[i]);
-    let (pa, pb, t) = (pose_var(i, n), pose_var(i + 1, n), Some(dt_var(i)));
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let turn = wrap(b[2] - a[2]);
     // The chord of an arc points along the mean of its end headings: progress along it
@@ -140,21 +147,23 @@ fn segment(band: &Band, i: usize) -> Segment {
     let m = a[2] + turn / 2.0;
     let (s, c) = m.sin_cos();
     let proj = dx * c + dy * s;
-    let dm = -dx * s + dy * c;
-    let mut g_proj = Grad::new();
-    g_proj.pose(pa, [-c, -s, 0.5 * dm]);
-    g_proj.pose(pb, [c, s, 0.5 * dm]);
-    let mut g_turn = Grad::new();
-    g_turn.pose(pa, [0.0, 0.0, -1.0]);
-    g_turn.pose(pb, [0.0, 0.0, 1.0]);
     let (v, w) = (proj / dt, turn / dt);
-    let mut g_v = g_proj;
-    g_v.scale(1.0 / dt);
-    g_v.push(t, -v / dt);
-    let mut g_w = g_turn;
-    g_w.scale(1.0 / dt);
-    g_w.push(t, -w / dt);
-    Segment { proj, g_proj, turn, g_turn, v, g_v, w, g_w, dx, dy }
+    let mut seg = Segment { proj, g_proj: NO_GRAD, turn, g_turn: NO_GRAD, v, g_v: NO_GRAD, w, g_w: NO_GRAD, dx, dy };
+    if grad {
+        let (pa, pb, t) = (pose_var(i, n), pose_var(i + 1, n), Some(dt_var(i)));
+        let dm = -dx * s + dy * c;
+        seg.g_proj.pose(pa, [-c, -s, 0.5 * dm]);
+        seg.g_proj.pose(pb, [c, s, 0.5 * dm]);
+        seg.g_turn.pose(pa, [0.0, 0.0, -1.0]);
+        seg.g_turn.pose(pb, [0.0, 0.0, 1.0]);
+        seg.g_v = seg.g_proj;
+        seg.g_v.scale(1.0 / dt);
+        seg.g_v.push(t, -v / dt);
+        seg.g_w = seg.g_turn;
+        seg.g_w.scale(1.0 / dt);
+        seg.g_w.push(t, -w / dt);
+    }
+    seg
 }
 
 /// What the band is pushed away from in this outer iteration.
@@ -181,11 +190,14 @@ pub(crate) struct Objective<'a> {
 
 impl Objective<'_> {
     /// Emits every residual of the band into `sink` (the full hyper-graph).
-    pub(crate) fn evaluate(&self, band: &Band, sink: &mut impl Sink) {
+    pub(crate) fn evaluate<S: Sink>(&self, band: &Band, sink: &mut S) {
         let (o, w) = (self.o, &self.o.weights);
         let n = band.len();
         let eps = o.penalty_epsilon;
-        let segs: Vec<Segment> = (0..n - 1).map(|i| segment(band, i)).collect();
+        let segs: Vec<Segment> = (0..n - 1).map(|i| segment(band, i, S::GRADIENT)).collect();
+        // Each heading's (sin, cos) once: the kinematics of the two intervals a pose
+        // ends and every obstacle attached to it read them.
+        let sc: Vec<(f64, f64)> = band.poses.iter().map(|p| p[2].sin_cos()).collect();
         for (i, s) in segs.iter().enumerate() {
             // Velocity limits, forward and reverse (teb EdgeVelocity).
             let (r, d) = outside(s.v, -o.v_max_reverse_mps, o.v_max_mps, eps);
@@ -193,17 +205,21 @@ impl Objective<'_> {
             let (r, d) = outside(s.w, -o.w_max_rps, o.w_max_rps, eps);
             sink.add_scaled(w.angular_velocity, r, &s.g_w, d);
             // Time optimality (EdgeTimeOptimal) and shortest path (EdgeShortestPath).
-            let mut g = Grad::new();
-            g.push(Some(dt_var(i)), 1.0);
+            let mut g = NO_GRAD;
+            if S::GRADIENT {
+                g.push(Some(dt_var(i)), 1.0);
+            }
             sink.add(w.time, band.dts[i], &g);
             if w.shortest_path > 0.0 {
                 let l = s.dx.hypot(s.dy).max(1e-9);
-                let mut g = Grad::new();
-                g.pose(pose_var(i, n), [-s.dx / l, -s.dy / l, 0.0]);
-                g.pose(pose_var(i + 1, n), [s.dx / l, s.dy / l, 0.0]);
+                let mut g = NO_GRAD;
+                if S::GRADIENT {
+                    g.pose(pose_var(i, n), [-s.dx / l, -s.dy / l, 0.0]);
+                    g.pose(pose_var(i + 1, n), [s.dx / l, s.dy / l, 0.0]);
+                }
                 sink.add(w.shortest_path, l, &g);
             }
-            self.kinematics(band, i, s, sink);
+            self.kinematics(band, &sc, i, s, sink);
         }
         // Accelerations between consecutive intervals, from the start velocity and to the
         // goal velocity (EdgeAcceleration, EdgeAccelerationStart, EdgeAccelerationGoal).
@@ -219,8 +235,12 @@ impl Objective<'_> {
             let a = (v2 - v1) / span;
             let (r, d) = outside(a, -lim, lim, eps);
             if r != 0.0 {
-                let g = g2.combine(1.0 / span, g1, -1.0 / span).combine(1.0, g_span, -a / span);
-                sink(weight, r, &g, d);
+                if S::GRADIENT {
+                    let g = g2.combine(1.0 / span, g1, -1.0 / span).combine(1.0, g_span, -a / span);
+                    sink(weight, r, &g, d);
+                } else {
+                    sink(weight, r, &NO_GRAD, d);
+                }
             }
         };
         let mut emit = |weight: f64, r: f64, g: &Grad, scale: f64| sink.add_scaled(weight, r, g, scale);
@@ -257,23 +277,24 @@ impl Objective<'_> {
                 );
             }
         }
-        self.obstacles(band, sink);
+        self.obstacles(band, &sc, sink);
     }
 
     /// Non-holonomic kinematics, the preferred direction and the turning radius
     /// (EdgeKinematicsDiffDrive / EdgeKinematicsCarlike).
-    fn kinematics(&self, band: &Band, i: usize, s: &Segment, sink: &mut impl Sink) {
+    fn kinematics<S: Sink>(&self, band: &Band, sc: &[(f64, f64)], i: usize, s: &Segment, sink: &mut S) {
         let (o, w) = (self.o, &self.o.weights);
         let n = band.len();
-        let (a, b) = (band.poses[i], band.poses[i + 1]);
         let (pa, pb) = (pose_var(i, n), pose_var(i + 1, n));
-        let (sa, ca) = a[2].sin_cos();
-        let (sb, cb) = b[2].sin_cos();
+        let (sa, ca) = sc[i];
+        let (sb, cb) = sc[i + 1];
         // Both headings make the same angle with the chord (an arc): eq. (7) of Rösmann 2012.
         let r = (ca + cb) * s.dy - (sa + sb) * s.dx;
-        let mut g = Grad::new();
-        g.pose(pa, [sa + sb, -(ca + cb), -sa * s.dy - ca * s.dx]);
-        g.pose(pb, [-(sa + sb), ca + cb, -sb * s.dy - cb * s.dx]);
+        let mut g = NO_GRAD;
+        if S::GRADIENT {
+            g.pose(pa, [sa + sb, -(ca + cb), -sa * s.dy - ca * s.dx]);
+            g.pose(pb, [-(sa + sb), ca + cb, -sb * s.dy - cb * s.dx]);
+        }
         sink.add(w.nonholonomic, r, &g);
         // Forward (or, asked to reverse, backward) driving.
         let (x, sign) = if self.reverse { (-s.proj, -1.0) } else { (s.proj, 1.0) };
@@ -286,7 +307,11 @@ impl Objective<'_> {
             let x = s.proj.abs() - rmin * s.turn.abs();
             let (r, d) = below(x, 0.0, 0.0);
             if r != 0.0 {
-                let g_x = s.g_proj.combine(s.proj.signum(), &s.g_turn, -rmin * s.turn.signum());
+                let g_x = if S::GRADIENT {
+                    s.g_proj.combine(s.proj.signum(), &s.g_turn, -rmin * s.turn.signum())
+                } else {
+                    NO_GRAD
+                };
                 sink.add_scaled(w.turning_radius, r, &g_x, d);
             }
         }
@@ -294,15 +319,23 @@ impl Objective<'_> {
 
     /// Static obstacles, people at the band's times, via-points (EdgeObstacle,
     /// EdgeInflatedObstacle, EdgeDynamicObstacle, EdgeViaPoint).
-    fn obstacles(&self, band: &Band, sink: &mut impl Sink) {
+    fn obstacles<S: Sink>(&self, band: &Band, sc: &[(f64, f64)], sink: &mut S) {
         let (o, w) = (self.o, &self.o.weights);
         let n = band.len();
         let eps = o.penalty_epsilon;
         let mut clearance = |k: usize, c: [f64; 2], radius: f64, min: f64, infl: f64, w_min: f64, w_infl: f64| {
             let Some(pv) = pose_var(k, n) else { return };
-            let q = self.footprint.clearance(band.poses[k], c);
+            // Both penalties are zero when even the circumradius bound keeps the point
+            // past the larger of their thresholds: the polygon need not be measured.
+            let pose = band.poses[k];
+            let reach = self.footprint.radius_m() + radius + (min + eps).max(infl) + 1e-9;
+            let (dx, dy) = (c[0] - pose[0], c[1] - pose[1]);
+            if dx * dx + dy * dy >= reach * reach {
+                return;
+            }
+            let q = self.footprint.clearance_rotated(pose, sc[k], c);
             let d = q.distance_m - radius;
-            let mut g = Grad::new();
+            let mut g = NO_GRAD;
             for (r, slope, weight) in [
                 {
                     let (r, s) = below(d, min, eps);
@@ -314,8 +347,10 @@ impl Objective<'_> {
                 },
             ] {
                 if r > 0.0 {
-                    g.n = 0;
-                    g.pose(Some(pv), q.gradient.map(|x| slope * x));
+                    if S::GRADIENT {
+                        g.n = 0;
+                        g.pose(Some(pv), q.gradient.map(|x| slope * x));
+                    }
                     sink.add(weight, r, &g);
                 }
             }
@@ -330,8 +365,10 @@ impl Objective<'_> {
             let Some(pv) = pose_var(k, n) else { continue };
             let p = band.poses[k];
             for j in 0..2 {
-                let mut g = Grad::new();
-                g.push(Some(pv + j), 1.0);
+                let mut g = NO_GRAD;
+                if S::GRADIENT {
+                    g.push(Some(pv + j), 1.0);
+                }
                 sink.add(w.via, p[j] - v[j], &g);
             }
         }

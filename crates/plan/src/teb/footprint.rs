@@ -9,7 +9,13 @@ use crate::error::{PlanError, Result};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Footprint {
     vertices: Vec<[f64; 2]>,
+    /// Each edge from vertex i to i + 1 (wrapping): its start, its vector and its squared
+    /// length, computed once (the clearance runs tens of thousands of times a cycle).
+    edges: Vec<([f64; 2], [f64; 2], f64)>,
     radius: f64,
+    /// Distance from the origin to the outline when the origin is inside it: the disc of
+    /// this radius lies inside the footprint.
+    inradius: Option<f64>,
 }
 
 /// Signed distance of a point to a footprint at a pose (m; negative inside) and its
@@ -33,7 +39,24 @@ impl Footprint {
             });
         }
         let radius = vertices.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
-        Ok(Footprint { vertices: vertices.to_vec(), radius })
+        let n = vertices.len();
+        let edges = (0..n)
+            .map(|i| {
+                let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+                let e = [b[0] - a[0], b[1] - a[1]];
+                (a, e, e[0] * e[0] + e[1] * e[1])
+            })
+            .collect();
+        let mut f = Footprint { vertices: vertices.to_vec(), edges, radius, inradius: None };
+        let d = -f.clearance_rotated([0.0; 3], (0.0, 1.0), [0.0, 0.0]).distance_m;
+        f.inradius = (d > 0.0).then_some(d);
+        Ok(f)
+    }
+
+    /// Distance from the base origin to the outline when the origin lies inside it (m):
+    /// every point's clearance is then at most its distance from the pose less this.
+    pub fn inradius_m(&self) -> Option<f64> {
+        self.inradius
     }
 
     /// The vertices (base frame, m).
@@ -82,11 +105,7 @@ impl Footprint {
         // The point in the base frame: q = Rᵀ (o − t).
         let q = [c * dx + s * dy, -s * dx + c * dy];
         let (mut best, mut nearest) = (f64::INFINITY, q);
-        let n = self.vertices.len();
-        for i in 0..n {
-            let (a, b) = (self.vertices[i], self.vertices[(i + 1) % n]);
-            let e = [b[0] - a[0], b[1] - a[1]];
-            let l2 = e[0] * e[0] + e[1] * e[1];
+        for &(a, e, l2) in &self.edges {
             let t = if l2 > 0.0 { (((q[0] - a[0]) * e[0] + (q[1] - a[1]) * e[1]) / l2).clamp(0.0, 1.0) } else { 0.0 };
             let p = [a[0] + t * e[0], a[1] + t * e[1]];
             let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);

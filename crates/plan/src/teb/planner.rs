@@ -376,21 +376,41 @@ impl Teb {
         let n = band.len();
         let reach = self.o.obstacle_cutoff_m + self.footprint.radius_m();
         let times = band.times();
+        let radius = self.footprint.radius_m();
+        // A point's clearance lies between its distance from the pose less the
+        // circumradius and (origin inside) less the inradius: a side's nearest unforced
+        // point is no farther than the least upper bound of the points that cannot be
+        // forced, and points whose lower bound exceeds it (by more than rounding) are
+        // skipped before the polygon is measured: the same choice, fewer polygons.
+        let inradius = self.footprint.inradius_m();
+        let mut near: Vec<([f64; 2], f64, bool)> = Vec::new();
         for (k, (&pose, &t)) in band.poses.iter().zip(&times).enumerate().take(n.saturating_sub(1)).skip(1) {
             let (mut left, mut right) = ((f64::INFINITY, None), (f64::INFINITY, None));
             let (s, c) = pose[2].sin_cos();
-            let radius = self.footprint.radius_m();
+            near.clear();
+            let mut bound = [f64::INFINITY; 2];
             for o in grid.near([pose[0], pose[1]], reach) {
                 let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
                 if dx.abs() > reach || dy.abs() > reach || dx * dx + dy * dy > reach * reach {
                     continue;
                 }
+                let is_left = -s * dx + c * dy >= 0.0;
+                let dist = (dx * dx + dy * dy).sqrt();
+                // Only points that cannot be forced in bound the side's nearest (a forced
+                // point is not a candidate for it).
+                if let Some(r_in) = inradius.filter(|_| dist - radius >= self.o.obstacle_force_m) {
+                    let b = &mut bound[usize::from(is_left)];
+                    *b = b.min(dist - r_in);
+                }
+                near.push((o, dist, is_left));
+            }
+            for &(o, dist, is_left) in &near {
                 // The clearance is at least the centre distance less the circumradius: a
                 // point that can neither be forced in nor beat its side's nearest is skipped
                 // before the polygon is measured.
-                let is_left = -s * dx + c * dy >= 0.0;
-                let floor = (dx * dx + dy * dy).sqrt() - radius;
-                if floor >= self.o.obstacle_force_m && floor >= if is_left { left.0 } else { right.0 } {
+                let floor = dist - radius;
+                let best = if is_left { left.0 } else { right.0 };
+                if floor >= self.o.obstacle_force_m && (floor >= best || floor > bound[usize::from(is_left)] + 1e-9) {
                     continue;
                 }
                 let d = self.footprint.clearance_rotated(pose, (s, c), o).distance_m;

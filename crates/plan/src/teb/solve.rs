@@ -54,11 +54,14 @@ fn solve(s: &System, lambda: f64) -> Option<Vec<f64>> {
     for i in 0..n {
         l[i * W] += lambda * (1.0 + s.h[i * W]);
     }
+    // Row i holds H[i][i−d] at offset d: the entries of a row left of the diagonal,
+    // nearest first. The dot products run over slices (no bounds checks in the loops)
+    // in the same order as the textbook loops.
     for j in 0..n {
         let lo = j.saturating_sub(BANDWIDTH);
         let mut d = l[j * W];
-        for k in lo..j {
-            d -= l[j * W + (j - k)].powi(2);
+        for x in l[j * W + 1..j * W + 1 + (j - lo)].iter().rev() {
+            d -= x * x;
         }
         if d.is_nan() || d <= 1e-12 {
             return None;
@@ -67,26 +70,34 @@ fn solve(s: &System, lambda: f64) -> Option<Vec<f64>> {
         l[j * W] = d;
         for i in j + 1..(j + W).min(n) {
             let lo = i.saturating_sub(BANDWIDTH);
-            let mut v = l[i * W + (i - j)];
-            for k in lo..j {
-                v -= l[i * W + (i - k)] * l[j * W + (j - k)];
+            let (head, tail) = l.split_at_mut(i * W);
+            let row_j = &head[j * W + 1..j * W + 1 + (j - lo)];
+            let row_i = &mut tail[..W];
+            let off = i - j;
+            let mut v = row_i[off];
+            for (a, b) in row_i[off + 1..off + 1 + (j - lo)].iter().zip(row_j).rev() {
+                v -= a * b;
             }
-            l[i * W + (i - j)] = v / d;
+            row_i[off] = v / d;
         }
     }
     // L y = −b, then Lᵀ δ = y.
     let mut y: Vec<f64> = s.b.iter().map(|v| -v).collect();
     for i in 0..n {
-        for k in i.saturating_sub(BANDWIDTH)..i {
-            y[i] -= l[i * W + (i - k)] * y[k];
+        let lo = i.saturating_sub(BANDWIDTH);
+        let row = &l[i * W..i * W + 1 + (i - lo)];
+        let mut v = y[i];
+        for (a, yk) in row[1..].iter().rev().zip(&y[lo..i]) {
+            v -= a * yk;
         }
-        y[i] /= l[i * W];
+        y[i] = v / row[0];
     }
     for i in (0..n).rev() {
+        let mut v = y[i];
         for k in i + 1..(i + W).min(n) {
-            y[i] -= l[k * W + (k - i)] * y[k];
+            v -= l[k * W + (k - i)] * y[k];
         }
-        y[i] /= l[i * W];
+        y[i] = v / l[i * W];
     }
     Some(y)
 }
