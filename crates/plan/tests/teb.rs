@@ -227,6 +227,24 @@ fn a_wall_across_the_way_blocks_and_bad_input_is_refused() {
     let bad = TebOptions { dt_hysteresis_s: 1.0, ..TebOptions::default() };
     let e = Teb::new(bad, square()).unwrap_err().to_string();
     assert!(e.contains("teb.dt_hysteresis_s"), "{e}");
+    for n in [0, 5] {
+        let bad = TebOptions { alternative_outer_iterations: n, ..TebOptions::default() };
+        let e = Teb::new(bad, square()).unwrap_err().to_string();
+        assert!(e.contains("teb.alternative_outer_iterations"), "{n}: {e}");
+    }
+}
+
+/// Fewer outer iterations for the bands not driving: the same first band (the driving
+/// one is optimised as before), and the robot still gets through the corridor past a
+/// person.
+#[test]
+fn fewer_iterations_for_the_alternatives_still_pass_a_person() {
+    let o = TebOptions { alternative_outer_iterations: 2, ..TebOptions::default() };
+    let person = DynamicObstacle { position: [7.0, 0.1], velocity: [-0.8, 0.0], radius_m: 0.25 };
+    let run = drive(&o, [0.0, 0.0, 0.0], &straight(8.0), false, &corridor(8.0, 2.4), &[person], 30.0);
+    assert!(run.arrived);
+    assert!(run.min_person_m > 0.05, "came within {:.3} m of the person", run.min_person_m);
+    assert!(run.min_clearance_m > 0.0);
 }
 
 /// A person who walked into a corner of the footprint does not hold the base for ever:

@@ -71,6 +71,15 @@ pub struct TebOptions {
     /// Outer iterations, each re-associating obstacles (teb `no_outer_iterations` 4;
     /// the paper's `I_teb`).
     pub outer_iterations: usize,
+    /// Outer iterations of the candidates in other homotopy classes than the one driving
+    /// (teb gives every candidate `no_outer_iterations`; so does the default, 4). They
+    /// are warm-started each cycle, so fewer still converge over a few cycles, and the
+    /// tail of the cycle time is mostly theirs (they grow long waiting behind people): at
+    /// 2, the corridor bench's p99 cycle fell from 13.0 to 6.3 ms and its median from 2.9
+    /// to 1.5 ms, but the seeded corridor scenes (`teb_scenes.rs`) slowed, slowest run 1.50
+    /// of the free time (mean 1.30; at 3, 1.52; at 4, 1.40 and 1.26): a speed knob for a
+    /// slow computer, not the default.
+    pub alternative_outer_iterations: usize,
     /// Levenberg-Marquardt iterations per outer one (teb `no_inner_iterations` 5).
     pub inner_iterations: usize,
     /// Weights of the cost terms (teb's `weight_*`).
@@ -172,6 +181,7 @@ impl Default for TebOptions {
             obstacle_force_m: 0.2,
             via_spacing_m: 0.5,
             outer_iterations: 4,
+            alternative_outer_iterations: 4,
             inner_iterations: 5,
             weights: TebWeights::default(),
             replan_factor: 1.5,
@@ -246,6 +256,13 @@ impl TebOptions {
                 "min_poses",
                 format!("{} (max_poses {})", self.min_poses, self.max_poses),
                 "3 ≤ min_poses ≤ max_poses",
+            );
+        }
+        if self.alternative_outer_iterations == 0 || self.alternative_outer_iterations > self.outer_iterations {
+            return bad(
+                "alternative_outer_iterations",
+                self.alternative_outer_iterations.to_string(),
+                "1 to outer_iterations",
             );
         }
         if self.outer_iterations == 0 || self.inner_iterations == 0 {

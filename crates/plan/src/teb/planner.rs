@@ -345,7 +345,8 @@ impl Teb {
             &mut self.candidates[i],
             Candidate { band: Band::default(), lambda: LAMBDA_0, side: Side::Route, cost: 0.0 },
         );
-        for outer in 0..self.o.outer_iterations {
+        let outers = if i == 0 { self.o.outer_iterations } else { self.o.alternative_outer_iterations };
+        for outer in 0..outers {
             c.band.resize(self.o.dt_ref_s, self.o.dt_hysteresis_s, self.o.min_poses, self.o.max_poses);
             let assoc = self.associate(&c.band, p, grid, local);
             let obj = Objective {
