@@ -460,22 +460,26 @@ async fn bank_bridge<B: Bank + Send + 'static>(
     if s.bridged.swap(true, Ordering::SeqCst) {
         return json_error(StatusCode::CONFLICT, "bridged", "another simulator drives this bank's cars");
     }
-    ws.on_upgrade(move |socket| async move {
-        run_bridge(socket, &s).await;
-        s.bridged.store(false, Ordering::SeqCst);
-    })
+    ws.on_upgrade(move |socket| async move { run_bridge(socket, &s).await })
 }
 
 /// How long the bridge waits for the simulator's hello.
 const BRIDGE_HELLO_S: u64 = 10;
 
+/// Drives the bridge until it ends; lets the bank go (`bridged`) as it ends, and before it
+/// tells a refused simulator why, so that the next one may connect at once.
 async fn run_bridge<B: Bank + Send + 'static>(mut socket: WebSocket, s: &Shared<B>) {
     use crate::bridge::{Frame, layout_difference};
+    let release = || s.bridged.store(false, Ordering::SeqCst);
     async fn say(socket: &mut WebSocket, f: &Frame) -> bool {
         let text = serde_json::to_string(f).unwrap_or_default();
         socket.send(Message::Text(text.into())).await.is_ok()
     }
-    async fn refuse(mut socket: WebSocket, message: String) {
+    let refuse = |socket: WebSocket, message: String| {
+        release();
+        refuse_with(socket, message)
+    };
+    async fn refuse_with(mut socket: WebSocket, message: String) {
         let _ = say(&mut socket, &Frame::Error { message: message.clone() }).await;
         let reason: String = message.chars().take(100).collect();
         let _ = socket.send(Message::Close(Some(CloseFrame { code: 4400, reason: reason.into() }))).await;
@@ -494,7 +498,7 @@ async fn run_bridge<B: Bank + Send + 'static>(mut socket: WebSocket, s: &Shared<
         return refuse(socket, format!("this server's cars are not the simulator's: {d}")).await;
     }
     if !say(&mut socket, &Frame::Ready).await {
-        return;
+        return release();
     }
     while let Some(Ok(m)) = socket.next().await {
         let t = match m {
@@ -529,6 +533,7 @@ async fn run_bridge<B: Bank + Send + 'static>(mut socket: WebSocket, s: &Shared<
             Err(e) => return refuse(socket, e).await,
         }
     }
+    release();
 }
 
 async fn stream<B: Bank + Send + 'static>(

@@ -689,6 +689,26 @@ fn an_exit_blocked_for_good_lets_the_doors_go_and_is_a_typed_failure() {
     assert!(!h.sim().elevators.cars[lift].hold, "the doors are let go");
 }
 
+/// Seconds spent in each elevator phase over the whole run, summed (phase, seconds).
+fn phase_times(h: &Harness) -> Vec<(RidePhase, f64)> {
+    let mut out: Vec<(RidePhase, f64)> = Vec::new();
+    let mut current: Option<(RidePhase, f64)> = None;
+    for (t, e) in &h.transitions {
+        if let RobotEvent::Transition { to, .. } = e {
+            if let Some((p, since)) = current.take() {
+                match out.iter_mut().find(|(q, _)| *q == p) {
+                    Some(x) => x.1 += t - since,
+                    None => out.push((p, t - since)),
+                }
+            }
+            if let StateKind::Elevator(p) = to {
+                current = Some((*p, *t));
+            }
+        }
+    }
+    out
+}
+
 /// Per ride: (floors, seconds from the hall reached to driving on at the target floor).
 fn ride_times(h: &Harness) -> Vec<f64> {
     let mut out = Vec::new();
@@ -752,9 +772,12 @@ fn twenty_seeded_rides_with_people_all_succeed() {
     eprintln!(
         "ride overhead (wait + board + doors + exit) over 20 rides: mean {mean:.1} s, worst {worst:.1} s; the planner's model: {fixed:.1} s"
     );
+    let per_ride: Vec<String> =
+        phase_times(&h).iter().map(|(p, t)| format!("{p:?} {:.1} s", t / overheads.len() as f64)).collect();
+    eprintln!("per ride: {}", per_ride.join(", "));
     // The model's defaults come from this measurement (within a quarter of it).
-    assert!((mean - fixed).abs() <= 0.25 * mean, "the model's {fixed:.1} s against the measured {mean:.1} s");
     let s = stats(h.samples.iter());
+    assert!((mean - fixed).abs() <= 0.25 * mean, "the model's {fixed:.1} s against the measured {mean:.1} s");
     assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
 }
 

@@ -35,13 +35,18 @@ const MAX_OFFSET_M: f64 = 2.0;
 
 /// Where the route (`start` then `local`) is first blocked, and the two detours round
 /// what blocks it: `clear_m` is the half-width kept free (half the footprint plus the
-/// clearance), `v_mps` the speed used to place people along the route.
+/// clearance), `v_mps` the speed used to place people along the route. A detour round a
+/// static blocker that runs within `fit_m` (half the footprint) of a static point is no
+/// way round: the base does not fit there (the walls of an elevator car, round which
+/// there is nothing to pass), and it is not tried. Detours round a person are always
+/// tried: the band shapes them between the person and the walls.
 pub(crate) fn detours(
     start: Pose,
     local: &[[f64; 2]],
     grid: &PointGrid,
     people: &[DynamicObstacle],
     clear_m: f64,
+    fit_m: f64,
     v_mps: f64,
 ) -> Vec<(Side, Vec<[f64; 2]>)> {
     let mut pts = vec![[start[0], start[1]]];
@@ -64,7 +69,7 @@ pub(crate) fn detours(
     }
     // The first sample with something within `clear_m`: a static point, or a person where
     // they will be when the robot gets there.
-    let mut blocker: Option<(usize, Vec<[f64; 2]>)> = None;
+    let mut blocker: Option<(usize, Vec<[f64; 2]>, bool)> = None;
     'find: for (i, &(p, s, _)) in samples.iter().enumerate() {
         let hit = grid
             .near_indexed(p, clear_m)
@@ -72,7 +77,7 @@ pub(crate) fn detours(
             .map(|(j, _)| j)
             .min();
         if let Some(j) = hit {
-            blocker = Some((i, cluster(grid, j)));
+            blocker = Some((i, cluster(grid, j), true));
             break 'find;
         }
         let t = s / v_mps;
@@ -84,12 +89,12 @@ pub(crate) fn detours(
                     let a = k as f64 * std::f64::consts::FRAC_PI_4;
                     [c[0] + q.radius_m * a.cos(), c[1] + q.radius_m * a.sin()]
                 });
-                blocker = Some((i, ring.collect()));
+                blocker = Some((i, ring.collect(), false));
                 break 'find;
             }
         }
     }
-    let Some((b, blob)) = blocker else { return Vec::new() };
+    let Some((b, blob, fixed)) = blocker else { return Vec::new() };
     let (at, s_b, dir) = samples[b];
     let normal = [-dir[1], dir[0]];
     let lateral = |o: &[f64; 2]| (o[0] - at[0]) * normal[0] + (o[1] - at[1]) * normal[1];
@@ -111,6 +116,10 @@ pub(crate) fn detours(
         let mut path: Vec<[f64; 2]> = path.collect();
         if let Some(&last) = local.last() {
             path.push(last);
+        }
+        let fits = |p: &[f64; 2]| grid.near(*p, fit_m).all(|o| (o[0] - p[0]).hypot(o[1] - p[1]) >= fit_m);
+        if fixed && !path.iter().all(fits) {
+            continue;
         }
         out.push((side, path));
     }

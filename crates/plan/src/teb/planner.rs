@@ -169,7 +169,8 @@ impl Teb {
         }
         let clear = self.footprint.half_width_m() + self.o.min_obstacle_dist_m + DETOUR_MARGIN_M;
         let v = if p.reverse { self.o.v_max_reverse_mps } else { self.o.v_max_mps };
-        for (side, path) in detours(p.start, &local, &grid, p.people, clear, v.max(1e-3)) {
+        let fit = self.footprint.half_width_m();
+        for (side, path) in detours(p.start, &local, &grid, p.people, clear, fit, v.max(1e-3)) {
             if !self.candidates.iter().any(|c| c.side == side) {
                 let band = self.initial(p, &path, goal);
                 self.candidates.push(Candidate { band, lambda: LAMBDA_0, side, cost: f64::INFINITY });
