@@ -19,7 +19,16 @@ use crate::spec::{BuildingSpec, MarkerSpec};
 use crate::world::{CELL_M, Segment, World, project_on_segment};
 use std::collections::VecDeque;
 use storey_map::{FloorId, Graph, NodeKind};
-use storey_plan::{Leg, Planner, PlannerOptions};
+use storey_plan::{ElevatorModel, Leg, Planner, PlannerOptions};
+
+/// How the simulated people weigh a ride against walking: their own, fixed model, not the
+/// robot's planner defaults (which are tuned from the robot's measured rides). A change to
+/// those must not change the simulated world: when the robot's elevator model went from
+/// 72 s to 58 s, the people routed through other halls and every simulated day changed.
+fn people_planner() -> PlannerOptions {
+    let elevator = ElevatorModel { expected_wait_s: 50.0, doors_s: 8.0, boarding_s: 14.0, ..ElevatorModel::default() };
+    PlannerOptions { elevator, ..PlannerOptions::default() }
+}
 
 /// Internal time step (s).
 pub const STEP_S: f64 = 0.01;
@@ -185,7 +194,7 @@ impl Sim {
         let graph = building_graph(&world);
         // The graph is generated from a validated spec (every edge joins nodes it made, on
         // one floor; default speeds): the planner's checks cannot fail on it.
-        let planner = Planner::new(graph.clone(), &PlannerOptions::default()).expect("a generated building graph");
+        let planner = Planner::new(graph.clone(), &people_planner()).expect("a generated building graph");
         let elevators = Elevators::new(&world);
         let mut rng = Rng::new(world.spec.seed);
         let mut people = Vec::new();
