@@ -372,8 +372,8 @@ mod link {
         }
 
         /// Sends one state and returns the commands for the next step.
-        pub fn exchange(&mut self, state: &BankState) -> Result<Vec<Command>> {
-            self.send(&Frame::State(state.clone()))?;
+        pub fn exchange(&mut self, state: BankState) -> Result<Vec<Command>> {
+            self.send(&Frame::State(state))?;
             match self.receive()? {
                 Frame::Commands { commands } => Ok(commands),
                 other => Err(Error::Protocol(format!("bank bridge: expected commands, got {other:?}"))),

@@ -128,6 +128,14 @@ enum Bus {
     Remote { bank: Box<BankLink>, layout: Layout, commands: Vec<Command>, link: Link },
 }
 
+/// The robot's socket client for the bank at `url`: one token for every group (bank) of
+/// the building, each request naming its own.
+fn robot_client(url: &str, id: &str, secret: &str, building: &str, groups: usize) -> ClientOptions {
+    let mut client = ClientOptions::new(url, id, secret);
+    client.scopes = (0..groups).map(|g| Site::call_scope(building, &Site::group_id(g))).collect();
+    client
+}
+
 /// A robot driven in a simulated building.
 pub struct Harness {
     /// The simulator (truth), shared with the elevator service that serves its cars.
@@ -312,11 +320,8 @@ impl Harness {
         // the simulator's.
         // A token for every bank (group) of the building: the robot names each request's.
         let (id, secret) = server.credentials();
-        let mut client = ClientOptions::new(&server.url(), &id, &secret);
-        let b = &h.options.site.building;
         let groups = server.with(|s| s.site().groups.len());
-        client.scopes = (0..groups).map(|g| Site::call_scope(b, &Site::group_id(g))).collect();
-        let link = Link::connect(client)?;
+        let link = Link::connect(robot_client(&server.url(), &id, &secret, &h.options.site.building, groups))?;
         h.bus = Bus::Socket { server, link, _runtime: runtime };
         Ok(h)
     }
@@ -345,11 +350,9 @@ impl Harness {
         let mut bank = BankLink::connect(url, client_id, client_secret, &layout, std::time::Duration::from_secs(10))
             .with_context(|| format!("driving the cars of the elevator server at {url}"))?;
         // The server sees the cars as they are before the robot's first request.
-        let commands = bank.exchange(&state).with_context(|| format!("the first state to {url}"))?;
-        let mut client = ClientOptions::new(url, client_id, client_secret);
-        let b = &h.options.site.building;
-        client.scopes = (0..layout.groups.len()).map(|g| Site::call_scope(b, &Site::group_id(g))).collect();
-        let link = Link::connect(client)?;
+        let commands = bank.exchange(state).with_context(|| format!("the first state to {url}"))?;
+        let link =
+            Link::connect(robot_client(url, client_id, client_secret, &h.options.site.building, layout.groups.len()))?;
         h.bus = Bus::Remote { bank: Box::new(bank), layout, commands, link };
         Ok(h)
     }
@@ -438,7 +441,7 @@ impl Harness {
                     Bank::advance(&mut *sim, dt);
                     state_of(&*sim, layout)
                 };
-                *commands = bank.exchange(&state).context("the elevator server's bridge")?;
+                *commands = bank.exchange(state).context("the elevator server's bridge")?;
             }
         }
         Ok(())

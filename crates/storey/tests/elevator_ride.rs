@@ -852,9 +852,9 @@ fn the_bridge_refuses_a_wrong_secret_and_another_building() {
     let mut sim = Sim::new(BuildingSpec::builtin("B").expect("B"));
     sim.people.clear();
     let mut state = storey_elevator::bridge::state_of(&sim, &b);
-    assert!(ok.exchange(&state).expect("a state").is_empty(), "no calls, no commands");
+    assert!(ok.exchange(state.clone()).expect("a state").is_empty(), "no calls, no commands");
     // A state that breaks the layout is refused with its field, and the bridge closed.
     state.cars.pop();
-    let e = ok.exchange(&state).expect_err("one car short");
+    let e = ok.exchange(state).expect_err("one car short");
     assert!(e.to_string().contains("state.cars"), "{e}");
 }

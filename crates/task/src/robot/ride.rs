@@ -260,9 +260,15 @@ impl Robot {
         }
     }
 
+    /// Ends the robot's hold of the car's doors at the boarding floor.
     fn release(&mut self, requests: &mut Vec<Request>, car: &Car) {
-        let (Some(group), Some(r)) = (self.group_id(), self.ride.as_ref()) else { return };
-        let Some(area) = self.area(r.request.from) else { return };
+        let Some(area) = self.ride.as_ref().and_then(|r| self.area(r.request.from)) else { return };
+        self.release_at(requests, car, area);
+    }
+
+    /// Ends the robot's hold of the car's doors at `area` (a hold of 0 s).
+    fn release_at(&mut self, requests: &mut Vec<Request>, car: &Car, area: u64) {
+        let Some(group) = self.group_id() else { return };
         let hold = Api::HoldOpen { lift_deck: car.deck, served_area: area, hard_s: 0.0, soft_s: 0.0 };
         self.api(requests, &group, hold);
         if let Some(r) = self.ride.as_mut() {
@@ -545,10 +551,8 @@ impl Robot {
             // The doors this move holds go first: a robot that cannot get out must not
             // keep the car from everyone else.
             let waited_s = now - r.since;
-            if let (Some(car), Some(group)) = (car.as_ref(), self.group_id()) {
-                let area = if phase == RidePhase::Exiting { to_area } else { from_area };
-                let hold = Api::HoldOpen { lift_deck: car.deck, served_area: area, hard_s: 0.0, soft_s: 0.0 };
-                self.api(requests, &group, hold);
+            if let Some(car) = car.as_ref() {
+                self.release_at(requests, car, if phase == RidePhase::Exiting { to_area } else { from_area });
             }
             self.fail(ElevatorFailure::ExitBlocked { waited_s });
             return Velocity::default();
@@ -690,12 +694,7 @@ impl Robot {
                     Move::Go(v) => v,
                     Move::Blocked => Velocity::default(),
                     Move::Arrived => {
-                        let group = self.group_id().unwrap_or_default();
-                        self.api(
-                            requests,
-                            &group,
-                            Api::HoldOpen { lift_deck: car.deck, served_area: to_area, hard_s: 0.0, soft_s: 0.0 },
-                        );
+                        self.release_at(requests, &car, to_area);
                         self.resume_registration(pose, now);
                         self.phase(RidePhase::Settling, Reason::Exited, now);
                         Velocity::default()
