@@ -346,7 +346,8 @@ impl Robot {
     /// between steps, by [`Robot::cancel`] or [`Robot::set_pose`], into the next step's).
     fn transition(&mut self, to: TaskState, reason: Reason) {
         let from = self.state.kind();
-        tracing::info!(?from, to = ?to.kind(), ?reason, "task state");
+        let t_s = self.last_step.unwrap_or(0.0);
+        tracing::info!(t_s, ?from, to = ?to.kind(), ?reason, "task state");
         self.events.push(RobotEvent::Transition { from, to: to.kind(), reason });
         self.state = to;
     }
