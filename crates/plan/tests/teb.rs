@@ -284,3 +284,72 @@ fn an_obstacle_inside_a_corner_lets_the_base_move_away() {
         Err(e) => panic!("{e:?}"),
     }
 }
+
+/// Two people standing on the route, 2 m apart and on opposite sides of it: the bands are
+/// in distinct homotopy classes (they pass the first person on different sides), and the
+/// robot slaloms through without touching either.
+#[test]
+fn two_people_on_the_route_give_bands_in_distinct_classes_and_a_way_through() {
+    let o = TebOptions::default();
+    let people = [
+        DynamicObstacle { position: [3.0, 0.15], velocity: [0.0, 0.0], radius_m: 0.25 },
+        DynamicObstacle { position: [5.0, -0.15], velocity: [0.0, 0.0], radius_m: 0.25 },
+    ];
+    let walls = corridor(8.0, 3.0);
+    let path = straight(8.0);
+    // Facing them from 1 m before the first: the bands pass it on both sides.
+    let mut teb = Teb::new(o.clone(), square()).unwrap();
+    let p = TebProblem {
+        start: [2.0, 0.0, 0.0],
+        velocity: [0.0; 2],
+        path: &path,
+        goal_heading: None,
+        reverse: false,
+        obstacles: &walls,
+        people: &people,
+    };
+    for _ in 0..3 {
+        teb.plan(&p).expect("a way round");
+    }
+    // The side of person 0 each band passes on: its y where it crosses x = 3.
+    let sides: Vec<f64> = teb
+        .bands()
+        .map(|b| {
+            let k = b.poses.iter().position(|q| q[0] >= 3.0).expect("reaches x = 3");
+            b.poses[k][1] - 0.15
+        })
+        .collect();
+    assert!(sides.len() >= 2, "{} bands", sides.len());
+    assert!(sides.iter().any(|&y| y > 0.3) && sides.iter().any(|&y| y < -0.3), "{sides:?}");
+    let run = drive(&o, [0.0, 0.0, 0.0], &path, false, &walls, &people, 30.0);
+    eprintln!("two people: arrived {} in {:.1} s, closest {:.3} m", run.arrived, run.time_s, run.min_person_m);
+    assert!(run.arrived && run.min_person_m > 0.05, "closest {:.3} m", run.min_person_m);
+    assert!(run.min_clearance_m > 0.0);
+}
+
+/// A band may plan to stop harder than the base can brake: at 1.2 m/s with a wall 0.5 m
+/// ahead of the footprint (braking at 0.8 m/s² takes 0.9 m) no command is given and the
+/// base brakes; at 0.3 m/s (6 cm to brake) the same scene gives one.
+#[test]
+fn a_command_the_base_cannot_brake_from_in_time_is_refused() {
+    let walls = wall([0.8, -2.0], [0.8, 2.0]);
+    let path: Vec<[f64; 2]> = (0..=4).map(|i| [0.1 * i as f64, 0.0]).collect();
+    let problem = |v: f64| TebProblem {
+        start: [0.0; 3],
+        velocity: [v, 0.0],
+        path: &path,
+        goal_heading: None,
+        reverse: false,
+        obstacles: &walls,
+        people: &[],
+    };
+    let mut teb = Teb::new(TebOptions::default(), square()).unwrap();
+    assert_eq!(teb.plan(&problem(1.2)), Err(TebStop::Blocked));
+    let mut teb = Teb::new(TebOptions::default(), square()).unwrap();
+    let c = teb.plan(&problem(0.3)).expect("slow enough to stop");
+    assert!(c.v_mps.is_finite() && c.v_mps >= 0.0, "{c:?}");
+    let bad = TebOptions { control_period_s: 0.0, ..TebOptions::default() };
+    assert!(Teb::new(bad, square()).unwrap_err().to_string().contains("teb.control_period_s"));
+    let bad = TebOptions { max_classes: 0, ..TebOptions::default() };
+    assert!(Teb::new(bad, square()).unwrap_err().to_string().contains("teb.max_classes"));
+}

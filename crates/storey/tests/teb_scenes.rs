@@ -81,7 +81,8 @@ fn fig15_f_h_leaving_in_reverse_alone_and_with_a_person() {
 /// it takes with the corridor empty (the local-planner issue's bound). Measured when this
 /// was written, with the band's time weight 6: free 25.2 s, slowest run 1.40, mean 1.26.
 /// With teb's time weight 1 the slowest was 1.79 (mean 1.55): the band waited behind two
-/// people side by side instead of passing them.
+/// people side by side instead of passing them. With the homotopy classes told apart by
+/// H-signature and the braking check: slowest 1.33, mean 1.20.
 #[test]
 fn a_corridor_with_three_people_costs_at_most_half_again_the_free_time() {
     let spec = BuildingSpec::builtin("B").expect("B");

@@ -78,8 +78,15 @@ pub struct TebOptions {
     /// 2, the corridor bench's p99 cycle fell from 13.0 to 6.3 ms and its median from 2.9
     /// to 1.5 ms, but the seeded corridor scenes (`teb_scenes.rs`) slowed, slowest run 1.50
     /// of the free time (mean 1.30; at 3, 1.52; at 4, 1.40 and 1.26): a speed knob for a
-    /// slow computer, not the default.
+    /// slow computer, not the default. (Measured before one band per homotopy class, which
+    /// took the bench's p99 to 6-7 ms at 4.)
     pub alternative_outer_iterations: usize,
+    /// Most candidate bands, one per homotopy class (teb `max_number_classes` 4; 3 here,
+    /// as many as the band had before the classes were told apart by H-signature, and
+    /// the cycle's tail grows with each). The band seeded from the route is kept beside
+    /// the one driving even when that makes one more; at 1 no way round a blocker is
+    /// explored.
+    pub max_classes: usize,
     /// Levenberg-Marquardt iterations per outer one (teb `no_inner_iterations` 5).
     pub inner_iterations: usize,
     /// Weights of the cost terms (teb's `weight_*`).
@@ -92,6 +99,12 @@ pub struct TebOptions {
     /// Algorithm 1, line 9: poses of the band checked against the footprint before a
     /// command is given (teb `feasibility_check_no_poses` 5).
     pub feasibility_poses: usize,
+    /// How long a command is held before the next cycle (s; 0.1 at the harness's 10 Hz).
+    /// Before a command is given, the base is braked from it at its acceleration limits
+    /// after this long, and the footprint along the way must touch no static point: the
+    /// band's acceleration limits are soft, and a band that stops harder than the base
+    /// can is no plan (seen driving into a corridor wall while dodging a person).
+    pub control_period_s: f64,
     /// A new local goal farther than this from the band's goal starts a new band (m;
     /// teb `force_reinit_new_goal_dist` 1).
     pub reinit_goal_m: f64,
@@ -182,11 +195,13 @@ impl Default for TebOptions {
             via_spacing_m: 0.5,
             outer_iterations: 4,
             alternative_outer_iterations: 4,
+            max_classes: 3,
             inner_iterations: 5,
             weights: TebWeights::default(),
             replan_factor: 1.5,
             replan_margin_m: 0.5,
             feasibility_poses: 5,
+            control_period_s: 0.1,
             reinit_goal_m: 1.0,
         }
     }
@@ -205,6 +220,7 @@ impl TebOptions {
             ("obstacle_cutoff_m", self.obstacle_cutoff_m),
             ("replan_factor", self.replan_factor),
             ("reinit_goal_m", self.reinit_goal_m),
+            ("control_period_s", self.control_period_s),
         ];
         let non_negative = [
             ("dt_hysteresis_s", self.dt_hysteresis_s),
@@ -264,6 +280,9 @@ impl TebOptions {
                 self.alternative_outer_iterations.to_string(),
                 "1 to outer_iterations",
             );
+        }
+        if self.max_classes == 0 {
+            return bad("max_classes", self.max_classes.to_string(), "at least 1");
         }
         if self.outer_iterations == 0 || self.inner_iterations == 0 {
             return bad(

@@ -8,7 +8,7 @@ use storey_cloud::pose::wrap;
 use super::band::{Band, Pose};
 use super::edges::{Associations, Objective};
 use super::footprint::Footprint;
-use super::homotopy::{Side, detours};
+use super::homotopy::{explore, same_class, signature};
 use super::options::TebOptions;
 use super::points::PointGrid;
 use super::solve::{SolveReport, optimize};
@@ -49,7 +49,8 @@ pub struct TebProblem<'a> {
 pub enum TebStop {
     /// No route, or a route or pose that is not finite.
     NoPath,
-    /// The band's first poses meet an obstacle (Algorithm 1, line 9): the base waits.
+    /// The band's first poses meet an obstacle (Algorithm 1, line 9), or the base, braked
+    /// at its limits from the band's command, would: the base waits.
     Blocked,
     /// The optimiser returned no finite band.
     Infeasible,
@@ -69,9 +70,10 @@ pub struct TebCommand {
     pub report: SolveReport,
 }
 
-/// The timed-elastic-band planner, warm-started from cycle to cycle, with up to three
-/// candidate bands in distinctive topologies (along the route, left and right of what
-/// blocks it); the cheapest feasible one drives.
+/// The timed-elastic-band planner, warm-started from cycle to cycle, with up to
+/// `max_classes` candidate bands in distinctive topologies (the route's and those of the
+/// paths round the obstacles that block it, told apart by H-signature); the cheapest
+/// feasible one drives.
 #[derive(Clone, Debug)]
 pub struct Teb {
     o: TebOptions,
@@ -84,7 +86,8 @@ pub struct Teb {
 struct Candidate {
     band: Band,
     lambda: f64,
-    side: Side,
+    /// Seeded from the route itself (the band Algorithm 1 replans).
+    route: bool,
     cost: f64,
 }
 
@@ -163,18 +166,56 @@ impl Teb {
                 *g = goal;
             }
         }
-        if !self.candidates.iter().any(|c| c.side == Side::Route) {
-            let band = self.initial(p, &local, goal);
-            self.candidates.push(Candidate { band, lambda: LAMBDA_0, side: Side::Route, cost: f64::INFINITY });
-        }
+        // Homotopy classes: one band per class. Bands of last cycle now in the same class
+        // as an earlier one (the one driving first) are dropped; then the route and the
+        // paths round the blockers seed bands for classes not yet held.
         let clear = self.footprint.half_width_m() + self.o.min_obstacle_dist_m + DETOUR_MARGIN_M;
         let v = if p.reverse { self.o.v_max_reverse_mps } else { self.o.v_max_mps };
         let fit = self.footprint.half_width_m();
-        for (side, path) in detours(p.start, &local, &grid, p.people, clear, fit, v.max(1e-3)) {
-            if !self.candidates.iter().any(|c| c.side == side) {
-                let band = self.initial(p, &path, goal);
-                self.candidates.push(Candidate { band, lambda: LAMBDA_0, side, cost: f64::INFINITY });
+        let found = explore(p.start, &local, &grid, p.people, clear, fit, v.max(1e-3));
+        let origin = [p.start[0], p.start[1]];
+        let mut classes: Vec<Vec<f64>> = Vec::new();
+        let mut route_kept = false;
+        let mut first = true;
+        self.candidates.retain(|c| {
+            let driving = std::mem::take(&mut first);
+            let h = signature(origin, &timed(&c.band), &found.obstacles);
+            let held = classes.iter().any(|g| same_class(g, &h));
+            if c.route && !route_kept {
+                // The band from the route is always kept: a fresh way out of a poor
+                // optimum (a loop round something no longer in the way has the route's
+                // class once nothing blocks it). The route runs through what blocks it,
+                // so its band holds its class only when driving: a path round the blocker
+                // seeds a band of that class beside it.
+                route_kept = true;
+                if driving && !held {
+                    classes.push(h);
+                }
+                return true;
             }
+            if !held {
+                classes.push(h);
+            }
+            !held
+        });
+        for (k, path) in found.paths.iter().enumerate() {
+            if k == 0 {
+                if !route_kept {
+                    let band = self.initial(p, path, goal);
+                    self.candidates.push(Candidate { band, lambda: LAMBDA_0, route: true, cost: f64::INFINITY });
+                }
+                continue;
+            }
+            if self.candidates.len() >= self.o.max_classes {
+                break;
+            }
+            let h = found.path_signature(origin, path);
+            if classes.iter().any(|g| same_class(g, &h)) {
+                continue;
+            }
+            classes.push(h);
+            let band = self.initial(p, path, goal);
+            self.candidates.push(Candidate { band, lambda: LAMBDA_0, route: false, cost: f64::INFINITY });
         }
         let reference_m = polyline_m(p.start, &local);
         let mut replanned = false;
@@ -183,7 +224,7 @@ impl Teb {
             let mut r = self.iterate(i, p, &grid, &local, at_end);
             // Lines 7-8: a band much longer than the route (a detour round many people)
             // is rebuilt from the route and optimised again.
-            if self.candidates[i].side == Side::Route
+            if self.candidates[i].route
                 && self.candidates[i].band.length_m() > self.o.replan_factor * reference_m + self.o.replan_margin_m
             {
                 self.candidates[i].band = self.initial(p, &local, goal);
@@ -234,11 +275,62 @@ impl Teb {
         let m = a[2] + turn / 2.0;
         let v = ((b[0] - a[0]) * m.cos() + (b[1] - a[1]) * m.sin()) / dt;
         let w = turn / dt;
-        Ok(TebCommand {
-            v_mps: v.clamp(-self.o.v_max_reverse_mps, self.o.v_max_mps),
-            w_rps: w.clamp(-self.o.w_max_rps, self.o.w_max_rps),
-            replanned,
-            report,
+        let (v, w) =
+            (v.clamp(-self.o.v_max_reverse_mps, self.o.v_max_mps), w.clamp(-self.o.w_max_rps, self.o.w_max_rps));
+        if !self.stops_clear(p, &grid, [v, w]) {
+            return Err(TebStop::Blocked);
+        }
+        Ok(TebCommand { v_mps: v, w_rps: w, replanned, report })
+    }
+
+    /// Whether the base, given `cmd` for one `control_period_s` and then braked at its
+    /// acceleration limits, stops with its footprint clear of every static point (one
+    /// already overlapped may not be gone deeper into).
+    fn stops_clear(&self, p: &TebProblem, grid: &PointGrid, cmd: [f64; 2]) -> bool {
+        const STEP_S: f64 = 0.05;
+        let (a, alpha) = (self.o.a_max_mps2 * STEP_S, self.o.alpha_max_rps2 * STEP_S);
+        let (mut pose, mut vel) = (p.start, p.velocity);
+        let mut t = 0.0;
+        // Braking from the top speed takes v_max / a_max; a bound on the steps for any
+        // finite input.
+        let most = ((self.o.control_period_s
+            + (self.o.v_max_mps.max(self.o.v_max_reverse_mps) + vel[0].abs()) / self.o.a_max_mps2
+            + (self.o.w_max_rps + vel[1].abs()) / self.o.alpha_max_rps2)
+            / STEP_S)
+            .ceil()
+            .min(1e4) as usize
+            + 1;
+        for _ in 0..most {
+            let target = if t < self.o.control_period_s { cmd } else { [0.0, 0.0] };
+            vel = [vel[0] + (target[0] - vel[0]).clamp(-a, a), vel[1] + (target[1] - vel[1]).clamp(-alpha, alpha)];
+            let m = pose[2] + vel[1] * STEP_S / 2.0;
+            pose =
+                [pose[0] + vel[0] * STEP_S * m.cos(), pose[1] + vel[0] * STEP_S * m.sin(), pose[2] + vel[1] * STEP_S];
+            t += STEP_S;
+            if self.touches_static(grid, p.start, pose) {
+                return false;
+            }
+            if t >= self.o.control_period_s && vel[0] == 0.0 && vel[1] == 0.0 {
+                break;
+            }
+        }
+        true
+    }
+
+    /// Whether the footprint at `pose` overlaps a static point it did not already overlap
+    /// at `start` by as much ([`CONTACT_SLACK_M`]): something the base is already in
+    /// (a person who walked into a corner) only blocks motion that goes deeper into it.
+    fn touches_static(&self, grid: &PointGrid, start: Pose, pose: Pose) -> bool {
+        let reach = self.footprint.radius_m() + 0.01;
+        let sc = pose[2].sin_cos();
+        grid.near([pose[0], pose[1]], reach).any(|o| {
+            let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
+            // Beyond the circumradius nothing is inside.
+            if dx * dx + dy * dy >= reach * reach {
+                return false;
+            }
+            let d = self.footprint.clearance_rotated(pose, sc, o).distance_m;
+            d < 0.0 && d < allowed(self.footprint.clearance(start, o).distance_m)
         })
     }
 
@@ -344,7 +436,7 @@ impl Teb {
         let mut total = SolveReport::default();
         let mut c = std::mem::replace(
             &mut self.candidates[i],
-            Candidate { band: Band::default(), lambda: LAMBDA_0, side: Side::Route, cost: 0.0 },
+            Candidate { band: Band::default(), lambda: LAMBDA_0, route: false, cost: 0.0 },
         );
         let outers = if i == 0 { self.o.outer_iterations } else { self.o.alternative_outer_iterations };
         for outer in 0..outers {
@@ -460,28 +552,18 @@ impl Teb {
     fn feasible(&self, band: &Band, p: &TebProblem, grid: &PointGrid, upto: usize) -> bool {
         let times = band.times();
         let last = upto.min(band.len() - 1);
-        let reach = self.footprint.radius_m() + 0.01;
         let people_upto = self.o.feasibility_poses;
         // Something the footprint already overlaps (a person who walked into a corner)
         // only blocks motion that goes deeper into it: the base may back away.
         let start = band.poses[0];
-        let allowed = |d0: f64| if d0 < 0.0 { d0 - CONTACT_SLACK_M } else { 0.0 };
         let hits = |pose: Pose, t: f64, k: usize| {
-            let sc = pose[2].sin_cos();
-            grid.near([pose[0], pose[1]], reach).any(|o| {
-                let (dx, dy) = (o[0] - pose[0], o[1] - pose[1]);
-                // Beyond the circumradius nothing is inside.
-                if dx * dx + dy * dy >= reach * reach {
-                    return false;
-                }
-                let d = self.footprint.clearance_rotated(pose, sc, o).distance_m;
-                d < 0.0 && d < allowed(self.footprint.clearance(start, o).distance_m)
-            }) || k <= people_upto
-                && p.people.iter().any(|q| {
-                    let c = [q.position[0] + q.velocity[0] * t, q.position[1] + q.velocity[1] * t];
-                    let d0 = self.footprint.clearance(start, q.position).distance_m - q.radius_m;
-                    self.footprint.clearance(pose, c).distance_m - q.radius_m < allowed(d0)
-                })
+            self.touches_static(grid, start, pose)
+                || k <= people_upto
+                    && p.people.iter().any(|q| {
+                        let c = [q.position[0] + q.velocity[0] * t, q.position[1] + q.velocity[1] * t];
+                        let d0 = self.footprint.clearance(start, q.position).distance_m - q.radius_m;
+                        self.footprint.clearance(pose, c).distance_m - q.radius_m < allowed(d0)
+                    })
         };
         for k in 1..=last {
             let (a, b) = (band.poses[k - 1], band.poses[k]);
@@ -498,6 +580,19 @@ impl Teb {
         }
         true
     }
+}
+
+/// A band's poses after the first, with their times: the path its H-signature is taken
+/// along.
+fn timed(band: &Band) -> Vec<([f64; 2], f64)> {
+    band.poses.iter().zip(band.times()).skip(1).map(|(q, t)| ([q[0], q[1]], t)).collect()
+}
+
+/// How far into the footprint a point may come (m, negative inside) given how far in it
+/// was at the start (`d0`): a point outside may not enter, one inside may not go more
+/// than [`CONTACT_SLACK_M`] deeper.
+fn allowed(d0: f64) -> f64 {
+    if d0 < 0.0 { d0 - CONTACT_SLACK_M } else { 0.0 }
 }
 
 fn polyline_m(start: Pose, pts: &[[f64; 2]]) -> f64 {
