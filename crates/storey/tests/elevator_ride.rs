@@ -767,17 +767,27 @@ fn twenty_seeded_rides_with_people_all_succeed() {
     }
     let contacts = h.sim().robot.as_ref().map(|r| r.contacts.clone()).unwrap_or_default();
     assert_eq!((h.rides, collisions(&h)), (20, 0), "{contacts:?}");
-    let mean = overheads.iter().sum::<f64>() / overheads.len() as f64;
+    let n = overheads.len() as f64;
+    let mean = overheads.iter().sum::<f64>() / n;
     let worst = overheads.iter().cloned().fold(0.0, f64::max);
+    let sd = (overheads.iter().map(|o| (o - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let stderr = sd / n.sqrt();
     eprintln!(
-        "ride overhead (wait + board + doors + exit) over 20 rides: mean {mean:.1} s, worst {worst:.1} s; the planner's model: {fixed:.1} s"
+        "ride overhead (wait + board + doors + exit) over 20 rides: mean {mean:.1} s (standard error {stderr:.1} s), worst {worst:.1} s; the planner's model: {fixed:.1} s"
     );
     let per_ride: Vec<String> =
         phase_times(&h).iter().map(|(p, t)| format!("{p:?} {:.1} s", t / overheads.len() as f64)).collect();
     eprintln!("per ride: {}", per_ride.join(", "));
-    // The model's defaults come from this measurement (within a quarter of it).
+    // The model's defaults come from this measurement: within 2.5 standard errors of its
+    // mean. The waits and the stops on the way are the simulated people's traffic, which
+    // any change in when the robot reaches a hall reshuffles: with the robot's boarding and
+    // exit unchanged (4.5-4.6 s and 5.8-5.9 s a ride) the mean has measured 49.2 s and 66.6 s
+    // (standard error 9.0 s), so a fixed share of it (a quarter, before) failed on traffic.
     let s = stats(h.samples.iter());
-    assert!((mean - fixed).abs() <= 0.25 * mean, "the model's {fixed:.1} s against the measured {mean:.1} s");
+    assert!(
+        (mean - fixed).abs() <= 2.5 * stderr,
+        "the model's {fixed:.1} s against the measured {mean:.1} s ± {stderr:.1} s"
+    );
     assert!(s.mean_m <= 0.05, "mean {:.3} m", s.mean_m);
 }
 

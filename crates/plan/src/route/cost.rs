@@ -26,9 +26,12 @@ impl Default for ElevatorModel {
     /// average. Per ride: 22 s calling and waiting for a car with room; 12 s boarding, the
     /// door test, backing out and settling (4.5 s in, 5.8 s out); 15 s the doors at both
     /// ends and the car's stops for other people on the way (the ride itself is the travel
-    /// model). Before the band stopped trying detours through the car's walls it was 66 s,
-    /// of which the wait was most. The simulated people weigh rides by a model of their own
-    /// (`storey-sim`), so this default does not change the world it was measured in.
+    /// model). The mean is the people's traffic as much as the robot: with the robot's own
+    /// phases unchanged, a change to its driving that moved when it reached the halls moved
+    /// the mean to 66.6 s (the waits and the stops on the way; standard error 9 s over the
+    /// twenty), as it had been 66 s before. The simulated people weigh rides by a model of
+    /// their own (`storey-sim`), so this default does not change the world it was measured
+    /// in.
     fn default() -> Self {
         ElevatorModel {
             expected_wait_s: 22.0,
