@@ -34,7 +34,7 @@ const BLEND_M: f64 = 1.5;
 const MAX_OFFSET_M: f64 = 2.0;
 /// Obstacles along the route that take part in the exploration: with each passed on
 /// either side there are at most 2³ keypoint paths.
-pub(crate) const MAX_BLOCKERS: usize = 3;
+const MAX_BLOCKERS: usize = 3;
 
 /// What the exploration found this cycle: the blockers (the H-signature's point
 /// obstacles, each a position now and a velocity) and the candidate paths: the route
