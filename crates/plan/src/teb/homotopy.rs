@@ -37,16 +37,15 @@ const MAX_OFFSET_M: f64 = 2.0;
 const MAX_BLOCKERS: usize = 3;
 
 /// What the exploration found this cycle: the blockers (the H-signature's point
-/// obstacles, each a position now and a velocity) and the candidate paths: the route
-/// first, then the keypoint paths from the shortest, no two of these in the same homotopy
-/// class (the route runs through the blockers, so its own class is no guide).
-/// Each path runs from just after the robot to the local goal (the route's last point).
+/// obstacles, each a position now and a velocity) and the keypoint paths round them from
+/// the shortest, no two in the same homotopy class, each with its H-signature (timed
+/// along its length at the speed given). Each path runs from just after the robot to the
+/// local goal (the route's last point). The route itself is not among them: it runs
+/// through the blockers, so its class is no guide.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Exploration {
     pub(crate) obstacles: Vec<Moving>,
-    pub(crate) paths: Vec<Vec<[f64; 2]>>,
-    /// The speed the paths are timed at (m/s).
-    pub(crate) v_mps: f64,
+    pub(crate) paths: Vec<(Vec<[f64; 2]>, Vec<f64>)>,
 }
 
 /// A point obstacle of the H-signature: where it is now and its velocity (zero for a
@@ -57,22 +56,19 @@ pub(crate) struct Moving {
     pub(crate) velocity: [f64; 2],
 }
 
-impl Exploration {
-    /// The H-signature of a path of this exploration, timed along its length at the
-    /// exploration's speed from the robot at `origin`.
-    pub(crate) fn path_signature(&self, origin: [f64; 2], path: &[[f64; 2]]) -> Vec<f64> {
-        let mut prev = origin;
-        let mut t = 0.0;
-        let timed: Vec<([f64; 2], f64)> = path
-            .iter()
-            .map(|&p| {
-                t += (p[0] - prev[0]).hypot(p[1] - prev[1]) / self.v_mps;
-                prev = p;
-                (p, t)
-            })
-            .collect();
-        signature(origin, &timed, &self.obstacles)
-    }
+/// The H-signature of `path` from `origin`, timed along its length at `v_mps`.
+fn path_signature(origin: [f64; 2], path: &[[f64; 2]], v_mps: f64, obstacles: &[Moving]) -> Vec<f64> {
+    let mut prev = origin;
+    let mut t = 0.0;
+    let timed: Vec<([f64; 2], f64)> = path
+        .iter()
+        .map(|&p| {
+            t += (p[0] - prev[0]).hypot(p[1] - prev[1]) / v_mps;
+            prev = p;
+            (p, t)
+        })
+        .collect();
+    signature(origin, &timed, obstacles)
 }
 
 /// One obstacle in the way: where the route meets it, the offsets of the ways round it
@@ -189,7 +185,7 @@ pub(crate) fn explore(
     }
     let obstacles: Vec<Moving> = blockers.iter().map(|b| b.obstacle).collect();
     let origin = [start[0], start[1]];
-    let mut out = Exploration { obstacles, paths: vec![local.to_vec()], v_mps };
+    let mut out = Exploration { obstacles, paths: Vec::new() };
     if blockers.is_empty() {
         return out;
     }
@@ -216,13 +212,10 @@ pub(crate) fn explore(
         }
     }
     paths.sort_by(|a, b| a.0.total_cmp(&b.0));
-    // The route runs through the blockers: its class is not one of theirs to hold.
-    let mut seen: Vec<Vec<f64>> = Vec::new();
     for (_, path) in paths {
-        let h = out.path_signature(origin, &path);
-        if !seen.iter().any(|g| same_class(g, &h)) {
-            seen.push(h);
-            out.paths.push(path);
+        let h = path_signature(origin, &path, v_mps, &out.obstacles);
+        if !out.paths.iter().any(|(_, g)| same_class(g, &h)) {
+            out.paths.push((path, h));
         }
     }
     out
@@ -323,7 +316,8 @@ fn centroid(points: &[[f64; 2]]) -> [f64; 2] {
     [points.iter().map(|o| o[0]).sum::<f64>() / n, points.iter().map(|o| o[1]).sum::<f64>() / n]
 }
 
-fn polyline_m(origin: [f64; 2], pts: &[[f64; 2]]) -> f64 {
+/// Length of the polyline from `origin` through `pts` (m).
+pub(crate) fn polyline_m(origin: [f64; 2], pts: &[[f64; 2]]) -> f64 {
     let mut prev = origin;
     let mut l = 0.0;
     for p in pts {
@@ -414,17 +408,20 @@ mod tests {
         let people = [person(1.0, 0.0), person(2.2, 0.1)];
         let e = explore([0.0, 0.0, 0.0], &local, &grid, &people, 0.55, 0.3, 1.0);
         assert_eq!(e.obstacles.len(), 2);
-        // The route, then a way left or right of each person: four classes.
-        assert_eq!(e.paths.len(), 5, "{:?}", e.paths.len());
-        let origin = [0.0, 0.0];
-        let sigs: Vec<Vec<f64>> = e.paths[1..].iter().map(|p| e.path_signature(origin, p)).collect();
+        // A way left or right of each person: four classes.
+        assert_eq!(e.paths.len(), 4, "{:?}", e.paths.len());
+        let sigs: Vec<Vec<f64>> =
+            e.paths.iter().map(|(p, _)| path_signature([0.0, 0.0], p, 1.0, &e.obstacles)).collect();
+        for ((_, stored), h) in e.paths.iter().zip(&sigs) {
+            assert_eq!(stored, h);
+        }
         for (i, a) in sigs.iter().enumerate() {
             for b in &sigs[i + 1..] {
                 assert!(!same_class(a, b), "{a:?} {b:?}");
             }
         }
         // Each keypoint path keeps the clearance from both people at their sides.
-        for p in &e.paths[1..] {
+        for (p, _) in &e.paths {
             for q in &people {
                 let d =
                     p.iter().map(|x| (x[0] - q.position[0]).hypot(x[1] - q.position[1])).fold(f64::INFINITY, f64::min);
@@ -440,11 +437,11 @@ mod tests {
         let local = straight(3.0);
         let walls: Vec<[f64; 2]> = (0..=60).flat_map(|i| [[i as f64 * 0.05, 1.2], [i as f64 * 0.05, -1.2]]).collect();
         let e = explore([0.0, 0.0, 0.0], &local, &PointGrid::new(&walls), &[], 0.55, 0.3, 1.0);
-        assert!(e.obstacles.is_empty() && e.paths.len() == 1);
+        assert!(e.obstacles.is_empty() && e.paths.is_empty());
         // A car 0.8 m wide round the route: its walls are within the clearance, but no way
         // round them fits the base.
         let car: Vec<[f64; 2]> = (0..=60).flat_map(|i| [[i as f64 * 0.05, 0.4], [i as f64 * 0.05, -0.4]]).collect();
         let e = explore([0.0, 0.0, 0.0], &local, &PointGrid::new(&car), &[], 0.55, 0.3, 1.0);
-        assert!(e.obstacles.is_empty() && e.paths.len() == 1, "{:?}", e.obstacles);
+        assert!(e.obstacles.is_empty() && e.paths.is_empty(), "{:?}", e.obstacles);
     }
 }

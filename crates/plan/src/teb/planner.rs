@@ -8,7 +8,7 @@ use storey_cloud::pose::wrap;
 use super::band::{Band, Pose};
 use super::edges::{Associations, Objective};
 use super::footprint::Footprint;
-use super::homotopy::{explore, same_class, signature};
+use super::homotopy::{explore, polyline_m, same_class, signature};
 use super::options::TebOptions;
 use super::points::PointGrid;
 use super::solve::{SolveReport, optimize};
@@ -198,26 +198,22 @@ impl Teb {
             }
             !held
         });
-        for (k, path) in found.paths.iter().enumerate() {
-            if k == 0 {
-                if !route_kept {
-                    let band = self.initial(p, path, goal);
-                    self.candidates.push(Candidate { band, lambda: LAMBDA_0, route: true, cost: f64::INFINITY });
-                }
-                continue;
-            }
+        if !route_kept {
+            let band = self.initial(p, &local, goal);
+            self.candidates.push(Candidate { band, lambda: LAMBDA_0, route: true, cost: f64::INFINITY });
+        }
+        for (path, h) in &found.paths {
             if self.candidates.len() >= self.o.max_classes {
                 break;
             }
-            let h = found.path_signature(origin, path);
-            if classes.iter().any(|g| same_class(g, &h)) {
+            if classes.iter().any(|g| same_class(g, h)) {
                 continue;
             }
-            classes.push(h);
+            classes.push(h.clone());
             let band = self.initial(p, path, goal);
             self.candidates.push(Candidate { band, lambda: LAMBDA_0, route: false, cost: f64::INFINITY });
         }
-        let reference_m = polyline_m(p.start, &local);
+        let reference_m = polyline_m(origin, &local);
         let mut replanned = false;
         let mut report = SolveReport::default();
         for i in 0..self.candidates.len() {
@@ -593,14 +589,4 @@ fn timed(band: &Band) -> Vec<([f64; 2], f64)> {
 /// than [`CONTACT_SLACK_M`] deeper.
 fn allowed(d0: f64) -> f64 {
     if d0 < 0.0 { d0 - CONTACT_SLACK_M } else { 0.0 }
-}
-
-fn polyline_m(start: Pose, pts: &[[f64; 2]]) -> f64 {
-    let mut prev = [start[0], start[1]];
-    let mut l = 0.0;
-    for p in pts {
-        l += (p[0] - prev[0]).hypot(p[1] - prev[1]);
-        prev = *p;
-    }
-    l
 }
