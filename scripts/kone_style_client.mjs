@@ -10,6 +10,9 @@
 //     CLIENT_SECRET=… BUILDING_ID=storey node scripts/kone_style_client.mjs
 //
 // Exits 0 once the call is `served` and prints one JSON line per received frame.
+// RESUBSCRIBE=every-event subscribes again on every frame that names the call, as KONE's
+// published example client does (no guard): the server must not answer that with the
+// states already sent, or the two loop and the call never advances.
 import { randomUUID } from 'node:crypto'
 import { createRequire } from 'node:module'
 
@@ -69,7 +72,7 @@ ws.on('message', (raw) => {
   }
   // ...and read data.session_id from every frame without a guard on `data`.
   const sid = m.data.session_id
-  if (sid && !subscribed.has(sid)) {
+  if (sid && (process.env.RESUBSCRIBE === 'every-event' || !subscribed.has(sid))) {
     subscribed.add(sid)
     send({
       type: 'site-monitoring',

@@ -47,6 +47,12 @@ pub struct ServerOptions {
     pub client_id: String,
     /// Its secret.
     pub client_secret: String,
+    /// HTTP limits (header-read timeout, connections at once).
+    pub http: storey_net::Limits,
+    /// Live tokens at once; a token request past it is refused with 429 until one expires.
+    pub max_tokens: usize,
+    /// Sockets one token may hold open at once; one more is refused with 429.
+    pub max_sockets_per_token: usize,
 }
 
 impl Default for ServerOptions {
@@ -58,6 +64,9 @@ impl Default for ServerOptions {
             manual_clock: false,
             client_id: "storey".into(),
             client_secret: random_token(),
+            http: storey_net::Limits::default(),
+            max_tokens: 256,
+            max_sockets_per_token: 8,
         }
     }
 }
@@ -89,22 +98,79 @@ impl ServerOptions {
         if s.max_frame_bytes < 256 || s.max_frames_per_s == 0 || s.area_step == 0 {
             return bad("site", "max_frame_bytes ≥ 256, max_frames_per_s ≥ 1 and area_step ≥ 1");
         }
+        for (name, v) in [
+            ("site.max_calls_per_session", s.max_calls_per_session),
+            ("site.max_subscriptions_per_session", s.max_subscriptions_per_session),
+            ("site.max_request_ids", s.max_request_ids),
+            ("site.max_request_id_bytes", s.max_request_id_bytes),
+            ("max_tokens", self.max_tokens),
+            ("max_sockets_per_token", self.max_sockets_per_token),
+        ] {
+            if v == 0 {
+                return bad(name, "must be at least 1");
+            }
+        }
+        if !(s.queue_timeout_s.is_finite() && s.queue_timeout_s >= 0.0) {
+            return bad("site.queue_timeout_s", "must be a number of seconds ≥ 0");
+        }
+        if let Err(e) = self.http.validate() {
+            let (field, message) = e.split_once(": ").unwrap_or(("http", &e));
+            return bad(&format!("http.{field}"), message);
+        }
         Ok(())
     }
 }
 
-/// 128 random bits from the operating system, hex (tokens and the default secret). Only
-/// if the OS has none to give is it the standard library's per-process random hash keys.
+/// 128 random bits from the operating system, hex (tokens and the default secret).
 fn random_token() -> String {
-    let mut b = [0u8; 16];
+    format!("{:016x}{:016x}", random_u64(), random_u64())
+}
+
+/// 64 random bits from the operating system (tokens, call and session ids). Only if the OS
+/// has none to give are they the standard library's per-process random hash keys.
+fn random_u64() -> u64 {
+    let mut b = [0u8; 8];
     if getrandom::fill(&mut b).is_err() {
-        for (i, chunk) in b.chunks_mut(8).enumerate() {
-            let mut h = RandomState::new().build_hasher();
-            h.write_usize(i);
-            chunk.copy_from_slice(&h.finish().to_le_bytes());
-        }
+        let mut h = RandomState::new().build_hasher();
+        h.write_u64(u64::from_le_bytes(b));
+        return h.finish();
     }
-    b.iter().map(|x| format!("{x:02x}")).collect()
+    u64::from_le_bytes(b)
+}
+
+/// Largest token request body (bytes): a form with a few scopes.
+const TOKEN_BODY_BYTES: usize = 4096;
+/// Largest fault body (bytes).
+const FAULT_BODY_BYTES: usize = 4096;
+/// Scopes one token request may ask for.
+const MAX_SCOPES: usize = 16;
+
+/// Bank time from the wall clock: each tick's real elapsed time times the speed, cut into
+/// steps of at most one nominal tick; a gap over 5 s (a stalled process) is cut to 5 s.
+struct BankClock {
+    last: Instant,
+    step_s: f64,
+    speed: f64,
+}
+
+impl BankClock {
+    fn new(tick_s: f64, speed: f64) -> BankClock {
+        BankClock { last: Instant::now(), step_s: tick_s * speed, speed }
+    }
+
+    /// The bank steps (seconds) to take at `now`.
+    fn steps(&mut self, now: Instant) -> Vec<f64> {
+        let real = now.saturating_duration_since(self.last).as_secs_f64().min(5.0);
+        self.last = now;
+        let mut left = real * self.speed;
+        let mut out = Vec::new();
+        while left > 1e-9 {
+            let dt = left.min(self.step_s);
+            out.push(dt);
+            left -= dt;
+        }
+        out
+    }
 }
 
 enum Msg {
@@ -206,7 +272,8 @@ impl<B: Bank + Send + 'static> Server<B> {
         options.validate()?;
         let epoch =
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
-        let service = Service::new(bank, options.site.clone(), epoch);
+        let mut service = Service::new(bank, options.site.clone(), epoch);
+        service.set_id_source(random_u64);
         let shared = Arc::new(Shared {
             inner: Mutex::new(Inner { service, conns: HashMap::new(), tokens: BTreeMap::new() }),
             options,
@@ -223,25 +290,33 @@ impl<B: Bank + Send + 'static> Server<B> {
             .route("/stream-v2", get(stream::<B>))
             .route("/sim/faults", post(faults::<B>))
             .route("/sim/bank", get(bank_bridge::<B>))
-            .with_state(shared.clone());
+            .layer(axum::extract::DefaultBodyLimit::max(TOKEN_BODY_BYTES.max(FAULT_BODY_BYTES)));
+        let app = storey_net::security_headers(app).with_state(shared.clone());
         let (stop, stopped) = oneshot::channel::<()>();
         let ticker = shared.clone();
+        let limits = shared.options.http;
         let task = tokio::spawn(async move {
             let tick = ticker.options.tick_s;
-            let dt = tick * ticker.options.speed;
+            let speed = ticker.options.speed;
             let mut interval = tokio::time::interval(Duration::from_secs_f64(tick));
             interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-            let serve = axum::serve(listener, app).with_graceful_shutdown(async {
+            let serve = storey_net::serve(listener, app, limits, async {
                 let _ = stopped.await;
             });
-            let mut serve = std::pin::pin!(serve.into_future());
+            let mut serve = std::pin::pin!(serve);
+            // The bank follows the wall clock, not the ticks: a tick that came late (the
+            // lock busy with a flood of frames) advances it by the time that passed, in
+            // steps of at most one tick, so no client traffic slows the cars down.
+            let mut clock = BankClock::new(tick, speed);
             loop {
                 tokio::select! {
                     _ = &mut serve => break,
                     _ = interval.tick() => {
                         let mut g = ticker.lock();
                         if !ticker.options.manual_clock {
-                            g.service.advance(dt);
+                            for dt in clock.steps(Instant::now()) {
+                                g.service.advance(dt);
+                            }
                         }
                         g.flush();
                     }
@@ -372,27 +447,48 @@ async fn token<B: Bank + Send + 'static>(
     let b = &o.site.building;
     let requested: Vec<String> =
         f.get("scope").map(|s| s.split_whitespace().map(str::to_string).collect()).unwrap_or_default();
+    if requested.len() > MAX_SCOPES {
+        let why = format!("{} scopes requested, at most {MAX_SCOPES}", requested.len());
+        return json_error(StatusCode::BAD_REQUEST, "invalid_scope", &why);
+    }
+    // Only scopes of this site: the building, or one of its groups by its id.
+    let groups = s.lock().service.site().groups.len();
     let grantable = |sc: &str| {
         sc == "application/inventory"
-            || ["callgiving/", "robotcall/"]
-                .iter()
-                .any(|p| sc.strip_prefix(p).is_some_and(|rest| rest == b || rest.starts_with(&format!("group:{b}:"))))
+            || ["callgiving/", "robotcall/"].iter().any(|p| {
+                sc.strip_prefix(p).is_some_and(|rest| {
+                    rest == b
+                        || rest
+                            .strip_prefix(&format!("group:{b}:"))
+                            .and_then(|g| g.parse::<usize>().ok().filter(|n| n.to_string() == g))
+                            .is_some_and(|g| (1..=groups).contains(&g))
+                })
+            })
     };
     let (granted, refused): (Vec<String>, Vec<String>) = requested.into_iter().partition(|sc| grantable(sc));
     if granted.is_empty() {
         let why = if refused.is_empty() {
             "no scope requested".to_string()
         } else {
-            format!("cannot grant {}", refused.join(" "))
+            // Named, but never echoed at length.
+            let named: Vec<String> = refused.iter().map(|r| r.chars().take(64).collect()).collect();
+            format!("cannot grant {} (not scopes of this site)", named.join(" "))
         };
         return json_error(StatusCode::BAD_REQUEST, "invalid_scope", &why);
     }
     let tok = random_token();
     let life = o.site.token_lifetime_s;
-    s.lock().tokens.insert(
-        tok.clone(),
-        Token { scopes: granted.clone(), expires: Instant::now() + Duration::from_secs_f64(life) },
-    );
+    {
+        let mut g = s.lock();
+        let now = Instant::now();
+        g.tokens.retain(|_, t| t.expires > now);
+        if g.tokens.len() >= o.max_tokens {
+            drop(g);
+            let why = format!("{} tokens are live (the limit); reuse one until it expires", o.max_tokens);
+            return json_error(StatusCode::TOO_MANY_REQUESTS, "too_many_tokens", &why);
+        }
+        g.tokens.insert(tok.clone(), Token { scopes: granted.clone(), expires: now + Duration::from_secs_f64(life) });
+    }
     axum::Json(json!({
         "access_token": tok, "token_type": "Bearer", "expires_in": life.round() as u64, "scope": granted.join(" "),
     }))
@@ -552,6 +648,11 @@ async fn stream<B: Bank + Send + 'static>(
             None => return (StatusCode::UNAUTHORIZED, "unknown token").into_response(),
         }
     };
+    let max = s.options.max_sockets_per_token;
+    if s.lock().conns.values().filter(|(_, t)| *t == tok).count() >= max {
+        let why = format!("the token holds {max} sockets (the limit)");
+        return (StatusCode::TOO_MANY_REQUESTS, why).into_response();
+    }
     let limit = s.options.site.max_frame_bytes;
     // Frames up to 4× the limit are read so that an oversize one gets a close with a
     // reason rather than a torn connection.
@@ -564,11 +665,20 @@ async fn stream<B: Bank + Send + 'static>(
 async fn run_socket<B: Bank + Send + 'static>(socket: WebSocket, s: Arc<Shared<B>>, tok: String, scopes: Vec<String>) {
     let (mut sink, mut stream) = socket.split();
     let (tx, mut rx) = mpsc::unbounded_channel::<Msg>();
-    let conn = {
+    let max = s.options.max_sockets_per_token;
+    let opened = {
         let mut g = s.lock();
-        let c = g.service.open(scopes);
-        g.conns.insert(c, (tx.clone(), tok));
-        c
+        // Counted again under the lock: sockets upgraded at once all passed the handshake's check.
+        (g.conns.values().filter(|(_, t)| *t == tok).count() < max).then(|| {
+            let c = g.service.open_as(scopes, tok.clone());
+            g.conns.insert(c, (tx.clone(), tok));
+            c
+        })
+    };
+    let Some(conn) = opened else {
+        let reason = format!("the token holds {max} sockets (the limit)");
+        let _ = sink.send(Message::Close(Some(CloseFrame { code: 1008, reason: reason.into() }))).await;
+        return;
     };
     // The writer says whether it sent a close frame (then the peer gets a moment to read
     // it and answer before the connection goes).

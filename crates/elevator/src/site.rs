@@ -35,6 +35,21 @@ pub struct SiteOptions {
     pub max_frame_bytes: usize,
     /// More frames than this in one second from one connection closes it.
     pub max_frames_per_s: u32,
+    /// Calls one session may have in progress (from receipt to `served` or `cancelled`);
+    /// one more is refused with 429.
+    pub max_calls_per_session: usize,
+    /// Subscriptions (group and topic pattern) one session may hold; a request that would
+    /// pass it is refused with 429.
+    pub max_subscriptions_per_session: usize,
+    /// A call that no car has room for (full, or every car out of reach) waits in
+    /// allocation this long, in arrival order, before it is cancelled
+    /// `no_lifts_available` (s).
+    pub queue_timeout_s: f64,
+    /// Request ids one connection remembers for its duplicate check; past this the oldest
+    /// is forgotten (a client reuses an id only after this many others).
+    pub max_request_ids: usize,
+    /// Longest accepted request id (bytes); a longer one is refused with 400.
+    pub max_request_id_bytes: usize,
 }
 
 impl Default for SiteOptions {
@@ -51,6 +66,11 @@ impl Default for SiteOptions {
             token_lifetime_s: 3600.0,
             max_frame_bytes: 64 * 1024,
             max_frames_per_s: 200,
+            max_calls_per_session: 8,
+            max_subscriptions_per_session: 64,
+            queue_timeout_s: 120.0,
+            max_request_ids: 1024,
+            max_request_id_bytes: 128,
         }
     }
 }

@@ -394,3 +394,38 @@ fn a_subscription_hears_its_own_group_only() {
     assert!(log_one.iter().any(|(t, _)| t.ends_with("/fixed")), "{log_one:?}");
     assert!(heard.is_empty(), "group 2 heard group 1: {heard:?}");
 }
+
+/// A connection remembers at most `max_request_ids` request ids for its duplicate check
+/// (900 pings with 60 kB ids grew the server by 104 MB before), and refuses an id longer
+/// than `max_request_id_bytes`.
+#[test]
+fn request_ids_kept_per_connection_are_bounded_and_long_ones_refused() {
+    let options = SiteOptions { max_request_ids: 16, ..SiteOptions::default() };
+    let mut svc = Service::new(quiet_b(), options, 0.0);
+    let conn = svc.open(vec![SCOPE.into()]);
+    let ping = |rid: &str| {
+        json!({"type":"common-api","requestId":rid,"buildingId":"building:storey","groupId":"1","callType":"ping"})
+            .to_string()
+    };
+    let statuses = |svc: &mut Service<Sim>| -> Vec<u16> {
+        frames(svc, conn)
+            .into_iter()
+            .filter_map(|f| match f {
+                Incoming::Reply { status, .. } => Some(status),
+                _ => None,
+            })
+            .collect()
+    };
+    svc.handle(conn, &ping("first"));
+    svc.handle(conn, &ping("first"));
+    assert_eq!(statuses(&mut svc), [201, 409], "a duplicate within the window");
+    for i in 0..16 {
+        svc.handle(conn, &ping(&format!("other-{i}")));
+    }
+    let _ = frames(&mut svc, conn);
+    // 16 newer ids later, `first` is forgotten: a new request again.
+    svc.handle(conn, &ping("first"));
+    assert_eq!(statuses(&mut svc), [201]);
+    svc.handle(conn, &ping(&"x".repeat(129)));
+    assert_eq!(statuses(&mut svc), [400]);
+}

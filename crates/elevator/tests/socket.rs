@@ -3,46 +3,17 @@
 //! every injected fault as its typed event, and bad input that gets a reason while the
 //! server goes on serving the others.
 
-use futures_util::{SinkExt, StreamExt};
+use futures_util::SinkExt;
 use std::time::{Duration, Instant};
 use storey_elevator::client::{ClientOptions, Event, LiftEvent, Link, Request};
 use storey_elevator::ride::{RideOptions, RideReport, ride};
 use storey_elevator::server::{Server, ServerOptions};
 use storey_elevator::{Fault, SiteOptions};
 use storey_sim::{BuildingSpec, Sim};
-use tokio_tungstenite::tungstenite::{self, Message, client::IntoClientRequest};
+use tokio_tungstenite::tungstenite::Message;
 
-/// Bank seconds per real second in these tests.
-const SPEED: f64 = 10.0;
-
-fn quiet_b() -> Sim {
-    let mut spec = BuildingSpec::builtin("B").expect("built-in");
-    spec.people.per_floor = 0;
-    Sim::new(spec)
-}
-
-fn serve(rt: &tokio::runtime::Runtime, site: SiteOptions) -> Server<Sim> {
-    let options = ServerOptions {
-        site,
-        speed: SPEED,
-        tick_s: 0.02,
-        client_id: "robot".into(),
-        client_secret: "s3cret".into(),
-        ..ServerOptions::default()
-    };
-    rt.block_on(Server::start(quiet_b(), options, "127.0.0.1:0".parse().unwrap())).expect("server starts")
-}
-
-fn link(server: &Server<Sim>) -> Link {
-    let (id, secret) = server.credentials();
-    let mut o = ClientOptions::new(&server.url(), &id, &secret);
-    o.request_timeout_s = 2.0;
-    Link::connect(o).expect("link")
-}
-
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
-}
+mod common;
+use common::*;
 
 /// Waits for an event matching `f` (at most `secs` real seconds), keeping the others.
 fn wait_for(link: &Link, secs: f64, seen: &mut Vec<Event>, f: impl Fn(&Event) -> bool) -> Option<Event> {
@@ -231,68 +202,6 @@ fn every_injected_fault_reaches_the_client_as_its_typed_event() {
     assert!(wait_for(&link, 5.0, &mut seen, |e| matches!(e, Event::Connected { resumed: true, .. })).is_some());
     link.close();
     rt.block_on(server.shutdown());
-}
-
-/// A raw socket with a token from the server's own endpoint.
-async fn raw(
-    server_url: &str,
-    scope: &str,
-) -> Result<tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>, u16> {
-    let token = token(server_url, scope).await;
-    raw_with(server_url, &token).await
-}
-
-async fn raw_with(
-    server_url: &str,
-    token: &str,
-) -> Result<tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>, u16> {
-    let url = format!("ws{}/stream-v2?accessToken={token}", server_url.strip_prefix("http").unwrap());
-    let mut req = url.into_client_request().unwrap();
-    req.headers_mut().insert("Sec-WebSocket-Protocol", "koneapi".parse().unwrap());
-    match tokio_tungstenite::connect_async(req).await {
-        Ok((ws, resp)) => {
-            assert_eq!(resp.headers().get("sec-websocket-protocol").unwrap(), "koneapi");
-            Ok(ws)
-        }
-        Err(tungstenite::Error::Http(r)) => Err(r.status().as_u16()),
-        Err(e) => panic!("{e}"),
-    }
-}
-
-/// The token exchange by hand, as KONE's examples do it (Basic auth, form body).
-async fn token(server_url: &str, scope: &str) -> String {
-    let url = server_url.to_string();
-    let scope = scope.to_string();
-    tokio::task::spawn_blocking(move || {
-        let (status, body) = post_token(&url, "robot:s3cret", &scope);
-        assert_eq!(status, 200, "{body}");
-        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
-        v["access_token"].as_str().unwrap().to_string()
-    })
-    .await
-    .unwrap()
-}
-
-fn post_token(url: &str, cred: &str, scope: &str) -> (u16, String) {
-    let (id, secret) = cred.split_once(':').unwrap();
-    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
-    let body = format!(
-        "grant_type=client_credentials&scope={}",
-        scope.replace(' ', "+").replace('/', "%2F").replace(':', "%3A")
-    );
-    let mut r = agent
-        .post(&format!("{url}/api/v2/oauth2/token"))
-        .header("Authorization", &storey_elevator::client::basic_auth(id, secret))
-        .header("Content-Type", "application/x-www-form-urlencoded")
-        .send(body.as_str())
-        .unwrap();
-    (r.status().as_u16(), r.body_mut().read_to_string().unwrap())
-}
-
-async fn next_text(
-    ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
-) -> Option<Message> {
-    tokio::time::timeout(Duration::from_secs(3), ws.next()).await.ok().flatten().and_then(Result::ok)
 }
 
 #[test]

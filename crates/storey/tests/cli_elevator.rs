@@ -102,6 +102,18 @@ fn an_injected_cancel_fails_the_call_with_its_reason() {
 /// and passes, unless `STOREY_REQUIRE_NODE=1` (CI).
 #[test]
 fn a_client_written_like_kones_examples_rides_unchanged() {
+    kone_style_client(&[]);
+}
+
+/// The same client subscribing again on every frame that names its call, as KONE's own
+/// example client does: served, each state heard once (the server once answered every
+/// subscription with the states so far, and the two looped: the call never advanced).
+#[test]
+fn a_kone_style_client_subscribing_on_every_event_is_served() {
+    kone_style_client(&[("RESUBSCRIBE", "every-event")]);
+}
+
+fn kone_style_client(env: &[(&str, &str)]) {
     let dir =
         std::env::var("STOREY_NODE_DIR").ok().filter(|d| std::path::Path::new(d).join("node_modules/ws").is_dir());
     let node = Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success());
@@ -122,6 +134,7 @@ fn a_client_written_like_kones_examples_rides_unchanged() {
         .env("CLIENT_ID", "storey")
         .env("CLIENT_SECRET", "s3")
         .env("BUILDING_ID", "storey")
+        .envs(env.iter().copied())
         .output()
         .expect("node runs");
     let out = String::from_utf8_lossy(&o.stdout);

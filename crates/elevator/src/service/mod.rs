@@ -16,7 +16,7 @@ use crate::site::{Site, SiteOptions};
 
 mod monitor;
 use serde_json::{Value, json};
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashSet, VecDeque};
 
 /// What the service asks its transport to do.
 #[derive(Clone, Debug, PartialEq)]
@@ -57,6 +57,9 @@ enum Phase {
 
 #[derive(Clone, Debug)]
 struct Call {
+    /// The id clients know the call by (`session_id` on the wire, in `call_state/<id>/…`);
+    /// the map's key is the service's own arrival order.
+    public: u64,
     session: String,
     group: usize,
     from: usize,
@@ -83,6 +86,11 @@ struct Sub {
 #[derive(Clone, Debug, Default)]
 struct Session {
     named: bool,
+    /// Who opened it (the server's token), and the scopes it was opened with: a live
+    /// session is resumed only by its own principal, a detached one by a connection whose
+    /// scopes cover these.
+    principal: String,
+    scopes: Vec<String>,
     conn: Option<u64>,
     subs: Vec<Sub>,
     detached_at: f64,
@@ -95,8 +103,11 @@ struct Session {
 #[derive(Clone, Debug)]
 struct Conn {
     session: String,
+    principal: String,
     scopes: Vec<String>,
-    request_ids: BTreeSet<String>,
+    /// Request ids seen, oldest first (at most `max_request_ids`), and the same as a set.
+    request_order: VecDeque<String>,
+    request_ids: HashSet<String>,
     generated: u64,
 }
 
@@ -128,6 +139,11 @@ const DETACHED_SESSION_S: f64 = 300.0;
 /// Call-state frames kept per session for resends.
 const LOG_FRAMES: usize = 64;
 
+/// Where the ids clients see come from: the service's own counter (deterministic, for a
+/// harness in one process) or a source the transport gives ([`Service::set_id_source`];
+/// the server's is the operating system's random numbers, so no id can be guessed).
+type IdSource = Box<dyn FnMut() -> u64 + Send>;
+
 /// The protocol served over one bank.
 pub struct Service<B: Bank> {
     bank: B,
@@ -139,6 +155,7 @@ pub struct Service<B: Bank> {
     calls: BTreeMap<u64, Call>,
     lifts: Vec<LiftState>,
     next: u64,
+    ids: Option<IdSource>,
     swallow: bool,
     cancel_next: bool,
     schedule: Vec<(f64, Fault)>,
@@ -161,6 +178,7 @@ impl<B: Bank> Service<B> {
             calls: BTreeMap::new(),
             lifts,
             next: 1,
+            ids: None,
             swallow: false,
             cancel_next: false,
             schedule: Vec::new(),
@@ -193,16 +211,67 @@ impl<B: Bank> Service<B> {
         self.next
     }
 
+    /// Draws the ids clients see (call and session ids) from `source` instead of the
+    /// service's counter. The server gives 64 random bits a draw: a call id is then one of
+    /// 2^53 (JSON-safe integers), a session id 128 bits, neither guessable. The service's
+    /// own order (dispatch, events) stays its counter's, so a source changes no behaviour.
+    pub fn set_id_source(&mut self, source: impl FnMut() -> u64 + Send + 'static) {
+        self.ids = Some(Box::new(source));
+    }
+
+    /// A call id no call in progress has (never 0).
+    fn public_call_id(&mut self, seq: u64) -> u64 {
+        let Some(src) = self.ids.as_mut() else { return seq };
+        loop {
+            let id = src() & ((1u64 << 53) - 1);
+            if id != 0 && !self.calls.values().any(|c| c.public == id) {
+                return id;
+            }
+        }
+    }
+
+    /// A session name no session has.
+    fn session_name(&mut self, seq: u64) -> String {
+        let Some(src) = self.ids.as_mut() else { return format!("session-{seq}") };
+        loop {
+            let name = format!("session-{:016x}{:016x}", src(), src());
+            if !self.sessions.contains_key(&name) {
+                return name;
+            }
+        }
+    }
+
+    /// The service's key of the call clients know as `public`.
+    fn call_key(&self, public: u64) -> Option<u64> {
+        self.calls.iter().find(|(_, c)| c.public == public).map(|(&k, _)| k)
+    }
+
     fn time(&self) -> String {
         protocol::iso8601(self.epoch_unix_s + self.bank.now())
     }
 
     /// Registers a connection whose token grants `scopes`; returns its id.
     pub fn open(&mut self, scopes: Vec<String>) -> u64 {
+        self.open_as(scopes, String::new())
+    }
+
+    /// Registers a connection of `principal` (the server passes its token: who may take
+    /// over a live session) whose token grants `scopes`; returns its id.
+    pub fn open_as(&mut self, scopes: Vec<String>, principal: String) -> u64 {
         let conn = self.id();
         let session = format!("anon-{conn}");
-        self.sessions.insert(session.clone(), Session { conn: Some(conn), ..Session::default() });
-        self.conns.insert(conn, Conn { session, scopes, request_ids: BTreeSet::new(), generated: 0 });
+        let s =
+            Session { conn: Some(conn), principal: principal.clone(), scopes: scopes.clone(), ..Session::default() };
+        self.sessions.insert(session.clone(), s);
+        let c = Conn {
+            session,
+            principal,
+            scopes,
+            request_order: VecDeque::new(),
+            request_ids: HashSet::new(),
+            generated: 0,
+        };
+        self.conns.insert(conn, c);
         conn
     }
 
@@ -353,6 +422,11 @@ impl<B: Bank> Service<B> {
             }
         };
         let opt = Some(rid.clone());
+        let o = &self.site.options;
+        let (max_ids, max_len) = (o.max_request_ids, o.max_request_id_bytes);
+        if rid.key.len() > max_len {
+            return Err(refusal(None, 400, &format!("`requestId` of {} bytes exceeds {max_len} bytes", rid.key.len())));
+        }
         // A session's repeated request (a client resending after a reconnect) gets its
         // first reply again: calls are idempotent by request id.
         let session = self.session_of(conn).unwrap_or_default();
@@ -360,6 +434,12 @@ impl<B: Bank> Service<B> {
         let c = self.conns.get_mut(&conn).ok_or_else(|| refusal(None, 404, "unknown connection"))?;
         if !c.request_ids.insert(rid.key.clone()) {
             return Err(refusal(opt, 409, &format!("duplicate requestId `{}` on this connection", rid.key)));
+        }
+        c.request_order.push_back(rid.key.clone());
+        while c.request_order.len() > max_ids.max(1) {
+            if let Some(old) = c.request_order.pop_front() {
+                c.request_ids.remove(&old);
+            }
         }
         if let Some(frames) = replay {
             for f in frames {
@@ -393,7 +473,8 @@ impl<B: Bank> Service<B> {
     }
 
     fn create_session(&mut self, cx: &Ctx) -> Result<(), Refusal> {
-        let name = format!("session-{}", self.id());
+        let seq = self.id();
+        let name = self.session_name(seq);
         let s = self.sessions.remove(&cx.session).unwrap_or_default();
         self.sessions.insert(name.clone(), Session { named: true, ..s });
         if let Some(c) = self.conns.get_mut(&cx.conn) {
@@ -409,6 +490,20 @@ impl<B: Bank> Service<B> {
         let Some(target) = self.sessions.get(&session_id).filter(|s| s.named) else {
             return Err(refusal(cx.opt.clone(), 404, &format!("unknown sessionId `{session_id}`")));
         };
+        let me = self.conns.get(&cx.conn).ok_or_else(|| refusal(None, 404, "unknown connection"))?;
+        let live_elsewhere = target.conn.is_some_and(|o| o != cx.conn);
+        if live_elsewhere && me.principal != target.principal {
+            // Only the session's own token may take it over while it is connected (a client
+            // whose token was renewed reconnects after its old socket closed).
+            return Err(refusal(cx.opt.clone(), 409, "the session is live on another connection of another token"));
+        }
+        if let Some(missing) = target.scopes.iter().find(|s| !me.scopes.contains(s)) {
+            return Err(refusal(
+                cx.opt.clone(),
+                403,
+                &format!("the token's scopes do not cover the session's `{missing}`"),
+            ));
+        }
         if let Some(old) = target.conn.filter(|&o| o != cx.conn) {
             self.out.push(Out::Close { conn: old, code: 4000, reason: "session resumed elsewhere".into() });
             self.conns.remove(&old);
@@ -418,8 +513,10 @@ impl<B: Bank> Service<B> {
         for c in self.calls.values_mut().filter(|c| c.session == cx.session) {
             c.session = session_id.clone();
         }
+        let principal = self.conns.get(&cx.conn).map(|c| c.principal.clone()).unwrap_or_default();
         let target = self.sessions.get_mut(&session_id).ok_or_else(|| refusal(None, 404, "session vanished"))?;
         target.conn = Some(cx.conn);
+        target.principal = principal;
         target.subs.extend(mine.subs);
         let resend: Vec<String> =
             target.log.iter().filter(|(t, _)| *t >= now - resend_s).map(|(_, f)| f.clone()).collect();
@@ -480,11 +577,17 @@ impl<B: Bank> Service<B> {
                 }
             }
         }
-        let id = self.id();
+        let max = self.site.options.max_calls_per_session;
+        if self.calls.values().filter(|c| c.session == cx.session).count() >= max {
+            return Err(refusal(cx.opt.clone(), 429, &format!("the session has {max} calls in progress (the limit)")));
+        }
+        let key = self.id();
+        let id = self.public_call_id(key);
         let register_at = self.bank.now() + call.delay_s;
         self.calls.insert(
-            id,
+            key,
             Call {
+                public: id,
                 session: cx.session.clone(),
                 group: g,
                 from,
@@ -501,7 +604,7 @@ impl<B: Bank> Service<B> {
         let data = json!({ "time": cx.time, "request_id": cx.rid.value, "success": true, "session_id": id });
         let res = result("lift-call-api-v2", "action", &cx.cid, &cx.rid.value, data);
         self.answer(cx.conn, &cx.rid.key, vec![ack, res]);
-        self.call_state(id, "being_allocated", json!({}));
+        self.call_state(key, "being_allocated", json!({}));
         Ok(())
     }
 
@@ -546,8 +649,14 @@ impl<B: Bank> Service<B> {
     }
 
     fn delete(&mut self, cx: &Ctx, group: String, session_id: u64) -> Result<(), Refusal> {
-        self.group(&group, &cx.opt)?;
-        match self.calls.get(&session_id) {
+        let g = self.group(&group, &cx.opt)?;
+        self.scope(cx.conn, g, &cx.opt)?;
+        // Another session's call is as unknown as one that does not exist (no probing).
+        let key = self.call_key(session_id).filter(|k| self.calls[k].session == cx.session && self.calls[k].group == g);
+        let Some(key) = key else {
+            return Err(refusal(cx.opt.clone(), 404, &format!("no call with session_id {session_id} in this session")));
+        };
+        match self.calls.get(&key) {
             None => return Err(refusal(cx.opt.clone(), 404, &format!("no call with session_id {session_id}"))),
             Some(c) if c.phase == Phase::Riding || c.phase == Phase::Arriving => {
                 return Err(refusal(cx.opt.clone(), 409, "the call is being served (the passenger is aboard)"));
@@ -556,7 +665,7 @@ impl<B: Bank> Service<B> {
         }
         let ack = reply(&cx.cid, &cx.rid.value, 202, None, json!({ "time": cx.time, "session_id": session_id }));
         self.answer(cx.conn, &cx.rid.key, vec![ack]);
-        self.cancel(session_id, "cancelled_by_client");
+        self.cancel(key, "cancelled_by_client");
         Ok(())
     }
 
@@ -570,19 +679,33 @@ impl<B: Bank> Service<B> {
                 &format!("`payload.duration` {duration_s} s exceeds {} s", self.site.options.max_subscription_s),
             ));
         }
-        let until = self.bank.now() + duration_s;
-        if let Some(s) = self.sessions.get_mut(&cx.session) {
-            for t in &subtopics {
-                s.subs.retain(|x| x.group != g || &x.pattern != t);
-                s.subs.push(Sub { group: g, pattern: t.clone(), until });
-            }
+        let now = self.bank.now();
+        let until = now + duration_s;
+        let max = self.site.options.max_subscriptions_per_session;
+        let Some(s) = self.sessions.get_mut(&cx.session) else {
+            return Err(refusal(cx.opt.clone(), 404, "unknown session"));
+        };
+        let held = |s: &Session, t: &String| s.subs.iter().any(|x| x.group == g && &x.pattern == t && x.until >= now);
+        // A pattern the session already holds is renewed; only the others are new.
+        let fresh: Vec<String> = subtopics.iter().filter(|t| !held(s, t)).cloned().collect();
+        let kept = s.subs.iter().filter(|x| x.group != g || !subtopics.contains(&x.pattern)).count();
+        if kept + subtopics.len() > max {
+            return Err(refusal(cx.opt.clone(), 429, &format!("the session would hold more than {max} subscriptions")));
+        }
+        for t in &subtopics {
+            s.subs.retain(|x| x.group != g || &x.pattern != t);
+            s.subs.push(Sub { group: g, pattern: t.clone(), until });
         }
         let ack = reply(&cx.cid, &cx.rid.value, 201, None, json!({ "time": cx.time }));
         self.answer(cx.conn, &cx.rid.key, vec![ack]);
         // A new subscriber learns what it asked for that already happened: its session's
         // calls' states so far, in order (a client that subscribes after its call, as KONE's
         // examples do, still sees `being_allocated`, even when the car was fixed before its
-        // subscription arrived), and the present state of the group's lifts.
+        // subscription arrived), and the present state of the group's lifts. A renewed
+        // pattern learns nothing again: it heard all of that as it happened (a client that
+        // subscribes again on every event, as KONE's example client does, would otherwise
+        // be answered with every state each time, without end).
+        let subtopics = fresh;
         let states: Vec<(String, Value)> = self
             .calls
             .values()
@@ -708,14 +831,15 @@ impl<B: Bank> Service<B> {
     fn call_state(&mut self, id: u64, state: &str, extra: Value) {
         let Some(c) = self.calls.get(&id) else { return };
         let now = self.bank.now();
-        let mut data = json!({ "time": self.time(), "session_id": id, "state": state });
+        let public = c.public;
+        let mut data = json!({ "time": self.time(), "session_id": public, "state": state });
         if let Some(l) = c.lift {
             data["allocated_lift_deck"] = json!([self.site.lifts[l].2]);
         }
         if let (Some(o), Some(e)) = (data.as_object_mut(), extra.as_object()) {
             o.extend(e.clone());
         }
-        let topic = format!("call_state/{id}/{state}");
+        let topic = format!("call_state/{public}/{state}");
         let text = event(&topic, data.clone());
         let (session, group) = (c.session.clone(), c.group);
         if let Some(c) = self.calls.get_mut(&id) {
@@ -788,7 +912,7 @@ impl<B: Bank> Service<B> {
     }
 
     fn dispatch(&mut self, now: f64) {
-        let ids: Vec<u64> = self.calls.keys().copied().collect();
+        let ids = self.fair_order();
         for id in ids {
             let Some(c) = self.calls.get(&id).cloned() else { continue };
             match c.phase {
@@ -798,8 +922,11 @@ impl<B: Bank> Service<B> {
                         continue;
                     }
                     match self.choose(&c) {
-                        None => self.cancel(id, "no_lifts_available"),
-                        Some((lift, eta)) => {
+                        // No car has room now: the call waits its turn (calls are taken in
+                        // arrival order), up to the queue's timeout.
+                        Err(Unserved::Full) if now - c.register_at < self.site.options.queue_timeout_s => {}
+                        Err(_) => self.cancel(id, "no_lifts_available"),
+                        Ok((lift, eta)) => {
                             self.bank.stop_at(lift, c.from);
                             if let Some(x) = self.calls.get_mut(&id) {
                                 x.lift = Some(lift);
@@ -858,10 +985,30 @@ impl<B: Bank> Service<B> {
         }
     }
 
+    /// The calls in the order dispatch takes them: arrival order, except that a call still
+    /// waiting for a car goes behind the waiting calls of principals (tokens) with fewer
+    /// calls already given a car. One client's flood of calls then cannot keep another
+    /// client's call waiting for more than a car's trip; with one principal (a harness)
+    /// the order is arrival order.
+    fn fair_order(&self) -> Vec<u64> {
+        let principal = |c: &Call| self.sessions.get(&c.session).map_or("", |s| s.principal.as_str());
+        let mut served: BTreeMap<&str, usize> = BTreeMap::new();
+        for c in self.calls.values() {
+            *served.entry(principal(c)).or_default() += usize::from(c.phase != Phase::Allocating);
+        }
+        let waiting = |c: &Call| c.phase == Phase::Allocating;
+        let least = self.calls.values().filter(|c| waiting(c)).map(|c| served[principal(c)]).min().unwrap_or(0);
+        let mut ids: Vec<(usize, u64)> =
+            self.calls.iter().map(|(&k, c)| (if waiting(c) { served[principal(c)] - least } else { 0 }, k)).collect();
+        ids.sort_unstable();
+        ids.into_iter().map(|(_, k)| k).collect()
+    }
+
     /// Destination dispatch: the car of the call's group that serves both floors, is in
-    /// service, has room for the group, and arrives first.
-    fn choose(&self, c: &Call) -> Option<(usize, f64)> {
+    /// service, has room for the group, and arrives first; or why there is none.
+    fn choose(&self, c: &Call) -> Result<(usize, f64), Unserved> {
         let mut best: Option<(usize, f64)> = None;
+        let mut full = false;
         for &lift in &self.site.groups[c.group] {
             let served = &self.site.served[lift];
             if !served.contains(&c.from) || !served.contains(&c.to) || self.lifts[lift].out_of_service {
@@ -881,7 +1028,10 @@ impl<B: Bank> Service<B> {
                 })
                 .map(|x| x.size)
                 .sum();
-            if car.load + boarding + c.size > self.layout.lifts[lift].capacity {
+            let capacity = self.layout.lifts[lift].capacity;
+            if car.load + boarding + c.size > capacity {
+                // Room later, unless the group is larger than the car.
+                full |= c.size <= capacity;
                 continue;
             }
             let eta = self.bank.eta(lift, c.from);
@@ -889,8 +1039,18 @@ impl<B: Bank> Service<B> {
                 best = Some((lift, eta));
             }
         }
-        best
+        best.ok_or(if full { Unserved::Full } else { Unserved::NoCar })
     }
+}
+
+/// Why a call got no car.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Unserved {
+    /// A car would serve it but has no room now.
+    Full,
+    /// No car in service serves both floors (or none the call allows, or the group is
+    /// larger than every car).
+    NoCar,
 }
 
 fn refusal(rid: Option<RequestId>, status: u16, message: &str) -> Refusal {
