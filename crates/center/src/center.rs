@@ -25,6 +25,9 @@ pub struct CenterOptions {
     pub notify_attempts: u32,
     /// First retry delay (s), doubled per attempt.
     pub notify_backoff_s: f64,
+    /// A connection must send a whole request head within this many seconds of being
+    /// accepted (and of its previous response); slower ones are cut off.
+    pub header_timeout_s: f64,
 }
 
 impl Default for CenterOptions {
@@ -36,6 +39,7 @@ impl Default for CenterOptions {
             public_url: String::new(),
             notify_attempts: 8,
             notify_backoff_s: 1.0,
+            header_timeout_s: 10.0,
         }
     }
 }
@@ -89,7 +93,7 @@ impl CenterError {
     /// The HTTP status of this error.
     pub fn status(&self) -> u16 {
         match self {
-            CenterError::Invalid(_) => 400,
+            CenterError::Invalid(_) | CenterError::Store(StoreError::OutOfRange { .. }) => 400,
             CenterError::Forbidden(_) => 403,
             CenterError::Store(StoreError::NotFound { .. }) => 404,
             CenterError::Store(StoreError::Exists { .. } | StoreError::Transition { .. }) => 409,
@@ -98,6 +102,10 @@ impl CenterError {
         }
     }
 }
+
+/// The largest robot sequence number the center accepts (the database keeps them as
+/// 64-bit signed integers): 2^63 − 1, nine quintillion messages.
+pub const MAX_SEQ: u64 = i64::MAX as u64;
 
 /// 128 random bits from the operating system, hex: tokens and recipient links (`None`
 /// if the OS has no randomness to give, which is then an error, never a weak token).
@@ -167,6 +175,10 @@ impl Center {
         options: CenterOptions,
         planner: Box<dyn TourPlanner>,
     ) -> Result<Center, CenterError> {
+        let t = options.header_timeout_s;
+        if !(t.is_finite() && (0.01..=600.0).contains(&t)) {
+            return Err(CenterError::Invalid(format!("header_timeout_s: {t} is not in [0.01, 600] s")));
+        }
         let mut c = Center { store, options, planner, waiting: BTreeMap::new() };
         c.recover()?;
         Ok(c)
@@ -271,6 +283,14 @@ impl Center {
     /// Applies one robot message (already authenticated as `env.robot`).
     pub fn robot_message(&mut self, env: &Envelope, now: f64) -> Result<Outcome, CenterError> {
         let robot = env.robot.clone();
+        if env.seq > MAX_SEQ {
+            // Never stored wrapped: a number the database cannot keep would be a duplicate
+            // of every later message (silent loss), so the robot hears it at once.
+            return Err(CenterError::Invalid(format!(
+                "seq {} exceeds {MAX_SEQ}, the largest sequence number the center keeps: the robot's numbers are exhausted",
+                env.seq
+            )));
+        }
         let cause = format!("robot {robot} seq {}", env.seq);
         let parcel_to = |id: &str, to| Change::Parcel { id: id.into(), to, robot: Some(robot.clone()) };
         let mut extra = Vec::new();

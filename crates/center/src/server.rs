@@ -92,12 +92,49 @@ pub struct FloorPlan {
 struct Shared {
     plans: Vec<FloorPlan>,
     center: Mutex<Center>,
-    robots: Mutex<HashMap<String, mpsc::UnboundedSender<String>>>,
+    robots: Mutex<HashMap<String, RobotTx>>,
     events: broadcast::Sender<String>,
     /// SHA-256 of the operator token.
     operator: String,
     notifier: Arc<dyn Notifier>,
     clock: Clock,
+}
+
+/// Frames queued for one robot socket; a robot that stops reading until this many wait is
+/// disconnected (it reconnects and is welcomed with its state again).
+pub const ROBOT_QUEUE_FRAMES: usize = 1024;
+/// Longest refusal message sent to a robot (characters): a refusal never echoes a frame.
+const REFUSAL_CHARS: usize = 256;
+
+/// Where a connected robot's frames go: a socket's bounded queue (when it fills, `overflow`
+/// cuts the robot off) or an in-process robot's queue, which its owner drains.
+#[derive(Clone)]
+enum RobotTx {
+    Socket { tx: mpsc::Sender<String>, overflow: Arc<tokio::sync::Notify> },
+    Local(mpsc::UnboundedSender<String>),
+}
+
+impl RobotTx {
+    fn send(&self, text: String) {
+        match self {
+            RobotTx::Socket { tx, overflow } => {
+                if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(text) {
+                    overflow.notify_one();
+                }
+            }
+            RobotTx::Local(tx) => {
+                let _ = tx.send(text);
+            }
+        }
+    }
+
+    fn same(&self, other: &RobotTx) -> bool {
+        match (self, other) {
+            (RobotTx::Socket { tx: a, .. }, RobotTx::Socket { tx: b, .. }) => a.same_channel(b),
+            (RobotTx::Local(a), RobotTx::Local(b)) => a.same_channel(b),
+            _ => false,
+        }
+    }
 }
 
 /// The center's time: the system's, or one its owner sets (a simulation's).
@@ -143,7 +180,7 @@ impl Shared {
         let robots = self.robots.lock().unwrap_or_else(|e| e.into_inner());
         for (r, m) in out.to_robots {
             if let (Some(tx), Ok(text)) = (robots.get(&r), serde_json::to_string(&m)) {
-                let _ = tx.send(text);
+                tx.send(text);
             }
         }
         drop(robots);
@@ -178,7 +215,8 @@ impl LocalRobot {
                     for t in welcome {
                         let _ = self.tx.send(t);
                     }
-                    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), self.tx.clone());
+                    let tx = RobotTx::Local(self.tx.clone());
+                    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), tx);
                     self.robot = Some(robot);
                     true
                 }
@@ -206,7 +244,7 @@ impl Drop for LocalRobot {
     fn drop(&mut self) {
         if let Some(r) = &self.robot {
             let mut robots = self.shared.robots.lock().unwrap_or_else(|e| e.into_inner());
-            if robots.get(r).is_some_and(|t| t.same_channel(&self.tx)) {
+            if robots.get(r).is_some_and(|t| t.same(&RobotTx::Local(self.tx.clone()))) {
                 robots.remove(r);
             }
         }
@@ -240,6 +278,11 @@ impl CenterServer {
         if center.options.public_url.is_empty() {
             center.options.public_url = format!("http://{addr}");
         }
+        let secs = center.options.header_timeout_s;
+        let limits = storey_net::Limits {
+            header_timeout: Duration::from_secs_f64(if secs.is_finite() { secs.clamp(0.01, 600.0) } else { 10.0 }),
+            ..storey_net::Limits::default()
+        };
         let (events, _) = broadcast::channel(256);
         let shared = Arc::new(Shared {
             plans,
@@ -268,16 +311,16 @@ impl CenterServer {
             .route("/api/state", get(state_json))
             .route("/openapi.json", get(openapi))
             .route("/plans/{floor}", get(plan_png))
-            .layer(DefaultBodyLimit::max(256 * 1024))
-            .with_state(shared.clone());
+            .layer(DefaultBodyLimit::max(256 * 1024));
+        let app = storey_net::security_headers(app).with_state(shared.clone());
         let (stop, stopped) = oneshot::channel::<()>();
         let worker = shared.clone();
         let manual = matches!(worker.clock, Clock::Manual(_));
         let task = tokio::spawn(async move {
-            let serve = axum::serve(listener, app).with_graceful_shutdown(async {
+            let serve = storey_net::serve(listener, app, limits, async {
                 let _ = stopped.await;
             });
-            let mut serve = std::pin::pin!(serve.into_future());
+            let mut serve = std::pin::pin!(serve);
             let mut tick = tokio::time::interval(Duration::from_millis(250));
             loop {
                 tokio::select! {
@@ -481,7 +524,7 @@ struct NewRobot {
 
 /// Creates a recipient.
 #[utoipa::path(post, path = "/api/recipients", request_body = NewRecipient, security(("operator" = [])),
-    responses((status = 201, body = Recipient), (status = 400, body = Problem), (status = 401, body = Problem)))]
+    responses((status = 201, description = "Created", body = Recipient), (status = 400, description = "Bad input: the message names the field", body = Problem), (status = 401, description = "No operator token, or a wrong one", body = Problem)))]
 async fn add_recipient(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -503,8 +546,8 @@ async fn add_recipient(State(s): State<Arc<Shared>>, headers: HeaderMap, body: S
 
 /// Registers a parcel for a recipient (state `received`).
 #[utoipa::path(post, path = "/api/parcels", request_body = NewParcel, security(("operator" = [])),
-    responses((status = 201, body = Parcel), (status = 400, body = Problem), (status = 401, body = Problem),
-        (status = 404, body = Problem), (status = 409, body = Problem)))]
+    responses((status = 201, description = "Created", body = Parcel), (status = 400, description = "Bad input: the message names the field", body = Problem), (status = 401, description = "No operator token, or a wrong one", body = Problem),
+        (status = 404, description = "No such entity", body = Problem), (status = 409, description = "Conflicts with the current state", body = Problem)))]
 async fn add_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -532,7 +575,7 @@ async fn add_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Stri
 /// line, the lines that failed reported with their numbers.
 /// Imports parcels from CSV `parcel_id,name,room,contact`.
 #[utoipa::path(post, path = "/api/parcels/import", request_body(content = String, content_type = "text/csv"), security(("operator" = [])),
-    responses((status = 201, body = ImportReport), (status = 422, body = ImportReport), (status = 401, body = Problem)))]
+    responses((status = 201, description = "Created", body = ImportReport), (status = 422, description = "Rows refused: the report says which and why", body = ImportReport), (status = 401, description = "No operator token, or a wrong one", body = Problem)))]
 async fn import_csv(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -576,7 +619,7 @@ async fn import_csv(State(s): State<Arc<Shared>>, headers: HeaderMap, body: Stri
 
 /// Cancels a parcel that has not left the station.
 #[utoipa::path(post, path = "/api/parcels/{id}/cancel", params(("id" = String, Path, description = "parcel id")), security(("operator" = [])),
-    responses((status = 200, body = Cancelled), (status = 401, body = Problem), (status = 404, body = Problem), (status = 409, body = Problem)))]
+    responses((status = 200, description = "OK", body = Cancelled), (status = 401, description = "No operator token, or a wrong one", body = Problem), (status = 404, description = "No such entity", body = Problem), (status = 409, description = "Conflicts with the current state", body = Problem)))]
 async fn cancel_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, Path(id): Path<String>) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -593,7 +636,7 @@ async fn cancel_parcel(State(s): State<Arc<Shared>>, headers: HeaderMap, Path(id
 
 /// Registers a robot; its token is in the reply, once.
 #[utoipa::path(post, path = "/api/robots", request_body = NewRobot, security(("operator" = [])),
-    responses((status = 201, body = RobotToken), (status = 400, body = Problem), (status = 401, body = Problem), (status = 409, body = Problem)))]
+    responses((status = 201, description = "Created", body = RobotToken), (status = 400, description = "Bad input: the message names the field", body = Problem), (status = 401, description = "No operator token, or a wrong one", body = Problem), (status = 409, description = "Conflicts with the current state", body = Problem)))]
 async fn add_robot(State(s): State<Arc<Shared>>, headers: HeaderMap, body: String) -> Response {
     if let Err(r) = operator(&s, &headers) {
         return r;
@@ -615,7 +658,7 @@ macro_rules! list {
     ($name:ident, $what:ident, $path:literal, $ty:ty, $doc:literal) => {
         #[doc = $doc]
         #[utoipa::path(get, path = $path, security(("operator" = [])),
-                                            responses((status = 200, body = [$ty]), (status = 401, body = Problem)))]
+                                            responses((status = 200, description = "OK", body = [$ty]), (status = 401, description = "No operator token, or a wrong one", body = Problem)))]
         async fn $name(State(s): State<Arc<Shared>>, headers: HeaderMap) -> Response {
             if let Err(r) = operator(&s, &headers) {
                 return r;
@@ -630,11 +673,26 @@ list!(list_recipients, recipients, "/api/recipients", Recipient, "Every recipien
 list!(list_parcels, parcels, "/api/parcels", Parcel, "Every parcel.");
 list!(list_robots, robots, "/api/robots", RobotRecord, "Every robot.");
 list!(list_tours, tours, "/api/tours", Tour, "Every tour.");
-list!(list_outbox, outbox, "/api/outbox", OutboxEntry, "The outbox of recipient notices.");
+/// The outbox of recipient notices, with the links' tokens redacted (only the recipient
+/// may hold them).
+#[utoipa::path(get, path = "/api/outbox", security(("operator" = [])),
+    responses((status = 200, description = "OK", body = [OutboxEntry]),
+              (status = 401, description = "No operator token, or a wrong one", body = Problem)))]
+async fn list_outbox(State(s): State<Arc<Shared>>, headers: HeaderMap) -> Response {
+    if let Err(r) = operator(&s, &headers) {
+        return r;
+    }
+    let r = s.center().store.outbox();
+    let redact = |mut o: OutboxEntry| {
+        o.body = crate::store::redact_links(&o.body);
+        o
+    };
+    listing(r.map(|v| v.into_iter().map(redact).collect::<Vec<_>>()))
+}
 
 /// The audit log after line `after`.
 #[utoipa::path(get, path = "/api/audit", params(("after" = Option<i64>, Query, description = "last id seen")), security(("operator" = [])),
-    responses((status = 200, body = [AuditEntry]), (status = 400, body = Problem), (status = 401, body = Problem)))]
+    responses((status = 200, description = "OK", body = [AuditEntry]), (status = 400, description = "Bad input: the message names the field", body = Problem), (status = 401, description = "No operator token, or a wrong one", body = Problem)))]
 async fn list_audit(
     State(s): State<Arc<Shared>>,
     headers: HeaderMap,
@@ -790,7 +848,8 @@ async fn robot_socket(State(s): State<Arc<Shared>>, ws: WebSocketUpgrade) -> Res
 }
 
 fn refusal(seq: u64, status: u16, message: &str) -> String {
-    serde_json::to_string(&CenterMsg::Refused { seq, status, message: message.into() }).unwrap_or_default()
+    let message: String = message.chars().take(REFUSAL_CHARS).collect();
+    serde_json::to_string(&CenterMsg::Refused { seq, status, message }).unwrap_or_default()
 }
 
 /// Checks a connection's first frame: the robot and what to tell it first, or the refusal.
@@ -838,35 +897,51 @@ async fn run_robot(socket: WebSocket, s: Arc<Shared>) {
             return;
         }
     };
-    let (tx, mut rx) = mpsc::unbounded_channel::<String>();
+    let (tx, mut rx) = mpsc::channel::<String>(ROBOT_QUEUE_FRAMES);
+    let overflow = Arc::new(tokio::sync::Notify::new());
+    let me = RobotTx::Socket { tx, overflow: overflow.clone() };
     for t in welcome {
-        let _ = tx.send(t);
+        me.send(t);
     }
     // A newer connection of the same robot replaces the older.
-    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), tx.clone());
-    let writer = tokio::spawn(async move {
+    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), me.clone());
+    let mut writer = tokio::spawn(async move {
         while let Some(t) = rx.recv().await {
             if sink.send(Message::Text(t.into())).await.is_err() {
                 break;
             }
         }
     });
-    while let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(120), stream.next()).await {
+    let mut cut_off = false;
+    loop {
+        let next = tokio::select! {
+            n = tokio::time::timeout(Duration::from_secs(120), stream.next()) => n,
+            // The robot stopped reading: its queue is full. Nothing more is queued for it.
+            _ = overflow.notified() => {
+                cut_off = true;
+                break;
+            }
+        };
+        let Ok(Some(Ok(m))) = next else { break };
         let text = match m {
             Message::Text(t) => t.to_string(),
             Message::Close(_) => break,
             _ => continue,
         };
         for t in robot_frame(&s, &robot, &text) {
-            let _ = tx.send(t);
+            me.send(t);
         }
     }
     {
         let mut robots = s.robots.lock().unwrap_or_else(|e| e.into_inner());
-        if robots.get(&robot).is_some_and(|t| t.same_channel(&tx)) {
+        if robots.get(&robot).is_some_and(|t| t.same(&me)) {
             robots.remove(&robot);
         }
     }
-    drop(tx);
-    let _ = writer.await;
+    drop(me);
+    if cut_off {
+        // Its writer may be stuck on a socket the robot does not read: dropped with it.
+        writer.abort();
+    }
+    let _ = (&mut writer).await;
 }

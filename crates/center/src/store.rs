@@ -46,6 +46,14 @@ pub enum StoreError {
         /// Robot.
         robot: String,
     },
+    /// A number the database cannot keep (a robot's sequence number past 2^63 − 1).
+    #[error("{field} {value} exceeds {max}, the largest the store keeps", max = i64::MAX)]
+    OutOfRange {
+        /// The field.
+        field: &'static str,
+        /// The number.
+        value: u64,
+    },
     /// The database failed.
     #[error("database {path}: {source}")]
     Db {
@@ -482,6 +490,11 @@ fn apply_one(
                 "UPDATE outbox SET state = ?2, error = ?3, next_s = ?4, attempts = attempts + 1 WHERE id = ?1",
                 params![id, state, error, next_s],
             )?;
+            if state != "pending" {
+                // Sent or given up: the link's token is kept only as its hash (links table).
+                let body: String = tx.query_row("SELECT body FROM outbox WHERE id = ?1", [id], |r| r.get(0))?;
+                tx.execute("UPDATE outbox SET body = ?2 WHERE id = ?1", params![id, redact_links(&body)])?;
+            }
             if &old != state {
                 audit(tx, t, "outbox", &id.to_string(), &old, state, cause)?;
             }
@@ -528,10 +541,12 @@ impl Store for SqliteStore {
             let Some(last) = last else {
                 return Err(StoreError::NotFound { entity: "robot", id: robot.into() });
             };
-            if n as i64 <= last {
+            // Compared as u64: a number past what the column holds is refused, never cast.
+            let stored = i64::try_from(n).map_err(|_| StoreError::OutOfRange { field: "seq", value: n })?;
+            if n <= u64::try_from(last).unwrap_or(0) {
                 return Ok(Applied::Duplicate);
             }
-            tx.execute("UPDATE robots SET last_seq = ?2 WHERE id = ?1", params![robot, n as i64]).map_err(e)?;
+            tx.execute("UPDATE robots SET last_seq = ?2 WHERE id = ?1", params![robot, stored]).map_err(e)?;
         }
         let (mut ids, mut link_parcel) = (Vec::new(), None);
         for c in changes {
@@ -673,6 +688,23 @@ fn audit_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<AuditEntry> {
         to: r.get(5)?,
         cause: r.get(6)?,
     })
+}
+
+/// `body` with every recipient link's token (`/r/<token>`) replaced by `/r/redacted`.
+pub fn redact_links(body: &str) -> String {
+    let mut out = String::with_capacity(body.len());
+    let mut rest = body;
+    while let Some(i) = rest.find("/r/") {
+        out.push_str(&rest[..i + 3]);
+        rest = &rest[i + 3..];
+        let n = rest.find(|c: char| !c.is_ascii_alphanumeric()).unwrap_or(rest.len());
+        if n > 0 {
+            out.push_str("redacted");
+        }
+        rest = &rest[n..];
+    }
+    out.push_str(rest);
+    out
 }
 
 fn outbox_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<OutboxEntry> {

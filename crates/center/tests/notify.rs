@@ -106,6 +106,9 @@ fn a_failing_gateway_is_retried_with_backoff_until_it_accepts() {
     let v: serde_json::Value = serde_json::from_str(&seen[2].1).unwrap();
     assert_eq!(v["to"], "+82-10-1");
     assert!(v["link"].as_str().unwrap().contains("/r/"), "{v}");
+    // Once sent, the outbox keeps no link token (only the links table's hash).
+    let token = v["link"].as_str().unwrap().rsplit('/').next().unwrap();
+    assert!(!entry.body.contains(token) && entry.body.contains("/r/redacted"), "{}", entry.body);
 }
 
 #[test]
