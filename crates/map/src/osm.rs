@@ -133,9 +133,15 @@ pub fn read_osm(text: &str, src: &str) -> Result<OsmDoc> {
                         Some(Open::Other)
                     }
                     "node" => {
+                        // Finite and on the globe: NaN or inf would reach every distance.
                         let coord = |k: &str| -> Result<f64> {
                             let v = get(k).ok_or_else(|| err(format!("node without {k}")))?;
-                            v.parse().map_err(|_| err(format!("{k} `{v}` is not a number")))
+                            let x: f64 = v.parse().map_err(|_| err(format!("{k} `{v}` is not a number")))?;
+                            let max = if k == "lat" { 90.0 } else { 180.0 };
+                            if !(x.is_finite() && x.abs() <= max) {
+                                return Err(err(format!("{k} `{v}` is not a finite number in [-{max}, {max}]")));
+                            }
+                            Ok(x)
                         };
                         Some(Open::Node(OsmNode {
                             id: id()?,

@@ -47,6 +47,18 @@ fn josm_edits_survive() {
     assert_eq!(again, doc);
 }
 
+/// NaN, infinities and points off the globe are refused with the node's line (before,
+/// `lat='NaN'` was read and reached every distance; `map check` reported nothing).
+#[test]
+fn coordinates_that_are_not_finite_or_off_the_globe_are_refused_with_their_line() {
+    for (lat, lon) in [("NaN", "2"), ("1", "inf"), ("-inf", "2"), ("91", "2"), ("1", "-180.5"), ("1e400", "2")] {
+        let text = format!("<osm>\n  <node id='1' lat='1' lon='1'/>\n  <node id='2' lat='{lat}' lon='{lon}'/>\n</osm>");
+        let e = read_osm(&text, "bad.osm").unwrap_err().to_string();
+        assert!(e.contains("bad.osm") && e.contains("line 3") && e.contains("finite"), "{lat} {lon}: {e}");
+    }
+    assert!(read_osm("<osm><node id='1' lat='-90' lon='180'/></osm>", "edge.osm").is_ok());
+}
+
 #[test]
 fn broken_xml_names_the_file_and_line() {
     let e = read_osm("<osm>\n  <node id='1' lat='x' lon='2'/>\n</osm>", "bad.osm").unwrap_err().to_string();

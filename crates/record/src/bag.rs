@@ -104,7 +104,13 @@ impl Bag {
                     path: meta.display().to_string(),
                     detail: format!("storage_identifier '{id}' is not one storey reads (mcap, sqlite3)"),
                 })?;
-                let files = m.rosbag2_bagfile_information.relative_file_paths.iter().map(|f| path.join(f)).collect();
+                let mut files = Vec::new();
+                for f in &m.rosbag2_bagfile_information.relative_file_paths {
+                    files.push(inside(path, f).map_err(|detail| Error::Storage {
+                        path: meta.display().to_string(),
+                        detail: format!("relative_file_paths entry '{f}': {detail}"),
+                    })?);
+                }
                 (storage, files)
             } else {
                 let mut files: Vec<PathBuf> = std::fs::read_dir(path)
@@ -212,10 +218,42 @@ fn sniff(path: &Path) -> Result<StorageId> {
     })
 }
 
+/// `dir/rel` for a file a bag's `metadata.yaml` names: a plain relative path whose target,
+/// symbolic links followed, is inside `dir` (an entry `/etc/passwd` or `../x` was opened).
+fn inside(dir: &Path, rel: &str) -> std::result::Result<PathBuf, String> {
+    use std::path::Component;
+    let p = Path::new(rel);
+    if rel.is_empty() || !p.components().all(|c| matches!(c, Component::Normal(_) | Component::CurDir)) {
+        return Err("not a path relative to the bag folder (absolute, or through '..')".into());
+    }
+    let joined = dir.join(p);
+    let real = joined.canonicalize().map_err(|e| format!("{}: {e}", joined.display()))?;
+    let root = dir.canonicalize().map_err(|e| format!("{}: {e}", dir.display()))?;
+    if !real.starts_with(&root) {
+        return Err(format!("leads outside the bag folder, to {}", real.display()));
+    }
+    Ok(joined)
+}
+
 fn open_db(path: &Path) -> Result<rusqlite::Connection> {
     let flags = rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX;
-    rusqlite::Connection::open_with_flags(path, flags)
-        .map_err(|e| Error::Sqlite { path: path.display().to_string(), detail: e.to_string() })
+    let fail = |detail: String| Error::Sqlite { path: path.display().to_string(), detail };
+    let db = rusqlite::Connection::open_with_flags(path, flags).map_err(|e| fail(e.to_string()))?;
+    // rosbag2's two tables must be tables: a view (a recursive one never ends) or a missing
+    // one is refused before any query runs over it.
+    for table in ["topics", "messages"] {
+        let kind: Option<String> = db
+            .query_row("SELECT type FROM sqlite_master WHERE name = ?1", [table], |r| r.get(0))
+            .map(Some)
+            .or_else(|e| if e == rusqlite::Error::QueryReturnedNoRows { Ok(None) } else { Err(e) })
+            .map_err(|e| fail(e.to_string()))?;
+        match kind.as_deref() {
+            Some("table") => {}
+            Some(other) => return Err(fail(format!("`{table}` is a {other}, not a table (not a rosbag2 database)"))),
+            None => return Err(fail(format!("no `{table}` table (not a rosbag2 database)"))),
+        }
+    }
+    Ok(db)
 }
 
 fn sqlite_err(path: &Path) -> impl Fn(rusqlite::Error) -> Error + '_ {
@@ -300,9 +338,13 @@ fn mcap_each(path: &Path, bytes: &[u8], mut each: impl FnMut(mcap::Message) -> R
         path: path.display().to_string(),
         detail: format!("{e} (after {n} complete messages of the file's {} bytes)", bytes.len()),
     };
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default().with_record_length_limit(record_limit(bytes.len())),
-    );
+    // Each chunk's CRC is checked before any of its messages is handed out, and the data
+    // section's at its end (a CRC of 0 means none was written, as the format says).
+    let options = LinearReaderOptions::default()
+        .with_record_length_limit(record_limit(bytes.len()))
+        .with_prevalidate_chunk_crcs(true)
+        .with_validate_data_section_crc(true);
+    let mut reader = LinearReader::new_with_options(options);
     let mut channels = mcap::read::ChannelAccumulator::default();
     let (mut rest, mut n) = (bytes, 0usize);
     loop {

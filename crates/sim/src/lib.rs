@@ -40,7 +40,7 @@ pub use sensors::{
 pub use sim::{Activity, BaseLimits, Contact, Person, ROBOT_RIDERS, Robot, STEP_S, Sim};
 pub use spec::{
     BUILDING_A, BUILDING_B, BankSpec, BoxSpec, BuildingSpec, CarDoorSpec, CarSpec, DockSpec, FloorSpec, FloorWallSpec,
-    LayoutSpec, MarkerSpec, PeopleSpec, RoomSpec, Side, StairSpec, WalkSpec, WallSpec,
+    LayoutSpec, MAX_SPEC_BYTES, MarkerSpec, PeopleSpec, RoomSpec, Side, StairSpec, WalkSpec, WallSpec,
 };
 pub use survey::{SurveyOptions, SurveyReport, survey};
 pub use world::{Aabb, Bank, CELL_M, Car, CarDoor, Dock, FloorGeom, Grid, KICK_PLATE_M, Room, Segment, World};

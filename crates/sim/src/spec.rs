@@ -430,10 +430,17 @@ impl BuildingSpec {
         BuildingSpec::parse(text, &format!("built-in {}", name.to_ascii_uppercase())).ok()
     }
 
-    /// Reads a spec file.
+    /// Reads a spec file of at most [`MAX_SPEC_BYTES`] (checked while reading, before
+    /// anything is parsed: an 80 MB spec once peaked at 2.6 GB in the TOML parser).
     pub fn load(path: &std::path::Path) -> Result<BuildingSpec> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_owned(), message: e.to_string() })?;
+        let io = |message: String| Error::Io { path: path.to_owned(), message };
+        use std::io::Read;
+        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+        let mut text = String::new();
+        file.take(MAX_SPEC_BYTES + 1).read_to_string(&mut text).map_err(|e| io(e.to_string()))?;
+        if text.len() as u64 > MAX_SPEC_BYTES {
+            return Err(io(format!("more than {MAX_SPEC_BYTES} bytes: not a building spec")));
+        }
         BuildingSpec::parse(&text, &path.display().to_string())
     }
 
@@ -759,6 +766,9 @@ impl BuildingSpec {
 pub const MAX_PLAN_M: f64 = 500.0;
 /// Most floors in a building (each is a grid of up to (MAX_PLAN_M / CELL_M)² cells).
 pub const MAX_FLOORS: usize = 200;
+/// The largest building spec file [`BuildingSpec::load`] reads (16 MiB; building B's spec
+/// is under 20 kB, so 200 floors of it are 4 MB).
+pub const MAX_SPEC_BYTES: u64 = 16 << 20;
 /// Most people walking on one floor.
 pub const MAX_PEOPLE_PER_FLOOR: usize = 1000;
 /// Largest floor number: room numbers `floor × 100 + n` stay within a u32.

@@ -56,3 +56,23 @@ fn teleporting_to_an_unknown_floor_is_an_error() {
     assert_eq!(sim.robot.as_ref().map(|r| r.floor), Some(2));
     assert!(sim.laser_scan(&storey_sim::LaserModel::front()).is_ok());
 }
+
+/// Issue 48.6: a spec file had no size cap (80 MB peaked at 2.6 GB in the TOML parser
+/// before the 200-floor limit was checked; 130 MB aborted). A file past `MAX_SPEC_BYTES`
+/// is refused by its size while it is read, naming the file; so is an endless one.
+#[test]
+fn a_spec_file_past_the_size_cap_is_refused_before_it_is_parsed() {
+    let dir = std::env::temp_dir().join(format!("storey-spec-cap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("huge.toml");
+    let mut text = String::from(BUILDING_A);
+    text.push_str(&format!("\n# {}\n", "x".repeat(storey_sim::MAX_SPEC_BYTES as usize)));
+    std::fs::write(&path, &text).unwrap();
+    let e = BuildingSpec::load(&path).expect_err("too large").to_string();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(e.contains("huge.toml") && e.contains("bytes"), "{e}");
+    if std::path::Path::new("/dev/zero").exists() {
+        let e = BuildingSpec::load(std::path::Path::new("/dev/zero")).expect_err("endless").to_string();
+        assert!(e.contains("bytes") || e.contains("UTF-8"), "{e}");
+    }
+}

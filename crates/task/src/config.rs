@@ -341,6 +341,10 @@ impl Default for ElevatorOptions {
 }
 
 /// A planner setting out of range as the robot config's error naming its field.
+/// The largest robot file [`RobotConfig::load`] reads (1 MiB; the defaults in full are a
+/// few kB).
+pub const MAX_ROBOT_FILE_BYTES: u64 = 1 << 20;
+
 pub(crate) fn config_error(e: storey_plan::PlanError) -> Error {
     match e {
         storey_plan::PlanError::Setting { name, value, expected } => Error::Config { field: name, value, expected },
@@ -648,11 +652,19 @@ impl RobotConfig {
         Ok(c)
     }
 
-    /// Reads, parses and validates a TOML file. A relative `elevator.segmenter.model` is
-    /// taken from the file's folder.
+    /// Reads, parses and validates a TOML file of at most [`MAX_ROBOT_FILE_BYTES`]. A
+    /// relative `elevator.segmenter.model` is taken from the file's folder.
     pub fn load(path: &Path) -> Result<RobotConfig> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.display().to_string(), source })?;
+        use std::io::Read;
+        let io = |source| Error::Io { path: path.display().to_string(), source };
+        let mut text = String::new();
+        // Read no more than the cap (and a byte to tell), whatever the file claims to be.
+        let file = std::fs::File::open(path).map_err(io)?;
+        file.take(MAX_ROBOT_FILE_BYTES + 1).read_to_string(&mut text).map_err(io)?;
+        if text.len() as u64 > MAX_ROBOT_FILE_BYTES {
+            let message = format!("more than {MAX_ROBOT_FILE_BYTES} bytes: not a robot file");
+            return Err(io(std::io::Error::new(std::io::ErrorKind::InvalidData, message)));
+        }
         RobotConfig::parse(&text, &path.display().to_string(), path.parent())
     }
 
@@ -704,6 +716,39 @@ impl RobotConfig {
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, v, "a positive, finite number");
+            }
+        }
+        // What a wheeled indoor robot and its sensors can be: a number past these is a typo
+        // (1e308 m/s, a LiDAR at 1e-300 Hz), and would overflow the planners' arithmetic.
+        let physical = [
+            ("base.v_max_mps", self.base.v_max_mps, 0.01, 5.0, "in [0.01, 5] m/s"),
+            ("base.w_max_rps", self.base.w_max_rps, 0.01, 10.0, "in [0.01, 10] rad/s"),
+            ("base.a_max_mps2", self.base.a_max_mps2, 0.01, 20.0, "in [0.01, 20] m/s²"),
+            ("base.alpha_max_rps2", self.base.alpha_max_rps2, 0.01, 50.0, "in [0.01, 50] rad/s²"),
+            ("lidar.rate_hz", self.lidar.rate_hz, 0.5, 100.0, "in [0.5, 100] Hz"),
+            ("follower.cruise_mps", self.follower.cruise_mps, 0.01, 5.0, "in [0.01, 5] m/s"),
+            ("planner.speed_mps", self.planner.speed_mps, 0.01, 5.0, "in [0.01, 5] m/s"),
+            ("dock.approach_mps", self.dock.approach_mps, 0.001, 5.0, "in [0.001, 5] m/s"),
+            ("elevator.door_mps", self.elevator.door_mps, 0.001, 5.0, "in [0.001, 5] m/s"),
+        ];
+        for (field, v, lo, hi, expected) in physical {
+            if !(lo..=hi).contains(&v) {
+                return bad(field, v, expected);
+            }
+        }
+        let durations = [
+            ("elevator.wait_timeout_s", self.elevator.wait_timeout_s),
+            ("elevator.aboard_timeout_s", self.elevator.aboard_timeout_s),
+            ("elevator.ride_timeout_s", self.elevator.ride_timeout_s),
+            ("elevator.exit_timeout_s", self.elevator.exit_timeout_s),
+            ("elevator.hold_s", self.elevator.hold_s),
+            ("dock.blocked_timeout_s", self.dock.blocked_timeout_s),
+            ("task.odometry_history_s", self.task.odometry_history_s),
+            ("task.patience_s_per_m", self.task.patience_s_per_m),
+        ];
+        for (field, v) in durations {
+            if v > 86_400.0 {
+                return bad(field, v, "at most a day (86400 s)");
             }
         }
         let non_negative = [
@@ -890,6 +935,29 @@ mod tests {
         // The same seen by the rear camera is behind the base, to its left.
         let r = CameraMount::rear().to_base([0.5, 0.3, 2.0]);
         assert!((r[0] + 2.36).abs() < 1e-12 && (r[1] - 0.5).abs() < 1e-12, "{r:?}");
+    }
+
+    /// Numbers no wheeled indoor robot has are refused with the field (1e308 m/s and a
+    /// LiDAR at 1e-300 Hz were accepted); so is a robot file over MAX_ROBOT_FILE_BYTES.
+    #[test]
+    fn settings_past_what_a_robot_can_be_are_refused_with_the_field() {
+        for (text, field) in [
+            ("[base]\nv_max_mps = 1e308", "base.v_max_mps"),
+            ("[lidar]\nrate_hz = 1e-300", "lidar.rate_hz"),
+            ("[base]\nw_max_rps = 100.0", "base.w_max_rps"),
+            ("[elevator]\nwait_timeout_s = 1e9", "elevator.wait_timeout_s"),
+        ] {
+            let e = RobotConfig::from_toml(text, "r.toml").unwrap_err().to_string();
+            assert!(e.contains(field), "{text}: {e}");
+        }
+        assert!(RobotConfig::from_toml("[base]\nv_max_mps = 2.0\n[lidar]\nrate_hz = 20.0", "r.toml").is_ok());
+        let dir = std::env::temp_dir().join(format!("storey-robot-cap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("robot.toml");
+        std::fs::write(&big, format!("# {}\n", "x".repeat(MAX_ROBOT_FILE_BYTES as usize))).unwrap();
+        let e = RobotConfig::load(&big).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(e.contains("robot.toml") && e.contains("bytes"), "{e}");
     }
 
     #[test]

@@ -58,9 +58,21 @@ pub struct Model {
     input: proto::ValueInfo,
     output: String,
     opset: i64,
+    /// Per node, the values it reads for the last time (freed once it has run).
+    last_reads: Vec<Vec<String>>,
+    /// At most this many values held at once ([`MAX_LIVE_VALUES`] unless set lower).
+    max_live: usize,
     /// The model's `metadata_props`.
     pub metadata: BTreeMap<String, String>,
 }
+
+/// The most `f32` values [`Model::run`] holds at once between operators (1 GiB): each
+/// value is freed after the last node that reads it, and a node whose output would pass
+/// this beside what is still held is an error. With each operator's own output and scratch
+/// capped at 2^28 values too, a run's working memory stays within about 3 GiB whatever the
+/// model asks (a 286-byte model of a resize to 1024 × 1024 and five Relu reached 3.1 GB when
+/// every value was kept to the end).
+pub const MAX_LIVE_VALUES: usize = 1 << 28;
 
 impl Model {
     /// Reads the model in `path`.
@@ -112,6 +124,23 @@ impl Model {
         if !known.contains(&output) {
             return Err(fail(format!("the graph output `{output}` is made by no node")));
         }
+        let mut last: BTreeMap<&str, usize> = BTreeMap::new();
+        for (i, n) in nodes.iter().enumerate() {
+            for x in n.inputs.iter().filter(|x| !x.is_empty() && !constants.contains_key(*x)) {
+                last.insert(x, i);
+            }
+        }
+        let mut last_reads = vec![Vec::new(); nodes.len()];
+        for (i, n) in nodes.iter().enumerate() {
+            // What no node reads is freed as soon as it is made.
+            let unread = n.outputs.iter().filter(|o| !last.contains_key(o.as_str()) && **o != output);
+            last_reads[i].extend(unread.cloned());
+        }
+        for (name, i) in last {
+            if name != output {
+                last_reads[i].push(name.to_string());
+            }
+        }
         Ok(Model {
             src: src.to_string(),
             nodes,
@@ -119,8 +148,16 @@ impl Model {
             input: input.clone(),
             output,
             opset: m.opset,
+            last_reads,
+            max_live: MAX_LIVE_VALUES,
             metadata: m.metadata,
         })
+    }
+
+    /// Holds at most `n` values at once while running (at most [`MAX_LIVE_VALUES`]): a
+    /// smaller bound for a process with less memory to give.
+    pub fn set_max_live_values(&mut self, n: usize) {
+        self.max_live = n.min(MAX_LIVE_VALUES);
     }
 
     /// The input's shape as the model declares it (`None` for a symbolic dimension).
@@ -148,19 +185,32 @@ impl Model {
                 message: format!("input of shape {:?} with {} values", input.shape, input.data.len()),
             });
         }
+        let mut live = input.data.len();
         let mut values: BTreeMap<&str, Tensor> = BTreeMap::new();
         values.insert(&self.input.name, input);
         let mut scratch = Vec::new();
         for (i, n) in self.nodes.iter().enumerate() {
-            if n.op_type == "Constant" {
-                continue;
-            }
-            let out = self.node(n, &values, &mut scratch).map_err(|message| Error::Model {
+            let fail = |message: String| Error::Model {
                 src: self.src.clone(),
                 message: format!("node {i} `{}` ({}): {message}", n.name, n.op_type),
-            })?;
-            if let Some(name) = n.outputs.first() {
-                values.insert(name, out);
+            };
+            if n.op_type != "Constant" {
+                let out = self.node(n, &values, &mut scratch).map_err(fail)?;
+                if live + out.data.len() > self.max_live {
+                    let held = live + out.data.len();
+                    return Err(fail(format!("{held} values held at once, more than {}", self.max_live)));
+                }
+                live += out.data.len();
+                if let Some(name) = n.outputs.first()
+                    && let Some(old) = values.insert(name, out)
+                {
+                    live -= old.data.len();
+                }
+            }
+            for name in &self.last_reads[i] {
+                if let Some(t) = values.remove(name.as_str()) {
+                    live -= t.data.len();
+                }
             }
         }
         values.remove(self.output.as_str()).or_else(|| self.constants.get(&self.output).cloned()).ok_or_else(|| {
@@ -542,6 +592,27 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A resize × 8 then five Relu: each value is freed after its last reader, so the run
+    /// holds two 32 × 32 maps at most (2048 values), not all six (6160); a bound below what
+    /// it needs is an error naming the node, not an allocation.
+    #[test]
+    fn values_are_freed_after_their_last_reader_and_the_working_set_is_bounded() {
+        let mut nodes = vec![node("Resize", &["x", "", "s"], "r0", vec![])];
+        for i in 1..=5 {
+            nodes.push(node("Relu", &[&format!("r{}", i - 1)], &format!("r{i}"), vec![]));
+        }
+        let bytes = model(nodes, vec![tensor("s", &[4], &[1.0, 1.0, 8.0, 8.0])], &[1, 1, 4, 4], "r5", 17);
+        let mut m = Model::from_bytes(&bytes, "test").unwrap();
+        let x = || Tensor { shape: vec![1, 1, 4, 4], data: (0..16).map(|v| v as f32 - 8.0).collect() };
+        m.set_max_live_values(2048 + 16);
+        let y = m.run(x()).unwrap();
+        assert_eq!(y.shape, [1, 1, 32, 32]);
+        assert!(y.data.iter().all(|&v| v >= 0.0));
+        m.set_max_live_values(2047);
+        let e = m.run(x()).unwrap_err().to_string();
+        assert!(e.contains("node 1") && e.contains("held at once"), "{e}");
     }
 
     #[test]
