@@ -49,7 +49,9 @@ pub struct ServerOptions {
     pub client_secret: String,
     /// HTTP limits (header-read timeout, connections at once).
     pub http: storey_net::Limits,
-    /// Live tokens at once; a token request past it is refused with 429 until one expires.
+    /// Live tokens at once. Past it a new token replaces the oldest with no socket open
+    /// (a hostile client minting tokens only evicts its own idle ones); when every token
+    /// holds a socket, a token request is refused with 429.
     pub max_tokens: usize,
     /// Sockets one token may hold open at once; one more is refused with 429.
     pub max_sockets_per_token: usize,
@@ -483,9 +485,16 @@ async fn token<B: Bank + Send + 'static>(
         let now = Instant::now();
         g.tokens.retain(|_, t| t.expires > now);
         if g.tokens.len() >= o.max_tokens {
-            drop(g);
-            let why = format!("{} tokens are live (the limit); reuse one until it expires", o.max_tokens);
-            return json_error(StatusCode::TOO_MANY_REQUESTS, "too_many_tokens", &why);
+            // Full: the oldest token with no socket open goes (its client, if it comes back,
+            // is told 401 and asks again); a token in use is never taken away.
+            let in_use: std::collections::HashSet<&String> = g.conns.values().map(|(_, t)| t).collect();
+            let idle = g.tokens.iter().filter(|(k, _)| !in_use.contains(k)).min_by_key(|(_, t)| t.expires);
+            let Some(oldest) = idle.map(|(k, _)| k.clone()) else {
+                drop(g);
+                let why = format!("{} tokens hold sockets (the limit); reuse one", o.max_tokens);
+                return json_error(StatusCode::TOO_MANY_REQUESTS, "too_many_tokens", &why);
+            };
+            g.tokens.remove(&oldest);
         }
         g.tokens.insert(tok.clone(), Token { scopes: granted.clone(), expires: now + Duration::from_secs_f64(life) });
     }

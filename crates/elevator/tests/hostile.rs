@@ -217,11 +217,30 @@ fn a_token_is_granted_only_scopes_of_this_site_and_limits_refuse_with_429() {
         let many: Vec<String> = (0..65).map(|i| format!("call_state/{i}/+")).collect();
         assert_eq!(status(&ask(&mut a, monitor("m", &many)).await), 429);
     });
-    // Tokens: 40 live at most (one granted above, one in the async block).
-    let granted = (0..40).filter(|_| post(GROUP.to_string()).0 == 200).count();
-    assert_eq!(granted, 38);
-    let (s, body) = post(GROUP.to_string());
-    assert_eq!(s, 429, "{body}");
+    // Tokens: 40 live at most. Minting more evicts the oldest idle ones, never one in use.
+    rt.block_on(async {
+        let mut held = Vec::new();
+        for _ in 0..40 {
+            let tok = token(&url, GROUP).await;
+            held.push(raw_with(&url, &tok).await.unwrap());
+        }
+        let (s, body) = tokio::task::spawn_blocking({
+            let u = url.clone();
+            move || post_token(&u, "robot:s3cret", GROUP)
+        })
+        .await
+        .unwrap();
+        assert_eq!(s, 429, "every token holds a socket: {body}");
+        // One socket goes: its token may be replaced, the other 39 still serve.
+        drop(held.pop());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        for _ in 0..5 {
+            let _fresh = token(&url, GROUP).await;
+        }
+        for ws in &mut held {
+            assert_eq!(status(&ask(ws, ping("p")).await), 201);
+        }
+    });
     rt.block_on(server.shutdown());
 }
 
