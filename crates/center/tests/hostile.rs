@@ -177,3 +177,35 @@ fn responses_carry_security_headers_and_the_openapi_document_describes_every_res
     assert!(responses >= 20, "{responses}");
     rt.block_on(server.shutdown());
 }
+
+/// `/openapi.json` passes an independent validator, `openapi-spec-validator` (PyPI, in the
+/// venv `.ci/run` makes: `STOREY_OPENAPI_PYTHON`); it once failed it (a response without
+/// its required `description`), so generated clients could refuse it. Without the venv the
+/// test says so and passes, unless `STOREY_REQUIRE_OPENAPI=1` (CI).
+#[test]
+fn the_openapi_document_passes_an_independent_validator() {
+    let Some(python) = std::env::var("STOREY_OPENAPI_PYTHON").ok() else {
+        assert!(
+            std::env::var("STOREY_REQUIRE_OPENAPI").is_err(),
+            "STOREY_REQUIRE_OPENAPI=1 but no STOREY_OPENAPI_PYTHON"
+        );
+        eprintln!("skipped: STOREY_OPENAPI_PYTHON (a python with openapi-spec-validator) is not set");
+        return;
+    };
+    let rt = runtime();
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(&rt, dir.path(), CenterOptions::default());
+    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let mut r = agent.get(&format!("{}/openapi.json", server.url())).call().unwrap();
+    let doc = r.body_mut().read_to_string().unwrap();
+    rt.block_on(server.shutdown());
+    let path = dir.path().join("openapi.json");
+    std::fs::write(&path, &doc).unwrap();
+    let o = std::process::Command::new(python)
+        .args(["-m", "openapi_spec_validator"])
+        .arg(&path)
+        .output()
+        .expect("the validator runs");
+    let said = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success() && said.contains("OK"), "{said}");
+}

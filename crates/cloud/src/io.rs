@@ -56,6 +56,25 @@ pub enum Encoding {
     Compressed,
 }
 
+/// The largest text file storey reads as a whole (a map graph, a building, a setting):
+/// 64 MiB. Each reader passes its own, smaller cap to [`read_text`] where its files are
+/// small (specs 16 MiB, robot files 1 MiB, bundle manifests 1 MiB).
+pub const MAX_TEXT_BYTES: u64 = 64 << 20;
+
+/// Reads the text file `path` of at most `max_bytes`, counted while reading (a pipe or
+/// `/dev/zero` is cut off there too), before any parser sees it; a longer file is an
+/// `InvalidData` error saying so, and so is one that is not UTF-8.
+pub fn read_text(path: &Path, max_bytes: u64) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)?.take(max_bytes.saturating_add(1)).read_to_string(&mut text)?;
+    if text.len() as u64 > max_bytes {
+        let message = format!("more than {max_bytes} bytes: too large for this kind of file");
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, message));
+    }
+    Ok(text)
+}
+
 /// Reads a PCD or PLY file (format sniffed from the content, else from the extension).
 pub fn read(path: &Path) -> Result<PointCloud> {
     read_detect(path).map(|(cloud, _)| cloud)

@@ -34,7 +34,7 @@ pub use covariance::{CovarianceOptions, LocalGeometry, Regularization, estimate_
 pub use eigen3::symmetric_eigen;
 pub use error::{Error, Result};
 pub use filter::{crop_box, crop_radius, keep, remove_invalid};
-pub use io::{Encoding, Format, encode, read, read_detect, write, write_atomic};
+pub use io::{Encoding, Format, MAX_TEXT_BYTES, encode, read, read_detect, read_text, write, write_atomic};
 pub use kdtree::{BruteForce, KdTree, LEAF_SIZE, NearestNeighbors, Neighbor};
 pub use pcd::{PcdEncoding, read_pcd, write_pcd};
 pub use ply::{PlyEncoding, read_ply, write_ply};

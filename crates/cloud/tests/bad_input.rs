@@ -181,3 +181,19 @@ fn every_pcl_type_and_count_round_trips() {
         }
     }
 }
+
+/// Issue 48.6: text files are read up to their cap, counted while reading: a file one byte
+/// over it and an endless one (`/dev/zero`) are errors, never loaded whole.
+#[test]
+fn text_files_are_read_up_to_their_cap_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("f.toml");
+    std::fs::write(&p, "x".repeat(1000)).unwrap();
+    assert_eq!(storey_cloud::read_text(&p, 1000).unwrap().len(), 1000);
+    let e = storey_cloud::read_text(&p, 999).unwrap_err();
+    assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
+    assert!(e.to_string().contains("more than 999 bytes"), "{e}");
+    if std::path::Path::new("/dev/zero").exists() {
+        assert!(storey_cloud::read_text(std::path::Path::new("/dev/zero"), 1 << 20).is_err());
+    }
+}

@@ -186,7 +186,9 @@ impl SensorInfo {
 
     /// Reads and parses a metadata file.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_owned(), source: e })?;
+        // A sensor's metadata JSON is tens of kB.
+        let text =
+            storey_cloud::read_text(path, 16 << 20).map_err(|e| Error::Io { path: path.to_owned(), source: e })?;
         Self::parse(&text, &path.display().to_string())
     }
 

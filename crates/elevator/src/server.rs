@@ -791,6 +791,22 @@ async fn run_socket<B: Bank + Send + 'static>(socket: WebSocket, s: Arc<Shared<B
 mod tests {
     use super::*;
 
+    /// The bank follows the wall clock whatever the ticks: a tick that came 1 s late (the
+    /// lock busy with a client's flood) advances it by 1 s × speed, in steps of at most one
+    /// tick's worth; a stall over 5 s counts as 5 s.
+    #[test]
+    fn the_bank_clock_follows_the_wall_clock_in_bounded_steps() {
+        let mut c = BankClock::new(0.05, 10.0);
+        let t0 = c.last;
+        let steps = c.steps(t0 + Duration::from_secs(1));
+        assert_eq!(steps.len(), 20);
+        assert!(steps.iter().all(|&d| d <= 0.5 + 1e-12));
+        assert!((steps.iter().sum::<f64>() - 10.0).abs() < 1e-9);
+        let late = c.steps(t0 + Duration::from_secs(61));
+        assert!((late.iter().sum::<f64>() - 50.0).abs() < 1e-9, "{}", late.iter().sum::<f64>());
+        assert!(c.steps(t0 + Duration::from_secs(61)).is_empty());
+    }
+
     #[test]
     fn forms_decode() {
         let f = form("grant_type=client_credentials&scope=callgiving%2Fgroup%3Astorey%3A1+application%2Finventory");

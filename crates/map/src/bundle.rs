@@ -304,7 +304,7 @@ impl Bundle {
     pub fn load(dir: &Path) -> Result<Bundle> {
         let path = dir.join(MANIFEST);
         let src = path.display().to_string();
-        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        let text = storey_cloud::read_text(&path, 1 << 20).map_err(io(&path))?;
         let manifest = Manifest::parse(&text, &src)?;
         for f in &manifest.floors {
             if let Some(c) = &f.cloud
@@ -319,7 +319,7 @@ impl Bundle {
         }
         let gpath = dir.join(&manifest.graph);
         let gsrc = gpath.display().to_string();
-        let gtext = std::fs::read_to_string(&gpath).map_err(io(&gpath))?;
+        let gtext = storey_cloud::read_text(&gpath, storey_cloud::MAX_TEXT_BYTES).map_err(io(&gpath))?;
         let proj = Projection { lat0: manifest.projection.lat0, lon0: manifest.projection.lon0 };
         let (mut graph, _) = graph_from_osm(&read_osm(&gtext, &gsrc)?, &gsrc, Some(proj))?;
         for fl in &mut graph.floors {

@@ -184,6 +184,7 @@ pub fn import_rmf_file(path: &std::path::Path) -> Result<Graph> {
 
 /// [`import_rmf_file`] with settings.
 pub fn import_rmf_file_with(path: &std::path::Path, o: &RmfOptions) -> Result<Graph> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_owned(), reason: e })?;
+    let text = storey_cloud::read_text(path, storey_cloud::MAX_TEXT_BYTES)
+        .map_err(|e| Error::Io { path: path.to_owned(), reason: e })?;
     import_rmf_with(&text, &path.display().to_string(), o)
 }

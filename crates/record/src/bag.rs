@@ -94,7 +94,7 @@ impl Bag {
         let (storage, paths) = if path.is_dir() {
             let meta = path.join("metadata.yaml");
             if meta.is_file() {
-                let text = std::fs::read_to_string(&meta).map_err(|e| Error::io(&meta, e))?;
+                let text = storey_cloud::read_text(&meta, 1 << 20).map_err(|e| Error::io(&meta, e))?;
                 let m: Metadata = serde_saphyr::from_str(&text).map_err(|e| Error::Storage {
                     path: meta.display().to_string(),
                     detail: format!("not a rosbag2 metadata.yaml: {e}"),

@@ -433,14 +433,8 @@ impl BuildingSpec {
     /// Reads a spec file of at most [`MAX_SPEC_BYTES`] (checked while reading, before
     /// anything is parsed: an 80 MB spec once peaked at 2.6 GB in the TOML parser).
     pub fn load(path: &std::path::Path) -> Result<BuildingSpec> {
-        let io = |message: String| Error::Io { path: path.to_owned(), message };
-        use std::io::Read;
-        let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
-        let mut text = String::new();
-        file.take(MAX_SPEC_BYTES + 1).read_to_string(&mut text).map_err(|e| io(e.to_string()))?;
-        if text.len() as u64 > MAX_SPEC_BYTES {
-            return Err(io(format!("more than {MAX_SPEC_BYTES} bytes: not a building spec")));
-        }
+        let text = storey_cloud::read_text(path, MAX_SPEC_BYTES)
+            .map_err(|e| Error::Io { path: path.to_owned(), message: e.to_string() })?;
         BuildingSpec::parse(&text, &path.display().to_string())
     }
 
@@ -654,6 +648,13 @@ impl BuildingSpec {
                     return Err(err(item(what), format!("rect {r:?} is not [xmin, ymin, xmax, ymax]")));
                 }
             }
+            let doors = l.rooms.iter().map(|r| (format!("room n={}", r.n), &r.rect, r.door, r.door_width_m));
+            let doors = doors.chain(
+                l.stairs.iter().enumerate().map(|(j, s)| (format!("stairs[{j}]"), &s.rect, s.door, s.door_width_m)),
+            );
+            for (what, r, side, w) in doors {
+                door_fits(r, side, w).map_err(|m| err(item(what), m))?;
+            }
             // Nothing may stand in a doorway (or just in front of or behind it).
             for r in &l.rooms {
                 let (_, [a, b], out) = crate::world::doorway(&r.rect, r.door, r.door_width_m, r.door_at_m);
@@ -710,6 +711,7 @@ impl BuildingSpec {
                 if !rect_ok(&c.rect) || c.door_width_m.is_nan() || c.door_width_m <= 0.3 {
                     return Err(err(citem, "needs a rect [xmin, ymin, xmax, ymax] and a door wider than 0.3 m".into()));
                 }
+                door_fits(&c.rect, c.door, c.door_width_m).map_err(|m| err(citem.clone(), m))?;
                 if !b.floors.contains(&c.start_floor) {
                     return Err(err(
                         citem,
@@ -726,6 +728,8 @@ impl BuildingSpec {
                     if d.width_m.is_nan() || d.width_m <= 0.3 {
                         return Err(err(citem, format!("door on floor {} must be wider than 0.3 m", d.floor)));
                     }
+                    door_fits(&c.rect, d.side, d.width_m)
+                        .map_err(|m| err(citem.clone(), format!("door on floor {}: {m}", d.floor)))?;
                 }
             }
         }
@@ -766,6 +770,17 @@ impl BuildingSpec {
 pub const MAX_PLAN_M: f64 = 500.0;
 /// Most floors in a building (each is a grid of up to (MAX_PLAN_M / CELL_M)² cells).
 pub const MAX_FLOORS: usize = 200;
+/// A doorway of `width` fits in `side` of `rect` (found by `fuzz/fuzz_targets/spec.rs`: a
+/// car of 2 m with a 3 m door panicked while the world was built).
+fn door_fits(rect: &[f64; 4], side: Side, width: f64) -> std::result::Result<(), String> {
+    let len = crate::world::side_length(rect, side);
+    if width.is_finite() && width > 0.0 && width <= len + 1e-9 {
+        Ok(())
+    } else {
+        Err(format!("a door {width} m wide does not fit its {side:?} side of {len:.2} m"))
+    }
+}
+
 /// The largest building spec file [`BuildingSpec::load`] reads (16 MiB; building B's spec
 /// is under 20 kB, so 200 floors of it are 4 MB).
 pub const MAX_SPEC_BYTES: u64 = 16 << 20;

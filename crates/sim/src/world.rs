@@ -192,12 +192,21 @@ fn side_line(r: &[f64; 4], side: Side) -> ([f64; 2], [f64; 2], [f64; 2]) {
     }
 }
 
-/// The doorway of `side` of `r`: (centre, ends, outward normal).
+/// The length of `side` of `r` (m).
+pub fn side_length(r: &[f64; 4], side: Side) -> f64 {
+    let (p, q, _) = side_line(r, side);
+    ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)).sqrt()
+}
+
+/// The doorway of `side` of `r`: (centre, ends, outward normal). A doorway wider than the
+/// side is the whole side (the spec's validation refuses one, naming it); its centre
+/// stays where the doorway fits.
 pub fn doorway(r: &[f64; 4], side: Side, width: f64, at: Option<f64>) -> ([f64; 2], [[f64; 2]; 2], [f64; 2]) {
     let (p, q, n) = side_line(r, side);
-    let len = ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)).sqrt();
-    let u = [(q[0] - p[0]) / len, (q[1] - p[1]) / len];
-    let c = at.unwrap_or(len / 2.0).clamp(width / 2.0, len - width / 2.0);
+    let len = side_length(r, side);
+    let u = if len > 0.0 { [(q[0] - p[0]) / len, (q[1] - p[1]) / len] } else { [0.0, 0.0] };
+    let width = if width.is_finite() { width.clamp(0.0, len.max(0.0)) } else { 0.0 };
+    let c = at.filter(|a| a.is_finite()).unwrap_or(len / 2.0).clamp(width / 2.0, (len - width / 2.0).max(width / 2.0));
     let at = |s: f64| [p[0] + u[0] * s, p[1] + u[1] * s];
     (at(c), [at(c - width / 2.0), at(c + width / 2.0)], n)
 }

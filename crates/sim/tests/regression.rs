@@ -76,3 +76,20 @@ fn a_spec_file_past_the_size_cap_is_refused_before_it_is_parsed() {
         assert!(e.contains("bytes") || e.contains("UTF-8"), "{e}");
     }
 }
+
+/// Found by `fuzz/fuzz_targets/spec.rs` (issue 48's ten-minute run): a car 2 m wide with a
+/// 3 m door was accepted and panicked while the world was built (`f64::clamp` with its
+/// bounds crossed). A door wider than its side is refused, naming the car, room or stairs.
+#[test]
+fn a_door_wider_than_its_side_is_refused_naming_the_item() {
+    let two = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/buildings/two-banks.toml")).unwrap();
+    let car = two.replacen("door = \"north\", door_width_m = 1.0", "door = \"north\", door_width_m = 3.0", 1);
+    assert_ne!(car, two, "the test widens a car's door");
+    let e = err(&car);
+    assert!(e.contains("car") && e.contains("does not fit"), "{e}");
+    let room = BUILDING_A.replacen("door_at_m = 1.5", "door_at_m = 1.5, door_width_m = 9.0", 1);
+    assert_ne!(room, BUILDING_A);
+    let e = err(&room);
+    assert!(e.contains("room n=1") && e.contains("does not fit"), "{e}");
+    storey_sim::World::new(BuildingSpec::parse(&two, "two.toml").unwrap());
+}

@@ -80,7 +80,8 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             Ok(())
         }
         MapCommand::ImportOsm { file, out } => {
-            let text = std::fs::read_to_string(&file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let text = storey_cloud::read_text(&file, storey_cloud::MAX_TEXT_BYTES)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             let src = file.display().to_string();
             let (g, proj) = graph_from_osm(&read_osm(&text, &src)?, &src, None)?;
             if g.nodes.is_empty() {
@@ -103,7 +104,8 @@ pub fn run(cmd: MapCommand) -> Result<()> {
             let mut o = match &options {
                 None => StackOptions::default(),
                 Some(p) => {
-                    let text = std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                    let text =
+                        storey_cloud::read_text(p, 1 << 20).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
                     StackOptions::from_toml(&text, &p.display().to_string()).map_err(anyhow::Error::msg)?
                 }
             };

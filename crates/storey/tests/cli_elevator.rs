@@ -38,9 +38,12 @@ fn each_bank_is_listed_and_ridden_by_its_group() {
     assert_eq!(o.status.code(), Some(1));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["reason"], "cancelled: no_lifts_available", "{j}");
+    // A group the site does not have: its scope is not granted (the token endpoint grants
+    // only the site's own groups), so the call never starts.
     let o = call("7");
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown groupId `7`"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cannot grant callgiving/group:storey:7") && err.contains("not scopes of this site"), "{err}");
 }
 
 #[test]

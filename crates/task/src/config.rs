@@ -655,16 +655,8 @@ impl RobotConfig {
     /// Reads, parses and validates a TOML file of at most [`MAX_ROBOT_FILE_BYTES`]. A
     /// relative `elevator.segmenter.model` is taken from the file's folder.
     pub fn load(path: &Path) -> Result<RobotConfig> {
-        use std::io::Read;
-        let io = |source| Error::Io { path: path.display().to_string(), source };
-        let mut text = String::new();
-        // Read no more than the cap (and a byte to tell), whatever the file claims to be.
-        let file = std::fs::File::open(path).map_err(io)?;
-        file.take(MAX_ROBOT_FILE_BYTES + 1).read_to_string(&mut text).map_err(io)?;
-        if text.len() as u64 > MAX_ROBOT_FILE_BYTES {
-            let message = format!("more than {MAX_ROBOT_FILE_BYTES} bytes: not a robot file");
-            return Err(io(std::io::Error::new(std::io::ErrorKind::InvalidData, message)));
-        }
+        let text = storey_cloud::read_text(path, MAX_ROBOT_FILE_BYTES)
+            .map_err(|source| Error::Io { path: path.display().to_string(), source })?;
         RobotConfig::parse(&text, &path.display().to_string(), path.parent())
     }
 

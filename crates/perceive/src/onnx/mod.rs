@@ -74,11 +74,22 @@ pub struct Model {
 /// every value was kept to the end).
 pub const MAX_LIVE_VALUES: usize = 1 << 28;
 
+/// The largest model file [`Model::load`] reads (1 GiB: a large segmentation network's
+/// weights are a few hundred MB; storey's own is 200 kB).
+pub const MAX_MODEL_BYTES: u64 = 1 << 30;
+
 impl Model {
-    /// Reads the model in `path`.
+    /// Reads the model in `path`, a file of at most [`MAX_MODEL_BYTES`] (counted while
+    /// reading).
     pub fn load(path: &Path) -> Result<Model> {
-        let bytes = std::fs::read(path)
-            .map_err(|e| Error::Model { src: path.display().to_string(), message: e.to_string() })?;
+        use std::io::Read;
+        let fail = |message: String| Error::Model { src: path.display().to_string(), message };
+        let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+        let mut bytes = Vec::new();
+        file.take(MAX_MODEL_BYTES + 1).read_to_end(&mut bytes).map_err(|e| fail(e.to_string()))?;
+        if bytes.len() as u64 > MAX_MODEL_BYTES {
+            return Err(fail(format!("more than {MAX_MODEL_BYTES} bytes: too large a model")));
+        }
         Model::from_bytes(&bytes, &path.display().to_string())
     }
 
