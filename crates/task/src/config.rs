@@ -663,7 +663,13 @@ impl RobotConfig {
     /// Checks every value; the error names the first bad field.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &str, value: f64, expected: &'static str| {
-            Err(Error::Config { field: field.to_owned(), value: value.to_string(), expected })
+            // 1e308 as written, not its 309 digits.
+            let shown = if value != 0.0 && !(1e-4..1e9).contains(&value.abs()) {
+                format!("{value:e}")
+            } else {
+                value.to_string()
+            };
+            Err(Error::Config { field: field.to_owned(), value: shown, expected })
         };
         let positive = [
             ("base.v_max_mps", self.base.v_max_mps),
@@ -940,7 +946,7 @@ mod tests {
             ("[elevator]\nwait_timeout_s = 1e9", "elevator.wait_timeout_s"),
         ] {
             let e = RobotConfig::from_toml(text, "r.toml").unwrap_err().to_string();
-            assert!(e.contains(field), "{text}: {e}");
+            assert!(e.contains(field) && e.len() < 200, "{text}: {e}");
         }
         assert!(RobotConfig::from_toml("[base]\nv_max_mps = 2.0\n[lidar]\nrate_hz = 20.0", "r.toml").is_ok());
         let dir = std::env::temp_dir().join(format!("storey-robot-cap-{}", std::process::id()));
