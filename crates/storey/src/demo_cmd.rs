@@ -204,6 +204,24 @@ pub fn run(a: DemoArgs) -> Result<()> {
     driven
 }
 
+/// The month's totals over the days' reports: counts (boardings, parcels, dockings,
+/// collisions) as integers, the distance summed, the error weighted by each day's scans.
+fn month_totals(days: &[serde_json::Value], seconds: f64) -> serde_json::Value {
+    let count = |k: &str| days.iter().map(|d| d[k].as_u64().unwrap_or(0)).sum::<u64>();
+    let parcel = |k: &str| days.iter().map(|d| d["parcels"][k].as_u64().unwrap_or(0)).sum::<u64>();
+    let scans = count("scans");
+    let weighted: f64 =
+        days.iter().map(|d| d["mean_err_m"].as_f64().unwrap_or(0.0) * d["scans"].as_f64().unwrap_or(0.0)).sum();
+    let (delivered, returned) = (parcel("delivered"), parcel("absent_returned"));
+    json!({"boardings": count("boardings"),
+        "distance_m": days.iter().map(|d| d["distance_m"].as_f64().unwrap_or(0.0)).sum::<f64>(),
+        "parcels": delivered + returned, "parcels_delivered": delivered, "parcels_absent_returned": returned,
+        "parcels_lost": parcel("lost"), "parcels_loaded": count("parcels_loaded"),
+        "docking_successes": days.iter().filter(|d| d["docking"] == "success").count(),
+        "collisions": count("collisions"), "mean_err_m": weighted / scans.max(1) as f64, "days": days.len(),
+        "seconds": seconds})
+}
+
 /// `--month`: the 15 days, each on its own simulator, on as many threads as the rayon
 /// pool has (`--threads`); the table beside the paper's and the totals. The days run on
 /// plain threads, not as rayon jobs: a day waiting in a parallel stage with its simulator
@@ -241,24 +259,14 @@ fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, 
     let mut results = results.into_inner().unwrap_or_else(|p| p.into_inner());
     results.sort_by_key(|r| r.0);
     let days: Vec<(serde_json::Value, Result<()>)> = results.into_iter().map(|r| r.1).collect();
-    let sum = |k: &str| days.iter().map(|(d, _)| d[k].as_f64().unwrap_or(0.0)).sum::<f64>();
-    let scans: f64 = days.iter().map(|(d, _)| d["scans"].as_f64().unwrap_or(0.0)).sum();
-    let mean_err = days
-        .iter()
-        .map(|(d, _)| d["mean_err_m"].as_f64().unwrap_or(0.0) * d["scans"].as_f64().unwrap_or(0.0))
-        .sum::<f64>()
-        / scans.max(1.0);
-    let successes = days.iter().filter(|(d, _)| d["docking"] == "success").count();
-    let parcel = |k: &str| days.iter().map(|(d, _)| d["parcels"][k].as_f64().unwrap_or(0.0)).sum::<f64>();
-    let (delivered, returned, lost) = (parcel("delivered"), parcel("absent_returned"), parcel("lost"));
-    let totals = json!({"boardings": sum("boardings"), "distance_m": sum("distance_m"),
-        "parcels": delivered + returned, "parcels_delivered": delivered, "parcels_absent_returned": returned,
-        "parcels_lost": lost,
-        "parcels_loaded": sum("parcels_loaded"), "docking_successes": successes, "collisions": sum("collisions"),
-        "mean_err_m": mean_err, "days": days.len(), "seconds": start.elapsed().as_secs_f64()});
+    let reports: Vec<serde_json::Value> = days.iter().map(|(d, _)| d.clone()).collect();
+    let totals = month_totals(&reports, start.elapsed().as_secs_f64());
+    let count = |k: &str| totals[k].as_u64().unwrap_or(0);
+    let (delivered, returned, lost) =
+        (count("parcels_delivered"), count("parcels_absent_returned"), count("parcels_lost"));
+    let (mean_err, successes) = (totals["mean_err_m"].as_f64().unwrap_or(f64::NAN), count("docking_successes"));
     if a.json {
-        let list: Vec<_> = days.iter().map(|(d, _)| d.clone()).collect();
-        outln!("{}", json!({"days": list, "totals": totals}));
+        outln!("{}", json!({"days": reports, "totals": totals}));
     } else {
         outln!(
             "date        mean_err_m (paper)   boardings (paper)  floors                 distance_m (paper)  parcels (paper)  docking"
@@ -282,11 +290,11 @@ fn month(a: &DemoArgs, map: &std::path::Path, robot: &storey_task::RobotConfig, 
         let paper_d: f64 = TABLE2_FIGURES.iter().map(|f| f.2).sum();
         outln!(
             "totals: mean {mean_err:.4} m (paper 0.1513), {} boardings (paper {paper_b}), {:.1} m (paper {paper_d:.1}), {} parcels handled (paper 55): {delivered} delivered, {returned} returned (absent), {lost} lost; docking {successes}/{} (paper 15/15), {} collisions; {:.0} s",
-            sum("boardings"),
-            sum("distance_m"),
+            count("boardings"),
+            totals["distance_m"].as_f64().unwrap_or(f64::NAN),
             delivered + returned,
             days.len(),
-            sum("collisions"),
+            count("collisions"),
             start.elapsed().as_secs_f64()
         );
     }
@@ -676,6 +684,24 @@ fn day_report(day: usize, d: &Harness, rows: Vec<crate::report::Row>, pictures: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The month's counts are integers in its JSON (they were summed as floats: `80.0`
+    /// boardings), summed from the days; the error is weighted by each day's scans.
+    #[test]
+    fn the_months_totals_count_in_integers_and_weigh_the_error_by_scans() {
+        let day = |b: u64, d: u64, scans: u64, err: f64, docking: &str| {
+            json!({"boardings": b, "distance_m": 10.5, "scans": scans, "mean_err_m": err, "collisions": 0,
+                "parcels_loaded": d + 1, "docking": docking,
+                "parcels": {"delivered": d, "absent_returned": 1, "lost": 0}})
+        };
+        let t = month_totals(&[day(5, 3, 100, 0.02, "success"), day(9, 2, 300, 0.04, "failed")], 1.0);
+        assert_eq!(t["boardings"], json!(14));
+        assert!(t["boardings"].is_u64() && t["parcels"].is_u64() && t["collisions"].is_u64());
+        assert_eq!((t["parcels"].as_u64(), t["parcels_loaded"].as_u64()), (Some(7), Some(7)));
+        assert_eq!(t["docking_successes"], json!(1));
+        assert!((t["mean_err_m"].as_f64().unwrap() - 0.035).abs() < 1e-12);
+        assert!((t["distance_m"].as_f64().unwrap() - 21.0).abs() < 1e-12);
+    }
 
     #[test]
     fn every_day_of_table2_maps_to_rooms_of_building_b() {
