@@ -284,12 +284,9 @@ impl Center {
     pub fn robot_message(&mut self, env: &Envelope, now: f64) -> Result<Outcome, CenterError> {
         let robot = env.robot.clone();
         if env.seq > MAX_SEQ {
-            // Never stored wrapped: a number the database cannot keep would be a duplicate
-            // of every later message (silent loss), so the robot hears it at once.
-            return Err(CenterError::Invalid(format!(
-                "seq {} exceeds {MAX_SEQ}, the largest sequence number the center keeps: the robot's numbers are exhausted",
-                env.seq
-            )));
+            // Refused before any work, as the store would refuse it (never stored wrapped:
+            // that would be a duplicate of every later message, silent loss).
+            return Err(StoreError::OutOfRange { field: "seq", value: env.seq }.into());
         }
         let cause = format!("robot {robot} seq {}", env.seq);
         let parcel_to = |id: &str, to| Change::Parcel { id: id.into(), to, robot: Some(robot.clone()) };

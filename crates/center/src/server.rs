@@ -201,7 +201,7 @@ pub struct CenterServer {
 pub struct LocalRobot {
     shared: Arc<Shared>,
     robot: Option<String>,
-    tx: mpsc::UnboundedSender<String>,
+    tx: RobotTx,
     rx: mpsc::UnboundedReceiver<String>,
 }
 
@@ -213,21 +213,20 @@ impl LocalRobot {
             None => match hello(s, frame) {
                 Ok((robot, welcome)) => {
                     for t in welcome {
-                        let _ = self.tx.send(t);
+                        self.tx.send(t);
                     }
-                    let tx = RobotTx::Local(self.tx.clone());
-                    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), tx);
+                    s.robots.lock().unwrap_or_else(|e| e.into_inner()).insert(robot.clone(), self.tx.clone());
                     self.robot = Some(robot);
                     true
                 }
                 Err(refused) => {
-                    let _ = self.tx.send(refused);
+                    self.tx.send(refused);
                     false
                 }
             },
             Some(robot) => {
                 for t in robot_frame(s, robot, frame) {
-                    let _ = self.tx.send(t);
+                    self.tx.send(t);
                 }
                 true
             }
@@ -244,7 +243,7 @@ impl Drop for LocalRobot {
     fn drop(&mut self) {
         if let Some(r) = &self.robot {
             let mut robots = self.shared.robots.lock().unwrap_or_else(|e| e.into_inner());
-            if robots.get(r).is_some_and(|t| t.same(&RobotTx::Local(self.tx.clone()))) {
+            if robots.get(r).is_some_and(|t| t.same(&self.tx)) {
                 robots.remove(r);
             }
         }
@@ -278,11 +277,13 @@ impl CenterServer {
         if center.options.public_url.is_empty() {
             center.options.public_url = format!("http://{addr}");
         }
-        let secs = center.options.header_timeout_s;
+        // Validated by `Center::new`; a value set on its public options since is checked here.
         let limits = storey_net::Limits {
-            header_timeout: Duration::from_secs_f64(if secs.is_finite() { secs.clamp(0.01, 600.0) } else { 10.0 }),
+            header_timeout: Duration::try_from_secs_f64(center.options.header_timeout_s)
+                .unwrap_or(Duration::from_secs(10)),
             ..storey_net::Limits::default()
         };
+        limits.validate().map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
         let (events, _) = broadcast::channel(256);
         let shared = Arc::new(Shared {
             plans,
@@ -355,7 +356,7 @@ impl CenterServer {
     /// center says to it waits in [`LocalRobot::receive`].
     pub fn connect_local(&self) -> LocalRobot {
         let (tx, rx) = mpsc::unbounded_channel();
-        LocalRobot { shared: self.shared.clone(), robot: None, tx, rx }
+        LocalRobot { shared: self.shared.clone(), robot: None, tx: RobotTx::Local(tx), rx }
     }
 
     /// `http://ip:port`.

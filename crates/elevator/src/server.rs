@@ -14,7 +14,7 @@ use crate::bank::Bank;
 use crate::error::{Error, Result};
 use crate::fault::{Fault, parse_fault};
 use crate::service::{Out, Service};
-use crate::site::SiteOptions;
+use crate::site::{Site, SiteOptions};
 use axum::Router;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
@@ -140,10 +140,9 @@ fn random_u64() -> u64 {
     u64::from_le_bytes(b)
 }
 
-/// Largest token request body (bytes): a form with a few scopes.
-const TOKEN_BODY_BYTES: usize = 4096;
-/// Largest fault body (bytes).
-const FAULT_BODY_BYTES: usize = 4096;
+/// Largest request body (bytes): a token request is a form with a few scopes, a fault one
+/// line.
+const BODY_BYTES: usize = 4096;
 /// Scopes one token request may ask for.
 const MAX_SCOPES: usize = 16;
 
@@ -193,6 +192,11 @@ struct Inner<B: Bank> {
 }
 
 impl<B: Bank> Inner<B> {
+    /// Sockets open on `token`.
+    fn sockets_of(&self, token: &str) -> usize {
+        self.conns.values().filter(|(_, t)| t == token).count()
+    }
+
     /// Carries out what the service asked for.
     fn flush(&mut self) {
         for out in self.service.take() {
@@ -292,7 +296,7 @@ impl<B: Bank + Send + 'static> Server<B> {
             .route("/stream-v2", get(stream::<B>))
             .route("/sim/faults", post(faults::<B>))
             .route("/sim/bank", get(bank_bridge::<B>))
-            .layer(axum::extract::DefaultBodyLimit::max(TOKEN_BODY_BYTES.max(FAULT_BODY_BYTES)));
+            .layer(axum::extract::DefaultBodyLimit::max(BODY_BYTES));
         let app = storey_net::security_headers(app).with_state(shared.clone());
         let (stop, stopped) = oneshot::channel::<()>();
         let ticker = shared.clone();
@@ -453,19 +457,13 @@ async fn token<B: Bank + Send + 'static>(
         let why = format!("{} scopes requested, at most {MAX_SCOPES}", requested.len());
         return json_error(StatusCode::BAD_REQUEST, "invalid_scope", &why);
     }
-    // Only scopes of this site: the building, or one of its groups by its id.
-    let groups = s.lock().service.site().groups.len();
+    // Only scopes of this site: the building, or one of its groups by its own id string.
+    let site = s.lock().service.site().clone();
+    let group = |g: &str| site.group_index(g).is_some_and(|i| Site::group_id(i) == g);
     let grantable = |sc: &str| {
+        let rest = ["callgiving/", "robotcall/"].iter().find_map(|p| sc.strip_prefix(p));
         sc == "application/inventory"
-            || ["callgiving/", "robotcall/"].iter().any(|p| {
-                sc.strip_prefix(p).is_some_and(|rest| {
-                    rest == b
-                        || rest
-                            .strip_prefix(&format!("group:{b}:"))
-                            .and_then(|g| g.parse::<usize>().ok().filter(|n| n.to_string() == g))
-                            .is_some_and(|g| (1..=groups).contains(&g))
-                })
-            })
+            || rest.is_some_and(|r| r == b || r.strip_prefix(&format!("group:{b}:")).is_some_and(group))
     };
     let (granted, refused): (Vec<String>, Vec<String>) = requested.into_iter().partition(|sc| grantable(sc));
     if granted.is_empty() {
@@ -658,7 +656,7 @@ async fn stream<B: Bank + Send + 'static>(
         }
     };
     let max = s.options.max_sockets_per_token;
-    if s.lock().conns.values().filter(|(_, t)| *t == tok).count() >= max {
+    if s.lock().sockets_of(&tok) >= max {
         let why = format!("the token holds {max} sockets (the limit)");
         return (StatusCode::TOO_MANY_REQUESTS, why).into_response();
     }
@@ -678,7 +676,7 @@ async fn run_socket<B: Bank + Send + 'static>(socket: WebSocket, s: Arc<Shared<B
     let opened = {
         let mut g = s.lock();
         // Counted again under the lock: sockets upgraded at once all passed the handshake's check.
-        (g.conns.values().filter(|(_, t)| *t == tok).count() < max).then(|| {
+        (g.sockets_of(&tok) < max).then(|| {
             let c = g.service.open_as(scopes, tok.clone());
             g.conns.insert(c, (tx.clone(), tok));
             c

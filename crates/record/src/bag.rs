@@ -104,9 +104,10 @@ impl Bag {
                     path: meta.display().to_string(),
                     detail: format!("storage_identifier '{id}' is not one storey reads (mcap, sqlite3)"),
                 })?;
+                let root = path.canonicalize().map_err(|e| Error::io(path, e))?;
                 let mut files = Vec::new();
                 for f in &m.rosbag2_bagfile_information.relative_file_paths {
-                    files.push(inside(path, f).map_err(|detail| Error::Storage {
+                    files.push(inside(path, &root, f).map_err(|detail| Error::Storage {
                         path: meta.display().to_string(),
                         detail: format!("relative_file_paths entry '{f}': {detail}"),
                     })?);
@@ -219,8 +220,9 @@ fn sniff(path: &Path) -> Result<StorageId> {
 }
 
 /// `dir/rel` for a file a bag's `metadata.yaml` names: a plain relative path whose target,
-/// symbolic links followed, is inside `dir` (an entry `/etc/passwd` or `../x` was opened).
-fn inside(dir: &Path, rel: &str) -> std::result::Result<PathBuf, String> {
+/// symbolic links followed, is inside `dir` (canonically `root`; an entry `/etc/passwd` or
+/// `../x` was opened).
+fn inside(dir: &Path, root: &Path, rel: &str) -> std::result::Result<PathBuf, String> {
     use std::path::Component;
     let p = Path::new(rel);
     if rel.is_empty() || !p.components().all(|c| matches!(c, Component::Normal(_) | Component::CurDir)) {
@@ -228,8 +230,7 @@ fn inside(dir: &Path, rel: &str) -> std::result::Result<PathBuf, String> {
     }
     let joined = dir.join(p);
     let real = joined.canonicalize().map_err(|e| format!("{}: {e}", joined.display()))?;
-    let root = dir.canonicalize().map_err(|e| format!("{}: {e}", dir.display()))?;
-    if !real.starts_with(&root) {
+    if !real.starts_with(root) {
         return Err(format!("leads outside the bag folder, to {}", real.display()));
     }
     Ok(joined)

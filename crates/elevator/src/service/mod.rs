@@ -14,6 +14,7 @@ use crate::fault::Fault;
 use crate::protocol::{self, CallSpec, CommonCall, Envelope, Refusal, Request, RequestId, event, reply, result};
 use crate::site::{Site, SiteOptions};
 
+mod dispatch;
 mod monitor;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet, HashSet, VecDeque};
@@ -86,10 +87,9 @@ struct Sub {
 #[derive(Clone, Debug, Default)]
 struct Session {
     named: bool,
-    /// Who opened it (the server's token), and the scopes it was opened with: a live
-    /// session is resumed only by its own principal, a detached one by a connection whose
-    /// scopes cover these.
-    principal: String,
+    /// The scopes it was opened with: a detached session is resumed only by a connection
+    /// whose scopes cover these (a live one only by a connection of its connection's
+    /// principal).
     scopes: Vec<String>,
     conn: Option<u64>,
     subs: Vec<Sub>,
@@ -260,8 +260,7 @@ impl<B: Bank> Service<B> {
     pub fn open_as(&mut self, scopes: Vec<String>, principal: String) -> u64 {
         let conn = self.id();
         let session = format!("anon-{conn}");
-        let s =
-            Session { conn: Some(conn), principal: principal.clone(), scopes: scopes.clone(), ..Session::default() };
+        let s = Session { conn: Some(conn), scopes: scopes.clone(), ..Session::default() };
         self.sessions.insert(session.clone(), s);
         let c = Conn {
             session,
@@ -491,8 +490,8 @@ impl<B: Bank> Service<B> {
             return Err(refusal(cx.opt.clone(), 404, &format!("unknown sessionId `{session_id}`")));
         };
         let me = self.conns.get(&cx.conn).ok_or_else(|| refusal(None, 404, "unknown connection"))?;
-        let live_elsewhere = target.conn.is_some_and(|o| o != cx.conn);
-        if live_elsewhere && me.principal != target.principal {
+        let holder = target.conn.filter(|&o| o != cx.conn).and_then(|o| self.conns.get(&o));
+        if holder.is_some_and(|h| h.principal != me.principal) {
             // Only the session's own token may take it over while it is connected (a client
             // whose token was renewed reconnects after its old socket closed).
             return Err(refusal(cx.opt.clone(), 409, "the session is live on another connection of another token"));
@@ -513,10 +512,8 @@ impl<B: Bank> Service<B> {
         for c in self.calls.values_mut().filter(|c| c.session == cx.session) {
             c.session = session_id.clone();
         }
-        let principal = self.conns.get(&cx.conn).map(|c| c.principal.clone()).unwrap_or_default();
         let target = self.sessions.get_mut(&session_id).ok_or_else(|| refusal(None, 404, "session vanished"))?;
         target.conn = Some(cx.conn);
-        target.principal = principal;
         target.subs.extend(mine.subs);
         let resend: Vec<String> =
             target.log.iter().filter(|(t, _)| *t >= now - resend_s).map(|(_, f)| f.clone()).collect();
@@ -656,12 +653,8 @@ impl<B: Bank> Service<B> {
         let Some(key) = key else {
             return Err(refusal(cx.opt.clone(), 404, &format!("no call with session_id {session_id} in this session")));
         };
-        match self.calls.get(&key) {
-            None => return Err(refusal(cx.opt.clone(), 404, &format!("no call with session_id {session_id}"))),
-            Some(c) if c.phase == Phase::Riding || c.phase == Phase::Arriving => {
-                return Err(refusal(cx.opt.clone(), 409, "the call is being served (the passenger is aboard)"));
-            }
-            Some(_) => {}
+        if matches!(self.calls[&key].phase, Phase::Riding | Phase::Arriving) {
+            return Err(refusal(cx.opt.clone(), 409, "the call is being served (the passenger is aboard)"));
         }
         let ack = reply(&cx.cid, &cx.rid.value, 202, None, json!({ "time": cx.time, "session_id": session_id }));
         self.answer(cx.conn, &cx.rid.key, vec![ack]);
@@ -910,147 +903,6 @@ impl<B: Bank> Service<B> {
             }
         }
     }
-
-    fn dispatch(&mut self, now: f64) {
-        let ids = self.fair_order();
-        for id in ids {
-            let Some(c) = self.calls.get(&id).cloned() else { continue };
-            match c.phase {
-                Phase::Allocating if now >= c.register_at => {
-                    if std::mem::take(&mut self.cancel_next) {
-                        self.cancel(id, "no_lifts_available");
-                        continue;
-                    }
-                    match self.choose(&c) {
-                        // No car has room now: the call waits its turn (calls are taken in
-                        // arrival order), up to the queue's timeout.
-                        Err(Unserved::Full) if now - c.register_at < self.site.options.queue_timeout_s => {}
-                        Err(_) => self.cancel(id, "no_lifts_available"),
-                        Ok((lift, eta)) => {
-                            self.bank.stop_at(lift, c.from);
-                            if let Some(x) = self.calls.get_mut(&id) {
-                                x.lift = Some(lift);
-                                x.phase = Phase::Fixed;
-                            }
-                            let eta = protocol::iso8601(self.epoch_unix_s + now + eta);
-                            self.call_state(id, "fixed", json!({ "eta": eta }));
-                        }
-                    }
-                }
-                Phase::Fixed | Phase::Boarding | Phase::Riding | Phase::Arriving => {
-                    let Some(lift) = c.lift else { continue };
-                    let car = self.bank.car(lift);
-                    let at = |k: usize| car.floor == Some(k) && car.door != DoorState::Closed;
-                    let next = match c.phase {
-                        Phase::Fixed if at(c.from) && car.door == DoorState::Opened => {
-                            self.bank.stop_at(lift, c.to);
-                            Some((Phase::Boarding, "being_served"))
-                        }
-                        Phase::Fixed if !at(c.from) && !car.stops.contains(&c.from) => {
-                            self.cancel(id, "stop_skipped");
-                            continue;
-                        }
-                        Phase::Boarding if car.floor != Some(c.from) => Some((Phase::Riding, "")),
-                        Phase::Boarding if car.door == DoorState::Closed && !car.stops.contains(&c.to) => {
-                            // A door that closed before the passenger's stop was registered
-                            // (or a skip) gets it back.
-                            self.bank.stop_at(lift, c.to);
-                            None
-                        }
-                        Phase::Riding if car.next_stop == Some(c.to) && car.motion == Motion::Decelerating => {
-                            Some((Phase::Arriving, "served_soon"))
-                        }
-                        Phase::Riding | Phase::Arriving if at(c.to) && car.door == DoorState::Opened => {
-                            self.call_state(id, "served", json!({}));
-                            self.calls.remove(&id);
-                            continue;
-                        }
-                        Phase::Riding | Phase::Arriving if !at(c.to) && !car.stops.contains(&c.to) => {
-                            self.cancel(id, "stop_skipped");
-                            continue;
-                        }
-                        _ => None,
-                    };
-                    if let Some((p, state)) = next {
-                        if let Some(x) = self.calls.get_mut(&id) {
-                            x.phase = p;
-                        }
-                        if !state.is_empty() {
-                            self.call_state(id, state, json!({}));
-                        }
-                    }
-                }
-                Phase::Allocating => {}
-            }
-        }
-    }
-
-    /// The calls in the order dispatch takes them: arrival order, except that a call still
-    /// waiting for a car goes behind the waiting calls of principals (tokens) with fewer
-    /// calls already given a car. One client's flood of calls then cannot keep another
-    /// client's call waiting for more than a car's trip; with one principal (a harness)
-    /// the order is arrival order.
-    fn fair_order(&self) -> Vec<u64> {
-        let principal = |c: &Call| self.sessions.get(&c.session).map_or("", |s| s.principal.as_str());
-        let mut served: BTreeMap<&str, usize> = BTreeMap::new();
-        for c in self.calls.values() {
-            *served.entry(principal(c)).or_default() += usize::from(c.phase != Phase::Allocating);
-        }
-        let waiting = |c: &Call| c.phase == Phase::Allocating;
-        let least = self.calls.values().filter(|c| waiting(c)).map(|c| served[principal(c)]).min().unwrap_or(0);
-        let mut ids: Vec<(usize, u64)> =
-            self.calls.iter().map(|(&k, c)| (if waiting(c) { served[principal(c)] - least } else { 0 }, k)).collect();
-        ids.sort_unstable();
-        ids.into_iter().map(|(_, k)| k).collect()
-    }
-
-    /// Destination dispatch: the car of the call's group that serves both floors, is in
-    /// service, has room for the group, and arrives first; or why there is none.
-    fn choose(&self, c: &Call) -> Result<(usize, f64), Unserved> {
-        let mut best: Option<(usize, f64)> = None;
-        let mut full = false;
-        for &lift in &self.site.groups[c.group] {
-            let served = &self.site.served[lift];
-            if !served.contains(&c.from) || !served.contains(&c.to) || self.lifts[lift].out_of_service {
-                continue;
-            }
-            if !c.allowed.is_empty() && !c.allowed.contains(&lift) {
-                continue;
-            }
-            let car = self.bank.car(lift);
-            // Aboard now: the bank's load and the calls boarding or riding this car (calls
-            // still waiting for it board later and do not fill it now).
-            let boarding: u32 = self
-                .calls
-                .values()
-                .filter(|x| {
-                    x.lift == Some(lift) && matches!(x.phase, Phase::Boarding | Phase::Riding | Phase::Arriving)
-                })
-                .map(|x| x.size)
-                .sum();
-            let capacity = self.layout.lifts[lift].capacity;
-            if car.load + boarding + c.size > capacity {
-                // Room later, unless the group is larger than the car.
-                full |= c.size <= capacity;
-                continue;
-            }
-            let eta = self.bank.eta(lift, c.from);
-            if best.is_none_or(|(_, e)| eta < e) {
-                best = Some((lift, eta));
-            }
-        }
-        best.ok_or(if full { Unserved::Full } else { Unserved::NoCar })
-    }
-}
-
-/// Why a call got no car.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Unserved {
-    /// A car would serve it but has no room now.
-    Full,
-    /// No car in service serves both floors (or none the call allows, or the group is
-    /// larger than every car).
-    NoCar,
 }
 
 fn refusal(rid: Option<RequestId>, status: u16, message: &str) -> Refusal {
